@@ -1,0 +1,200 @@
+//! Forward kinematics of the realistic model: joint angles → the pose of every link, joint and
+//! wheel. Used by the simulator, the plots and the tests; not on the per-tick path.
+//!
+//! The chain is walked from the head to the tail with the crate's joint convention: each link is
+//! l long and extends backward (−e_r) from the joint ahead of it; at yaw joint i the link behind
+//! is turned by φ_i about the local e_y, at pitch joint i by ψ_i about the local e_p. The result
+//! is in the *head frame* (head tip at the origin, link 1 along +x); [`Body::placed`] moves it into
+//! the world and [`fit_pose`] finds the placement that best matches points on a curve.
+
+use crate::curve::{Curve, Pose};
+use crate::robot::RobotParams;
+use crate::scheduler::{Mode, Plan};
+use crate::MAX_UNITS;
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+/// Poses of the body's parts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Body {
+    /// Number of units n.
+    pub units: usize,
+    /// The head tip, m.
+    pub head_m: Vector3<f64>,
+    /// Yaw joint i+1, m.
+    pub yaw_m: [Vector3<f64>; MAX_UNITS],
+    /// Wheel axle i+1 (pitch joint i+1; index n−1 is the tail end), m.
+    pub axle_m: [Vector3<f64>; MAX_UNITS],
+    /// Frame of link k+1 (k = 0..2n−1); its y column is the axle direction of the wheels on it.
+    pub link: [Rotation3<f64>; 2 * MAX_UNITS],
+}
+
+impl Body {
+    /// Computes the body in the head frame from yaw angles (n) and pitch angles (n − 1).
+    pub fn from_angles(yaw_rad: &[f64], pitch_rad: &[f64], link_length_m: f64) -> Body {
+        let n = yaw_rad.len();
+        let mut body = Body {
+            units: n,
+            head_m: Vector3::zeros(),
+            yaw_m: [Vector3::zeros(); MAX_UNITS],
+            axle_m: [Vector3::zeros(); MAX_UNITS],
+            link: [Rotation3::identity(); 2 * MAX_UNITS],
+        };
+        let mut rot = Rotation3::identity();
+        let mut p = Vector3::zeros();
+        for u in 0..n {
+            body.link[2 * u] = rot;
+            p -= rot * Vector3::x() * link_length_m;
+            body.yaw_m[u] = p;
+            rot *= Rotation3::from_axis_angle(&Vector3::z_axis(), yaw_rad[u]);
+            body.link[2 * u + 1] = rot;
+            p -= rot * Vector3::x() * link_length_m;
+            body.axle_m[u] = p;
+            if u + 1 < n {
+                rot *= Rotation3::from_axis_angle(&Vector3::y_axis(), pitch_rad[u]);
+            }
+        }
+        body
+    }
+
+    /// The same body moved by `pose`.
+    pub fn placed(&self, pose: &Pose) -> Body {
+        let mut b = *self;
+        let t = |v: &Vector3<f64>| pose.position_m + pose.rotation * v;
+        b.head_m = t(&self.head_m);
+        for u in 0..self.units {
+            b.yaw_m[u] = t(&self.yaw_m[u]);
+            b.axle_m[u] = t(&self.axle_m[u]);
+            b.link[2 * u] = pose.rotation * self.link[2 * u];
+            b.link[2 * u + 1] = pose.rotation * self.link[2 * u + 1];
+        }
+        b
+    }
+
+    /// The axle direction (unit) of wheel axle `a` (0-based), on the link that carries it.
+    pub fn axle_direction(&self, a: usize) -> Vector3<f64> {
+        self.link[2 * a + 1] * Vector3::y()
+    }
+}
+
+/// The best rigid placement (least squares, Kabsch) mapping `body_points` onto `targets`.
+pub fn fit_pose(body_points: &[Vector3<f64>], targets: &[Vector3<f64>]) -> Pose {
+    let k = body_points.len().min(targets.len()) as f64;
+    let pc: Vector3<f64> = body_points.iter().sum::<Vector3<f64>>() / k;
+    let qc: Vector3<f64> = targets.iter().sum::<Vector3<f64>>() / k;
+    let mut h = Matrix3::zeros();
+    for (p, q) in body_points.iter().zip(targets) {
+        h += (p - pc) * (q - qc).transpose();
+    }
+    let svd = h.svd(true, true);
+    let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+    let d = (vt.transpose() * u.transpose()).determinant().signum();
+    let fix = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
+    let r = vt.transpose() * fix * u.transpose();
+    let rotation = Rotation3::from_matrix_unchecked(r);
+    Pose { position_m: qc - rotation * pc, rotation }
+}
+
+/// The simplified model's joints of `plan` paired with their points on `curve` (moved by
+/// `offset_m` along −e_y of the curve frame): head tip, yaw 1, every module end, and the inner
+/// joints of normal-mode modules.
+pub fn simplified_targets(
+    body: &Body,
+    plan: &Plan,
+    curve: &Curve,
+    offset_m: f64,
+    robot: &RobotParams,
+) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    let l = robot.link_length_m;
+    let arcs = plan.arcs(l);
+    let at = |s: f64| {
+        let p = curve.pose_at(s);
+        p.position_m - p.rotation * Vector3::z() * offset_m
+    };
+    let mut body_pts = vec![body.head_m, body.yaw_m[0], body.axle_m[0]];
+    let mut targets = vec![
+        at(plan.head_s_m),
+        at(arcs.yaw_s_m[0]),
+        at(arcs.axle_s_m[0]),
+    ];
+    for j in 0..plan.modules {
+        let f = 2 * j;
+        if plan.mode[j] == Mode::Normal {
+            for (bp, s) in [
+                (body.yaw_m[f + 1], arcs.yaw_s_m[f + 1]),
+                (body.axle_m[f + 1], arcs.axle_s_m[f + 1]),
+                (body.yaw_m[f + 2], arcs.yaw_s_m[f + 2]),
+            ] {
+                body_pts.push(bp);
+                targets.push(at(s));
+            }
+        }
+        body_pts.push(body.axle_m[f + 2]);
+        targets.push(at(arcs.axle_s_m[f + 2]));
+    }
+    // The points above lie on one line whenever the body is straight, which leaves the roll
+    // about that line free: pin it with the pitch axis (e_p) at every kept wheel axle.
+    let mut axles = vec![(0usize, arcs.axle_s_m[0])];
+    for j in 0..plan.modules {
+        if plan.mode[j] == Mode::Normal {
+            axles.push((2 * j + 1, arcs.axle_s_m[2 * j + 1]));
+        }
+        axles.push((2 * j + 2, arcs.axle_s_m[2 * j + 2]));
+    }
+    for (a, s) in axles {
+        let pose = curve.pose_at(s);
+        body_pts.push(body.axle_m[a] + body.axle_direction(a) * l);
+        targets.push(at(s) + pose.rotation * Vector3::y() * l);
+    }
+    (body_pts, targets)
+}
+
+/// Places the body computed from `yaw`/`pitch` by the least-squares fit of its simplified-model
+/// joints to their arc positions on `curve`, moved by `offset_m` along −e_y (0 when `curve` is
+/// the contact line; D_eff/2 − r when it is the centre axis).
+pub fn place_on_curve(
+    yaw_rad: &[f64],
+    pitch_rad: &[f64],
+    plan: &Plan,
+    curve: &Curve,
+    offset_m: f64,
+    robot: &RobotParams,
+) -> Body {
+    let body = Body::from_angles(yaw_rad, pitch_rad, robot.link_length_m);
+    let (pts, targets) = simplified_targets(&body, plan, curve, offset_m, robot);
+    body.placed(&fit_pose(&pts, &targets))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn straight_body_lies_along_minus_x() {
+        let b = Body::from_angles(&[0.0; 3], &[0.0; 2], 0.1);
+        assert_relative_eq!(b.axle_m[2], Vector3::new(-0.6, 0.0, 0.0), epsilon = 1e-12);
+        assert_relative_eq!(b.yaw_m[1], Vector3::new(-0.3, 0.0, 0.0), epsilon = 1e-12);
+    }
+
+    #[test]
+    fn positive_pitch_lifts_the_link_behind_toward_plus_ey() {
+        // Convention check: +ψ turns the link behind about +e_p, so walking backward it rises.
+        let b = Body::from_angles(&[0.0, 0.0], &[0.3], 0.1);
+        assert!(b.axle_m[1].z > 0.0);
+        let b = Body::from_angles(&[0.3, 0.0], &[0.0], 0.1);
+        assert!(b.axle_m[0].y < 0.0, "+φ turns the link behind about +e_y: walking backward it goes to −y");
+    }
+
+    #[test]
+    fn fit_recovers_a_rigid_motion() {
+        let pts = [Vector3::new(0.0, 0.0, 0.0), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 2.0, 0.5), Vector3::new(0.3, 0.1, -1.0)];
+        let pose = Pose {
+            position_m: Vector3::new(0.5, -1.0, 2.0),
+            rotation: Rotation3::from_euler_angles(0.3, -0.4, 1.1),
+        };
+        let moved: Vec<_> = pts.iter().map(|p| pose.position_m + pose.rotation * p).collect();
+        let fit = fit_pose(&pts, &moved);
+        assert_relative_eq!(fit.position_m, pose.position_m, epsilon = 1e-9);
+        assert_relative_eq!(fit.rotation.matrix(), pose.rotation.matrix(), epsilon = 1e-9);
+    }
+}

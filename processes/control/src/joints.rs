@@ -1,0 +1,175 @@
+//! Joint angles and wheel speeds for one control tick: the simplified model's fit to the target
+//! curve (eqs. 3a–3d), its conversion to the realistic model (eqs. 4–6) and the wheel speeds
+//! (eqs. 7–8). This is the hot path: [`joint_targets`] allocates nothing, takes no locks, does no
+//! I/O and is a pure function of its inputs.
+//!
+//! # The fit (eqs. 3a–3d), by the general rule of `paper/NOTES.md`
+//! A kept joint's angle is minus the curvature integrated from the middle of the simplified link
+//! behind it to the middle of the simplified link ahead of it, where "link" means the span to the
+//! next joint of the same axis: yaw joints are 2l apart and integrate ±l; a pitch joint
+//! integrates l on a side that is the head unit or a normal-mode module and L/2 on a side that is
+//! a module not in normal mode (the printed upper limit "J/2" of eq. 3b is L_j/2).
+//!
+//! # Realistic model (eqs. 4–6)
+//! Ψ_j = acos(L_j / 4l) (eq. 5). A pitch joint at an end of a module not in normal mode gets +Ψ
+//! of that module added (eqs. 4b–4d); inside such a module φ_2j = 0, ψ_2j = −2Ψ_j, φ_2j+1 = 0
+//! (eq. 6). With the crate's sign convention this puts the middle wheel on the +e_y side, so the
+//! end wheels press the contact wall on the −e_y side.
+//!
+//! # Wheel speeds (eqs. 7–8): the reading chosen
+//! The paper's eq. (7), with its lost dot restored, is ω_i = ṡ_i,p / r + Ψ̇_j + ω_add and eq. (8)
+//! for the middle wheel of a folded module ω_2j = −(ṡ_2j+1,p / r + ω_add). Both are special cases
+//! of the rolling condition this crate implements for every driven wheel:
+//!
+//! ```text
+//!   ω_i = σ_i (v_i / r + ω_add) − Ω_link,i
+//! ```
+//!
+//! where σ_i = +1 for a wheel on the contact wall and −1 for the middle wheel of a module not in
+//! normal mode (it rolls on the opposite wall: eq. 8's minus sign), v_i is the wheel centre's
+//! speed along the curve, and Ω_link,i is the rotation rate, about the axle, of the link that
+//! carries the wheel (the wheel's motor turns it relative to that link). For the rear-end wheel of
+//! a folded module the carrying link is the second half of the zigzag, at −Ψ_j to the module's
+//! chord, so −Ω_link = +Ψ̇_j: exactly eq. (7). For the middle wheel of a folded module that is not
+//! changing length, v = ṡ_2j+1,p and Ω_link = 0: exactly eq. (8). The general form differs from
+//! the printed equations in two places, both where the printed ones would make a wheel slip:
+//! the middle wheel during a transition (its centre moves at the mean of the two ends' speeds and
+//! its link turns at +Ψ̇_j), and wheels of normal-mode links inside a bend, whose links turn at
+//! κ_p v (with r = 37.5 mm against a 214 mm bend that is a 17 % correction). Rates are those of
+//! the last control tick (the plan's backward differences), so that the wheels turn by what the
+//! body moved between the previous targets and these ones; Ψ̇ is the exact difference
+//! (Ψ(L) − Ψ(L − L̇ dt)) / dt, finite even where dΨ/dL is not (L → 4l).
+
+use crate::curve::Curve;
+use crate::robot::RobotParams;
+use crate::scheduler::{Mode, Plan};
+use crate::MAX_UNITS;
+
+/// Joint and wheel targets for one tick. Zero-based indices as in the crate docs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointTargets {
+    /// Number of units n.
+    pub units: usize,
+    /// Yaw joint angles φ_i,d, rad (n of them).
+    pub yaw_rad: [f64; MAX_UNITS],
+    /// Pitch joint angles ψ_i,d, rad (n − 1 of them).
+    pub pitch_rad: [f64; MAX_UNITS],
+    /// Wheel speed of axle i, rad/s (n of them; axle 1, the head unit's, is not driven: 0).
+    pub wheel_rad_s: [f64; MAX_UNITS],
+    /// Bit i set: yaw joint i+1 was clamped to its limit.
+    pub yaw_clamped: u32,
+    /// Bit i set: pitch joint i+1 was clamped to its limit.
+    pub pitch_clamped: u32,
+    /// Bit i set: wheel i+1 was clamped to its speed limit.
+    pub wheel_clamped: u32,
+}
+
+impl JointTargets {
+    /// True if any target was clamped.
+    pub fn any_clamped(&self) -> bool {
+        self.yaw_clamped | self.pitch_clamped | self.wheel_clamped != 0
+    }
+}
+
+/// Ψ of eq. (5) for a module of length `length_m`.
+#[inline]
+pub fn fold_angle_rad(length_m: f64, link_length_m: f64) -> f64 {
+    (length_m / (4.0 * link_length_m)).clamp(-1.0, 1.0).acos()
+}
+
+#[inline]
+fn clamp(v: f64, limit: f64, mask: &mut u32, bit: usize) -> f64 {
+    if v > limit {
+        *mask |= 1 << bit;
+        limit
+    } else if v < -limit {
+        *mask |= 1 << bit;
+        -limit
+    } else {
+        v
+    }
+}
+
+/// Computes every joint angle and wheel speed for `plan` on `curve` (eqs. 3–8).
+pub fn joint_targets(curve: &Curve, plan: &Plan, robot: &RobotParams) -> JointTargets {
+    let l = robot.link_length_m;
+    let r = robot.wheel_radius_m;
+    let m = plan.modules;
+    let n = 2 * m + 1;
+    let arcs = plan.arcs(l);
+    let normal = |j: usize| plan.mode[j] == Mode::Normal;
+    let mut psi = [0.0f64; crate::MAX_MODULES];
+    let mut psi_rate = [0.0f64; crate::MAX_MODULES];
+    for j in 0..m {
+        if !normal(j) {
+            psi[j] = fold_angle_rad(plan.length_m[j], l);
+            let before = fold_angle_rad(plan.length_m[j] - plan.length_rate_m_s[j] * plan.dt_s, l);
+            psi_rate[j] = (psi[j] - before) / plan.dt_s;
+        }
+    }
+    let mut out = JointTargets {
+        units: n,
+        yaw_rad: [0.0; MAX_UNITS],
+        pitch_rad: [0.0; MAX_UNITS],
+        wheel_rad_s: [0.0; MAX_UNITS],
+        yaw_clamped: 0,
+        pitch_clamped: 0,
+        wheel_clamped: 0,
+    };
+    let yaw_fit = |s: f64| -curve.integral(s - l, s + l).1;
+    let pitch_fit = |s: f64, behind: f64, ahead: f64| -curve.integral(s - behind, s + ahead).0;
+
+    // Yaw joint 1 (head unit) — eq. 3a.
+    out.yaw_rad[0] = yaw_fit(arcs.yaw_s_m[0]);
+    for j in 0..m {
+        let front = 2 * j; // pitch joint 2j−1 (1-based j) = axle index 2j
+        // Pitch joint at the front end of module j: eqs. 3a–3d and 4a–4d.
+        let ahead = if j == 0 || normal(j - 1) { l } else { plan.length_m[j - 1] / 2.0 };
+        let behind = if normal(j) { l } else { plan.length_m[j] / 2.0 };
+        let mut angle = pitch_fit(arcs.axle_s_m[front], behind, ahead);
+        if j > 0 && !normal(j - 1) {
+            angle += psi[j - 1];
+        }
+        if !normal(j) {
+            angle += psi[j];
+        }
+        out.pitch_rad[front] = angle;
+        // Inner joints: eq. 3a in normal mode, eq. 6 otherwise.
+        if normal(j) {
+            out.yaw_rad[front + 1] = yaw_fit(arcs.yaw_s_m[front + 1]);
+            out.pitch_rad[front + 1] = pitch_fit(arcs.axle_s_m[front + 1], l, l);
+            out.yaw_rad[front + 2] = yaw_fit(arcs.yaw_s_m[front + 2]);
+        } else {
+            out.yaw_rad[front + 1] = 0.0;
+            out.pitch_rad[front + 1] = -2.0 * psi[j];
+            out.yaw_rad[front + 2] = 0.0;
+        }
+    }
+
+    // Wheels: axle a+1 is carried by link 2(a+1), in unit a+1 (module (a+1)/2, 1-based).
+    for a in 1..n {
+        let j = (a + 1) / 2 - 1;
+        let middle = a % 2 == 1;
+        let v = arcs.axle_rate_m_s[a];
+        let (sigma, link_rate) = if normal(j) {
+            // The link spans [s_a, s_a + l]; its chord turns with the curve frame at its middle.
+            let mid = arcs.axle_s_m[a] + l / 2.0;
+            let turned = curve.integral(mid - v * plan.dt_s, mid).0;
+            (1.0, turned / plan.dt_s)
+        } else if middle {
+            (-1.0, psi_rate[j])
+        } else {
+            (1.0, -psi_rate[j])
+        };
+        out.wheel_rad_s[a] = sigma * (v / r + plan.omega_add_rad_s) - link_rate;
+    }
+
+    for u in 0..n {
+        out.yaw_rad[u] = clamp(out.yaw_rad[u], robot.yaw_limit_rad, &mut out.yaw_clamped, u);
+        out.wheel_rad_s[u] = clamp(out.wheel_rad_s[u], robot.wheel_speed_limit_rad_s, &mut out.wheel_clamped, u);
+    }
+    for p in 0..n - 1 {
+        out.pitch_rad[p] = clamp(out.pitch_rad[p], robot.pitch_limit_rad, &mut out.pitch_clamped, p);
+    }
+    out
+}

@@ -1,0 +1,402 @@
+//! The mode scheduler of Sections 3 and 5.2: per module anti-slip / extending / normal /
+//! contracting, the module lengths L_j of eq. (2), and the head position s_h — the state the
+//! planner owns and publishes each control tick.
+//!
+//! Rules (paper, with the extensions the product needs):
+//! * A module in anti-slip mode is one straight simplified link of length L_min; in normal mode
+//!   it is four links (L_j = 4l); in between, L_j(t) = L_j(t_s) + k (t − t_s) (eq. 2), k > 0
+//!   extending, k < 0 contracting.
+//! * Moving forward, a module extends when its front end (pitch joint 2j−1) reaches the start of
+//!   a curved region: the head's advance is clamped so that the front end stops exactly there,
+//!   and during the extension the front end stays put and everything behind it moves back
+//!   (s_h constant). It contracts once its rear end (pitch joint 2j+1) has left the region: the
+//!   rear end stays put and everything ahead moves back (s_h decreases by the shortening).
+//! * Moving backward (negative head speed) the mirror image: a module extends when its rear end
+//!   reaches the end of a region (rear fixed, everything ahead moves forward) and contracts once
+//!   its front end has left the region's start (front fixed, everything behind moves forward).
+//! * One transition at a time; when one is due in each direction, contraction goes first. The
+//!   operator's head advance waits while a transition runs.
+//! * Transitions progress only while the operator commands motion: a zero command (a released
+//!   enable button, a lost gamepad) holds the robot still, mid-transition or not.
+//! * Routes with several fittings: regions closer than 4l + (m − 1)·L_min are merged when the
+//!   route is designed (see [`crate::route`]), which is the gap at which no extension or
+//!   contraction can push an anti-slip module into a neighbouring region.
+//!
+//! [`step`] is a pure function of (plan, operator, regions, parameters): no allocation, no I/O.
+
+use crate::error::Error;
+use crate::route::Regions;
+use crate::MAX_MODULES;
+use crate::MAX_UNITS;
+
+/// Tolerance on arc positions, m.
+pub const ARC_EPS_M: f64 = 1e-9;
+/// `Plan::region` value of a module that is passing no region.
+pub const NO_REGION: u8 = u8::MAX;
+
+/// Shape mode of one module.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum Mode {
+    /// Zigzag braced against the wall, L_j = L_min.
+    #[default]
+    AntiSlip = 0,
+    /// L_j growing toward 4l.
+    Extending = 1,
+    /// Following the curve link by link, L_j = 4l.
+    Normal = 2,
+    /// L_j shrinking toward L_min.
+    Contracting = 3,
+}
+
+impl Mode {
+    /// Decodes the `repr(u8)` value.
+    pub fn from_u8(v: u8) -> Option<Mode> {
+        match v {
+            0 => Some(Mode::AntiSlip),
+            1 => Some(Mode::Extending),
+            2 => Some(Mode::Normal),
+            3 => Some(Mode::Contracting),
+            _ => None,
+        }
+    }
+
+    /// A short lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::AntiSlip => "anti_slip",
+            Mode::Extending => "extending",
+            Mode::Normal => "normal",
+            Mode::Contracting => "contracting",
+        }
+    }
+}
+
+/// Which end of the transitioning module stays put.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum Anchor {
+    /// The front end (pitch joint 2j−1): s_h constant.
+    #[default]
+    Front = 0,
+    /// The rear end (pitch joint 2j+1): s_h changes by the change of L_j.
+    Rear = 1,
+}
+
+/// The operator's command for one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Operator {
+    /// Requested head speed along the curve, ṡ_h,add, m/s (negative: backward).
+    pub head_speed_m_s: f64,
+    /// Additional wheel speed ω_add, rad/s.
+    pub omega_add_rad_s: f64,
+}
+
+/// Fixed parameters of the scheduler.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SchedulerParams {
+    /// Number of modules m.
+    pub modules: usize,
+    /// Link length l, m.
+    pub link_length_m: f64,
+    /// Anti-slip module length L_min, m.
+    pub l_min_m: f64,
+    /// |k| of eq. (2), m/s.
+    pub transition_rate_m_s: f64,
+    /// Control period, s.
+    pub dt_s: f64,
+    /// The head never goes below this arc, m.
+    pub head_min_s_m: f64,
+    /// The head never goes beyond this arc (the route's end), m.
+    pub head_max_s_m: f64,
+}
+
+impl SchedulerParams {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<(), Error> {
+        if self.modules < 1 || self.modules > MAX_MODULES {
+            return Err(Error::param("scheduler.modules", self.modules as f64, format!("1..={MAX_MODULES}")));
+        }
+        crate::error::positive("scheduler.link_length_m", self.link_length_m)?;
+        crate::error::positive("scheduler.transition_rate_m_s", self.transition_rate_m_s)?;
+        crate::error::positive("scheduler.dt_s", self.dt_s)?;
+        if !(self.l_min_m > 0.0 && self.l_min_m < 4.0 * self.link_length_m) {
+            return Err(Error::param("scheduler.l_min_m", self.l_min_m, "a length in (0, 4l)"));
+        }
+        if !(self.head_min_s_m.is_finite() && self.head_max_s_m.is_finite() && self.head_min_s_m <= self.head_max_s_m) {
+            return Err(Error::param("scheduler.head_max_s_m", self.head_max_s_m, "finite head limits with min <= max"));
+        }
+        Ok(())
+    }
+
+    /// Module length in normal mode, 4l.
+    pub fn l_normal_m(&self) -> f64 {
+        4.0 * self.link_length_m
+    }
+}
+
+/// The scheduler's state after a tick: what the planner publishes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plan {
+    /// Control tick number.
+    pub tick: u64,
+    /// Control period the rates refer to, s.
+    pub dt_s: f64,
+    /// Number of modules m.
+    pub modules: usize,
+    /// Head position s_h, m.
+    pub head_s_m: f64,
+    /// ṡ_h over the last tick, m/s.
+    pub head_rate_m_s: f64,
+    /// Mode of each module.
+    pub mode: [Mode; MAX_MODULES],
+    /// L_j, m.
+    pub length_m: [f64; MAX_MODULES],
+    /// L̇_j over the last tick, m/s.
+    pub length_rate_m_s: [f64; MAX_MODULES],
+    /// Region each module is passing (index into [`Regions`]), or [`NO_REGION`].
+    pub region: [u8; MAX_MODULES],
+    /// Which end of the transitioning module stays put.
+    pub anchor: Anchor,
+    /// ω_add passed through from the operator, rad/s.
+    pub omega_add_rad_s: f64,
+    /// Transitions started since the start.
+    pub transitions: u32,
+}
+
+/// Arc positions and rates of the simplified model's joints.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyArcs {
+    /// Arc of wheel axle a+1 (pitch joint a+1; a = 2m: the tail end), m. The middle axle of a
+    /// module that is not in normal mode sits at the middle of its straight link.
+    pub axle_s_m: [f64; MAX_UNITS],
+    /// Rates of `axle_s_m` over the last tick, m/s.
+    pub axle_rate_m_s: [f64; MAX_UNITS],
+    /// Arc of yaw joint u+1 (meaningful for yaw 1 and in normal modules), m.
+    pub yaw_s_m: [f64; MAX_UNITS],
+}
+
+impl Plan {
+    /// The initial plan: every module in anti-slip mode with the head at `head_s_m`.
+    /// Fails if a module would sit in a curved region or the head is outside its limits.
+    pub fn initial(params: &SchedulerParams, regions: &Regions, head_s_m: f64) -> Result<Plan, Error> {
+        params.validate()?;
+        if !(head_s_m >= params.head_min_s_m && head_s_m <= params.head_max_s_m) {
+            return Err(Error::param(
+                "start.head_s_m",
+                head_s_m,
+                format!("an arc in [{}, {}] m", params.head_min_s_m, params.head_max_s_m),
+            ));
+        }
+        let mut plan = Plan {
+            tick: 0,
+            dt_s: params.dt_s,
+            modules: params.modules,
+            head_s_m,
+            head_rate_m_s: 0.0,
+            mode: [Mode::AntiSlip; MAX_MODULES],
+            length_m: [params.l_min_m; MAX_MODULES],
+            length_rate_m_s: [0.0; MAX_MODULES],
+            region: [NO_REGION; MAX_MODULES],
+            anchor: Anchor::Front,
+            omega_add_rad_s: 0.0,
+            transitions: 0,
+        };
+        for j in params.modules..MAX_MODULES {
+            plan.length_m[j] = 0.0;
+        }
+        for j in 0..params.modules {
+            let (front, rear) = plan.module_ends(j, params.link_length_m);
+            for r in regions.as_slice() {
+                if front > r.start_s_m + ARC_EPS_M && rear < r.end_s_m - ARC_EPS_M {
+                    return Err(Error::param(
+                        "start.head_s_m",
+                        head_s_m,
+                        format!(
+                            "a head position that leaves every module in a straight part (module {} would span \
+                             [{rear:.3}, {front:.3}] m, overlapping the curved region [{:.3}, {:.3}] m)",
+                            j + 1,
+                            r.start_s_m,
+                            r.end_s_m
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(plan)
+    }
+
+    /// (front, rear) arc of module `j` (zero-based), m.
+    pub fn module_ends(&self, j: usize, link_length_m: f64) -> (f64, f64) {
+        let mut front = self.head_s_m - 2.0 * link_length_m;
+        for k in 0..j {
+            front -= self.length_m[k];
+        }
+        (front, front - self.length_m[j])
+    }
+
+    /// Arc of the tail end, m.
+    pub fn tail_s_m(&self, link_length_m: f64) -> f64 {
+        self.module_ends(self.modules - 1, link_length_m).1
+    }
+
+    /// The module in transition, if any.
+    pub fn transitioning(&self) -> Option<usize> {
+        (0..self.modules).find(|&j| matches!(self.mode[j], Mode::Extending | Mode::Contracting))
+    }
+
+    /// Arc positions of the simplified model's joints (Section 5.2).
+    pub fn arcs(&self, link_length_m: f64) -> BodyArcs {
+        let l = link_length_m;
+        let mut a = BodyArcs { axle_s_m: [0.0; MAX_UNITS], axle_rate_m_s: [0.0; MAX_UNITS], yaw_s_m: [0.0; MAX_UNITS] };
+        a.axle_s_m[0] = self.head_s_m - 2.0 * l;
+        a.axle_rate_m_s[0] = self.head_rate_m_s;
+        a.yaw_s_m[0] = self.head_s_m - l;
+        for j in 0..self.modules {
+            let f = 2 * j;
+            let (s, v) = (a.axle_s_m[f], a.axle_rate_m_s[f]);
+            let (len, rate) = (self.length_m[j], self.length_rate_m_s[j]);
+            a.axle_s_m[f + 2] = s - len;
+            a.axle_rate_m_s[f + 2] = v - rate;
+            if self.mode[j] == Mode::Normal {
+                a.axle_s_m[f + 1] = s - 2.0 * l;
+                a.axle_rate_m_s[f + 1] = v;
+            } else {
+                a.axle_s_m[f + 1] = s - len / 2.0;
+                a.axle_rate_m_s[f + 1] = v - rate / 2.0;
+            }
+            a.yaw_s_m[f + 1] = s - l;
+            a.yaw_s_m[f + 2] = s - 3.0 * l;
+        }
+        a
+    }
+
+    /// Number of regions the whole body has passed (tail beyond the region's end).
+    pub fn regions_passed(&self, regions: &Regions, link_length_m: f64) -> usize {
+        let tail = self.tail_s_m(link_length_m);
+        regions.as_slice().iter().filter(|r| tail >= r.end_s_m - ARC_EPS_M).count()
+    }
+}
+
+/// Advances the plan by one control tick (see the module docs for the rules).
+pub fn step(plan: &Plan, op: &Operator, regions: &Regions, p: &SchedulerParams) -> Plan {
+    let mut next = *plan;
+    next.tick = plan.tick.wrapping_add(1);
+    next.dt_s = p.dt_s;
+    next.head_rate_m_s = 0.0;
+    next.length_rate_m_s = [0.0; MAX_MODULES];
+    next.omega_add_rad_s = if op.omega_add_rad_s.is_finite() { op.omega_add_rad_s } else { 0.0 };
+    let v = if op.head_speed_m_s.is_finite() { op.head_speed_m_s } else { 0.0 };
+    if v == 0.0 {
+        return next;
+    }
+    if let Some(j) = plan.transitioning() {
+        advance_transition(&mut next, j, p);
+        return next;
+    }
+    let forward = v > 0.0;
+    let l = p.link_length_m;
+    let regs = regions.as_slice();
+    let m = plan.modules;
+
+    // Contraction first, head-most (in the direction of travel) first.
+    for idx in 0..m {
+        let j = if forward { idx } else { m - 1 - idx };
+        if plan.mode[j] != Mode::Normal || plan.region[j] == NO_REGION {
+            continue;
+        }
+        let Some(r) = regs.get(plan.region[j] as usize) else { continue };
+        let (front, rear) = plan.module_ends(j, l);
+        let anchor = if forward && rear > r.end_s_m + ARC_EPS_M {
+            Some(Anchor::Rear)
+        } else if !forward && front < r.start_s_m - ARC_EPS_M {
+            Some(Anchor::Front)
+        } else {
+            None
+        };
+        if let Some(anchor) = anchor {
+            start_transition(&mut next, j, Mode::Contracting, anchor, plan.region[j], p);
+            return next;
+        }
+    }
+    // Extension: an anti-slip module standing at the edge of a region.
+    for idx in 0..m {
+        let j = if forward { idx } else { m - 1 - idx };
+        if plan.mode[j] != Mode::AntiSlip {
+            continue;
+        }
+        let (front, rear) = plan.module_ends(j, l);
+        for (q, r) in regs.iter().enumerate() {
+            let due = if forward {
+                (front - r.start_s_m).abs() <= ARC_EPS_M
+            } else {
+                (rear - r.end_s_m).abs() <= ARC_EPS_M
+            };
+            if due {
+                let anchor = if forward { Anchor::Front } else { Anchor::Rear };
+                start_transition(&mut next, j, Mode::Extending, anchor, q as u8, p);
+                return next;
+            }
+        }
+    }
+    // Advance the head, clamped so that no anti-slip module crosses into a region.
+    let mut delta = v * p.dt_s;
+    if forward {
+        delta = delta.min(p.head_max_s_m - plan.head_s_m);
+        for j in 0..m {
+            if plan.mode[j] != Mode::AntiSlip {
+                continue;
+            }
+            let (front, _) = plan.module_ends(j, l);
+            if let Some(r) = regs.iter().find(|r| r.start_s_m >= front - ARC_EPS_M) {
+                delta = delta.min((r.start_s_m - front).max(0.0));
+            }
+        }
+        delta = delta.max(0.0);
+    } else {
+        delta = delta.max(p.head_min_s_m - plan.head_s_m);
+        for j in 0..m {
+            if plan.mode[j] != Mode::AntiSlip {
+                continue;
+            }
+            let (_, rear) = plan.module_ends(j, l);
+            if let Some(r) = regs.iter().rev().find(|r| r.end_s_m <= rear + ARC_EPS_M) {
+                delta = delta.max((r.end_s_m - rear).min(0.0));
+            }
+        }
+        delta = delta.min(0.0);
+    }
+    next.head_s_m = plan.head_s_m + delta;
+    next.head_rate_m_s = (next.head_s_m - plan.head_s_m) / p.dt_s;
+    next
+}
+
+fn start_transition(next: &mut Plan, j: usize, mode: Mode, anchor: Anchor, region: u8, p: &SchedulerParams) {
+    next.mode[j] = mode;
+    next.anchor = anchor;
+    next.region[j] = region;
+    next.transitions = next.transitions.wrapping_add(1);
+    advance_transition(next, j, p);
+}
+
+fn advance_transition(next: &mut Plan, j: usize, p: &SchedulerParams) {
+    let len = next.length_m[j];
+    let (new_len, done_mode) = match next.mode[j] {
+        Mode::Extending => ((len + p.transition_rate_m_s * p.dt_s).min(p.l_normal_m()), Mode::Normal),
+        _ => ((len - p.transition_rate_m_s * p.dt_s).max(p.l_min_m), Mode::AntiSlip),
+    };
+    let delta = new_len - len;
+    next.length_m[j] = new_len;
+    next.length_rate_m_s[j] = delta / p.dt_s;
+    if next.anchor == Anchor::Rear {
+        next.head_s_m += delta;
+        next.head_rate_m_s = delta / p.dt_s;
+    }
+    let target = if done_mode == Mode::Normal { p.l_normal_m() } else { p.l_min_m };
+    if new_len == target {
+        next.mode[j] = done_mode;
+        if done_mode == Mode::AntiSlip {
+            next.region[j] = NO_REGION;
+        }
+    }
+}
