@@ -212,6 +212,24 @@ impl Curve {
     }
 }
 
+impl Curve {
+    /// The arc of the point of the curve nearest to `p`, found by Newton iteration from
+    /// `guess_s_m` (the curve's pieces are smooth; a guess within a few centimetres converges).
+    pub fn nearest_arc(&self, p: &Vector3<f64>, guess_s_m: f64) -> f64 {
+        let mut s = guess_s_m;
+        for _ in 0..8 {
+            let pose = self.pose_at(s);
+            let e_r = pose.rotation * Vector3::x();
+            let step = (p - pose.position_m).dot(&e_r);
+            s += step;
+            if step.abs() < 1e-12 {
+                break;
+            }
+        }
+        s
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -288,6 +306,15 @@ mod tests {
         let end = c.pose_at(c.length_m());
         let beyond = c.pose_at(c.length_m() + 0.3);
         assert_relative_eq!(beyond.position_m - end.position_m, Vector3::z() * 0.3, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn nearest_arc_finds_the_foot_point() {
+        let c = quarter_up(0.25);
+        let s = 1.2;
+        let pose = c.pose_at(s);
+        let p = pose.position_m + pose.rotation * Vector3::new(0.0, 0.03, 0.04);
+        assert_relative_eq!(c.nearest_arc(&p, s + 0.05), s, epsilon = 1e-9);
     }
 
     #[test]

@@ -94,56 +94,46 @@ pub fn fit_pose(body_points: &[Vector3<f64>], targets: &[Vector3<f64>]) -> Pose 
     Pose { position_m: qc - rotation * pc, rotation }
 }
 
-/// The simplified model's joints of `plan` paired with their points on `curve` (moved by
-/// `offset_m` along −e_y of the curve frame): head tip, yaw 1, every module end, and the inner
-/// joints of normal-mode modules.
+/// The points by which the body is placed on `curve` (moved by `offset_m` along −e_y of the
+/// curve frame), paired with their targets.
+///
+/// The body is held by its braced modules, so those are what place it: both end axles of every
+/// module in anti-slip mode (they sit on the contact line), plus a point l along the pitch axis
+/// at each, which pins the roll about the body's line. The head unit is a cantilever and is not
+/// used. With no module braced, every module end is used instead. `only` restricts the set to
+/// one module (placement as seen from that module's bracing).
 pub fn simplified_targets(
     body: &Body,
     plan: &Plan,
     curve: &Curve,
     offset_m: f64,
     robot: &RobotParams,
+    only: Option<usize>,
 ) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
     let l = robot.link_length_m;
     let arcs = plan.arcs(l);
     let at = |s: f64| {
         let p = curve.pose_at(s);
-        p.position_m - p.rotation * Vector3::z() * offset_m
+        (p.position_m - p.rotation * Vector3::z() * offset_m, p.rotation * Vector3::y())
     };
-    let mut body_pts = vec![body.head_m, body.yaw_m[0], body.axle_m[0]];
-    let mut targets = vec![
-        at(plan.head_s_m),
-        at(arcs.yaw_s_m[0]),
-        at(arcs.axle_s_m[0]),
-    ];
+    let braced = (0..plan.modules).any(|j| plan.mode[j] == Mode::AntiSlip);
+    let mut body_pts = Vec::with_capacity(8 * plan.modules);
+    let mut targets = Vec::with_capacity(8 * plan.modules);
     for j in 0..plan.modules {
-        let f = 2 * j;
-        if plan.mode[j] == Mode::Normal {
-            for (bp, s) in [
-                (body.yaw_m[f + 1], arcs.yaw_s_m[f + 1]),
-                (body.axle_m[f + 1], arcs.axle_s_m[f + 1]),
-                (body.yaw_m[f + 2], arcs.yaw_s_m[f + 2]),
-            ] {
-                body_pts.push(bp);
-                targets.push(at(s));
-            }
+        let wanted = match only {
+            Some(k) => k == j,
+            None => !braced || plan.mode[j] == Mode::AntiSlip,
+        };
+        if !wanted {
+            continue;
         }
-        body_pts.push(body.axle_m[f + 2]);
-        targets.push(at(arcs.axle_s_m[f + 2]));
-    }
-    // The points above lie on one line whenever the body is straight, which leaves the roll
-    // about that line free: pin it with the pitch axis (e_p) at every kept wheel axle.
-    let mut axles = vec![(0usize, arcs.axle_s_m[0])];
-    for j in 0..plan.modules {
-        if plan.mode[j] == Mode::Normal {
-            axles.push((2 * j + 1, arcs.axle_s_m[2 * j + 1]));
+        for a in [2 * j, 2 * j + 2] {
+            let (q, e_p) = at(arcs.axle_s_m[a]);
+            body_pts.push(body.axle_m[a]);
+            targets.push(q);
+            body_pts.push(body.axle_m[a] + body.axle_direction(a) * l);
+            targets.push(q + e_p * l);
         }
-        axles.push((2 * j + 2, arcs.axle_s_m[2 * j + 2]));
-    }
-    for (a, s) in axles {
-        let pose = curve.pose_at(s);
-        body_pts.push(body.axle_m[a] + body.axle_direction(a) * l);
-        targets.push(at(s) + pose.rotation * Vector3::y() * l);
     }
     (body_pts, targets)
 }
@@ -160,7 +150,7 @@ pub fn place_on_curve(
     robot: &RobotParams,
 ) -> Body {
     let body = Body::from_angles(yaw_rad, pitch_rad, robot.link_length_m);
-    let (pts, targets) = simplified_targets(&body, plan, curve, offset_m, robot);
+    let (pts, targets) = simplified_targets(&body, plan, curve, offset_m, robot, None);
     body.placed(&fit_pose(&pts, &targets))
 }
 

@@ -101,11 +101,10 @@ pub fn joint_targets(curve: &Curve, plan: &Plan, robot: &RobotParams) -> JointTa
     let mut psi = [0.0f64; crate::MAX_MODULES];
     let mut psi_rate = [0.0f64; crate::MAX_MODULES];
     for j in 0..m {
-        if !normal(j) {
-            psi[j] = fold_angle_rad(plan.length_m[j], l);
-            let before = fold_angle_rad(plan.length_m[j] - plan.length_rate_m_s[j] * plan.dt_s, l);
-            psi_rate[j] = (psi[j] - before) / plan.dt_s;
-        }
+        // Ψ̇ also on the tick an extension completes (the module is already normal, Ψ = 0).
+        psi[j] = if normal(j) { 0.0 } else { fold_angle_rad(plan.length_m[j], l) };
+        let before = fold_angle_rad(plan.length_m[j] - plan.length_rate_m_s[j] * plan.dt_s, l);
+        psi_rate[j] = (psi[j] - before) / plan.dt_s;
     }
     let mut out = JointTargets {
         units: n,
@@ -151,15 +150,18 @@ pub fn joint_targets(curve: &Curve, plan: &Plan, robot: &RobotParams) -> JointTa
         let j = (a + 1) / 2 - 1;
         let middle = a % 2 == 1;
         let v = arcs.axle_rate_m_s[a];
+        // The carrying link is the first half of the module's zigzag (+Ψ) for the middle axle
+        // and the second half (−Ψ) for the rear-end axle.
+        let fold_rate = if middle { psi_rate[j] } else { -psi_rate[j] };
         let (sigma, link_rate) = if normal(j) {
             // The link spans [s_a, s_a + l]; its chord turns with the curve frame at its middle.
             let mid = arcs.axle_s_m[a] + l / 2.0;
             let turned = curve.integral(mid - v * plan.dt_s, mid).0;
-            (1.0, turned / plan.dt_s)
+            (1.0, turned / plan.dt_s + fold_rate)
         } else if middle {
-            (-1.0, psi_rate[j])
+            (-1.0, fold_rate)
         } else {
-            (1.0, -psi_rate[j])
+            (1.0, fold_rate)
         };
         out.wheel_rad_s[a] = sigma * (v / r + plan.omega_add_rad_s) - link_rate;
     }

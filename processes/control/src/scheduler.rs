@@ -260,7 +260,8 @@ impl Plan {
             a.axle_rate_m_s[f + 2] = v - rate;
             if self.mode[j] == Mode::Normal {
                 a.axle_s_m[f + 1] = s - 2.0 * l;
-                a.axle_rate_m_s[f + 1] = v;
+                // Non-zero only on the tick an extension completes.
+                a.axle_rate_m_s[f + 1] = v - rate / 2.0;
             } else {
                 a.axle_s_m[f + 1] = s - len / 2.0;
                 a.axle_rate_m_s[f + 1] = v - rate / 2.0;
