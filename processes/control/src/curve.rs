@@ -216,13 +216,17 @@ impl Curve {
     /// The arc of the point of the curve nearest to `p`, found by Newton iteration from
     /// `guess_s_m` (the curve's pieces are smooth; a guess within a few centimetres converges).
     pub fn nearest_arc(&self, p: &Vector3<f64>, guess_s_m: f64) -> f64 {
+        // Newton on f(s) = (p − c(s))·e_r(s), f'(s) = −1 + (p − c)·(κ_y e_p − κ_p e_y) by eq. (1).
         let mut s = guess_s_m;
-        for _ in 0..8 {
+        for _ in 0..16 {
             let pose = self.pose_at(s);
-            let e_r = pose.rotation * Vector3::x();
-            let step = (p - pose.position_m).dot(&e_r);
+            let (kp, ky) = self.curvature_at(s);
+            let d = p - pose.position_m;
+            let f = d.dot(&(pose.rotation * Vector3::x()));
+            let df = -1.0 + d.dot(&(pose.rotation * Vector3::new(0.0, ky, -kp)));
+            let step = if df < -0.1 { -f / df } else { f };
             s += step;
-            if step.abs() < 1e-12 {
+            if step.abs() < 1e-13 {
                 break;
             }
         }
