@@ -1,0 +1,84 @@
+//! Per-tick cost of the control core for the paper's robot (m = 5): one scheduler step plus the
+//! joint targets (eqs. 3–8), in a mid-traverse state of case 1 (modules in every mode).
+//! Criterion gives the mean; the percentile pass below gives p50/p99/max per call, which is what
+//! the goal (p99 ≤ 2 µs) is stated in.
+
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use pipesnake_control::joints::joint_targets;
+use pipesnake_control::robot::RobotParams;
+use pipesnake_control::route::{CurveMode, DesignedRoute, Fitting, Route};
+use pipesnake_control::scheduler::{step, Mode, Operator, Plan, SchedulerParams};
+use std::time::Instant;
+
+fn setup() -> (RobotParams, DesignedRoute, SchedulerParams, Plan) {
+    let robot = RobotParams::default();
+    let route = Route {
+        inner_diameter_m: 0.203,
+        roll_rad: 0.0,
+        curve_mode: CurveMode::Wall,
+        press_margin_m: 0.003,
+        heading_rad: 0.0,
+        fittings: vec![
+            Fitting::Straight { length_m: 2.0 },
+            Fitting::Elbow { angle_rad: std::f64::consts::FRAC_PI_2, radius_m: 0.15, direction_rad: 0.0 },
+            Fitting::Straight { length_m: 2.0 },
+        ],
+    };
+    let d = route.design(&robot).unwrap();
+    let p = SchedulerParams {
+        modules: 5,
+        link_length_m: robot.link_length_m,
+        l_min_m: d.anti_slip.l_min_m,
+        transition_rate_m_s: 0.02,
+        dt_s: 0.01,
+        head_min_s_m: 0.0,
+        head_max_s_m: d.end_s_m,
+    };
+    let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
+    let op = Operator { head_speed_m_s: 0.05, omega_add_rad_s: 0.1 };
+    // Drive until a module is extending while others are normal and anti-slip.
+    while !(plan.mode[1] == Mode::Extending && plan.mode[0] == Mode::Normal) {
+        plan = step(&plan, &op, &d.regions, &p);
+        assert!(plan.tick < 100_000, "the bench state was never reached");
+    }
+    (robot, d, p, plan)
+}
+
+fn bench_tick(c: &mut Criterion) {
+    let (robot, d, p, plan) = setup();
+    let op = Operator { head_speed_m_s: 0.05, omega_add_rad_s: 0.1 };
+    c.bench_function("tick m=5 (step + joint_targets)", |b| {
+        b.iter(|| {
+            let next = step(black_box(&plan), black_box(&op), &d.regions, &p);
+            joint_targets(&d.curve, &next, &robot)
+        })
+    });
+    c.bench_function("joint_targets m=5", |b| b.iter(|| joint_targets(&d.curve, black_box(&plan), &robot)));
+
+    // Percentiles of single calls over a whole traverse's worth of states.
+    let mut samples = Vec::with_capacity(200_000);
+    let mut state = plan;
+    for _ in 0..200_000 {
+        let t0 = Instant::now();
+        let next = step(&state, &op, &d.regions, &p);
+        let jt = joint_targets(&d.curve, &next, &robot);
+        let dt = t0.elapsed();
+        black_box(jt);
+        samples.push(dt.as_nanos() as u64);
+        state = if next.head_s_m >= d.end_s_m - 1e-9 { plan } else { next };
+    }
+    samples.sort_unstable();
+    let pct = |q: f64| samples[((samples.len() - 1) as f64 * q) as usize];
+    println!(
+        "tick m=5 per call over {} calls: p50 {} ns, p90 {} ns, p99 {} ns, p99.9 {} ns, max {} ns",
+        samples.len(),
+        pct(0.5),
+        pct(0.9),
+        pct(0.99),
+        pct(0.999),
+        samples[samples.len() - 1]
+    );
+}
+
+criterion_group!(benches, bench_tick);
+criterion_main!(benches);

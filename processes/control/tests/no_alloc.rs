@@ -1,0 +1,74 @@
+//! The per-tick path (scheduler step + joint targets) allocates nothing: counted by a global
+//! allocator over a whole traverse of case 1, after the set-up that may allocate.
+
+use pipesnake_control::joints::joint_targets;
+use pipesnake_control::robot::RobotParams;
+use pipesnake_control::route::{CurveMode, Fitting, Route};
+use pipesnake_control::scheduler::{step, Mode, Operator, Plan, SchedulerParams};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn a_whole_traverse_allocates_nothing_per_tick() {
+    let robot = RobotParams::default();
+    let route = Route {
+        inner_diameter_m: 0.203,
+        roll_rad: 0.0,
+        curve_mode: CurveMode::Wall,
+        press_margin_m: 0.003,
+        heading_rad: 0.0,
+        fittings: vec![
+            Fitting::Straight { length_m: 2.0 },
+            Fitting::Elbow { angle_rad: std::f64::consts::FRAC_PI_2, radius_m: 0.15, direction_rad: 0.0 },
+            Fitting::Straight { length_m: 2.0 },
+        ],
+    };
+    let d = route.design(&robot).unwrap();
+    let p = SchedulerParams {
+        modules: 5,
+        link_length_m: robot.link_length_m,
+        l_min_m: d.anti_slip.l_min_m,
+        transition_rate_m_s: 0.02,
+        dt_s: 0.01,
+        head_min_s_m: 0.0,
+        head_max_s_m: d.end_s_m,
+    };
+    let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
+    let op = Operator { head_speed_m_s: 0.05, omega_add_rad_s: 0.2 };
+    let mut checksum = 0.0;
+    let mut seen = [false; 4];
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    for _ in 0..12_000 {
+        plan = step(&plan, &op, &d.regions, &p);
+        let jt = joint_targets(&d.curve, &plan, &robot);
+        checksum += jt.pitch_rad[3] + jt.wheel_rad_s[4];
+        for m in &plan.mode[..5] {
+            seen[*m as usize] = true;
+        }
+    }
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(checksum.is_finite());
+    assert_eq!(seen, [true; 4], "the loop must pass through every mode");
+    assert_eq!(after - before, 0, "allocations on the per-tick path");
+    assert_eq!(plan.mode[..5], [Mode::AntiSlip; 5]);
+}

@@ -1,0 +1,101 @@
+//! Property tests over random valid routes: the scheduler always finishes, nothing is NaN,
+//! L_j stays in [L_min, 4l], at most one transition runs at a time, and joint limits are never
+//! exceeded silently (a clamped target is flagged and sits exactly at its limit; an unflagged one
+//! is the unclamped value).
+
+use pipesnake_control::joints::joint_targets;
+use pipesnake_control::robot::RobotParams;
+use pipesnake_control::route::{CurveMode, Fitting, Route};
+use pipesnake_control::scheduler::{step, Mode, Operator, Plan, SchedulerParams};
+use proptest::prelude::*;
+
+fn bend() -> impl Strategy<Value = Fitting> {
+    (0.3f64..std::f64::consts::PI, 0.11f64..0.5, -std::f64::consts::PI..std::f64::consts::PI)
+        .prop_map(|(angle_rad, radius_m, direction_rad)| Fitting::Elbow { angle_rad, radius_m, direction_rad })
+}
+
+fn route() -> impl Strategy<Value = Route> {
+    (
+        prop::collection::vec((bend(), 0.1f64..2.5), 1..4),
+        -3.2f64..3.2,
+        prop_oneof![Just(CurveMode::Wall), Just(CurveMode::Centre)],
+        0.0f64..0.006,
+    )
+        .prop_map(|(bends, roll_rad, curve_mode, press_margin_m)| {
+            let mut fittings = vec![Fitting::Straight { length_m: 2.0 }];
+            let last = bends.len() - 1;
+            for (k, (b, gap)) in bends.into_iter().enumerate() {
+                fittings.push(b);
+                fittings.push(Fitting::Straight { length_m: if k == last { 2.0 } else { gap } });
+            }
+            Route { inner_diameter_m: 0.203, roll_rad, curve_mode, press_margin_m, heading_rad: 0.3, fittings }
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 40, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_routes_behave(r in route(), pitch_limit in 0.6f64..2.5, yaw_limit in 0.3f64..2.0) {
+        let free = RobotParams { pitch_limit_rad: std::f64::consts::PI, yaw_limit_rad: std::f64::consts::PI,
+            wheel_speed_limit_rad_s: 1e9, ..RobotParams::default() };
+        let limited = RobotParams { pitch_limit_rad: pitch_limit, yaw_limit_rad: yaw_limit,
+            wheel_speed_limit_rad_s: 2.0, ..RobotParams::default() };
+        let d = r.design(&free).unwrap();
+        let p = SchedulerParams {
+            modules: 5, link_length_m: 0.088, l_min_m: d.anti_slip.l_min_m, transition_rate_m_s: 0.05,
+            dt_s: 0.02, head_min_s_m: 1.4, head_max_s_m: d.end_s_m,
+        };
+        let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
+        let op = Operator { head_speed_m_s: 0.1, omega_add_rad_s: 0.3 };
+        let mut ticks = 0;
+        let mut transitions_seen = 0;
+        loop {
+            let done = plan.head_s_m >= d.end_s_m - 1e-12 && plan.mode[..5].iter().all(|m| *m == Mode::AntiSlip);
+            if done { break; }
+            prop_assert!(ticks < 60_000, "scheduler stuck: {:?}", plan);
+            plan = step(&plan, &op, &d.regions, &p);
+            ticks += 1;
+            let busy = plan.mode[..5].iter().filter(|m| matches!(m, Mode::Extending | Mode::Contracting)).count();
+            prop_assert!(busy <= 1);
+            transitions_seen = transitions_seen.max(plan.transitions);
+            for j in 0..5 {
+                let len = plan.length_m[j];
+                prop_assert!(len >= d.anti_slip.l_min_m - 1e-12 && len <= 0.352 + 1e-12, "L_{} = {}", j + 1, len);
+                match plan.mode[j] {
+                    Mode::Normal => prop_assert_eq!(len, 0.352),
+                    Mode::AntiSlip => prop_assert_eq!(len, d.anti_slip.l_min_m),
+                    _ => {}
+                }
+                // An anti-slip module never sits in a curved region.
+                if plan.mode[j] == Mode::AntiSlip {
+                    let (front, rear) = plan.module_ends(j, 0.088);
+                    for reg in d.regions.as_slice() {
+                        prop_assert!(!(front > reg.start_s_m + 1e-9 && rear < reg.end_s_m - 1e-9),
+                            "module {} braced inside a bend", j + 1);
+                    }
+                }
+            }
+            let raw = joint_targets(&d.curve, &plan, &free);
+            let out = joint_targets(&d.curve, &plan, &limited);
+            for u in 0..11 {
+                prop_assert!(raw.yaw_rad[u].is_finite() && raw.wheel_rad_s[u].is_finite());
+                let flagged = out.yaw_clamped & (1 << u) != 0;
+                prop_assert_eq!(flagged, raw.yaw_rad[u].abs() > yaw_limit);
+                prop_assert_eq!(out.yaw_rad[u], if flagged { yaw_limit.copysign(raw.yaw_rad[u]) } else { raw.yaw_rad[u] });
+                let wflag = out.wheel_clamped & (1 << u) != 0;
+                prop_assert_eq!(wflag, raw.wheel_rad_s[u].abs() > 2.0);
+                prop_assert!(out.wheel_rad_s[u].abs() <= 2.0);
+            }
+            for q in 0..10 {
+                prop_assert!(raw.pitch_rad[q].is_finite());
+                let flagged = out.pitch_clamped & (1 << q) != 0;
+                prop_assert_eq!(flagged, raw.pitch_rad[q].abs() > pitch_limit);
+                prop_assert!(out.pitch_rad[q].abs() <= pitch_limit);
+                prop_assert_eq!(out.pitch_rad[q], if flagged { pitch_limit.copysign(raw.pitch_rad[q]) } else { raw.pitch_rad[q] });
+            }
+        }
+        // Every module went through every region (after merging) once.
+        prop_assert_eq!(transitions_seen as usize, 2 * 5 * d.regions.as_slice().len());
+    }
+}
