@@ -18,7 +18,10 @@
 
 use crate::error::Error;
 use crate::MAX_SEGMENTS;
-use nalgebra::{Rotation3, Vector3};
+pub use nalgebra::{Matrix3, Rotation3, Vector3};
+
+/// A rotation (nalgebra's), re-exported for users of [`Pose`].
+pub type Rotation = Rotation3<f64>;
 use serde::{Deserialize, Serialize};
 
 /// A piece of the curve with constant curvature.

@@ -58,7 +58,7 @@ pub const MAX_MODULES: usize = 8;
 /// Largest number of units n = 2m + 1.
 pub const MAX_UNITS: usize = 2 * MAX_MODULES + 1;
 /// Largest number of constant-curvature segments in a target curve.
-pub const MAX_SEGMENTS: usize = 48;
+pub const MAX_SEGMENTS: usize = 32;
 /// Largest number of curved regions (fittings after merging) in a route.
 pub const MAX_REGIONS: usize = 24;
 /// Standard gravity, m/s².

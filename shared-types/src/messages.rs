@@ -1,0 +1,465 @@
+//! The fixed-layout payloads of every topic: `#[repr(C)]`, [`ZeroCopySend`], fixed arrays sized
+//! for the largest supported robot with a count, no pointers, a versioned `type_name` and a
+//! compile-time size check (a layout change must bump the version in the type name).
+//!
+//! Every message starts with a [`Header`]: a per-publisher sequence number (gaps mean lost
+//! messages), the control tick it belongs to, its own stamp and the stamp of the operator input
+//! it descends from, so latency can be traced end to end.
+
+use iceoryx2::prelude::ZeroCopySend;
+use pipesnake_control::curve::{Curve, Pose, Segment};
+use pipesnake_control::joints;
+use pipesnake_control::route::{Region, Regions};
+use pipesnake_control::scheduler::{self, Anchor, Mode};
+use pipesnake_control::{Error, MAX_MODULES, MAX_REGIONS, MAX_SEGMENTS, MAX_UNITS};
+use serde::{Deserialize, Serialize};
+
+/// Common header of every message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+pub struct Header {
+    /// Sequence number per publisher, from 1; a gap means lost messages.
+    pub seq: u64,
+    /// Control tick the message belongs to.
+    pub tick: u64,
+    /// When the message was published, CLOCK_MONOTONIC ns.
+    pub stamp_ns: u64,
+    /// Stamp of the operator input this message descends from, CLOCK_MONOTONIC ns.
+    pub origin_stamp_ns: u64,
+}
+
+/// The operator's command, published by the input process at a fixed rate (a heartbeat).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("pipesnake/OperatorCommand/v1")]
+pub struct OperatorCommand {
+    /// Header; `origin_stamp_ns` equals `stamp_ns` here.
+    pub header: Header,
+    /// Requested head speed ṡ_h,add along the curve, m/s (0 unless `enable`).
+    pub head_speed_m_s: f64,
+    /// Additional wheel speed ω_add, rad/s (0 unless `enable`).
+    pub omega_add_rad_s: f64,
+    /// 1 while the enable (dead-man) button is held.
+    pub enable: u8,
+    /// 1 while the emergency stop is pressed (latched by the planner until released).
+    pub estop: u8,
+    /// 0: gamepad, 1: scripted operator.
+    pub source: u8,
+    /// 1 when the gamepad is connected (always 1 for the script).
+    pub connected: u8,
+    /// Index of the pre-designed curve/fitting the operator selected.
+    pub curve_select: u32,
+}
+
+/// The planner's output for one control tick (Section 5.2).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("pipesnake/Plan/v1")]
+pub struct Plan {
+    /// Header; `tick` is the control tick.
+    pub header: Header,
+    /// Control period the rates refer to, s.
+    pub dt_s: f64,
+    /// Head position s_h, m.
+    pub head_s_m: f64,
+    /// ṡ_h over the last tick, m/s.
+    pub head_rate_m_s: f64,
+    /// ω_add, rad/s.
+    pub omega_add_rad_s: f64,
+    /// L_j, m.
+    pub length_m: [f64; MAX_MODULES],
+    /// L̇_j over the last tick, m/s.
+    pub length_rate_m_s: [f64; MAX_MODULES],
+    /// Mode of each module (`Mode as u8`: 0 anti-slip, 1 extending, 2 normal, 3 contracting).
+    pub mode: [u8; MAX_MODULES],
+    /// Region each module is passing, 255 for none.
+    pub region: [u8; MAX_MODULES],
+    /// Number of modules m.
+    pub modules: u32,
+    /// Transitions started so far.
+    pub transitions: u32,
+    /// Version of the target curve this plan refers to.
+    pub curve_version: u32,
+    /// Regions the whole body has passed.
+    pub regions_passed: u32,
+    /// Regions on the route.
+    pub regions_total: u32,
+    /// Which end of the transitioning module stays put (0 front, 1 rear).
+    pub anchor: u8,
+    /// 1 while the emergency stop is latched.
+    pub estop: u8,
+    /// 1 once the head is at the route's end with every region passed.
+    pub finished: u8,
+    /// 1 while the operator input is fresh (a heartbeat within the deadline).
+    pub operator_fresh: u8,
+}
+
+impl Plan {
+    /// The scheduler's state carried by this message.
+    pub fn to_control(&self) -> Result<scheduler::Plan, String> {
+        let modules = self.modules as usize;
+        if modules == 0 || modules > MAX_MODULES {
+            return Err(format!("plan.modules = {modules}: expected 1..={MAX_MODULES}"));
+        }
+        let mut mode = [Mode::AntiSlip; MAX_MODULES];
+        for j in 0..modules {
+            mode[j] = Mode::from_u8(self.mode[j]).ok_or_else(|| format!("plan.mode[{j}] = {}: not a mode", self.mode[j]))?;
+        }
+        Ok(scheduler::Plan {
+            tick: self.header.tick,
+            dt_s: self.dt_s,
+            modules,
+            head_s_m: self.head_s_m,
+            head_rate_m_s: self.head_rate_m_s,
+            mode,
+            length_m: self.length_m,
+            length_rate_m_s: self.length_rate_m_s,
+            region: self.region,
+            anchor: if self.anchor == 1 { Anchor::Rear } else { Anchor::Front },
+            omega_add_rad_s: self.omega_add_rad_s,
+            transitions: self.transitions,
+        })
+    }
+
+    /// Fills the scheduler fields from `p` (header and status fields are left to the caller).
+    pub fn set_from_control(&mut self, p: &scheduler::Plan) {
+        self.header.tick = p.tick;
+        self.dt_s = p.dt_s;
+        self.modules = p.modules as u32;
+        self.head_s_m = p.head_s_m;
+        self.head_rate_m_s = p.head_rate_m_s;
+        self.length_m = p.length_m;
+        self.length_rate_m_s = p.length_rate_m_s;
+        for j in 0..MAX_MODULES {
+            self.mode[j] = p.mode[j] as u8;
+        }
+        self.region = p.region;
+        self.anchor = p.anchor as u8;
+        self.omega_add_rad_s = p.omega_add_rad_s;
+        self.transitions = p.transitions;
+    }
+}
+
+/// The target curve (eq. 1) with its regions; published rarely, with history so that a late or
+/// restarted subscriber gets it at once.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("pipesnake/TargetCurve/v1")]
+pub struct TargetCurve {
+    /// Header.
+    pub header: Header,
+    /// Version, incremented whenever the curve changes.
+    pub version: u32,
+    /// Number of segments.
+    pub segment_count: u32,
+    /// Number of regions.
+    pub region_count: u32,
+    /// Padding.
+    pub reserved: u32,
+    /// c(0), world, m.
+    pub origin_position_m: [f64; 3],
+    /// Frame at s = 0, row-major 3×3 (columns e_r, e_p, e_y in world coordinates).
+    pub origin_rotation: [f64; 9],
+    /// Segments: [length_m, κ_p rad/m, κ_y rad/m].
+    pub segments: [[f64; 3]; MAX_SEGMENTS],
+    /// Curved regions: [start_s_m, end_s_m].
+    pub regions: [[f64; 2]; MAX_REGIONS],
+    /// Arc of the route's end, m.
+    pub end_s_m: f64,
+}
+
+impl TargetCurve {
+    /// Encodes a curve and its regions.
+    pub fn from_control(version: u32, curve: &Curve, regions: &Regions, end_s_m: f64) -> Self {
+        let mut m = TargetCurve { version, end_s_m, ..Default::default() };
+        let o = curve.origin();
+        m.origin_position_m = [o.position_m.x, o.position_m.y, o.position_m.z];
+        let r = o.rotation.matrix();
+        for i in 0..3 {
+            for j in 0..3 {
+                m.origin_rotation[3 * i + j] = r[(i, j)];
+            }
+        }
+        m.segment_count = curve.segments().len() as u32;
+        for (k, s) in curve.segments().iter().enumerate() {
+            m.segments[k] = [s.length_m, s.kappa_p_per_m, s.kappa_y_per_m];
+        }
+        m.region_count = regions.as_slice().len() as u32;
+        for (k, r) in regions.as_slice().iter().enumerate() {
+            m.regions[k] = [r.start_s_m, r.end_s_m];
+        }
+        m
+    }
+
+    /// Decodes the curve and its regions.
+    pub fn to_control(&self) -> Result<(Curve, Regions), Error> {
+        let n = (self.segment_count as usize).min(MAX_SEGMENTS + 1);
+        let nr = (self.region_count as usize).min(MAX_REGIONS + 1);
+        if n > MAX_SEGMENTS || nr > MAX_REGIONS {
+            return Err(Error::Capacity { what: "curve message entries", needed: n.max(nr), capacity: MAX_SEGMENTS });
+        }
+        let segs: Vec<Segment> = self.segments[..n]
+            .iter()
+            .map(|s| Segment { length_m: s[0], kappa_p_per_m: s[1], kappa_y_per_m: s[2] })
+            .collect();
+        let p = self.origin_position_m;
+        let m = nalgebra_matrix(&self.origin_rotation);
+        let pose = Pose { position_m: p.into(), rotation: m };
+        let curve = Curve::new(pose, &segs)?;
+        let regs: Vec<Region> = self.regions[..nr].iter().map(|r| Region { start_s_m: r[0], end_s_m: r[1] }).collect();
+        Ok((curve, Regions::new(&regs)?))
+    }
+}
+
+fn nalgebra_matrix(r: &[f64; 9]) -> pipesnake_control::curve::Rotation {
+    pipesnake_control::curve::Rotation::from_matrix_unchecked(pipesnake_control::curve::Matrix3::from_row_slice(r))
+}
+
+/// Joint and wheel targets for one tick (eqs. 3–8), kinematics → servo-driver | simulator.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("pipesnake/JointTargets/v1")]
+pub struct JointTargets {
+    /// Header; `tick` is the plan's tick.
+    pub header: Header,
+    /// φ_i,d, rad (index i−1).
+    pub yaw_rad: [f64; MAX_UNITS],
+    /// ψ_i,d, rad (index i−1; n − 1 of them).
+    pub pitch_rad: [f64; MAX_UNITS],
+    /// ω of wheel axle i, rad/s (index i−1; axle 1 is not driven).
+    pub wheel_rad_s: [f64; MAX_UNITS],
+    /// Number of units n.
+    pub units: u32,
+    /// Bit i: yaw joint i+1 clamped to its limit.
+    pub yaw_clamped: u32,
+    /// Bit i: pitch joint i+1 clamped.
+    pub pitch_clamped: u32,
+    /// Bit i: wheel i+1 clamped.
+    pub wheel_clamped: u32,
+    /// Version of the curve used.
+    pub curve_version: u32,
+    /// 1: hold the joints where they are and stop the wheels (estop, stale operator).
+    pub hold: u8,
+    /// Padding.
+    pub reserved: [u8; 3],
+}
+
+impl JointTargets {
+    /// Copies the computed targets in.
+    pub fn set_from_control(&mut self, t: &joints::JointTargets) {
+        self.units = t.units as u32;
+        self.yaw_rad = t.yaw_rad;
+        self.pitch_rad = t.pitch_rad;
+        self.wheel_rad_s = t.wheel_rad_s;
+        self.yaw_clamped = t.yaw_clamped;
+        self.pitch_clamped = t.pitch_clamped;
+        self.wheel_clamped = t.wheel_clamped;
+    }
+}
+
+/// One servo's reading.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+pub struct ServoReading {
+    /// Present position (joint angle in the crate convention), rad; wheels: accumulated, rad.
+    pub position_rad: f64,
+    /// Present speed, rad/s.
+    pub speed_rad_s: f64,
+    /// Present load as a fraction of the torque limit, signed, −1..1.
+    pub load: f64,
+    /// Age of the reading, ns (time since the servo last answered).
+    pub age_ns: u64,
+    /// Faults counted since start (timeouts, corrupt replies, error bits).
+    pub faults: u32,
+    /// Dynamixel error bits of the last status packet.
+    pub error_bits: u8,
+    /// 1 when the servo has not answered within the staleness limit.
+    pub stale: u8,
+    /// 1 when torque is enabled.
+    pub torque_on: u8,
+    /// 1 when the servo is configured on this robot.
+    pub present: u8,
+}
+
+/// Servo state: every joint and wheel servo, servo-driver | simulator → planner, logger.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("pipesnake/ServoState/v1")]
+pub struct ServoState {
+    /// Header; `tick` is the tick of the joint targets last applied.
+    pub header: Header,
+    /// Yaw joint servos (index i−1).
+    pub yaw: [ServoReading; MAX_UNITS],
+    /// Pitch joint servos (index i−1).
+    pub pitch: [ServoReading; MAX_UNITS],
+    /// Wheel servos of axle i (index i−1; axle 1 has none).
+    pub wheel: [ServoReading; MAX_UNITS],
+    /// Number of units n.
+    pub units: u32,
+    /// 1 while the safe state is held (joints held with torque on, wheels stopped).
+    pub safe_state: u8,
+    /// 0: simulator, 1: Dynamixel bus.
+    pub backend: u8,
+    /// Padding.
+    pub reserved: [u8; 2],
+}
+
+/// What the simulator knows and a real robot does not: where the body is in the pipe.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("pipesnake/GroundTruth/v1")]
+pub struct GroundTruth {
+    /// Header.
+    pub header: Header,
+    /// Head tip in the world, m.
+    pub head_m: [f64; 3],
+    /// Wheel axle i in the world, m.
+    pub axle_m: [[f64; 3]; MAX_UNITS],
+    /// How far each wheel reaches beyond the bore's wall, m (negative: clearance).
+    pub penetration_m: [f64; MAX_UNITS],
+    /// Slip of each driven wheel in contact: commanded rim speed minus the contact point's
+    /// speed along the wall, m/s.
+    pub slip_m_s: [f64; MAX_UNITS],
+    /// Arc of the head on the curve from the body's odometry, m.
+    pub head_s_m: f64,
+    /// Worst distance of a normal-mode joint from the target curve, m.
+    pub tracking_error_m: f64,
+    /// Number of units n.
+    pub units: u32,
+    /// 1 while the simulated servos hold the safe state.
+    pub safe_state: u8,
+    /// Padding.
+    pub reserved: [u8; 3],
+}
+
+/// A process's health, every process → supervisor, logger.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[type_name("pipesnake/Health/v1")]
+pub struct Health {
+    /// Header.
+    pub header: Header,
+    /// Iterations of the process's loop.
+    pub loops: u64,
+    /// Faults counted.
+    pub faults: u64,
+    /// Process id.
+    pub pid: u32,
+    /// Which process (see [`ProcessKind`]).
+    pub process: u8,
+    /// 0 starting, 1 running, 2 degraded, 3 stopping.
+    pub state: u8,
+    /// Padding.
+    pub reserved: [u8; 2],
+    /// Last error, UTF-8, zero-padded.
+    pub last_error: [u8; 32],
+}
+
+/// The processes of the stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum ProcessKind {
+    /// Operator input.
+    Input = 0,
+    /// Planner.
+    Planner = 1,
+    /// Kinematics.
+    Kinematics = 2,
+    /// Servo driver.
+    ServoDriver = 3,
+    /// Simulator.
+    Simulator = 4,
+    /// Logger.
+    Logger = 5,
+}
+
+// Layout contract: a change here must bump the version in the type name.
+const _: () = assert!(core::mem::size_of::<Header>() == 32);
+const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 56);
+const _: () = assert!(core::mem::size_of::<Plan>() == 232);
+const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1304);
+const _: () = assert!(core::mem::size_of::<JointTargets>() == 464);
+const _: () = assert!(core::mem::size_of::<ServoReading>() == 40);
+const _: () = assert!(core::mem::size_of::<ServoState>() == 2080);
+const _: () = assert!(core::mem::size_of::<GroundTruth>() == 760);
+const _: () = assert!(core::mem::size_of::<Health>() == 88);
+const _: () = assert!(core::mem::align_of::<ServoState>() == 8);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use iceoryx2::prelude::ZeroCopySend;
+
+    #[test]
+    fn type_names_are_versioned() {
+        // SAFETY: type_name only returns the static string.
+        let names = unsafe {
+            [
+                <OperatorCommand as ZeroCopySend>::type_name(),
+                <Plan as ZeroCopySend>::type_name(),
+                <TargetCurve as ZeroCopySend>::type_name(),
+                <JointTargets as ZeroCopySend>::type_name(),
+                <ServoState as ZeroCopySend>::type_name(),
+                <GroundTruth as ZeroCopySend>::type_name(),
+                <Health as ZeroCopySend>::type_name(),
+            ]
+        };
+        for n in names {
+            assert!(n.starts_with("pipesnake/") && n.ends_with("/v1"), "{n}");
+        }
+    }
+
+    #[test]
+    fn curve_round_trips_bit_for_bit() {
+        use pipesnake_control::robot::RobotParams;
+        use pipesnake_control::route::{Fitting, Route};
+        let r = Route {
+            inner_diameter_m: 0.203,
+            roll_rad: -0.7,
+            curve_mode: Default::default(),
+            press_margin_m: 0.003,
+            heading_rad: 0.2,
+            fittings: vec![
+                Fitting::Straight { length_m: 2.0 },
+                Fitting::Elbow { angle_rad: 1.2, radius_m: 0.15, direction_rad: 0.4 },
+                Fitting::Straight { length_m: 1.0 },
+            ],
+        };
+        let d = r.design(&RobotParams::default()).unwrap();
+        let msg = TargetCurve::from_control(3, &d.curve, &d.regions, d.end_s_m);
+        let (c, regs) = msg.to_control().unwrap();
+        assert_eq!(c.segments(), d.curve.segments());
+        assert_eq!(regs, d.regions);
+        for s in [0.5, 2.1, 2.2, 3.0] {
+            assert_eq!(c.integral(0.0, s), d.curve.integral(0.0, s));
+            let (a, b) = (c.pose_at(s).position_m, d.curve.pose_at(s).position_m);
+            assert!((a - b).norm() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn plan_round_trips() {
+        let mut p = scheduler::Plan {
+            tick: 7,
+            dt_s: 0.01,
+            modules: 5,
+            head_s_m: 2.5,
+            head_rate_m_s: 0.05,
+            mode: [Mode::AntiSlip; MAX_MODULES],
+            length_m: [0.24; MAX_MODULES],
+            length_rate_m_s: [0.0; MAX_MODULES],
+            region: [scheduler::NO_REGION; MAX_MODULES],
+            anchor: Anchor::Rear,
+            omega_add_rad_s: 0.3,
+            transitions: 4,
+        };
+        p.mode[1] = Mode::Contracting;
+        let mut m = Plan::default();
+        m.set_from_control(&p);
+        assert_eq!(m.to_control().unwrap(), p);
+        m.mode[0] = 9;
+        assert!(m.to_control().unwrap_err().contains("plan.mode[0]"));
+        let json = serde_json::to_string(&m).unwrap();
+        assert_eq!(serde_json::from_str::<Plan>(&json).unwrap(), m);
+    }
+}

@@ -1,0 +1,163 @@
+//! A scenario: the route to traverse, the robot's start on it, and a scripted operator (the
+//! paper's gamepad inputs as a timeline) for headless runs. `deploy/scenarios/` holds the
+//! paper's cases 1–6.
+
+use crate::config::{read_toml, ConfigError};
+use pipesnake_control::robot::RobotParams;
+use pipesnake_control::route::{DesignedRoute, Route};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Where the robot starts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Start {
+    /// Head position on the curve, m (every module must be in a straight part).
+    pub head_s_m: f64,
+}
+
+/// One step of the scripted operator: from `at_s` on, these inputs hold.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorStep {
+    /// Simulated time the step starts, s.
+    pub at_s: f64,
+    /// ṡ_h,add, m/s.
+    pub head_speed_m_s: f64,
+    /// ω_add, rad/s.
+    #[serde(default)]
+    pub omega_add_rad_s: f64,
+    /// The dead-man button held.
+    #[serde(default = "yes")]
+    pub enable: bool,
+    /// The emergency stop pressed.
+    #[serde(default)]
+    pub estop: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// The scripted operator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorScript {
+    /// Steps in increasing `at_s`.
+    pub steps: Vec<OperatorStep>,
+}
+
+impl OperatorScript {
+    /// The inputs in force at simulated time `t_s` (zero command before the first step).
+    pub fn at(&self, t_s: f64) -> OperatorStep {
+        let mut cur = OperatorStep { at_s: 0.0, head_speed_m_s: 0.0, omega_add_rad_s: 0.0, enable: false, estop: false };
+        for s in &self.steps {
+            if s.at_s <= t_s {
+                cur = *s;
+            } else {
+                break;
+            }
+        }
+        cur
+    }
+}
+
+/// A scenario file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name.
+    pub name: String,
+    /// What it shows.
+    #[serde(default)]
+    pub description: String,
+    /// The robot, when it differs from the stack config's.
+    #[serde(default)]
+    pub robot: Option<RobotParams>,
+    /// The route.
+    pub route: Route,
+    /// The start.
+    pub start: Start,
+    /// The scripted operator.
+    pub operator: OperatorScript,
+    /// A run that has not finished after this much simulated time fails, s.
+    #[serde(default = "default_time_limit")]
+    pub time_limit_s: f64,
+}
+
+fn default_time_limit() -> f64 {
+    900.0
+}
+
+/// A scenario with its route designed for its robot.
+#[derive(Debug, Clone)]
+pub struct LoadedScenario {
+    /// The file's contents.
+    pub scenario: Scenario,
+    /// The robot in force.
+    pub robot: RobotParams,
+    /// The designed route.
+    pub designed: DesignedRoute,
+}
+
+impl Scenario {
+    /// Reads, validates and designs `path` for `default_robot` (unless the scenario has its own).
+    pub fn load(path: &Path, default_robot: &RobotParams) -> Result<LoadedScenario, ConfigError> {
+        let s: Scenario = read_toml(path)?;
+        let robot = s.robot.unwrap_or(*default_robot);
+        robot.validate("robot").map_err(|e| ConfigError::from_control(path, &e))?;
+        let designed = s.route.design(&robot).map_err(|e| ConfigError::from_control(path, &e))?;
+        if s.operator.steps.is_empty() {
+            return Err(ConfigError::new(path, "operator.steps", "at least one step"));
+        }
+        let mut last = f64::NEG_INFINITY;
+        for (k, st) in s.operator.steps.iter().enumerate() {
+            if !(st.at_s.is_finite() && st.at_s >= 0.0 && st.at_s >= last) {
+                return Err(ConfigError::new(path, format!("operator.steps[{k}].at_s"), format!("{} is invalid: expected times >= 0 in increasing order", st.at_s)));
+            }
+            last = st.at_s;
+            if !st.head_speed_m_s.is_finite() {
+                return Err(ConfigError::new(path, format!("operator.steps[{k}].head_speed_m_s"), "expected a finite speed"));
+            }
+            if !st.omega_add_rad_s.is_finite() {
+                return Err(ConfigError::new(path, format!("operator.steps[{k}].omega_add_rad_s"), "expected a finite speed"));
+            }
+        }
+        if !(s.time_limit_s.is_finite() && s.time_limit_s > 0.0) {
+            return Err(ConfigError::new(path, "time_limit_s", "expected a time > 0"));
+        }
+        let l = robot.link_length_m;
+        let tail = s.start.head_s_m - 2.0 * l - robot.modules as f64 * designed.anti_slip.l_min_m;
+        if !(s.start.head_s_m.is_finite() && s.start.head_s_m <= designed.end_s_m && tail >= 0.0) {
+            return Err(ConfigError::new(
+                path,
+                "start.head_s_m",
+                format!(
+                    "{} is invalid: the whole robot must be on the route (head <= {:.3} m, tail >= 0 needs head >= {:.3} m)",
+                    s.start.head_s_m,
+                    designed.end_s_m,
+                    s.start.head_s_m - tail
+                ),
+            ));
+        }
+        Ok(LoadedScenario { scenario: s, robot, designed })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timeline_holds_the_last_step() {
+        let s = OperatorScript {
+            steps: vec![
+                OperatorStep { at_s: 1.0, head_speed_m_s: 0.05, omega_add_rad_s: 0.0, enable: true, estop: false },
+                OperatorStep { at_s: 5.0, head_speed_m_s: 0.0, omega_add_rad_s: 0.2, enable: true, estop: false },
+            ],
+        };
+        assert!(!s.at(0.5).enable);
+        assert_eq!(s.at(1.0).head_speed_m_s, 0.05);
+        assert_eq!(s.at(7.0).omega_add_rad_s, 0.2);
+    }
+}
