@@ -160,13 +160,16 @@ pub struct PlannerConfig {
     pub transition_rate_m_s: f64,
     /// The head speed is limited to this, m/s.
     pub max_head_speed_m_s: f64,
-    /// An operator command older than this counts as zero, s.
+    /// An operator command (or servo state) older than this counts as absent, s of simulated time.
     pub operator_deadline_s: f64,
+    /// Where the planner saves its state every tick so that a restart resumes where it was;
+    /// none: a restart starts the scenario over.
+    pub state_file: Option<PathBuf>,
 }
 
 impl Default for PlannerConfig {
     fn default() -> Self {
-        PlannerConfig { transition_rate_m_s: 0.02, max_head_speed_m_s: 0.1, operator_deadline_s: 0.25 }
+        PlannerConfig { transition_rate_m_s: 0.02, max_head_speed_m_s: 0.1, operator_deadline_s: 0.25, state_file: None }
     }
 }
 
@@ -292,6 +295,11 @@ impl StackConfig {
         }
         if c.logger.dir.is_relative() {
             c.logger.dir = base.join(&c.logger.dir);
+        }
+        if let Some(p) = &c.planner.state_file {
+            if p.is_relative() {
+                c.planner.state_file = Some(base.join(p));
+            }
         }
         c.validate(path)?;
         Ok(c)

@@ -1,0 +1,177 @@
+//! The planner's logic: turns the operator's latest command into the next plan (Section 5.2) at
+//! the fixed control rate, with the safety rules the scheduler itself does not know about — a
+//! stale operator, a released dead-man button, a latched emergency stop or a robot in its safe
+//! state all count as a zero command — and the state file from which a restarted planner resumes
+//! exactly where it was.
+
+#![warn(missing_docs)]
+
+use anyhow::{bail, Context, Result};
+use pipesnake_control::robot::RobotParams;
+use pipesnake_control::route::DesignedRoute;
+use pipesnake_control::scheduler::{self, Mode, Operator, SchedulerParams};
+use pipesnake_types::config::StackConfig;
+use pipesnake_types::messages::{OperatorCommand, Plan, TargetCurve};
+use pipesnake_types::scenario::LoadedScenario;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Why the planner is holding the robot still this tick (0 when it is not).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hold {
+    /// Moving (or at least allowed to).
+    None,
+    /// No fresh operator command.
+    OperatorStale,
+    /// The dead-man button is released.
+    NotEnabled,
+    /// The emergency stop is latched.
+    EStop,
+    /// The servos hold their safe state (or report nothing): advancing would make targets jump.
+    RobotSafe,
+}
+
+/// The planner: scheduler state plus the rules around it.
+pub struct Planner {
+    robot: RobotParams,
+    designed: DesignedRoute,
+    params: SchedulerParams,
+    plan: scheduler::Plan,
+    curve_version: u32,
+    estop_latched: bool,
+    max_head_speed_m_s: f64,
+    /// Why the last tick held, for status lines.
+    pub last_hold: Hold,
+}
+
+/// What the state file holds.
+#[derive(Debug, Serialize, Deserialize)]
+struct SavedState {
+    route_end_s_m: f64,
+    segments: usize,
+    plan: Plan,
+}
+
+impl Planner {
+    /// A planner for `scenario` under `config`, resuming from `resume` when given.
+    pub fn new(config: &StackConfig, scenario: &LoadedScenario, resume: Option<scheduler::Plan>) -> Result<Planner> {
+        let designed = scenario.designed.clone();
+        let robot = scenario.robot;
+        let params = SchedulerParams {
+            modules: robot.modules,
+            link_length_m: robot.link_length_m,
+            l_min_m: designed.anti_slip.l_min_m,
+            transition_rate_m_s: config.planner.transition_rate_m_s,
+            dt_s: config.dt_s(),
+            head_min_s_m: 2.0 * robot.link_length_m + robot.modules as f64 * designed.anti_slip.l_min_m,
+            head_max_s_m: designed.end_s_m,
+        };
+        let plan = match resume {
+            Some(p) => {
+                if p.modules != robot.modules {
+                    bail!("the saved plan has {} modules, the robot {}", p.modules, robot.modules);
+                }
+                p
+            }
+            None => scheduler::Plan::initial(&params, &designed.regions, scenario.scenario.start.head_s_m)?,
+        };
+        Ok(Planner {
+            robot,
+            designed,
+            params,
+            plan,
+            curve_version: 1,
+            estop_latched: false,
+            max_head_speed_m_s: config.planner.max_head_speed_m_s,
+            last_hold: Hold::None,
+        })
+    }
+
+    /// The curve message to publish.
+    pub fn curve_message(&self) -> TargetCurve {
+        TargetCurve::from_control(self.curve_version, &self.designed.curve, &self.designed.regions, self.designed.end_s_m)
+    }
+
+    /// The scheduler state.
+    pub fn plan(&self) -> &scheduler::Plan {
+        &self.plan
+    }
+
+    /// The designed route.
+    pub fn designed(&self) -> &DesignedRoute {
+        &self.designed
+    }
+
+    /// One control tick. `op` is the newest operator command if it is fresh; `robot_ready` is
+    /// false while the servos hold their safe state or report nothing.
+    pub fn tick(&mut self, op: Option<&OperatorCommand>, robot_ready: bool) -> Plan {
+        let (command, hold) = match op {
+            None => (Operator::default(), Hold::OperatorStale),
+            Some(c) => {
+                if c.estop != 0 {
+                    self.estop_latched = true;
+                } else if self.estop_latched && c.enable == 0 {
+                    // Released only once both the stop and the dead-man button are let go.
+                    self.estop_latched = false;
+                }
+                if self.estop_latched {
+                    (Operator::default(), Hold::EStop)
+                } else if c.enable == 0 {
+                    (Operator::default(), Hold::NotEnabled)
+                } else if !robot_ready {
+                    (Operator::default(), Hold::RobotSafe)
+                } else {
+                    let v = c.head_speed_m_s.clamp(-self.max_head_speed_m_s, self.max_head_speed_m_s);
+                    (Operator { head_speed_m_s: v, omega_add_rad_s: c.omega_add_rad_s }, Hold::None)
+                }
+            }
+        };
+        self.last_hold = hold;
+        self.plan = scheduler::step(&self.plan, &command, &self.designed.regions, &self.params);
+        let mut msg = Plan::default();
+        msg.set_from_control(&self.plan);
+        msg.header.origin_stamp_ns = op.map(|c| c.header.stamp_ns).unwrap_or(0);
+        msg.curve_version = self.curve_version;
+        msg.regions_total = self.designed.regions.as_slice().len() as u32;
+        msg.regions_passed = self.plan.regions_passed(&self.designed.regions, self.robot.link_length_m) as u32;
+        msg.estop = self.estop_latched as u8;
+        msg.operator_fresh = op.is_some() as u8;
+        msg.finished = (self.plan.head_s_m >= self.designed.end_s_m - 1e-9
+            && self.plan.mode[..self.plan.modules].iter().all(|m| *m == Mode::AntiSlip)
+            && msg.regions_passed == msg.regions_total) as u8;
+        msg
+    }
+
+    /// Writes the resumable state (atomically: write then rename).
+    pub fn save(&self, path: &Path, msg: &Plan) -> Result<()> {
+        let state = SavedState { route_end_s_m: self.designed.end_s_m, segments: self.designed.curve.segments().len(), plan: *msg };
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, serde_json::to_vec(&state)?).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+        Ok(())
+    }
+}
+
+/// Reads a state file written by [`Planner::save`] for this route; `None` if there is none or it
+/// belongs to another route (said in the log).
+pub fn load_state(path: &Path, designed: &DesignedRoute) -> Option<scheduler::Plan> {
+    let bytes = std::fs::read(path).ok()?;
+    let state: SavedState = match serde_json::from_slice(&bytes) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!("ignoring the planner state {}: {e}", path.display());
+            return None;
+        }
+    };
+    if state.route_end_s_m != designed.end_s_m || state.segments != designed.curve.segments().len() {
+        tracing::warn!("ignoring the planner state {}: it is for another route", path.display());
+        return None;
+    }
+    match state.plan.to_control() {
+        Ok(p) => Some(p),
+        Err(e) => {
+            tracing::warn!("ignoring the planner state {}: {e}", path.display());
+            None
+        }
+    }
+}

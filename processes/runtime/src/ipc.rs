@@ -1,0 +1,255 @@
+//! The stack's topics over iceoryx2. One publish-subscribe service per topic plus an event
+//! service of the same name: a publisher sends, then notifies; a subscriber waits on its
+//! listener, then drains. Every process opens services with the same quality-of-service
+//! settings (from [`qos`]), so they can start in any order: services are opened or created,
+//! never assumed.
+
+use anyhow::{anyhow, Context, Result};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use pipesnake_types::messages::Header;
+use pipesnake_types::names::Topic;
+use pipesnake_types::monotonic_ns;
+use std::fmt::Debug;
+use std::time::Duration;
+
+/// A payload that travels on one topic.
+pub trait Message: Copy + Default + Debug + ZeroCopySend + 'static {
+    /// Its topic.
+    const TOPIC: Topic;
+    /// Its header.
+    fn header(&self) -> &Header;
+    /// Its header, mutably.
+    fn header_mut(&mut self) -> &mut Header;
+}
+
+macro_rules! message {
+    ($t:ty, $topic:expr) => {
+        impl Message for $t {
+            const TOPIC: Topic = $topic;
+            fn header(&self) -> &Header {
+                &self.header
+            }
+            fn header_mut(&mut self) -> &mut Header {
+                &mut self.header
+            }
+        }
+    };
+}
+
+use pipesnake_types::messages as m;
+message!(m::OperatorCommand, Topic::Operator);
+message!(m::Plan, Topic::Plan);
+message!(m::TargetCurve, Topic::Curve);
+message!(m::JointTargets, Topic::JointTargets);
+message!(m::ServoState, Topic::ServoState);
+message!(m::GroundTruth, Topic::GroundTruth);
+message!(m::Health, Topic::Health);
+
+/// Quality of service of a topic: (history kept for late subscribers, subscriber buffer limit).
+pub fn qos(topic: Topic) -> (usize, usize) {
+    match topic {
+        // The last command, plan, curve, targets and servo state are delivered to a late or
+        // restarted subscriber at once: a restarted planner resumes from its last plan.
+        Topic::Operator | Topic::Plan | Topic::Curve | Topic::JointTargets | Topic::ServoState => (1, 1024),
+        Topic::GroundTruth | Topic::Health => (0, 1024),
+    }
+}
+
+/// A process's connection to the stack: one iceoryx2 node under the stack's prefix.
+pub struct Ipc {
+    node: Node<ipc::Service>,
+    prefix: String,
+}
+
+impl Ipc {
+    /// Creates the node `name` under `prefix` (also iceoryx2's file prefix, so stacks with
+    /// different prefixes share nothing).
+    pub fn new(prefix: &str, name: &str) -> Result<Ipc> {
+        let mut config = Config::default();
+        config.global.prefix = FileName::new(format!("ps_{prefix}_").as_bytes())
+            .map_err(|e| anyhow!("prefix {prefix:?} is not a valid file name prefix: {e:?}"))?;
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(name).map_err(|e| anyhow!("node name {name:?}: {e:?}"))?)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow!("cannot create the iceoryx2 node {name:?}: {e:?}"))?;
+        Ok(Ipc { node, prefix: prefix.to_string() })
+    }
+
+    fn service_name(&self, topic: Topic) -> Result<ServiceName> {
+        let name = topic.service_name(&self.prefix);
+        ServiceName::new(&name).map_err(|e| anyhow!("service name {name:?}: {e:?}"))
+    }
+
+    fn pubsub<T: Message>(&self) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>> {
+        let (history, buffer) = qos(T::TOPIC);
+        self.node
+            .service_builder(&self.service_name(T::TOPIC)?)
+            .publish_subscribe::<T>()
+            .history_size(history)
+            .subscriber_max_buffer_size(buffer)
+            .subscriber_max_borrowed_samples(2)
+            .enable_safe_overflow(true)
+            .max_publishers(4)
+            .max_subscribers(16)
+            .max_nodes(32)
+            .open_or_create()
+            .map_err(|e| anyhow!("cannot open the {} service: {e:?}", T::TOPIC.leaf()))
+    }
+
+    fn event(&self, topic: Topic) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
+        self.node
+            .service_builder(&self.service_name(topic)?)
+            .event()
+            .max_notifiers(8)
+            .max_listeners(16)
+            .max_nodes(32)
+            .open_or_create()
+            .map_err(|e| anyhow!("cannot open the {} event service: {e:?}", topic.leaf()))
+    }
+
+    /// A publisher of `T`.
+    pub fn publisher<T: Message>(&self) -> Result<Pub<T>> {
+        let publisher = self
+            .pubsub::<T>()?
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow!("cannot create a {} publisher: {e:?}", T::TOPIC.leaf()))?;
+        let notifier = self
+            .event(T::TOPIC)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| anyhow!("cannot create a {} notifier: {e:?}", T::TOPIC.leaf()))?;
+        Ok(Pub { publisher, notifier, seq: 0 })
+    }
+
+    /// A subscriber of `T` with a receive buffer of `buffer` samples.
+    pub fn subscriber<T: Message>(&self, buffer: usize) -> Result<Sub<T>> {
+        let subscriber = self
+            .pubsub::<T>()?
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(|e| anyhow!("cannot create a {} subscriber: {e:?}", T::TOPIC.leaf()))?;
+        let listener = self
+            .event(T::TOPIC)?
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow!("cannot create a {} listener: {e:?}", T::TOPIC.leaf()))?;
+        Ok(Sub { subscriber, listener, last_seq: 0, gaps: 0, restarts: 0, received: 0 })
+    }
+
+    /// The stack's prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+}
+
+/// Publishes `T` and wakes its subscribers.
+pub struct Pub<T: Message> {
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    seq: u64,
+}
+
+impl<T: Message> Pub<T> {
+    /// Stamps (`seq`, `stamp_ns`; `tick` and `origin_stamp_ns` are the caller's), sends, notifies.
+    /// Returns the stamp.
+    pub fn send(&mut self, msg: &T) -> Result<u64> {
+        let mut msg = *msg;
+        self.seq += 1;
+        let stamp = monotonic_ns();
+        let h = msg.header_mut();
+        h.seq = self.seq;
+        h.stamp_ns = stamp;
+        let sample = self.publisher.loan_uninit().map_err(|e| anyhow!("loan on {}: {e:?}", T::TOPIC.leaf()))?;
+        sample.write_payload(msg).send().map_err(|e| anyhow!("send on {}: {e:?}", T::TOPIC.leaf()))?;
+        self.notifier.notify().map_err(|e| anyhow!("notify on {}: {e:?}", T::TOPIC.leaf()))?;
+        Ok(stamp)
+    }
+
+    /// Delivers history to subscribers that connected since the last send (for rare topics).
+    pub fn update_connections(&self) -> Result<()> {
+        self.publisher.update_connections().map_err(|e| anyhow!("update connections on {}: {e:?}", T::TOPIC.leaf()))
+    }
+
+    /// Messages sent.
+    pub fn sent(&self) -> u64 {
+        self.seq
+    }
+}
+
+/// Receives `T`, counting sequence gaps (lost messages) and publisher restarts.
+pub struct Sub<T: Message> {
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+    last_seq: u64,
+    /// Messages missed, from sequence numbers.
+    pub gaps: u64,
+    /// Times the publisher's sequence started again (a restarted publisher).
+    pub restarts: u64,
+    /// Messages received.
+    pub received: u64,
+}
+
+impl<T: Message> Sub<T> {
+    fn account(&mut self, h: &Header) {
+        self.received += 1;
+        if h.seq <= self.last_seq {
+            self.restarts += 1;
+        } else if self.last_seq != 0 && h.seq > self.last_seq + 1 {
+            self.gaps += h.seq - self.last_seq - 1;
+        }
+        self.last_seq = h.seq;
+    }
+
+    /// Receives everything pending, calling `f` on each message in order.
+    pub fn drain(&mut self, mut f: impl FnMut(&T)) -> Result<usize> {
+        let mut n = 0;
+        loop {
+            match self.subscriber.receive() {
+                Ok(Some(sample)) => {
+                    let msg: T = *sample;
+                    drop(sample);
+                    self.account(msg.header());
+                    f(&msg);
+                    n += 1;
+                }
+                Ok(None) => return Ok(n),
+                Err(e) => return Err(anyhow!("receive on {}: {e:?}", T::TOPIC.leaf())),
+            }
+        }
+    }
+
+    /// Receives everything pending and returns the newest message.
+    pub fn latest(&mut self) -> Result<Option<T>> {
+        let mut last = None;
+        self.drain(|m| last = Some(*m))?;
+        Ok(last)
+    }
+
+    /// Blocks until the publisher notifies or `timeout` passes; returns true on a notification.
+    pub fn wait(&self, timeout: Duration) -> Result<bool> {
+        let n = self
+            .listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(|e| anyhow!("wait on {}: {e:?}", T::TOPIC.leaf()))?;
+        Ok(n > 0)
+    }
+
+    /// Consumes pending notifications without blocking.
+    pub fn clear_events(&self) -> Result<()> {
+        self.listener.try_wait(|_| {}).map(|_| ()).map_err(|e| anyhow!("try_wait on {}: {e:?}", T::TOPIC.leaf()))
+    }
+
+    /// True if a message is pending.
+    pub fn has_samples(&self) -> Result<bool> {
+        self.subscriber.has_samples().context("has_samples")
+    }
+}
