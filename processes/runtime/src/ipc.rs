@@ -168,6 +168,10 @@ impl<T: Message> Pub<T> {
         let h = msg.header_mut();
         h.seq = self.seq;
         h.stamp_ns = stamp;
+        if h.origin_stamp_ns == 0 {
+            // A message that descends from no operator input is its own origin.
+            h.origin_stamp_ns = stamp;
+        }
         let sample = self.publisher.loan_uninit().map_err(|e| anyhow!("loan on {}: {e:?}", T::TOPIC.leaf()))?;
         sample.write_payload(msg).send().map_err(|e| anyhow!("send on {}: {e:?}", T::TOPIC.leaf()))?;
         self.notifier.notify().map_err(|e| anyhow!("notify on {}: {e:?}", T::TOPIC.leaf()))?;
