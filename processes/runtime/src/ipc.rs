@@ -25,6 +25,10 @@ pub trait Message: Copy + Default + Debug + ZeroCopySend + 'static {
     fn header(&self) -> &Header;
     /// Its header, mutably.
     fn header_mut(&mut self) -> &mut Header;
+    /// Which of several publishers sent it (sequence numbers count per source); 0 by default.
+    fn source(&self) -> usize {
+        0
+    }
 }
 
 macro_rules! message {
@@ -48,7 +52,18 @@ message!(m::TargetCurve, Topic::Curve);
 message!(m::JointTargets, Topic::JointTargets);
 message!(m::ServoState, Topic::ServoState);
 message!(m::GroundTruth, Topic::GroundTruth);
-message!(m::Health, Topic::Health);
+impl Message for m::Health {
+    const TOPIC: Topic = Topic::Health;
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn source(&self) -> usize {
+        self.process as usize
+    }
+}
 
 /// Quality of service of a topic: (history kept for late subscribers, subscriber buffer limit).
 pub fn qos(topic: Topic) -> (usize, usize) {
@@ -142,7 +157,7 @@ impl Ipc {
             .listener_builder()
             .create()
             .map_err(|e| anyhow!("cannot create a {} listener: {e:?}", T::TOPIC.leaf()))?;
-        Ok(Sub { subscriber, listener, last_seq: 0, gaps: 0, restarts: 0, received: 0 })
+        Ok(Sub { subscriber, listener, last_seq: [0; SOURCES], gaps: 0, restarts: 0, received: 0 })
     }
 
     /// The stack's prefix.
@@ -150,6 +165,8 @@ impl Ipc {
         &self.prefix
     }
 }
+
+const SOURCES: usize = 8;
 
 /// Publishes `T` and wakes its subscribers.
 pub struct Pub<T: Message> {
@@ -193,7 +210,7 @@ impl<T: Message> Pub<T> {
 pub struct Sub<T: Message> {
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
-    last_seq: u64,
+    last_seq: [u64; SOURCES],
     /// Messages missed, from sequence numbers.
     pub gaps: u64,
     /// Times the publisher's sequence started again (a restarted publisher).
@@ -203,14 +220,16 @@ pub struct Sub<T: Message> {
 }
 
 impl<T: Message> Sub<T> {
-    fn account(&mut self, h: &Header) {
+    fn account(&mut self, msg: &T) {
+        let h = msg.header();
+        let last = &mut self.last_seq[msg.source() % SOURCES];
         self.received += 1;
-        if h.seq <= self.last_seq {
+        if h.seq <= *last {
             self.restarts += 1;
-        } else if self.last_seq != 0 && h.seq > self.last_seq + 1 {
-            self.gaps += h.seq - self.last_seq - 1;
+        } else if *last != 0 && h.seq > *last + 1 {
+            self.gaps += h.seq - *last - 1;
         }
-        self.last_seq = h.seq;
+        *last = h.seq;
     }
 
     /// Receives everything pending, calling `f` on each message in order.
@@ -221,7 +240,7 @@ impl<T: Message> Sub<T> {
                 Ok(Some(sample)) => {
                     let msg: T = *sample;
                     drop(sample);
-                    self.account(msg.header());
+                    self.account(&msg);
                     f(&msg);
                     n += 1;
                 }
@@ -239,12 +258,13 @@ impl<T: Message> Sub<T> {
     }
 
     /// Blocks until the publisher notifies or `timeout` passes; returns true on a notification.
+    /// A signal interrupting the wait is not an error (the loop sees `signals::terminating`).
     pub fn wait(&self, timeout: Duration) -> Result<bool> {
-        let n = self
-            .listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(|e| anyhow!("wait on {}: {e:?}", T::TOPIC.leaf()))?;
-        Ok(n > 0)
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n > 0),
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(anyhow!("wait on {}: {e:?}", T::TOPIC.leaf())),
+        }
     }
 
     /// Consumes pending notifications without blocking.

@@ -17,7 +17,9 @@ pub struct Applied {
 pub fn apply(cpu: Option<usize>, priority: i32, lock_memory: bool) -> Applied {
     let mut out = Applied::default();
     if let Some(cpu) = cpu {
-        let available = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        // Online CPUs, not this process's affinity mask (which a supervisor may already have set).
+        // SAFETY: sysconf takes a constant.
+        let available = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
         if cpu >= available {
             tracing::warn!(cpu, available, "cannot pin to CPU {cpu}: only {available} CPUs; not pinned");
         } else {

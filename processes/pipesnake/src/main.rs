@@ -1,0 +1,159 @@
+//! `pipesnake`: the user's command. Flags to library calls, errors to exit codes
+//! (0 success, 1 failure while running, 2 bad input — nothing started).
+
+use clap::{Parser, Subcommand};
+use pipesnake::run::{print_summary, Driver, RunError, RunOptions};
+use pipesnake::supervisor::{load_units, Event, Supervisor};
+use pipesnake_runtime::{signals, EXIT_CONFIG, EXIT_FAILURE};
+use pipesnake_types::config::StackConfig;
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+/// Control stack for an articulated wheeled robot in pipes (Sawabe et al. 2019).
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scenario on the simulator, end to end.
+    Run {
+        /// Scenario file (deploy/scenarios/*.toml).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Directory for the log and the run's config (default logs/<scenario>-<time>).
+        #[arg(long)]
+        log_dir: Option<PathBuf>,
+        /// Base stack config (default: built-in defaults).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Simulated seconds per wall-clock second.
+        #[arg(long)]
+        time_scale: Option<f64>,
+        /// Unit files to launch from (default: the shipped deploy/systemd units).
+        #[arg(long)]
+        units: Option<PathBuf>,
+        /// Simulator or the Dynamixel driver.
+        #[arg(long, value_enum, default_value = "sim")]
+        driver: Driver,
+    },
+    /// Supervise the stack from its unit files where systemd is not running.
+    Launch {
+        /// Stack config.
+        #[arg(long)]
+        config: PathBuf,
+        /// Unit files (default: the shipped deploy/systemd units).
+        #[arg(long)]
+        units: Option<PathBuf>,
+        /// Simulator or the Dynamixel driver.
+        #[arg(long, value_enum, default_value = "sim")]
+        driver: Driver,
+    },
+    /// Static forces (eqs. 9–14) and anti-slip geometry.
+    #[command(subcommand)]
+    Analyze(pipesnake::analyze::Analyze),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    pipesnake_runtime::init_tracing("pipesnake");
+    signals::install();
+    let code = match cli.command {
+        Command::Analyze(a) => match pipesnake::analyze::run(&a) {
+            Ok(()) => 0,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                EXIT_CONFIG
+            }
+        },
+        Command::Run { scenario, log_dir, config, time_scale, units, driver } => {
+            let opts = RunOptions { scenario, log_dir, config, time_scale, units, driver, progress: true };
+            match pipesnake::run::run(&opts) {
+                Ok(s) => {
+                    print_summary(&s);
+                    if s.finished { 0 } else { EXIT_FAILURE }
+                }
+                Err(RunError::Config(e)) => {
+                    eprintln!("error: {e}");
+                    EXIT_CONFIG
+                }
+                Err(RunError::Failed(e)) => {
+                    eprintln!("error: {e:#}");
+                    EXIT_FAILURE
+                }
+            }
+        }
+        Command::Launch { config, units, driver } => launch(config, units, driver),
+    };
+    std::process::exit(code);
+}
+
+fn launch(config: PathBuf, units: Option<PathBuf>, driver: Driver) -> i32 {
+    let cfg = match StackConfig::load(&config) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return EXIT_CONFIG;
+        }
+    };
+    if let Some(s) = &cfg.scenario {
+        if let Err(e) = pipesnake_types::scenario::Scenario::load(s, &cfg.robot) {
+            eprintln!("error: {e}");
+            return EXIT_CONFIG;
+        }
+    }
+    let skip = match driver {
+        Driver::Sim => "pipesnake-servo-driver.service",
+        Driver::Serial => "pipesnake-simulator.service",
+    };
+    let units: Vec<_> = match load_units(units.as_deref()) {
+        Ok(u) => u.into_iter().filter(|u| u.name != skip).collect(),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return EXIT_CONFIG;
+        }
+    };
+    let config_abs = std::fs::canonicalize(&config).unwrap_or(config);
+    let bin = match pipesnake::run::bin_dir() {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return EXIT_FAILURE;
+        }
+    };
+    let env: HashMap<String, String> = [
+        ("PIPESNAKE_BIN".to_string(), bin.display().to_string()),
+        ("PIPESNAKE_CONFIG".to_string(), config_abs.display().to_string()),
+    ]
+    .into();
+    let runtime = std::env::temp_dir().join(format!("pipesnake-launch-{}", cfg.prefix));
+    let mut sup = match Supervisor::start(&units, env, &runtime) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return EXIT_FAILURE;
+        }
+    };
+    println!("pipesnake stack up (prefix {}); Ctrl-C stops it", cfg.prefix);
+    let mut code = 0;
+    while !signals::terminating() {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        for ev in sup.poll() {
+            match ev {
+                Event::Failed { unit, reason } => {
+                    eprintln!("{unit} failed: {reason}");
+                    code = EXIT_FAILURE;
+                }
+                other => tracing::info!("{other:?}"),
+            }
+        }
+        if code != 0 {
+            break;
+        }
+    }
+    sup.stop_all();
+    code
+}

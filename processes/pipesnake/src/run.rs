@@ -1,0 +1,282 @@
+//! `pipesnake run`: the stack on the simulator through a scenario, end to end. It writes the
+//! run's own config (a unique prefix, the scripted operator, the log directory) next to the log,
+//! launches the processes through the supervisor from the shipped unit files, follows the plan
+//! and the ground truth, and ends when the head has reached the route's end with every fitting
+//! passed — or with the reason it did not.
+
+use crate::supervisor::{load_units, Event, Supervisor};
+use anyhow::{anyhow, Context, Result};
+use pipesnake_control::scheduler::Mode;
+use pipesnake_runtime::{signals, Ipc};
+use pipesnake_types::config::{InputSource, StackConfig};
+use pipesnake_types::messages::{GroundTruth, Plan};
+use pipesnake_types::scenario::Scenario;
+use serde::Serialize;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Which process talks to the servos.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Driver {
+    /// The kinematic simulator.
+    Sim,
+    /// The Dynamixel servo-driver on a serial port.
+    Serial,
+}
+
+/// What `run` needs.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// The scenario file.
+    pub scenario: PathBuf,
+    /// Where the log and the run's config go.
+    pub log_dir: Option<PathBuf>,
+    /// A base stack config (defaults otherwise).
+    pub config: Option<PathBuf>,
+    /// Simulated seconds per wall second.
+    pub time_scale: Option<f64>,
+    /// Unit files to use instead of the shipped ones.
+    pub units: Option<PathBuf>,
+    /// Simulator or servo-driver.
+    pub driver: Driver,
+    /// Print progress lines.
+    pub progress: bool,
+}
+
+/// How a run went (also written as `summary.json` in the log directory).
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Scenario name.
+    pub scenario: String,
+    /// True when the head reached the route's end with every fitting passed.
+    pub finished: bool,
+    /// Why not, when it did not.
+    pub reason: Option<String>,
+    /// Simulated duration, s.
+    pub sim_duration_s: f64,
+    /// Wall-clock duration, s.
+    pub wall_duration_s: f64,
+    /// Mode transitions.
+    pub transitions: u32,
+    /// Regions (fittings) passed / on the route.
+    pub regions_passed: u32,
+    /// Regions on the route.
+    pub regions_total: u32,
+    /// Worst tracking error of normal-mode joints, m.
+    pub worst_tracking_m: f64,
+    /// Worst wheel penetration into the wall, m.
+    pub worst_penetration_m: f64,
+    /// Worst |slip| of a driven wheel, m/s.
+    pub worst_slip_m_s: f64,
+    /// Ticks in which the servos held the safe state.
+    pub safe_state_ticks: u64,
+    /// Process restarts by unit.
+    pub restarts: HashMap<String, u32>,
+    /// The log file.
+    pub log: PathBuf,
+    /// The run's stack config.
+    pub config: PathBuf,
+}
+
+/// A run that could not start because of its inputs (exit 2), or failed (exit 1).
+#[derive(Debug)]
+pub enum RunError {
+    /// Bad scenario, config or options: nothing was started.
+    Config(String),
+    /// Something failed while running.
+    Failed(anyhow::Error),
+}
+
+impl From<anyhow::Error> for RunError {
+    fn from(e: anyhow::Error) -> Self {
+        RunError::Failed(e)
+    }
+}
+
+fn modes_string(p: &Plan) -> String {
+    p.mode[..p.modules as usize]
+        .iter()
+        .map(|m| match Mode::from_u8(*m) {
+            Some(Mode::AntiSlip) => 'A',
+            Some(Mode::Extending) => 'e',
+            Some(Mode::Normal) => 'N',
+            Some(Mode::Contracting) => 'c',
+            None => '?',
+        })
+        .collect()
+}
+
+/// Prepares the run's config; errors here are the user's inputs (exit 2).
+pub fn prepare(opts: &RunOptions) -> Result<(StackConfig, PathBuf, PathBuf, pipesnake_types::scenario::LoadedScenario), RunError> {
+    let mut config = match &opts.config {
+        Some(p) => StackConfig::load(p).map_err(|e| RunError::Config(e.to_string()))?,
+        None => StackConfig::default(),
+    };
+    let scenario_path = std::fs::canonicalize(&opts.scenario)
+        .map_err(|e| RunError::Config(format!("{}: cannot read the scenario: {e}", opts.scenario.display())))?;
+    let loaded = Scenario::load(&scenario_path, &config.robot).map_err(|e| RunError::Config(e.to_string()))?;
+    if opts.driver == Driver::Serial {
+        return Err(RunError::Config(
+            "--driver serial: the Dynamixel servo-driver is not part of this build yet (issue 4); use --driver sim".into(),
+        ));
+    }
+    if let Some(ts) = opts.time_scale {
+        if !(ts.is_finite() && ts > 0.0 && ts <= 50.0) {
+            return Err(RunError::Config(format!("--time-scale {ts}: expected a factor in (0, 50]")));
+        }
+        config.time_scale = ts;
+    }
+    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let log_dir = opts.log_dir.clone().unwrap_or_else(|| PathBuf::from("logs").join(format!("{}-{stamp}", loaded.scenario.name)));
+    std::fs::create_dir_all(&log_dir).map_err(|e| RunError::Config(format!("{}: cannot create the log directory: {e}", log_dir.display())))?;
+    let log_dir = std::fs::canonicalize(&log_dir).map_err(|e| RunError::Config(e.to_string()))?;
+    config.prefix = format!("run{}x{}", std::process::id(), stamp % 100_000);
+    config.scenario = Some(scenario_path);
+    config.input.source = InputSource::Script;
+    config.logger.dir = log_dir.clone();
+    config.planner.state_file = Some(log_dir.join("planner.state"));
+    let _ = std::fs::remove_file(log_dir.join("planner.state"));
+    let config_path = log_dir.join("stack.toml");
+    let text = toml::to_string(&config).map_err(|e| RunError::Failed(anyhow!("serialising the run's config: {e}")))?;
+    std::fs::write(&config_path, text).map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
+    Ok((config, config_path, log_dir, loaded))
+}
+
+/// The directory of the pipesnake binaries (the one this executable is in).
+pub fn bin_dir() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the pipesnake executable")?;
+    Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
+}
+
+/// Runs a scenario to its end.
+pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
+    let (config, config_path, log_dir, loaded) = prepare(opts)?;
+    let units: Vec<_> = load_units(opts.units.as_deref())
+        .map_err(|e| RunError::Config(format!("{e:#}")))?
+        .into_iter()
+        .filter(|u| u.name != "pipesnake-servo-driver.service")
+        .collect();
+    let env: HashMap<String, String> = [
+        ("PIPESNAKE_BIN".to_string(), bin_dir()?.display().to_string()),
+        ("PIPESNAKE_CONFIG".to_string(), config_path.display().to_string()),
+    ]
+    .into();
+    let ipc = Ipc::new(&config.prefix, "run")?;
+    let mut plans = ipc.subscriber::<Plan>(64)?;
+    let mut truths = ipc.subscriber::<GroundTruth>(256)?;
+    let log = log_dir.join(format!("{}.jsonl", config.prefix));
+    let wall0 = Instant::now();
+    if opts.progress {
+        println!("run {} (prefix {}), log {}", loaded.scenario.name, config.prefix, log.display());
+    }
+    let mut sup = Supervisor::start(&units, env, &log_dir.join("run"))?;
+    let mut last = None::<Plan>;
+    let mut s = Summary {
+        scenario: loaded.scenario.name.clone(),
+        finished: false,
+        reason: None,
+        sim_duration_s: 0.0,
+        wall_duration_s: 0.0,
+        transitions: 0,
+        regions_passed: 0,
+        regions_total: loaded.designed.regions.as_slice().len() as u32,
+        worst_tracking_m: 0.0,
+        worst_penetration_m: f64::NEG_INFINITY,
+        worst_slip_m_s: 0.0,
+        safe_state_ticks: 0,
+        restarts: HashMap::new(),
+        log: log.clone(),
+        config: config_path.clone(),
+    };
+    let wall_limit = Duration::from_secs_f64(loaded.scenario.time_limit_s / config.time_scale * 2.0 + 60.0);
+    let mut last_progress = Instant::now();
+    let mut start_tick = None;
+    loop {
+        if signals::terminating() {
+            s.reason = Some("interrupted".into());
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+        for ev in sup.poll() {
+            match ev {
+                Event::Failed { unit, reason } => s.reason = Some(format!("{unit} failed: {reason}")),
+                Event::Restarted { unit, pid } if opts.progress => println!("  {unit} restarted (pid {pid})"),
+                Event::WatchdogTimeout(unit) if opts.progress => println!("  {unit} missed its watchdog"),
+                _ => {}
+            }
+        }
+        if s.reason.is_some() {
+            break;
+        }
+        plans.drain(|p| last = Some(*p))?;
+        truths.drain(|t| {
+            s.worst_tracking_m = s.worst_tracking_m.max(t.tracking_error_m);
+            for a in 0..t.units as usize {
+                s.worst_penetration_m = s.worst_penetration_m.max(t.penetration_m[a]);
+                s.worst_slip_m_s = s.worst_slip_m_s.max(t.slip_m_s[a].abs());
+            }
+            s.safe_state_ticks += t.safe_state as u64;
+        })?;
+        if let Some(p) = &last {
+            let t0 = *start_tick.get_or_insert(p.header.tick);
+            s.sim_duration_s = (p.header.tick - t0.min(p.header.tick)) as f64 * p.dt_s;
+            s.transitions = p.transitions;
+            s.regions_passed = p.regions_passed;
+            if opts.progress && last_progress.elapsed() > Duration::from_secs(2) {
+                last_progress = Instant::now();
+                println!(
+                    "  t {:7.1} s  s_h {:6.3} m  modes {}  fittings {}/{}  transitions {}",
+                    s.sim_duration_s,
+                    p.head_s_m,
+                    modes_string(p),
+                    p.regions_passed,
+                    p.regions_total,
+                    p.transitions
+                );
+            }
+            if p.finished == 1 {
+                s.finished = true;
+                break;
+            }
+            if s.sim_duration_s > loaded.scenario.time_limit_s {
+                s.reason = Some(format!(
+                    "time limit of {} s reached at s_h = {:.3} m with {}/{} fittings passed (modes {})",
+                    loaded.scenario.time_limit_s,
+                    p.head_s_m,
+                    p.regions_passed,
+                    p.regions_total,
+                    modes_string(p)
+                ));
+                break;
+            }
+        }
+        if wall0.elapsed() > wall_limit {
+            s.reason = Some(format!("no progress: the stack ran {:?} of wall time without finishing", wall0.elapsed()));
+            break;
+        }
+    }
+    // Let the logger catch the last messages, then stop everything.
+    std::thread::sleep(Duration::from_millis(100));
+    s.restarts = sup.restarts.clone();
+    sup.stop_all();
+    s.wall_duration_s = wall0.elapsed().as_secs_f64();
+    let _ = std::fs::write(log_dir.join("summary.json"), serde_json::to_string_pretty(&s).unwrap_or_default());
+    Ok(s)
+}
+
+/// Prints the summary.
+pub fn print_summary(s: &Summary) {
+    println!("scenario        {}", s.scenario);
+    println!("result          {}", if s.finished { "finished: the head reached the route's end with every fitting passed".to_string() } else { format!("NOT finished: {}", s.reason.clone().unwrap_or_default()) });
+    println!("duration        {:.1} s simulated, {:.1} s wall", s.sim_duration_s, s.wall_duration_s);
+    println!("fittings        {}/{} passed, {} mode transitions", s.regions_passed, s.regions_total, s.transitions);
+    println!("tracking error  {:.1} mm worst (normal-mode joints from the target curve)", s.worst_tracking_m * 1e3);
+    println!("penetration     {:.1} mm worst (wheel beyond the wall; the press margin is by design)", s.worst_penetration_m * 1e3);
+    println!("slip            {:.4} m/s worst", s.worst_slip_m_s);
+    println!("safe state      {} ticks", s.safe_state_ticks);
+    if !s.restarts.is_empty() {
+        println!("restarts        {:?}", s.restarts);
+    }
+    println!("log             {}", s.log.display());
+}

@@ -1,0 +1,504 @@
+//! `pipesnake launch` where systemd is not running (CI, containers, laptops): the same unit files
+//! as `deploy/systemd/`, supervised the same way — start in `After=` order, each `Type=notify`
+//! unit waited for until it reports `READY=1`, `Restart=on-failure` with `RestartSec=` doubling
+//! per consecutive failure (capped at 5 s), `WatchdogSec=` enforced with SIGABRT, `CPUAffinity=`
+//! applied before exec, and everything stopped in reverse order (SIGTERM, then SIGKILL after
+//! `TimeoutStopSec=`). Children get their own process groups so that a Ctrl-C reaches only the
+//! supervisor, which then stops them in order.
+//!
+//! Understood directives: Description, After, Conflicts ([Unit]); Type, ExecStart, Environment,
+//! Restart, RestartSec, WatchdogSec, TimeoutStartSec, TimeoutStopSec, CPUAffinity ([Service]).
+//! `EnvironmentFile=` is systemd's business; here the supervisor provides the variables.
+
+use anyhow::{anyhow, bail, Context, Result};
+use std::collections::HashMap;
+use std::os::unix::net::UnixDatagram;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+/// A parsed unit file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Unit {
+    /// File name, e.g. `pipesnake-planner.service`.
+    pub name: String,
+    /// Description.
+    pub description: String,
+    /// Units this one starts after.
+    pub after: Vec<String>,
+    /// Units this one cannot run beside.
+    pub conflicts: Vec<String>,
+    /// `ExecStart=` before variable expansion.
+    pub exec_start: String,
+    /// `Environment=` assignments.
+    pub environment: Vec<(String, String)>,
+    /// `Type=notify`.
+    pub notify: bool,
+    /// `Restart=on-failure` (or always).
+    pub restart_on_failure: bool,
+    /// `RestartSec=`.
+    pub restart_sec: Duration,
+    /// `WatchdogSec=`.
+    pub watchdog: Option<Duration>,
+    /// `TimeoutStartSec=`.
+    pub start_timeout: Duration,
+    /// `TimeoutStopSec=`.
+    pub stop_timeout: Duration,
+    /// `CPUAffinity=`.
+    pub cpu_affinity: Vec<usize>,
+}
+
+/// Parses a systemd time span: `200ms`, `2s`, `1min`, `1.5s`, `5` (seconds), `infinity`.
+pub fn parse_timespan(v: &str) -> Option<Duration> {
+    let v = v.trim();
+    if v == "infinity" {
+        return Some(Duration::from_secs(u32::MAX as u64));
+    }
+    let split = v.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(v.len());
+    let (num, unit) = v.split_at(split);
+    let n: f64 = num.parse().ok()?;
+    let scale = match unit.trim() {
+        "" | "s" | "sec" => 1.0,
+        "ms" | "msec" => 1e-3,
+        "us" | "usec" => 1e-6,
+        "min" | "m" => 60.0,
+        _ => return None,
+    };
+    Some(Duration::from_secs_f64(n * scale))
+}
+
+impl Unit {
+    /// Parses `text` (the contents of the unit file `name`).
+    pub fn parse(name: &str, text: &str) -> Result<Unit> {
+        let mut u = Unit {
+            name: name.to_string(),
+            description: String::new(),
+            after: vec![],
+            conflicts: vec![],
+            exec_start: String::new(),
+            environment: vec![],
+            notify: false,
+            restart_on_failure: false,
+            restart_sec: Duration::from_millis(100),
+            watchdog: None,
+            start_timeout: Duration::from_secs(90),
+            stop_timeout: Duration::from_secs(90),
+            cpu_affinity: vec![],
+        };
+        let mut section = String::new();
+        for (k, raw) in text.lines().enumerate() {
+            let line = raw.trim();
+            if line.is_empty() || line.starts_with('#') || line.starts_with(';') {
+                continue;
+            }
+            if line.starts_with('[') && line.ends_with(']') {
+                section = line[1..line.len() - 1].to_string();
+                continue;
+            }
+            let Some((key, value)) = line.split_once('=') else {
+                bail!("{name}: line {}: expected key=value, found {line:?}", k + 1);
+            };
+            let (key, value) = (key.trim(), value.trim());
+            let bad = |what: &str| anyhow!("{name}: line {}: {key}={value}: {what}", k + 1);
+            match (section.as_str(), key) {
+                ("Unit", "Description") => u.description = value.to_string(),
+                ("Unit", "After") => u.after.extend(value.split_whitespace().map(String::from)),
+                ("Unit", "Conflicts") => u.conflicts.extend(value.split_whitespace().map(String::from)),
+                ("Service", "Type") => u.notify = value == "notify",
+                ("Service", "ExecStart") => u.exec_start = value.to_string(),
+                ("Service", "Environment") => {
+                    for pair in value.split_whitespace() {
+                        let (k, v) = pair.split_once('=').ok_or_else(|| bad("expected VAR=value"))?;
+                        u.environment.push((k.to_string(), v.to_string()));
+                    }
+                }
+                ("Service", "Restart") => u.restart_on_failure = matches!(value, "on-failure" | "always" | "on-abnormal"),
+                ("Service", "RestartSec") => u.restart_sec = parse_timespan(value).ok_or_else(|| bad("not a time span"))?,
+                ("Service", "WatchdogSec") => u.watchdog = Some(parse_timespan(value).ok_or_else(|| bad("not a time span"))?),
+                ("Service", "TimeoutStartSec") => u.start_timeout = parse_timespan(value).ok_or_else(|| bad("not a time span"))?,
+                ("Service", "TimeoutStopSec") => u.stop_timeout = parse_timespan(value).ok_or_else(|| bad("not a time span"))?,
+                ("Service", "CPUAffinity") => {
+                    for c in value.split_whitespace() {
+                        u.cpu_affinity.push(c.parse().map_err(|_| bad("expected CPU numbers"))?);
+                    }
+                }
+                _ => {} // systemd-only directives (Limit*, StateDirectory, EnvironmentFile, ...)
+            }
+        }
+        if u.exec_start.is_empty() {
+            bail!("{name}: no ExecStart=");
+        }
+        Ok(u)
+    }
+
+    /// The command line with `${VAR}` / `$VAR` expanded from `env` (then the unit's own
+    /// `Environment=`), split on whitespace.
+    pub fn argv(&self, env: &HashMap<String, String>) -> Result<Vec<String>> {
+        let lookup = |var: &str| -> Result<String> {
+            env.get(var)
+                .cloned()
+                .or_else(|| self.environment.iter().find(|(k, _)| k == var).map(|(_, v)| v.clone()))
+                .ok_or_else(|| anyhow!("{}: ExecStart uses ${var}, which is not set", self.name))
+        };
+        let mut out = String::new();
+        let mut rest = self.exec_start.as_str();
+        while let Some(i) = rest.find('$') {
+            out.push_str(&rest[..i]);
+            rest = &rest[i + 1..];
+            let (var, after) = if let Some(r) = rest.strip_prefix('{') {
+                let end = r.find('}').ok_or_else(|| anyhow!("{}: unterminated ${{ in ExecStart", self.name))?;
+                (&r[..end], &r[end + 1..])
+            } else {
+                let end = rest.find(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).unwrap_or(rest.len());
+                (&rest[..end], &rest[end..])
+            };
+            out.push_str(&lookup(var)?);
+            rest = after;
+        }
+        out.push_str(rest);
+        Ok(out.split_whitespace().map(String::from).collect())
+    }
+}
+
+/// The unit files shipped in `deploy/systemd/`, compiled in so that `pipesnake` works from any
+/// directory; `--units DIR` reads another set.
+pub const SHIPPED_UNITS: [(&str, &str); 6] = [
+    ("pipesnake-logger.service", include_str!("../../../deploy/systemd/pipesnake-logger.service")),
+    ("pipesnake-input.service", include_str!("../../../deploy/systemd/pipesnake-input.service")),
+    ("pipesnake-planner.service", include_str!("../../../deploy/systemd/pipesnake-planner.service")),
+    ("pipesnake-kinematics.service", include_str!("../../../deploy/systemd/pipesnake-kinematics.service")),
+    ("pipesnake-simulator.service", include_str!("../../../deploy/systemd/pipesnake-simulator.service")),
+    ("pipesnake-servo-driver.service", include_str!("../../../deploy/systemd/pipesnake-servo-driver.service")),
+];
+
+/// Loads units from `dir`, or the shipped ones.
+pub fn load_units(dir: Option<&Path>) -> Result<Vec<Unit>> {
+    match dir {
+        None => SHIPPED_UNITS.iter().map(|(n, t)| Unit::parse(n, t)).collect(),
+        Some(d) => {
+            let mut units = vec![];
+            for entry in std::fs::read_dir(d).with_context(|| format!("reading {}", d.display()))? {
+                let p = entry?.path();
+                if p.extension().is_some_and(|e| e == "service") {
+                    let text = std::fs::read_to_string(&p)?;
+                    units.push(Unit::parse(&p.file_name().unwrap().to_string_lossy(), &text)?);
+                }
+            }
+            Ok(units)
+        }
+    }
+}
+
+/// Orders `units` so that each comes after the units in its `After=` (that are present).
+pub fn start_order(units: &[Unit]) -> Result<Vec<Unit>> {
+    let mut out: Vec<Unit> = vec![];
+    let mut left: Vec<Unit> = units.to_vec();
+    left.sort_by(|a, b| a.name.cmp(&b.name));
+    while !left.is_empty() {
+        let names: Vec<String> = left.iter().map(|u| u.name.clone()).collect();
+        let Some(i) = left.iter().position(|u| u.after.iter().all(|a| !names.contains(a))) else {
+            bail!("the units' After= form a cycle: {names:?}");
+        };
+        out.push(left.remove(i));
+    }
+    Ok(out)
+}
+
+/// Something the supervisor saw.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A unit reported ready.
+    Ready(String),
+    /// A unit's process ended (`code` None: killed by `signal`).
+    Exited {
+        /// The unit.
+        unit: String,
+        /// Exit code.
+        code: Option<i32>,
+        /// Signal.
+        signal: Option<i32>,
+    },
+    /// A unit missed its watchdog and was aborted.
+    WatchdogTimeout(String),
+    /// A unit was started again after a failure.
+    Restarted {
+        /// The unit.
+        unit: String,
+        /// Its new pid.
+        pid: u32,
+    },
+    /// A unit failed in a way that is not restarted (exit 0 or a config error, exit 2).
+    Failed {
+        /// The unit.
+        unit: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+struct Running {
+    unit: Unit,
+    child: Option<Child>,
+    socket: UnixDatagram,
+    socket_path: PathBuf,
+    ready: bool,
+    last_ping: Instant,
+    started: Instant,
+    failures: u32,
+    restart_at: Option<Instant>,
+    status: String,
+}
+
+/// Supervises a set of units.
+pub struct Supervisor {
+    running: Vec<Running>,
+    env: HashMap<String, String>,
+    runtime_dir: PathBuf,
+    stopping: bool,
+    /// Restarts performed, per unit.
+    pub restarts: HashMap<String, u32>,
+}
+
+fn spawn(unit: &Unit, env: &HashMap<String, String>, socket_path: &Path) -> Result<Child> {
+    let argv = unit.argv(env)?;
+    let program = PathBuf::from(&argv[0]);
+    if !program.exists() {
+        bail!("{}: {} does not exist (build it with `cargo build --release --workspace`)", unit.name, program.display());
+    }
+    let mut cmd = Command::new(&program);
+    cmd.args(&argv[1..]);
+    for (k, v) in &unit.environment {
+        if !env.contains_key(k) {
+            cmd.env(k, v);
+        }
+    }
+    cmd.env("NOTIFY_SOCKET", socket_path);
+    if let Some(w) = unit.watchdog {
+        cmd.env("WATCHDOG_USEC", w.as_micros().to_string());
+    }
+    let cpus = unit.cpu_affinity.clone();
+    // SAFETY: sysconf takes a constant.
+    let ncpu = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    // SAFETY: pre_exec runs in the child between fork and exec and only makes async-signal-safe
+    // system calls (setpgid, sched_setaffinity) on plain data.
+    unsafe {
+        cmd.pre_exec(move || {
+            libc::setpgid(0, 0);
+            if !cpus.is_empty() {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                let mut any = false;
+                for &c in &cpus {
+                    if c < ncpu {
+                        libc::CPU_SET(c, &mut set);
+                        any = true;
+                    }
+                }
+                if any {
+                    libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+                }
+            }
+            Ok(())
+        });
+    }
+    cmd.spawn().with_context(|| format!("starting {}", program.display()))
+}
+
+impl Supervisor {
+    /// Starts `units` in order, each notify unit waited for until ready. `env` provides the
+    /// variables of `ExecStart=`; `runtime_dir` holds the notification sockets.
+    pub fn start(units: &[Unit], env: HashMap<String, String>, runtime_dir: &Path) -> Result<Supervisor> {
+        std::fs::create_dir_all(runtime_dir)?;
+        let mut s = Supervisor { running: vec![], env, runtime_dir: runtime_dir.to_path_buf(), stopping: false, restarts: HashMap::new() };
+        for unit in start_order(units)? {
+            let socket_path = s.runtime_dir.join(format!("{}.notify", unit.name));
+            let _ = std::fs::remove_file(&socket_path);
+            let socket = UnixDatagram::bind(&socket_path).with_context(|| format!("binding {}", socket_path.display()))?;
+            socket.set_nonblocking(true)?;
+            let child = match spawn(&unit, &s.env, &socket_path) {
+                Ok(c) => c,
+                Err(e) => {
+                    s.stop_all();
+                    return Err(e);
+                }
+            };
+            tracing::info!(unit = %unit.name, pid = child.id(), "started");
+            let now = Instant::now();
+            s.running.push(Running { unit, child: Some(child), socket, socket_path, ready: false, last_ping: now, started: now, failures: 0, restart_at: None, status: String::new() });
+            let idx = s.running.len() - 1;
+            if s.running[idx].unit.notify {
+                let deadline = Instant::now() + s.running[idx].unit.start_timeout;
+                while !s.running[idx].ready {
+                    let name = s.running[idx].unit.name.clone();
+                    for ev in s.poll() {
+                        if let Event::Exited { unit, .. } | Event::Failed { unit, .. } = &ev {
+                            if *unit == name {
+                                s.stop_all();
+                                bail!("{name} exited while starting: {ev:?}");
+                            }
+                        }
+                    }
+                    if Instant::now() > deadline {
+                        let name = s.running[idx].unit.name.clone();
+                        s.stop_all();
+                        bail!("{name} did not report READY=1 within its TimeoutStartSec");
+                    }
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+            }
+        }
+        Ok(s)
+    }
+
+    /// The pid of a unit's running process.
+    pub fn pid(&self, unit: &str) -> Option<u32> {
+        self.running.iter().find(|r| r.unit.name == unit).and_then(|r| r.child.as_ref().map(|c| c.id()))
+    }
+
+    /// The last `STATUS=` of a unit.
+    pub fn status(&self, unit: &str) -> Option<&str> {
+        self.running.iter().find(|r| r.unit.name == unit).map(|r| r.status.as_str())
+    }
+
+    /// Reads notifications, reaps exits, enforces watchdogs, performs due restarts.
+    pub fn poll(&mut self) -> Vec<Event> {
+        let mut events = vec![];
+        let now = Instant::now();
+        let mut buf = [0u8; 4096];
+        for r in &mut self.running {
+            while let Ok(n) = r.socket.recv(&mut buf) {
+                for line in String::from_utf8_lossy(&buf[..n]).lines() {
+                    if line == "READY=1" && !r.ready {
+                        r.ready = true;
+                        r.last_ping = now;
+                        events.push(Event::Ready(r.unit.name.clone()));
+                    } else if line == "WATCHDOG=1" {
+                        r.last_ping = now;
+                    } else if let Some(s) = line.strip_prefix("STATUS=") {
+                        r.status = s.to_string();
+                    }
+                }
+            }
+            if let Some(child) = r.child.as_mut() {
+                if let Ok(Some(status)) = child.try_wait() {
+                    use std::os::unix::process::ExitStatusExt;
+                    let (code, signal) = (status.code(), status.signal());
+                    r.child = None;
+                    r.ready = false;
+                    events.push(Event::Exited { unit: r.unit.name.clone(), code, signal });
+                    if self.stopping {
+                        continue;
+                    }
+                    let failed = code != Some(0);
+                    if code == Some(pipesnake_runtime::EXIT_CONFIG) {
+                        events.push(Event::Failed { unit: r.unit.name.clone(), reason: "configuration error (exit 2): not restarted".into() });
+                    } else if failed && r.unit.restart_on_failure {
+                        if now.duration_since(r.started) > Duration::from_secs(10) {
+                            r.failures = 0;
+                        }
+                        let backoff = r.unit.restart_sec.mul_f64(2f64.powi(r.failures as i32)).min(Duration::from_secs(5));
+                        r.failures += 1;
+                        r.restart_at = Some(now + backoff);
+                        tracing::warn!(unit = %r.unit.name, ?code, ?signal, ?backoff, "failed; restarting");
+                    } else if failed {
+                        events.push(Event::Failed { unit: r.unit.name.clone(), reason: format!("exited with {code:?} / signal {signal:?}") });
+                    }
+                } else if let (true, Some(w)) = (r.ready, r.unit.watchdog) {
+                    if now.duration_since(r.last_ping) > w {
+                        tracing::error!(unit = %r.unit.name, "watchdog timeout: aborting");
+                        // SAFETY: kill sends a signal to our own child.
+                        unsafe { libc::kill(child.id() as i32, libc::SIGABRT) };
+                        r.last_ping = now;
+                        events.push(Event::WatchdogTimeout(r.unit.name.clone()));
+                    }
+                }
+            }
+            if let Some(at) = r.restart_at {
+                if now >= at && !self.stopping {
+                    r.restart_at = None;
+                    match spawn(&r.unit, &self.env, &r.socket_path) {
+                        Ok(child) => {
+                            let pid = child.id();
+                            r.child = Some(child);
+                            r.started = now;
+                            r.last_ping = now;
+                            *self.restarts.entry(r.unit.name.clone()).or_default() += 1;
+                            tracing::info!(unit = %r.unit.name, pid, "restarted");
+                            events.push(Event::Restarted { unit: r.unit.name.clone(), pid });
+                        }
+                        Err(e) => events.push(Event::Failed { unit: r.unit.name.clone(), reason: format!("{e:#}") }),
+                    }
+                }
+            }
+        }
+        events
+    }
+
+    /// Stops every unit in reverse start order: SIGTERM, then SIGKILL after its TimeoutStopSec.
+    pub fn stop_all(&mut self) {
+        self.stopping = true;
+        for r in self.running.iter_mut().rev() {
+            if let Some(mut child) = r.child.take() {
+                // SAFETY: signalling our own child.
+                unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+                let deadline = Instant::now() + r.unit.stop_timeout;
+                loop {
+                    match child.try_wait() {
+                        Ok(Some(_)) => break,
+                        _ if Instant::now() > deadline => {
+                            tracing::warn!(unit = %r.unit.name, "did not stop in time: SIGKILL");
+                            let _ = child.kill();
+                            let _ = child.wait();
+                            break;
+                        }
+                        _ => std::thread::sleep(Duration::from_millis(5)),
+                    }
+                }
+                tracing::info!(unit = %r.unit.name, "stopped");
+            }
+            let _ = std::fs::remove_file(&r.socket_path);
+        }
+    }
+}
+
+impl Drop for Supervisor {
+    fn drop(&mut self) {
+        self.stop_all();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_units_parse_and_order() {
+        let units = load_units(None).unwrap();
+        let order: Vec<String> = start_order(&units).unwrap().into_iter().map(|u| u.name).collect();
+        let pos = |n: &str| order.iter().position(|x| x == n).unwrap();
+        assert!(pos("pipesnake-logger.service") < pos("pipesnake-input.service"));
+        assert!(pos("pipesnake-planner.service") < pos("pipesnake-kinematics.service"));
+        assert!(pos("pipesnake-kinematics.service") < pos("pipesnake-simulator.service"));
+        let k = units.iter().find(|u| u.name == "pipesnake-kinematics.service").unwrap();
+        assert_eq!(k.cpu_affinity, vec![1]);
+        assert!(k.notify && k.restart_on_failure);
+        assert_eq!(k.watchdog, Some(Duration::from_secs(2)));
+        assert_eq!(k.restart_sec, Duration::from_millis(200));
+        let env: HashMap<String, String> = [("PIPESNAKE_BIN".to_string(), "/opt/b".to_string()), ("PIPESNAKE_CONFIG".to_string(), "/c.toml".to_string())].into();
+        assert_eq!(k.argv(&env).unwrap(), vec!["/opt/b/pipesnake-kinematics", "--config", "/c.toml"]);
+        let sim = units.iter().find(|u| u.name == "pipesnake-simulator.service").unwrap();
+        assert_eq!(sim.conflicts, vec!["pipesnake-servo-driver.service"]);
+    }
+
+    #[test]
+    fn timespans_and_bad_lines() {
+        assert_eq!(parse_timespan("200ms"), Some(Duration::from_millis(200)));
+        assert_eq!(parse_timespan("1.5s"), Some(Duration::from_millis(1500)));
+        assert_eq!(parse_timespan("2min"), Some(Duration::from_secs(120)));
+        assert_eq!(parse_timespan("7"), Some(Duration::from_secs(7)));
+        assert_eq!(parse_timespan("fast"), None);
+        let e = Unit::parse("x.service", "[Service]\nExecStart=/bin/true\nRestartSec=soon\n").unwrap_err();
+        assert!(e.to_string().contains("x.service: line 3"), "{e}");
+        assert!(Unit::parse("y.service", "[Service]\nType=notify\n").unwrap_err().to_string().contains("no ExecStart"));
+    }
+}
