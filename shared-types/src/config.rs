@@ -210,7 +210,7 @@ impl Default for SimulatorConfig {
         SimulatorConfig {
             ticks_per_turn: 4096,
             joint_speed_limit_rad_s: 78.0 * std::f64::consts::TAU / 60.0,
-            targets_deadline_s: 0.1,
+            targets_deadline_s: 0.2,
         }
     }
 }
