@@ -12,7 +12,10 @@ const SCALE: f64 = 8.0;
 fn assert_finished(out: &std::process::Output, log_dir: &std::path::Path) -> serde_json::Value {
     assert!(out.status.success(), "exit {:?}", out.status.code());
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("finished: the head reached the route's end"), "{stdout}");
+    assert!(
+        stdout.contains("finished: the head reached the route's end"),
+        "{stdout}"
+    );
     let s = summary(log_dir);
     assert_eq!(s["finished"], true);
     assert_eq!(s["regions_passed"], s["regions_total"]);
@@ -20,7 +23,9 @@ fn assert_finished(out: &std::process::Output, log_dir: &std::path::Path) -> ser
 }
 
 fn every_topic_without_gaps(records: &[Record]) {
-    let Some(Record::Summary { topics }) = records.last() else { panic!("the log has no summary record") };
+    let Some(Record::Summary { topics }) = records.last() else {
+        panic!("the log has no summary record")
+    };
     for (topic, n, gaps, _restarts) in topics {
         assert!(*n > 0, "no {topic} messages logged");
         assert_eq!(*gaps, 0, "{topic}: {gaps} messages lost");
@@ -40,7 +45,11 @@ fn case1_runs_to_completion() {
     assert!(plans.last().unwrap().finished == 1);
     // The body ends in the vertical pipe: the head is above the elbow.
     let truth: Vec<GroundTruth> = messages(&records, "ground_truth");
-    assert!(truth.last().unwrap().head_m[2] > 1.0, "{:?}", truth.last().unwrap().head_m);
+    assert!(
+        truth.last().unwrap().head_m[2] > 1.0,
+        "{:?}",
+        truth.last().unwrap().head_m
+    );
 }
 
 #[test]
@@ -70,12 +79,22 @@ fn kill_mid_run(binary: &str, name: &str) -> (std::path::PathBuf, serde_json::Va
 #[test]
 fn killed_kinematics_is_restarted_and_the_robot_holds_meanwhile() {
     let (_dir, s, records) = kill_mid_run("pipesnake-kinematics", "kill-kinematics");
-    assert!(s["safe_state_ticks"].as_u64().unwrap() > 0, "the simulator never held the safe state");
+    assert!(
+        s["safe_state_ticks"].as_u64().unwrap() > 0,
+        "the simulator never held the safe state"
+    );
     let servos: Vec<ServoState> = messages(&records, "servo_state");
     let truth: Vec<GroundTruth> = messages(&records, "ground_truth");
     // The safe-state stretch after the kill (in the vertical pipe, past the elbow).
-    let safe: Vec<&GroundTruth> = truth.iter().filter(|t| t.safe_state == 1 && t.head_s_m > 2.6).collect();
-    assert!(safe.len() > 5, "{} safe-state ticks in the vertical pipe", safe.len());
+    let safe: Vec<&GroundTruth> = truth
+        .iter()
+        .filter(|t| t.safe_state == 1 && t.head_s_m > 2.6)
+        .collect();
+    assert!(
+        safe.len() > 5,
+        "{} safe-state ticks in the vertical pipe",
+        safe.len()
+    );
     let h0 = safe[0].head_s_m;
     for t in &safe {
         assert_eq!(t.head_s_m, h0, "the robot slid while held");
@@ -103,8 +122,18 @@ fn killed_planner_resumes_where_it_was() {
             restarts += 1;
         }
         let dt = b.header.tick as i64 - a.header.tick as i64;
-        assert!(dt == 0 || dt == 1, "plan ticks jump from {} to {}", a.header.tick, b.header.tick);
-        assert!((b.head_s_m - a.head_s_m).abs() <= max_step + 0.02 * 0.01, "s_h jumps {} -> {}", a.head_s_m, b.head_s_m);
+        assert!(
+            dt == 0 || dt == 1,
+            "plan ticks jump from {} to {}",
+            a.header.tick,
+            b.header.tick
+        );
+        assert!(
+            (b.head_s_m - a.head_s_m).abs() <= max_step + 0.02 * 0.01,
+            "s_h jumps {} -> {}",
+            a.head_s_m,
+            b.head_s_m
+        );
     }
     assert_eq!(restarts, 1, "the log shows one planner restart");
 }
@@ -118,7 +147,9 @@ fn killed_input_is_restarted() {
 fn bad_scenario_is_exit_2_naming_file_and_field_and_starts_nothing() {
     let dir = temp_dir("bad");
     let bad = dir.join("bad.toml");
-    let text = std::fs::read_to_string(scenario("case1")).unwrap().replace("radius_m = 0.15", "radius_m = 0.02");
+    let text = std::fs::read_to_string(scenario("case1"))
+        .unwrap()
+        .replace("radius_m = 0.15", "radius_m = 0.02");
     std::fs::write(&bad, text).unwrap();
     let out = std::process::Command::new(bin_dir().join("pipesnake"))
         .args(["run", "--scenario"])
@@ -129,17 +160,31 @@ fn bad_scenario_is_exit_2_naming_file_and_field_and_starts_nothing() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("bad.toml") && err.contains("route.fittings[1].radius_m"), "{err}");
-    assert!(!dir.join("logs/stack.toml").exists(), "something was started");
+    assert!(
+        err.contains("bad.toml") && err.contains("route.fittings[1].radius_m"),
+        "{err}"
+    );
+    assert!(
+        !dir.join("logs/stack.toml").exists(),
+        "something was started"
+    );
     // A malformed file: the line is named.
     std::fs::write(&bad, "name = \"x\"\n[route\n").unwrap();
-    let out = std::process::Command::new(bin_dir().join("pipesnake")).args(["run", "--scenario"]).arg(&bad).output().unwrap();
+    let out = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args(["run", "--scenario"])
+        .arg(&bad)
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("line 2"));
     // A bad stack config for a process: exit 2.
     let cfg = dir.join("stack.toml");
     std::fs::write(&cfg, "rate_hz = 0\n").unwrap();
-    let out = std::process::Command::new(bin_dir().join("pipesnake-planner")).arg("--config").arg(&cfg).output().unwrap();
+    let out = std::process::Command::new(bin_dir().join("pipesnake-planner"))
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("rate_hz"));
 }
@@ -148,7 +193,14 @@ fn bad_scenario_is_exit_2_naming_file_and_field_and_starts_nothing() {
 fn a_missing_gamepad_is_waited_for() {
     let dir = temp_dir("gamepad");
     let cfg = dir.join("stack.toml");
-    std::fs::write(&cfg, format!("prefix = \"gp{}\"\n[input]\nsource = \"gamepad\"\n", std::process::id())).unwrap();
+    std::fs::write(
+        &cfg,
+        format!(
+            "prefix = \"gp{}\"\n[input]\nsource = \"gamepad\"\n",
+            std::process::id()
+        ),
+    )
+    .unwrap();
     let mut child = std::process::Command::new(bin_dir().join("pipesnake-input"))
         .arg("--config")
         .arg(&cfg)
@@ -157,17 +209,25 @@ fn a_missing_gamepad_is_waited_for() {
         .unwrap();
     let prefix = format!("gp{}", std::process::id());
     let ipc = pipesnake_runtime::Ipc::new(&prefix, "e2e").unwrap();
-    let mut cmds = ipc.subscriber::<pipesnake_types::messages::OperatorCommand>(64).unwrap();
+    let mut cmds = ipc
+        .subscriber::<pipesnake_types::messages::OperatorCommand>(64)
+        .unwrap();
     let mut seen = 0;
     for _ in 0..100 {
         std::thread::sleep(Duration::from_millis(20));
         cmds.drain(|c| {
-            assert_eq!((c.connected, c.head_speed_m_s, c.omega_add_rad_s), (0, 0.0, 0.0));
+            assert_eq!(
+                (c.connected, c.head_speed_m_s, c.omega_add_rad_s),
+                (0, 0.0, 0.0)
+            );
             seen += 1;
         })
         .unwrap();
     }
-    assert!(seen > 20, "the heartbeat goes on without a gamepad ({seen})");
+    assert!(
+        seen > 20,
+        "the heartbeat goes on without a gamepad ({seen})"
+    );
     kill(child.id() as i32, libc::SIGTERM);
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success());
@@ -189,24 +249,59 @@ fn case1_twice_gives_bit_identical_joint_targets() {
             assert_finished(&out, &dir);
             let records = log(&dir);
             let plans: Vec<Plan> = messages(&records, "plan");
-            let moving: Vec<&Plan> =
-                plans.iter().filter(|p| p.head_rate_m_s != 0.0 || p.length_rate_m_s.iter().any(|r| *r != 0.0)).collect();
-            let ordinal: std::collections::HashMap<u64, usize> = moving.iter().enumerate().map(|(i, p)| (p.header.tick, i)).collect();
+            let moving: Vec<&Plan> = plans
+                .iter()
+                .filter(|p| p.head_rate_m_s != 0.0 || p.length_rate_m_s.iter().any(|r| *r != 0.0))
+                .collect();
+            let ordinal: std::collections::HashMap<u64, usize> = moving
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (p.header.tick, i))
+                .collect();
             let targets: Vec<JointTargets> = messages(&records, "joint_targets");
             let by_ordinal = targets
                 .iter()
-                .filter_map(|t| ordinal.get(&t.header.tick).map(|&i| (i, (t.yaw_rad.map(f64::to_bits), t.pitch_rad.map(f64::to_bits), t.wheel_rad_s.map(f64::to_bits)))))
+                .filter_map(|t| {
+                    ordinal.get(&t.header.tick).map(|&i| {
+                        (
+                            i,
+                            (
+                                t.yaw_rad.map(f64::to_bits),
+                                t.pitch_rad.map(f64::to_bits),
+                                t.wheel_rad_s.map(f64::to_bits),
+                            ),
+                        )
+                    })
+                })
                 .collect();
-            (moving.iter().map(|p| (p.head_s_m.to_bits(), p.length_m.map(f64::to_bits))).collect(), by_ordinal)
+            (
+                moving
+                    .iter()
+                    .map(|p| (p.head_s_m.to_bits(), p.length_m.map(f64::to_bits)))
+                    .collect(),
+                by_ordinal,
+            )
         })
         .collect();
     let (plans_a, targets_a) = &runs[0];
     let (plans_b, targets_b) = &runs[1];
     assert!(plans_a.len() > 5000, "{}", plans_a.len());
     assert_eq!(plans_a, plans_b, "the plans differ");
-    let common: Vec<usize> = targets_a.keys().filter(|k| targets_b.contains_key(k)).copied().collect();
-    assert!(common.len() * 100 >= plans_a.len() * 95, "only {} of {} ticks have targets in both runs", common.len(), plans_a.len());
+    let common: Vec<usize> = targets_a
+        .keys()
+        .filter(|k| targets_b.contains_key(k))
+        .copied()
+        .collect();
+    assert!(
+        common.len() * 100 >= plans_a.len() * 95,
+        "only {} of {} ticks have targets in both runs",
+        common.len(),
+        plans_a.len()
+    );
     for k in common {
-        assert_eq!(targets_a[&k], targets_b[&k], "joint targets differ for moving tick {k}");
+        assert_eq!(
+            targets_a[&k], targets_b[&k],
+            "joint targets differ for moving tick {k}"
+        );
     }
 }

@@ -20,7 +20,10 @@ pub fn bin_dir() -> PathBuf {
 
 /// The workspace root.
 pub fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 /// A scenario shipped in deploy/scenarios.
@@ -55,7 +58,11 @@ pub fn start_run(scenario: &Path, log_dir: &Path, time_scale: f64) -> Child {
 pub fn finish(child: Child) -> Output {
     let out = child.wait_with_output().unwrap();
     if !out.status.success() {
-        eprintln!("stdout:\n{}\nstderr:\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        eprintln!(
+            "stdout:\n{}\nstderr:\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
     out
 }
@@ -93,9 +100,16 @@ pub fn pid_of(binary: &str, log_dir: &Path) -> Option<i32> {
     let config = log_dir.join("stack.toml").display().to_string();
     for entry in std::fs::read_dir("/proc").ok()? {
         let entry = entry.ok()?;
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else { continue };
-        let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else { continue };
-        let args: Vec<String> = cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmd
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
         if args.first().is_some_and(|a| a.ends_with(binary)) && args.iter().any(|a| *a == config) {
             return Some(pid);
         }
@@ -106,7 +120,9 @@ pub fn pid_of(binary: &str, log_dir: &Path) -> Option<i32> {
 /// Blocks until the stack's plan reports the head beyond `head_s_m` (or panics after `timeout`).
 pub fn wait_for_head(prefix: &str, head_s_m: f64, timeout: std::time::Duration) {
     let ipc = pipesnake_runtime::Ipc::new(prefix, "e2e").unwrap();
-    let mut plans = ipc.subscriber::<pipesnake_types::messages::Plan>(16).unwrap();
+    let mut plans = ipc
+        .subscriber::<pipesnake_types::messages::Plan>(16)
+        .unwrap();
     let t0 = std::time::Instant::now();
     loop {
         if let Some(p) = plans.latest().unwrap() {

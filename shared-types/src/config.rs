@@ -24,7 +24,13 @@ impl fmt::Display for ConfigError {
         if self.field.is_empty() {
             write!(f, "{}: {}", self.file.display(), self.problem)
         } else {
-            write!(f, "{}: field `{}`: {}", self.file.display(), self.field, self.problem)
+            write!(
+                f,
+                "{}: field `{}`: {}",
+                self.file.display(),
+                self.field,
+                self.problem
+            )
         }
     }
 }
@@ -34,15 +40,25 @@ impl std::error::Error for ConfigError {}
 impl ConfigError {
     /// An error about `field` of `file`.
     pub fn new(file: &Path, field: impl Into<String>, problem: impl Into<String>) -> Self {
-        ConfigError { file: file.to_path_buf(), field: field.into(), problem: problem.into() }
+        ConfigError {
+            file: file.to_path_buf(),
+            field: field.into(),
+            problem: problem.into(),
+        }
     }
 
     /// From a control-core validation error (which names its own field).
     pub fn from_control(file: &Path, e: &pipesnake_control::Error) -> Self {
         match e {
-            pipesnake_control::Error::InvalidParameter { field, value, expected } => {
-                ConfigError::new(file, field.clone(), format!("{value} is invalid: expected {expected}"))
-            }
+            pipesnake_control::Error::InvalidParameter {
+                field,
+                value,
+                expected,
+            } => ConfigError::new(
+                file,
+                field.clone(),
+                format!("{value} is invalid: expected {expected}"),
+            ),
             other => ConfigError::new(file, "", other.to_string()),
         }
     }
@@ -148,7 +164,11 @@ pub struct InputConfig {
 
 impl Default for InputConfig {
     fn default() -> Self {
-        InputConfig { source: InputSource::Gamepad, rate_hz: 50.0, gamepad: GamepadConfig::default() }
+        InputConfig {
+            source: InputSource::Gamepad,
+            rate_hz: 50.0,
+            gamepad: GamepadConfig::default(),
+        }
     }
 }
 
@@ -169,7 +189,12 @@ pub struct PlannerConfig {
 
 impl Default for PlannerConfig {
     fn default() -> Self {
-        PlannerConfig { transition_rate_m_s: 0.02, max_head_speed_m_s: 0.1, operator_deadline_s: 0.25, state_file: None }
+        PlannerConfig {
+            transition_rate_m_s: 0.02,
+            max_head_speed_m_s: 0.1,
+            operator_deadline_s: 0.25,
+            state_file: None,
+        }
     }
 }
 
@@ -189,7 +214,12 @@ pub struct KinematicsConfig {
 
 impl Default for KinematicsConfig {
     fn default() -> Self {
-        KinematicsConfig { cpu: 1, realtime_priority: 50, lock_memory: true, wait: WaitMode::Event }
+        KinematicsConfig {
+            cpu: 1,
+            realtime_priority: 50,
+            lock_memory: true,
+            wait: WaitMode::Event,
+        }
     }
 }
 
@@ -227,7 +257,10 @@ pub struct LoggerConfig {
 
 impl Default for LoggerConfig {
     fn default() -> Self {
-        LoggerConfig { dir: PathBuf::from("logs"), sync_interval_s: 1.0 }
+        LoggerConfig {
+            dir: PathBuf::from("logs"),
+            sync_interval_s: 1.0,
+        }
     }
 }
 
@@ -278,7 +311,11 @@ fn positive(file: &Path, field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(ConfigError::new(file, field, format!("{v} is invalid: expected a finite value > 0")))
+        Err(ConfigError::new(
+            file,
+            field,
+            format!("{v} is invalid: expected a finite value > 0"),
+        ))
     }
 }
 
@@ -313,25 +350,67 @@ impl StackConfig {
             return Err(ConfigError::new(file, "rate_hz", "at most 10000 Hz"));
         }
         positive(file, "time_scale", self.time_scale)?;
-        self.robot.validate("robot").map_err(|e| ConfigError::from_control(file, &e))?;
+        self.robot
+            .validate("robot")
+            .map_err(|e| ConfigError::from_control(file, &e))?;
         positive(file, "input.rate_hz", self.input.rate_hz)?;
         let g = &self.input.gamepad;
-        positive(file, "input.gamepad.max_head_speed_m_s", g.max_head_speed_m_s)?;
-        positive(file, "input.gamepad.max_omega_add_rad_s", g.max_omega_add_rad_s)?;
+        positive(
+            file,
+            "input.gamepad.max_head_speed_m_s",
+            g.max_head_speed_m_s,
+        )?;
+        positive(
+            file,
+            "input.gamepad.max_omega_add_rad_s",
+            g.max_omega_add_rad_s,
+        )?;
         if !(0.0..1.0).contains(&g.deadzone) {
-            return Err(ConfigError::new(file, "input.gamepad.deadzone", format!("{} is invalid: expected 0 <= deadzone < 1", g.deadzone)));
+            return Err(ConfigError::new(
+                file,
+                "input.gamepad.deadzone",
+                format!("{} is invalid: expected 0 <= deadzone < 1", g.deadzone),
+            ));
         }
-        positive(file, "planner.transition_rate_m_s", self.planner.transition_rate_m_s)?;
-        positive(file, "planner.max_head_speed_m_s", self.planner.max_head_speed_m_s)?;
-        positive(file, "planner.operator_deadline_s", self.planner.operator_deadline_s)?;
-        positive(file, "simulator.joint_speed_limit_rad_s", self.simulator.joint_speed_limit_rad_s)?;
-        positive(file, "simulator.targets_deadline_s", self.simulator.targets_deadline_s)?;
+        positive(
+            file,
+            "planner.transition_rate_m_s",
+            self.planner.transition_rate_m_s,
+        )?;
+        positive(
+            file,
+            "planner.max_head_speed_m_s",
+            self.planner.max_head_speed_m_s,
+        )?;
+        positive(
+            file,
+            "planner.operator_deadline_s",
+            self.planner.operator_deadline_s,
+        )?;
+        positive(
+            file,
+            "simulator.joint_speed_limit_rad_s",
+            self.simulator.joint_speed_limit_rad_s,
+        )?;
+        positive(
+            file,
+            "simulator.targets_deadline_s",
+            self.simulator.targets_deadline_s,
+        )?;
         if self.simulator.ticks_per_turn < 16 {
-            return Err(ConfigError::new(file, "simulator.ticks_per_turn", "at least 16"));
+            return Err(ConfigError::new(
+                file,
+                "simulator.ticks_per_turn",
+                "at least 16",
+            ));
         }
         positive(file, "logger.sync_interval_s", self.logger.sync_interval_s)?;
         if !(0..=99).contains(&self.kinematics.realtime_priority) {
-            return Err(ConfigError::new(file, "kinematics.realtime_priority", "expected 0..=99"));
+            return Err(ConfigError::new(
+                file,
+                "kinematics.realtime_priority",
+                "expected 0..=99",
+            ));
         }
         Ok(())
     }
@@ -352,7 +431,8 @@ mod tests {
     use super::*;
 
     fn write(name: &str, text: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("pipesnake-config-test-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("pipesnake-config-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join(name);
         std::fs::write(&p, text).unwrap();
@@ -361,7 +441,10 @@ mod tests {
 
     #[test]
     fn unknown_and_bad_fields_are_named() {
-        let p = write("a.toml", "prefix = \"x\"\nrate_hz = 100\n[planner]\ntransition_rat = 1.0\n");
+        let p = write(
+            "a.toml",
+            "prefix = \"x\"\nrate_hz = 100\n[planner]\ntransition_rat = 1.0\n",
+        );
         let e = StackConfig::load(&p).unwrap_err();
         assert_eq!(e.field, "transition_rat", "{e}");
         assert!(e.to_string().contains("a.toml"));
@@ -369,16 +452,28 @@ mod tests {
         let e = StackConfig::load(&p).unwrap_err();
         assert_eq!(e.field, "rate_hz");
         let p = write("c.toml", "[robot]\nlink_length_m = 0.0\n");
-        assert_eq!(StackConfig::load(&p).unwrap_err().field, "robot.link_length_m");
+        assert_eq!(
+            StackConfig::load(&p).unwrap_err().field,
+            "robot.link_length_m"
+        );
         let p = write("d.toml", "prefix = 3\n");
-        assert!(StackConfig::load(&p).unwrap_err().to_string().contains("line 1"));
-        assert!(StackConfig::load(Path::new("/nonexistent/x.toml")).unwrap_err().to_string().contains("cannot read"));
+        assert!(StackConfig::load(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("line 1"));
+        assert!(StackConfig::load(Path::new("/nonexistent/x.toml"))
+            .unwrap_err()
+            .to_string()
+            .contains("cannot read"));
     }
 
     #[test]
     fn defaults_are_valid_and_relative_paths_resolve() {
         let p = write("e.toml", "scenario = \"scen/case1.toml\"\n");
         let c = StackConfig::load(&p).unwrap();
-        assert_eq!(c.scenario.unwrap(), p.parent().unwrap().join("scen/case1.toml"));
+        assert_eq!(
+            c.scenario.unwrap(),
+            p.parent().unwrap().join("scen/case1.toml")
+        );
     }
 }

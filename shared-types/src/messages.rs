@@ -99,11 +99,14 @@ impl Plan {
     pub fn to_control(&self) -> Result<scheduler::Plan, String> {
         let modules = self.modules as usize;
         if modules == 0 || modules > MAX_MODULES {
-            return Err(format!("plan.modules = {modules}: expected 1..={MAX_MODULES}"));
+            return Err(format!(
+                "plan.modules = {modules}: expected 1..={MAX_MODULES}"
+            ));
         }
         let mut mode = [Mode::AntiSlip; MAX_MODULES];
         for j in 0..modules {
-            mode[j] = Mode::from_u8(self.mode[j]).ok_or_else(|| format!("plan.mode[{j}] = {}: not a mode", self.mode[j]))?;
+            mode[j] = Mode::from_u8(self.mode[j])
+                .ok_or_else(|| format!("plan.mode[{j}] = {}: not a mode", self.mode[j]))?;
         }
         Ok(scheduler::Plan {
             tick: self.header.tick,
@@ -115,7 +118,11 @@ impl Plan {
             length_m: self.length_m,
             length_rate_m_s: self.length_rate_m_s,
             region: self.region,
-            anchor: if self.anchor == 1 { Anchor::Rear } else { Anchor::Front },
+            anchor: if self.anchor == 1 {
+                Anchor::Rear
+            } else {
+                Anchor::Front
+            },
             omega_add_rad_s: self.omega_add_rad_s,
             transitions: self.transitions,
         })
@@ -171,7 +178,11 @@ pub struct TargetCurve {
 impl TargetCurve {
     /// Encodes a curve and its regions.
     pub fn from_control(version: u32, curve: &Curve, regions: &Regions, end_s_m: f64) -> Self {
-        let mut m = TargetCurve { version, end_s_m, ..Default::default() };
+        let mut m = TargetCurve {
+            version,
+            end_s_m,
+            ..Default::default()
+        };
         let o = curve.origin();
         m.origin_position_m = [o.position_m.x, o.position_m.y, o.position_m.z];
         let r = o.rotation.matrix();
@@ -196,23 +207,42 @@ impl TargetCurve {
         let n = (self.segment_count as usize).min(MAX_SEGMENTS + 1);
         let nr = (self.region_count as usize).min(MAX_REGIONS + 1);
         if n > MAX_SEGMENTS || nr > MAX_REGIONS {
-            return Err(Error::Capacity { what: "curve message entries", needed: n.max(nr), capacity: MAX_SEGMENTS });
+            return Err(Error::Capacity {
+                what: "curve message entries",
+                needed: n.max(nr),
+                capacity: MAX_SEGMENTS,
+            });
         }
         let segs: Vec<Segment> = self.segments[..n]
             .iter()
-            .map(|s| Segment { length_m: s[0], kappa_p_per_m: s[1], kappa_y_per_m: s[2] })
+            .map(|s| Segment {
+                length_m: s[0],
+                kappa_p_per_m: s[1],
+                kappa_y_per_m: s[2],
+            })
             .collect();
         let p = self.origin_position_m;
         let m = nalgebra_matrix(&self.origin_rotation);
-        let pose = Pose { position_m: p.into(), rotation: m };
+        let pose = Pose {
+            position_m: p.into(),
+            rotation: m,
+        };
         let curve = Curve::new(pose, &segs)?;
-        let regs: Vec<Region> = self.regions[..nr].iter().map(|r| Region { start_s_m: r[0], end_s_m: r[1] }).collect();
+        let regs: Vec<Region> = self.regions[..nr]
+            .iter()
+            .map(|r| Region {
+                start_s_m: r[0],
+                end_s_m: r[1],
+            })
+            .collect();
         Ok((curve, Regions::new(&regs)?))
     }
 }
 
 fn nalgebra_matrix(r: &[f64; 9]) -> pipesnake_control::curve::Rotation {
-    pipesnake_control::curve::Rotation::from_matrix_unchecked(pipesnake_control::curve::Matrix3::from_row_slice(r))
+    pipesnake_control::curve::Rotation::from_matrix_unchecked(
+        pipesnake_control::curve::Matrix3::from_row_slice(r),
+    )
 }
 
 /// Joint and wheel targets for one tick (eqs. 3–8), kinematics → servo-driver | simulator.
@@ -421,7 +451,11 @@ mod tests {
             heading_rad: 0.2,
             fittings: vec![
                 Fitting::Straight { length_m: 2.0 },
-                Fitting::Elbow { angle_rad: 1.2, radius_m: 0.15, direction_rad: 0.4 },
+                Fitting::Elbow {
+                    angle_rad: 1.2,
+                    radius_m: 0.15,
+                    direction_rad: 0.4,
+                },
                 Fitting::Straight { length_m: 1.0 },
             ],
         };

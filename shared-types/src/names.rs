@@ -58,8 +58,13 @@ pub fn validate_prefix(prefix: &str) -> Result<(), String> {
     if prefix.is_empty() || prefix.len() > 32 {
         return Err(format!("prefix {prefix:?} must be 1 to 32 characters long"));
     }
-    if !prefix.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-        return Err(format!("prefix {prefix:?} may only contain A-Z, a-z, 0-9, '_' and '-'"));
+    if !prefix
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(format!(
+            "prefix {prefix:?} may only contain A-Z, a-z, 0-9, '_' and '-'"
+        ));
     }
     Ok(())
 }
@@ -70,7 +75,8 @@ mod tests {
 
     #[test]
     fn names_are_unique_and_prefixed() {
-        let names: std::collections::HashSet<_> = Topic::ALL.iter().map(|t| t.service_name("ps1")).collect();
+        let names: std::collections::HashSet<_> =
+            Topic::ALL.iter().map(|t| t.service_name("ps1")).collect();
         assert_eq!(names.len(), Topic::ALL.len());
         assert!(names.iter().all(|n| n.starts_with("ps1/")));
         assert!(validate_prefix("bad/prefix").is_err());

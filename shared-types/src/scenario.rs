@@ -50,7 +50,13 @@ pub struct OperatorScript {
 impl OperatorScript {
     /// The inputs in force at simulated time `t_s` (zero command before the first step).
     pub fn at(&self, t_s: f64) -> OperatorStep {
-        let mut cur = OperatorStep { at_s: 0.0, head_speed_m_s: 0.0, omega_add_rad_s: 0.0, enable: false, estop: false };
+        let mut cur = OperatorStep {
+            at_s: 0.0,
+            head_speed_m_s: 0.0,
+            omega_add_rad_s: 0.0,
+            enable: false,
+            estop: false,
+        };
         for s in &self.steps {
             if s.at_s <= t_s {
                 cur = *s;
@@ -105,26 +111,54 @@ impl Scenario {
     pub fn load(path: &Path, default_robot: &RobotParams) -> Result<LoadedScenario, ConfigError> {
         let s: Scenario = read_toml(path)?;
         let robot = s.robot.unwrap_or(*default_robot);
-        robot.validate("robot").map_err(|e| ConfigError::from_control(path, &e))?;
-        let designed = s.route.design(&robot).map_err(|e| ConfigError::from_control(path, &e))?;
+        robot
+            .validate("robot")
+            .map_err(|e| ConfigError::from_control(path, &e))?;
+        let designed = s
+            .route
+            .design(&robot)
+            .map_err(|e| ConfigError::from_control(path, &e))?;
         if s.operator.steps.is_empty() {
-            return Err(ConfigError::new(path, "operator.steps", "at least one step"));
+            return Err(ConfigError::new(
+                path,
+                "operator.steps",
+                "at least one step",
+            ));
         }
         let mut last = f64::NEG_INFINITY;
         for (k, st) in s.operator.steps.iter().enumerate() {
             if !(st.at_s.is_finite() && st.at_s >= 0.0 && st.at_s >= last) {
-                return Err(ConfigError::new(path, format!("operator.steps[{k}].at_s"), format!("{} is invalid: expected times >= 0 in increasing order", st.at_s)));
+                return Err(ConfigError::new(
+                    path,
+                    format!("operator.steps[{k}].at_s"),
+                    format!(
+                        "{} is invalid: expected times >= 0 in increasing order",
+                        st.at_s
+                    ),
+                ));
             }
             last = st.at_s;
             if !st.head_speed_m_s.is_finite() {
-                return Err(ConfigError::new(path, format!("operator.steps[{k}].head_speed_m_s"), "expected a finite speed"));
+                return Err(ConfigError::new(
+                    path,
+                    format!("operator.steps[{k}].head_speed_m_s"),
+                    "expected a finite speed",
+                ));
             }
             if !st.omega_add_rad_s.is_finite() {
-                return Err(ConfigError::new(path, format!("operator.steps[{k}].omega_add_rad_s"), "expected a finite speed"));
+                return Err(ConfigError::new(
+                    path,
+                    format!("operator.steps[{k}].omega_add_rad_s"),
+                    "expected a finite speed",
+                ));
             }
         }
         if !(s.time_limit_s.is_finite() && s.time_limit_s > 0.0) {
-            return Err(ConfigError::new(path, "time_limit_s", "expected a time > 0"));
+            return Err(ConfigError::new(
+                path,
+                "time_limit_s",
+                "expected a time > 0",
+            ));
         }
         let l = robot.link_length_m;
         let tail = s.start.head_s_m - 2.0 * l - robot.modules as f64 * designed.anti_slip.l_min_m;
@@ -140,7 +174,11 @@ impl Scenario {
                 ),
             ));
         }
-        Ok(LoadedScenario { scenario: s, robot, designed })
+        Ok(LoadedScenario {
+            scenario: s,
+            robot,
+            designed,
+        })
     }
 }
 
@@ -152,8 +190,20 @@ mod tests {
     fn timeline_holds_the_last_step() {
         let s = OperatorScript {
             steps: vec![
-                OperatorStep { at_s: 1.0, head_speed_m_s: 0.05, omega_add_rad_s: 0.0, enable: true, estop: false },
-                OperatorStep { at_s: 5.0, head_speed_m_s: 0.0, omega_add_rad_s: 0.2, enable: true, estop: false },
+                OperatorStep {
+                    at_s: 1.0,
+                    head_speed_m_s: 0.05,
+                    omega_add_rad_s: 0.0,
+                    enable: true,
+                    estop: false,
+                },
+                OperatorStep {
+                    at_s: 5.0,
+                    head_speed_m_s: 0.0,
+                    omega_add_rad_s: 0.2,
+                    enable: true,
+                    estop: false,
+                },
             ],
         };
         assert!(!s.at(0.5).enable);

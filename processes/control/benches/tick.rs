@@ -20,7 +20,11 @@ fn setup() -> (RobotParams, DesignedRoute, SchedulerParams, Plan) {
         heading_rad: 0.0,
         fittings: vec![
             Fitting::Straight { length_m: 2.0 },
-            Fitting::Elbow { angle_rad: std::f64::consts::FRAC_PI_2, radius_m: 0.15, direction_rad: 0.0 },
+            Fitting::Elbow {
+                angle_rad: std::f64::consts::FRAC_PI_2,
+                radius_m: 0.15,
+                direction_rad: 0.0,
+            },
             Fitting::Straight { length_m: 2.0 },
         ],
     };
@@ -35,7 +39,10 @@ fn setup() -> (RobotParams, DesignedRoute, SchedulerParams, Plan) {
         head_max_s_m: d.end_s_m,
     };
     let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
-    let op = Operator { head_speed_m_s: 0.05, omega_add_rad_s: 0.1 };
+    let op = Operator {
+        head_speed_m_s: 0.05,
+        omega_add_rad_s: 0.1,
+    };
     // Drive until a module is extending while others are normal and anti-slip.
     while !(plan.mode[1] == Mode::Extending && plan.mode[0] == Mode::Normal) {
         plan = step(&plan, &op, &d.regions, &p);
@@ -46,14 +53,19 @@ fn setup() -> (RobotParams, DesignedRoute, SchedulerParams, Plan) {
 
 fn bench_tick(c: &mut Criterion) {
     let (robot, d, p, plan) = setup();
-    let op = Operator { head_speed_m_s: 0.05, omega_add_rad_s: 0.1 };
+    let op = Operator {
+        head_speed_m_s: 0.05,
+        omega_add_rad_s: 0.1,
+    };
     c.bench_function("tick m=5 (step + joint_targets)", |b| {
         b.iter(|| {
             let next = step(black_box(&plan), black_box(&op), &d.regions, &p);
             joint_targets(&d.curve, &next, &robot)
         })
     });
-    c.bench_function("joint_targets m=5", |b| b.iter(|| joint_targets(&d.curve, black_box(&plan), &robot)));
+    c.bench_function("joint_targets m=5", |b| {
+        b.iter(|| joint_targets(&d.curve, black_box(&plan), &robot))
+    });
 
     // Percentiles of single calls over a whole traverse's worth of states.
     let mut samples = Vec::with_capacity(200_000);
@@ -65,7 +77,11 @@ fn bench_tick(c: &mut Criterion) {
         let dt = t0.elapsed();
         black_box(jt);
         samples.push(dt.as_nanos() as u64);
-        state = if next.head_s_m >= d.end_s_m - 1e-9 { plan } else { next };
+        state = if next.head_s_m >= d.end_s_m - 1e-9 {
+            plan
+        } else {
+            next
+        };
     }
     samples.sort_unstable();
     let pct = |q: f64| samples[((samples.len() - 1) as f64 * q) as usize];

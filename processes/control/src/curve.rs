@@ -38,7 +38,11 @@ pub struct Segment {
 impl Segment {
     /// A straight piece.
     pub fn straight(length_m: f64) -> Self {
-        Segment { length_m, kappa_p_per_m: 0.0, kappa_y_per_m: 0.0 }
+        Segment {
+            length_m,
+            kappa_p_per_m: 0.0,
+            kappa_y_per_m: 0.0,
+        }
     }
 
     /// True where the piece bends.
@@ -59,7 +63,10 @@ pub struct Pose {
 impl Pose {
     /// The world origin with e_r = x, e_p = y, e_y = z.
     pub fn identity() -> Self {
-        Pose { position_m: Vector3::zeros(), rotation: Rotation3::identity() }
+        Pose {
+            position_m: Vector3::zeros(),
+            rotation: Rotation3::identity(),
+        }
     }
 
     /// Composes `self` with a pose expressed in `self`'s frame.
@@ -77,14 +84,20 @@ pub fn local_pose(kappa_p_per_m: f64, kappa_y_per_m: f64, u_m: f64) -> Pose {
     let k = w.norm();
     let ex = Vector3::x();
     if k == 0.0 {
-        return Pose { position_m: ex * u_m, rotation: Rotation3::identity() };
+        return Pose {
+            position_m: ex * u_m,
+            rotation: Rotation3::identity(),
+        };
     }
     let a = w / k;
     let theta = k * u_m;
     let a_x = a.cross(&ex);
     let a_a_x = a.cross(&a_x);
     let position_m = ex * u_m + a_x * ((1.0 - theta.cos()) / k) + a_a_x * (u_m - theta.sin() / k);
-    Pose { position_m, rotation: Rotation3::from_scaled_axis(w * u_m) }
+    Pose {
+        position_m,
+        rotation: Rotation3::from_scaled_axis(w * u_m),
+    }
 }
 
 /// A target curve: an origin pose and up to [`MAX_SEGMENTS`] constant-curvature pieces.
@@ -122,9 +135,16 @@ impl Curve {
         for (k, seg) in segments.iter().enumerate() {
             let field = |name: &str| format!("curve.segments[{k}].{name}");
             if !(seg.length_m.is_finite() && seg.length_m > 0.0) {
-                return Err(Error::param(field("length_m"), seg.length_m, "a finite length > 0"));
+                return Err(Error::param(
+                    field("length_m"),
+                    seg.length_m,
+                    "a finite length > 0",
+                ));
             }
-            for (name, v) in [("kappa_p_per_m", seg.kappa_p_per_m), ("kappa_y_per_m", seg.kappa_y_per_m)] {
+            for (name, v) in [
+                ("kappa_p_per_m", seg.kappa_p_per_m),
+                ("kappa_y_per_m", seg.kappa_y_per_m),
+            ] {
                 if !v.is_finite() {
                     return Err(Error::param(field(name), v, "a finite curvature"));
                 }
@@ -133,7 +153,11 @@ impl Curve {
             c.start_s[k + 1] = c.start_s[k] + seg.length_m;
             c.int_p[k + 1] = c.int_p[k] + seg.kappa_p_per_m * seg.length_m;
             c.int_y[k + 1] = c.int_y[k] + seg.kappa_y_per_m * seg.length_m;
-            c.pose[k + 1] = c.pose[k].compose(&local_pose(seg.kappa_p_per_m, seg.kappa_y_per_m, seg.length_m));
+            c.pose[k + 1] = c.pose[k].compose(&local_pose(
+                seg.kappa_p_per_m,
+                seg.kappa_y_per_m,
+                seg.length_m,
+            ));
         }
         Ok(c)
     }
@@ -170,7 +194,10 @@ impl Curve {
     /// (κ_p, κ_y) at `s`, rad/m; zero outside the curve.
     pub fn curvature_at(&self, s: f64) -> (f64, f64) {
         match self.locate(s) {
-            Some(k) => (self.segments[k].kappa_p_per_m, self.segments[k].kappa_y_per_m),
+            Some(k) => (
+                self.segments[k].kappa_p_per_m,
+                self.segments[k].kappa_y_per_m,
+            ),
             None => (0.0, 0.0),
         }
     }
@@ -184,7 +211,10 @@ impl Curve {
             Some(k) => {
                 let u = s - self.start_s[k];
                 let seg = &self.segments[k];
-                (self.int_p[k] + seg.kappa_p_per_m * u, self.int_y[k] + seg.kappa_y_per_m * u)
+                (
+                    self.int_p[k] + seg.kappa_p_per_m * u,
+                    self.int_y[k] + seg.kappa_y_per_m * u,
+                )
             }
             None => (self.int_p[self.count], self.int_y[self.count]),
         }
@@ -205,7 +235,11 @@ impl Curve {
         match self.locate(s) {
             Some(k) => {
                 let seg = &self.segments[k];
-                self.pose[k].compose(&local_pose(seg.kappa_p_per_m, seg.kappa_y_per_m, s - self.start_s[k]))
+                self.pose[k].compose(&local_pose(
+                    seg.kappa_p_per_m,
+                    seg.kappa_y_per_m,
+                    s - self.start_s[k],
+                ))
             }
             None => {
                 let end = self.pose[self.count];
@@ -250,7 +284,11 @@ mod tests {
             Pose::identity(),
             &[
                 Segment::straight(1.0),
-                Segment { length_m: FRAC_PI_2 * radius, kappa_p_per_m: -k, kappa_y_per_m: 0.0 },
+                Segment {
+                    length_m: FRAC_PI_2 * radius,
+                    kappa_p_per_m: -k,
+                    kappa_y_per_m: 0.0,
+                },
                 Segment::straight(1.0),
             ],
         )
@@ -262,7 +300,11 @@ mod tests {
         let r = 0.2;
         let c = quarter_up(r);
         let end = c.pose_at(c.length_m());
-        assert_relative_eq!(end.position_m, Vector3::new(1.0 + r, 0.0, r + 1.0), epsilon = 1e-12);
+        assert_relative_eq!(
+            end.position_m,
+            Vector3::new(1.0 + r, 0.0, r + 1.0),
+            epsilon = 1e-12
+        );
         // e_r now points up.
         assert_relative_eq!(end.rotation * Vector3::x(), Vector3::z(), epsilon = 1e-12);
         assert_relative_eq!(c.integral(-5.0, 10.0).0, -FRAC_PI_2, epsilon = 1e-12);
@@ -273,7 +315,11 @@ mod tests {
         // Mixed κ_p and κ_y: check de_r/ds = κ_y e_p − κ_p e_y and dc/ds = e_r by differences.
         let c = Curve::new(
             Pose::identity(),
-            &[Segment { length_m: 2.0, kappa_p_per_m: 1.3, kappa_y_per_m: -0.7 }],
+            &[Segment {
+                length_m: 2.0,
+                kappa_p_per_m: 1.3,
+                kappa_y_per_m: -0.7,
+            }],
         )
         .unwrap();
         let h = 1e-6;
@@ -281,7 +327,11 @@ mod tests {
             let p0 = c.pose_at(s - h);
             let p1 = c.pose_at(s + h);
             let p = c.pose_at(s);
-            let (er, ep, ey) = (p.rotation * Vector3::x(), p.rotation * Vector3::y(), p.rotation * Vector3::z());
+            let (er, ep, ey) = (
+                p.rotation * Vector3::x(),
+                p.rotation * Vector3::y(),
+                p.rotation * Vector3::z(),
+            );
             let der = (p1.rotation * Vector3::x() - p0.rotation * Vector3::x()) / (2.0 * h);
             let dep = (p1.rotation * Vector3::y() - p0.rotation * Vector3::y()) / (2.0 * h);
             let dey = (p1.rotation * Vector3::z() - p0.rotation * Vector3::z()) / (2.0 * h);
@@ -309,10 +359,18 @@ mod tests {
     #[test]
     fn straight_extensions_beyond_the_ends() {
         let c = quarter_up(0.25);
-        assert_relative_eq!(c.pose_at(-0.5).position_m, Vector3::new(-0.5, 0.0, 0.0), epsilon = 1e-12);
+        assert_relative_eq!(
+            c.pose_at(-0.5).position_m,
+            Vector3::new(-0.5, 0.0, 0.0),
+            epsilon = 1e-12
+        );
         let end = c.pose_at(c.length_m());
         let beyond = c.pose_at(c.length_m() + 0.3);
-        assert_relative_eq!(beyond.position_m - end.position_m, Vector3::z() * 0.3, epsilon = 1e-12);
+        assert_relative_eq!(
+            beyond.position_m - end.position_m,
+            Vector3::z() * 0.3,
+            epsilon = 1e-12
+        );
     }
 
     #[test]
@@ -326,9 +384,16 @@ mod tests {
 
     #[test]
     fn rejects_bad_segments() {
-        let e = Curve::new(Pose::identity(), &[Segment::straight(1.0), Segment::straight(0.0)]).unwrap_err();
+        let e = Curve::new(
+            Pose::identity(),
+            &[Segment::straight(1.0), Segment::straight(0.0)],
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("curve.segments[1].length_m"), "{e}");
         let many = vec![Segment::straight(1.0); MAX_SEGMENTS + 1];
-        assert!(matches!(Curve::new(Pose::identity(), &many), Err(Error::Capacity { .. })));
+        assert!(matches!(
+            Curve::new(Pose::identity(), &many),
+            Err(Error::Capacity { .. })
+        ));
     }
 }

@@ -58,23 +58,41 @@ impl Error {
     }
 
     pub(crate) fn param(field: impl Into<String>, value: f64, expected: impl Into<String>) -> Self {
-        Error::InvalidParameter { field: field.into(), value, expected: expected.into() }
+        Error::InvalidParameter {
+            field: field.into(),
+            value,
+            expected: expected.into(),
+        }
     }
 }
 
 impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Error::InvalidParameter { field, value, expected } => {
+            Error::InvalidParameter {
+                field,
+                value,
+                expected,
+            } => {
                 write!(f, "{field} = {value}: expected {expected}")
             }
-            Error::CannotBrace { effective_diameter_m, reason } => write!(
+            Error::CannotBrace {
+                effective_diameter_m,
+                reason,
+            } => write!(
                 f,
                 "the robot cannot brace in this pipe (effective inner diameter {:.1} mm): {reason}",
                 effective_diameter_m * 1e3
             ),
-            Error::Capacity { what, needed, capacity } => {
-                write!(f, "too many {what}: {needed} needed, at most {capacity} supported")
+            Error::Capacity {
+                what,
+                needed,
+                capacity,
+            } => {
+                write!(
+                    f,
+                    "too many {what}: {needed} needed, at most {capacity} supported"
+                )
             }
         }
     }

@@ -91,7 +91,10 @@ pub fn fit_pose(body_points: &[Vector3<f64>], targets: &[Vector3<f64>]) -> Pose 
     let fix = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
     let r = vt.transpose() * fix * u.transpose();
     let rotation = Rotation3::from_matrix_unchecked(r);
-    Pose { position_m: qc - rotation * pc, rotation }
+    Pose {
+        position_m: qc - rotation * pc,
+        rotation,
+    }
 }
 
 /// The points by which the body is placed on `curve` (moved by `offset_m` along −e_y of the
@@ -114,7 +117,10 @@ pub fn simplified_targets(
     let arcs = plan.arcs(l);
     let at = |s: f64| {
         let p = curve.pose_at(s);
-        (p.position_m - p.rotation * Vector3::z() * offset_m, p.rotation * Vector3::y())
+        (
+            p.position_m - p.rotation * Vector3::z() * offset_m,
+            p.rotation * Vector3::y(),
+        )
     };
     let braced = (0..plan.modules).any(|j| plan.mode[j] == Mode::AntiSlip);
     let mut body_pts = Vec::with_capacity(8 * plan.modules);
@@ -172,19 +178,34 @@ mod tests {
         let b = Body::from_angles(&[0.0, 0.0], &[0.3], 0.1);
         assert!(b.axle_m[1].z > 0.0);
         let b = Body::from_angles(&[0.3, 0.0], &[0.0], 0.1);
-        assert!(b.axle_m[0].y < 0.0, "+φ turns the link behind about +e_y: walking backward it goes to −y");
+        assert!(
+            b.axle_m[0].y < 0.0,
+            "+φ turns the link behind about +e_y: walking backward it goes to −y"
+        );
     }
 
     #[test]
     fn fit_recovers_a_rigid_motion() {
-        let pts = [Vector3::new(0.0, 0.0, 0.0), Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.0, 2.0, 0.5), Vector3::new(0.3, 0.1, -1.0)];
+        let pts = [
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::new(0.0, 2.0, 0.5),
+            Vector3::new(0.3, 0.1, -1.0),
+        ];
         let pose = Pose {
             position_m: Vector3::new(0.5, -1.0, 2.0),
             rotation: Rotation3::from_euler_angles(0.3, -0.4, 1.1),
         };
-        let moved: Vec<_> = pts.iter().map(|p| pose.position_m + pose.rotation * p).collect();
+        let moved: Vec<_> = pts
+            .iter()
+            .map(|p| pose.position_m + pose.rotation * p)
+            .collect();
         let fit = fit_pose(&pts, &moved);
         assert_relative_eq!(fit.position_m, pose.position_m, epsilon = 1e-9);
-        assert_relative_eq!(fit.rotation.matrix(), pose.rotation.matrix(), epsilon = 1e-9);
+        assert_relative_eq!(
+            fit.rotation.matrix(),
+            pose.rotation.matrix(),
+            epsilon = 1e-9
+        );
     }
 }

@@ -51,7 +51,12 @@ pub struct ForceReport {
 }
 
 /// Normal forces of eq. (9) (m' = 1) or eq. (10) (m' ≥ 2), with every joint at torque τ.
-pub fn normal_forces_n(anti_slip_modules: usize, tau_nm: f64, link_length_m: f64, theta_rad: f64) -> Vec<f64> {
+pub fn normal_forces_n(
+    anti_slip_modules: usize,
+    tau_nm: f64,
+    link_length_m: f64,
+    theta_rad: f64,
+) -> Vec<f64> {
     let mp = anti_slip_modules;
     let c = 4.0 * link_length_m * theta_rad.cos();
     let units = 2 * mp + 1;
@@ -90,7 +95,10 @@ pub fn analyze(input: &ForceInput) -> Result<ForceReport, Error> {
         return Err(Error::param(
             "anti_slip",
             input.anti_slip_modules as f64,
-            format!("an integer in 1..={} (the number of modules)", input.modules),
+            format!(
+                "an integer in 1..={} (the number of modules)",
+                input.modules
+            ),
         ));
     }
     positive("joint_torque_nm", input.joint_torque_nm)?;
@@ -100,13 +108,25 @@ pub fn analyze(input: &ForceInput) -> Result<ForceReport, Error> {
     positive("link_length_m", input.link_length_m)?;
     positive("wheel_radius_m", input.wheel_radius_m)?;
     if !(input.theta_rad.is_finite() && input.theta_rad.abs() < std::f64::consts::FRAC_PI_2) {
-        return Err(Error::param("theta_rad", input.theta_rad, "an angle with |θ| < π/2"));
+        return Err(Error::param(
+            "theta_rad",
+            input.theta_rad,
+            "an angle with |θ| < π/2",
+        ));
     }
-    let normal_forces_n =
-        normal_forces_n(input.anti_slip_modules, input.joint_torque_nm, input.link_length_m, input.theta_rad);
-    let friction_force_n: f64 = normal_forces_n.iter().map(|n| input.friction_coefficient * n.abs() / 2.0).sum();
+    let normal_forces_n = normal_forces_n(
+        input.anti_slip_modules,
+        input.joint_torque_nm,
+        input.link_length_m,
+        input.theta_rad,
+    );
+    let friction_force_n: f64 = normal_forces_n
+        .iter()
+        .map(|n| input.friction_coefficient * n.abs() / 2.0)
+        .sum();
     let weight_n = input.mass_kg * STANDARD_GRAVITY_M_S2;
-    let wheel_force_n = (2 * input.anti_slip_modules + 1) as f64 * input.wheel_torque_nm / input.wheel_radius_m;
+    let wheel_force_n =
+        (2 * input.anti_slip_modules + 1) as f64 * input.wheel_torque_nm / input.wheel_radius_m;
     Ok(ForceReport {
         normal_forces_n,
         friction_force_n,
@@ -139,7 +159,11 @@ mod tests {
     #[test]
     fn paper_figures_for_m5_m2() {
         let r = analyze(&paper(2)).unwrap();
-        assert!((r.wheel_force_n - 973.33).abs() < 0.05, "{}", r.wheel_force_n);
+        assert!(
+            (r.wheel_force_n - 973.33).abs() < 0.05,
+            "{}",
+            r.wheel_force_n
+        );
         assert!((r.weight_n - 88.17).abs() < 0.05, "{}", r.weight_n);
         assert!(r.can_lift);
     }
@@ -153,14 +177,29 @@ mod tests {
                 / (i.link_length_m * i.theta_rad.cos());
             assert_relative_eq!(r.friction_force_n, closed, max_relative = 1e-12);
             // Forces alternate in sign along the chain (walls on alternate sides) and balance.
-            assert_relative_eq!(r.normal_forces_n.iter().sum::<f64>().abs(), 0.0, epsilon = 1e-9);
+            assert_relative_eq!(
+                r.normal_forces_n.iter().sum::<f64>().abs(),
+                0.0,
+                epsilon = 1e-9
+            );
         }
     }
 
     #[test]
     fn too_little_friction_is_reported() {
-        let r = analyze(&ForceInput { friction_coefficient: 0.05, anti_slip_modules: 1, ..paper(1) }).unwrap();
+        let r = analyze(&ForceInput {
+            friction_coefficient: 0.05,
+            anti_slip_modules: 1,
+            ..paper(1)
+        })
+        .unwrap();
         assert!(!r.no_slip);
-        assert!(analyze(&ForceInput { anti_slip_modules: 6, ..paper(1) }).unwrap_err().to_string().contains("anti_slip"));
+        assert!(analyze(&ForceInput {
+            anti_slip_modules: 6,
+            ..paper(1)
+        })
+        .unwrap_err()
+        .to_string()
+        .contains("anti_slip"));
     }
 }

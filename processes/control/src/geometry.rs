@@ -41,7 +41,11 @@ pub struct AntiSlip {
 impl AntiSlip {
     /// Derives Ψ and L_min for `inner_diameter_m` and `press_margin_m`; a pipe the robot cannot
     /// brace in is an [`Error::CannotBrace`].
-    pub fn new(robot: &RobotParams, inner_diameter_m: f64, press_margin_m: f64) -> Result<Self, Error> {
+    pub fn new(
+        robot: &RobotParams,
+        inner_diameter_m: f64,
+        press_margin_m: f64,
+    ) -> Result<Self, Error> {
         positive("pipe.inner_diameter_m", inner_diameter_m)?;
         non_negative("pipe.press_margin_m", press_margin_m)?;
         let l = robot.link_length_m;
@@ -63,7 +67,10 @@ impl AntiSlip {
         if gap <= 0.0 {
             return Err(Error::CannotBrace {
                 effective_diameter_m: d_eff,
-                reason: format!("the wheels (diameter {:.1} mm) do not fit in the pipe", 2e3 * r),
+                reason: format!(
+                    "the wheels (diameter {:.1} mm) do not fit in the pipe",
+                    2e3 * r
+                ),
             });
         }
         let reach = 2.0 * l;
@@ -102,7 +109,11 @@ mod tests {
     fn vu200_matches_reference_figure() {
         // reference/hardware.md: L_min ≈ 242 mm for D = 203 mm, l = 88 mm, r = 37.5 mm.
         let g = AntiSlip::new(&RobotParams::default(), 0.203, 0.0).unwrap();
-        assert_relative_eq!(g.psi_contact_rad.sin(), (0.203 - 0.075) / 0.176, epsilon = 1e-12);
+        assert_relative_eq!(
+            g.psi_contact_rad.sin(),
+            (0.203 - 0.075) / 0.176,
+            epsilon = 1e-12
+        );
         assert!((g.l_min_m - 0.242).abs() < 0.001, "{}", g.l_min_m);
         assert_relative_eq!(g.contact_offset_m, 0.064, epsilon = 1e-12);
     }
@@ -117,9 +128,15 @@ mod tests {
 
     #[test]
     fn rim_offset_shrinks_the_pipe() {
-        let robot = RobotParams { wheel_rim_offset_m: 0.03, ..Default::default() };
+        let robot = RobotParams {
+            wheel_rim_offset_m: 0.03,
+            ..Default::default()
+        };
         let g = AntiSlip::new(&robot, 0.203, 0.0).unwrap();
-        assert_relative_eq!(g.effective_diameter_m, 2.0 * (0.1015f64.powi(2) - 0.03f64.powi(2)).sqrt());
+        assert_relative_eq!(
+            g.effective_diameter_m,
+            2.0 * (0.1015f64.powi(2) - 0.03f64.powi(2)).sqrt()
+        );
     }
 
     #[test]
@@ -129,6 +146,9 @@ mod tests {
         assert!(wide.to_string().contains("too wide"), "{wide}");
         let narrow = AntiSlip::new(&r, 0.07, 0.0).unwrap_err();
         assert!(narrow.to_string().contains("do not fit"), "{narrow}");
-        assert!(AntiSlip::new(&r, -1.0, 0.0).unwrap_err().to_string().contains("pipe.inner_diameter_m"));
+        assert!(AntiSlip::new(&r, -1.0, 0.0)
+            .unwrap_err()
+            .to_string()
+            .contains("pipe.inner_diameter_m"));
     }
 }

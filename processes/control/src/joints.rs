@@ -102,7 +102,11 @@ pub fn joint_targets(curve: &Curve, plan: &Plan, robot: &RobotParams) -> JointTa
     let mut psi_rate = [0.0f64; crate::MAX_MODULES];
     for j in 0..m {
         // Ψ̇ also on the tick an extension completes (the module is already normal, Ψ = 0).
-        psi[j] = if normal(j) { 0.0 } else { fold_angle_rad(plan.length_m[j], l) };
+        psi[j] = if normal(j) {
+            0.0
+        } else {
+            fold_angle_rad(plan.length_m[j], l)
+        };
         let before = fold_angle_rad(plan.length_m[j] - plan.length_rate_m_s[j] * plan.dt_s, l);
         psi_rate[j] = (psi[j] - before) / plan.dt_s;
     }
@@ -122,8 +126,12 @@ pub fn joint_targets(curve: &Curve, plan: &Plan, robot: &RobotParams) -> JointTa
     out.yaw_rad[0] = yaw_fit(arcs.yaw_s_m[0]);
     for j in 0..m {
         let front = 2 * j; // pitch joint 2j−1 (1-based j) = axle index 2j
-        // Pitch joint at the front end of module j: eqs. 3a–3d and 4a–4d.
-        let ahead = if j == 0 || normal(j - 1) { l } else { plan.length_m[j - 1] / 2.0 };
+                           // Pitch joint at the front end of module j: eqs. 3a–3d and 4a–4d.
+        let ahead = if j == 0 || normal(j - 1) {
+            l
+        } else {
+            plan.length_m[j - 1] / 2.0
+        };
         let behind = if normal(j) { l } else { plan.length_m[j] / 2.0 };
         let mut angle = pitch_fit(arcs.axle_s_m[front], behind, ahead);
         if j > 0 && !normal(j - 1) {
@@ -168,10 +176,20 @@ pub fn joint_targets(curve: &Curve, plan: &Plan, robot: &RobotParams) -> JointTa
 
     for u in 0..n {
         out.yaw_rad[u] = clamp(out.yaw_rad[u], robot.yaw_limit_rad, &mut out.yaw_clamped, u);
-        out.wheel_rad_s[u] = clamp(out.wheel_rad_s[u], robot.wheel_speed_limit_rad_s, &mut out.wheel_clamped, u);
+        out.wheel_rad_s[u] = clamp(
+            out.wheel_rad_s[u],
+            robot.wheel_speed_limit_rad_s,
+            &mut out.wheel_clamped,
+            u,
+        );
     }
     for p in 0..n - 1 {
-        out.pitch_rad[p] = clamp(out.pitch_rad[p], robot.pitch_limit_rad, &mut out.pitch_clamped, p);
+        out.pitch_rad[p] = clamp(
+            out.pitch_rad[p],
+            robot.pitch_limit_rad,
+            &mut out.pitch_clamped,
+            p,
+        );
     }
     out
 }

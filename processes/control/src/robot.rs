@@ -82,7 +82,10 @@ impl RobotParams {
         positive(&f("mass_kg"), self.mass_kg)?;
         positive(&f("joint_torque_nm"), self.joint_torque_nm)?;
         positive(&f("wheel_torque_nm"), self.wheel_torque_nm)?;
-        for (name, v) in [("yaw_limit_rad", self.yaw_limit_rad), ("pitch_limit_rad", self.pitch_limit_rad)] {
+        for (name, v) in [
+            ("yaw_limit_rad", self.yaw_limit_rad),
+            ("pitch_limit_rad", self.pitch_limit_rad),
+        ] {
             if !(v.is_finite() && v > 0.0 && v <= std::f64::consts::PI) {
                 return Err(Error::param(f(name), v, "a finite angle in (0, π]"));
             }
@@ -106,10 +109,20 @@ mod tests {
 
     #[test]
     fn bad_field_is_named() {
-        let r = RobotParams { link_length_m: -1.0, ..Default::default() };
+        let r = RobotParams {
+            link_length_m: -1.0,
+            ..Default::default()
+        };
         let e = r.validate("robot").unwrap_err();
         assert!(e.to_string().contains("robot.link_length_m"), "{e}");
-        let r = RobotParams { modules: 0, ..Default::default() };
-        assert!(r.validate("robot").unwrap_err().to_string().contains("robot.modules"));
+        let r = RobotParams {
+            modules: 0,
+            ..Default::default()
+        };
+        assert!(r
+            .validate("robot")
+            .unwrap_err()
+            .to_string()
+            .contains("robot.modules"));
     }
 }

@@ -127,11 +127,18 @@ impl Regions {
     /// Builds from a list of regions in increasing s.
     pub fn new(list: &[Region]) -> Result<Self, Error> {
         if list.len() > MAX_REGIONS {
-            return Err(Error::Capacity { what: "curved regions", needed: list.len(), capacity: MAX_REGIONS });
+            return Err(Error::Capacity {
+                what: "curved regions",
+                needed: list.len(),
+                capacity: MAX_REGIONS,
+            });
         }
         let mut items = [Region::default(); MAX_REGIONS];
         items[..list.len()].copy_from_slice(list);
-        Ok(Regions { count: list.len(), items })
+        Ok(Regions {
+            count: list.len(),
+            items,
+        })
     }
 
     /// The regions, in increasing s.
@@ -169,11 +176,20 @@ impl CentrePiece {
     /// Nearest point of the piece to `p`.
     pub fn nearest(&self, p: &Vector3<f64>) -> Vector3<f64> {
         match *self {
-            CentrePiece::Line { start_m, direction, length_m } => {
+            CentrePiece::Line {
+                start_m,
+                direction,
+                length_m,
+            } => {
                 let t = (p - start_m).dot(&direction).clamp(0.0, length_m);
                 start_m + direction * t
             }
-            CentrePiece::Arc { centre_m, axis, start_offset_m, angle_rad } => {
+            CentrePiece::Arc {
+                centre_m,
+                axis,
+                start_offset_m,
+                angle_rad,
+            } => {
                 let v = p - centre_m;
                 let v_plane = v - axis * v.dot(&axis);
                 let radius = start_offset_m.norm();
@@ -188,7 +204,11 @@ impl CentrePiece {
                     end(phi)
                 } else {
                     let (a, b) = (end(0.0), end(angle_rad));
-                    if (p - a).norm() <= (p - b).norm() { a } else { b }
+                    if (p - a).norm() <= (p - b).norm() {
+                        a
+                    } else {
+                        b
+                    }
                 }
             }
         }
@@ -212,7 +232,14 @@ impl Bore {
             let q = piece.nearest(p);
             let d = (p - q).norm();
             if d < best.0 {
-                best = (d, if d > 0.0 { (p - q) / d } else { Vector3::zeros() });
+                best = (
+                    d,
+                    if d > 0.0 {
+                        (p - q) / d
+                    } else {
+                        Vector3::zeros()
+                    },
+                );
             }
         }
         best
@@ -229,7 +256,13 @@ impl Bore {
         rim_offset_m: f64,
     ) -> f64 {
         let a = axle.normalize();
-        let e1 = a.cross(&if a.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() }).normalize();
+        let e1 = a
+            .cross(&if a.x.abs() < 0.9 {
+                Vector3::x()
+            } else {
+                Vector3::y()
+            })
+            .normalize();
         let e2 = a.cross(&e1);
         let mut worst = f64::NEG_INFINITY;
         for side in [-1.0, 1.0] {
@@ -272,7 +305,10 @@ impl Route {
     pub fn validate(&self) -> Result<(), Error> {
         positive("route.inner_diameter_m", self.inner_diameter_m)?;
         non_negative("route.press_margin_m", self.press_margin_m)?;
-        for (name, v) in [("route.roll_rad", self.roll_rad), ("route.heading_rad", self.heading_rad)] {
+        for (name, v) in [
+            ("route.roll_rad", self.roll_rad),
+            ("route.heading_rad", self.heading_rad),
+        ] {
             if !v.is_finite() {
                 return Err(Error::param(name, v, "a finite angle"));
             }
@@ -287,7 +323,11 @@ impl Route {
                 if v.is_finite() && v > radius {
                     Ok(())
                 } else {
-                    Err(Error::param(field(name), v, format!("a radius > the pipe's inner radius {radius} m")))
+                    Err(Error::param(
+                        field(name),
+                        v,
+                        format!("a radius > the pipe's inner radius {radius} m"),
+                    ))
                 }
             };
             let angle = |name: &str, v: f64| -> Result<(), Error> {
@@ -298,20 +338,36 @@ impl Route {
                 }
             };
             let finite = |name: &str, v: f64| -> Result<(), Error> {
-                if v.is_finite() { Ok(()) } else { Err(Error::param(field(name), v, "a finite angle")) }
+                if v.is_finite() {
+                    Ok(())
+                } else {
+                    Err(Error::param(field(name), v, "a finite angle"))
+                }
             };
             match *f {
                 Fitting::Straight { length_m } => {
                     positive(&field("length_m"), length_m)?;
                 }
-                Fitting::Elbow { angle_rad, radius_m, direction_rad } => {
+                Fitting::Elbow {
+                    angle_rad,
+                    radius_m,
+                    direction_rad,
+                } => {
                     angle("angle_rad", angle_rad)?;
                     bend_radius("radius_m", radius_m)?;
                     finite("direction_rad", direction_rad)?;
                 }
-                Fitting::Tee { outlet, sweep_radius_m, branch_angle_rad, direction_rad, run_length_m } => {
+                Fitting::Tee {
+                    outlet,
+                    sweep_radius_m,
+                    branch_angle_rad,
+                    direction_rad,
+                    run_length_m,
+                } => {
                     match outlet {
-                        TeeOutlet::Run => positive(&field("run_length_m"), run_length_m).map(|_| ())?,
+                        TeeOutlet::Run => {
+                            positive(&field("run_length_m"), run_length_m).map(|_| ())?
+                        }
                         TeeOutlet::Branch => {
                             angle("branch_angle_rad", branch_angle_rad)?;
                             bend_radius("sweep_radius_m", sweep_radius_m)?;
@@ -346,15 +402,34 @@ impl Route {
         for (k, f) in self.fittings.iter().enumerate() {
             let (straight, bend) = match *f {
                 Fitting::Straight { length_m } => (Some(length_m), None),
-                Fitting::Elbow { angle_rad, radius_m, direction_rad } => (None, Some((angle_rad, radius_m, direction_rad))),
-                Fitting::Tee { outlet: TeeOutlet::Run, run_length_m, .. } => (Some(run_length_m), None),
-                Fitting::Tee { outlet: TeeOutlet::Branch, sweep_radius_m, branch_angle_rad, direction_rad, .. } => {
-                    (None, Some((branch_angle_rad, sweep_radius_m, direction_rad)))
-                }
+                Fitting::Elbow {
+                    angle_rad,
+                    radius_m,
+                    direction_rad,
+                } => (None, Some((angle_rad, radius_m, direction_rad))),
+                Fitting::Tee {
+                    outlet: TeeOutlet::Run,
+                    run_length_m,
+                    ..
+                } => (Some(run_length_m), None),
+                Fitting::Tee {
+                    outlet: TeeOutlet::Branch,
+                    sweep_radius_m,
+                    branch_angle_rad,
+                    direction_rad,
+                    ..
+                } => (
+                    None,
+                    Some((branch_angle_rad, sweep_radius_m, direction_rad)),
+                ),
             };
             if let Some(length_m) = straight {
                 let t = frame * Vector3::x();
-                pieces.push(CentrePiece::Line { start_m: centre, direction: t, length_m });
+                pieces.push(CentrePiece::Line {
+                    start_m: centre,
+                    direction: t,
+                    length_m,
+                });
                 centre += t * length_m;
                 centre_segs.push(Segment::straight(length_m));
                 contact_segs.push(Segment::straight(length_m));
@@ -371,11 +446,22 @@ impl Route {
                         format!("a radius > {d} m so that the contact line exists on the inside of the bend"),
                     ));
                 }
-                let seg = |r: f64| Segment { length_m: theta * r, kappa_p_per_m: -n_y / r, kappa_y_per_m: n_p / r };
+                let seg = |r: f64| Segment {
+                    length_m: theta * r,
+                    kappa_p_per_m: -n_y / r,
+                    kappa_y_per_m: n_p / r,
+                };
                 centre_segs.push(seg(radius));
                 contact_segs.push(seg(contact_radius));
-                let along = if wall { theta * contact_radius } else { theta * radius };
-                raw_regions.push(Region { start_s_m: s_curve, end_s_m: s_curve + along });
+                let along = if wall {
+                    theta * contact_radius
+                } else {
+                    theta * radius
+                };
+                raw_regions.push(Region {
+                    start_s_m: s_curve,
+                    end_s_m: s_curve + along,
+                });
                 s_curve += along;
                 // Pipe geometry: n in the world, the turn about w = t × n.
                 let t = frame * Vector3::x();
@@ -397,16 +483,27 @@ impl Route {
 
         let body0 = Rotation3::from_axis_angle(&Vector3::z_axis(), self.heading_rad)
             * Rotation3::from_axis_angle(&Vector3::x_axis(), alpha);
-        let centre_origin = Pose { position_m: Vector3::zeros(), rotation: body0 };
-        let contact_origin = Pose { position_m: body0 * Vector3::new(0.0, 0.0, -d), rotation: body0 };
+        let centre_origin = Pose {
+            position_m: Vector3::zeros(),
+            rotation: body0,
+        };
+        let contact_origin = Pose {
+            position_m: body0 * Vector3::new(0.0, 0.0, -d),
+            rotation: body0,
+        };
         let centre_curve = Curve::new(centre_origin, &centre_segs)?;
         let contact_curve = Curve::new(contact_origin, &contact_segs)?;
         let curve = if wall { contact_curve } else { centre_curve };
         if centre_segs.len() > MAX_SEGMENTS {
-            return Err(Error::Capacity { what: "curve segments", needed: centre_segs.len(), capacity: MAX_SEGMENTS });
+            return Err(Error::Capacity {
+                what: "curve segments",
+                needed: centre_segs.len(),
+                capacity: MAX_SEGMENTS,
+            });
         }
 
-        let merge_gap_m = 4.0 * robot.link_length_m + (robot.modules as f64 - 1.0) * anti_slip.l_min_m;
+        let merge_gap_m =
+            4.0 * robot.link_length_m + (robot.modules as f64 - 1.0) * anti_slip.l_min_m;
         let mut merged: Vec<Region> = Vec::new();
         for r in raw_regions {
             match merged.last_mut() {
@@ -423,7 +520,10 @@ impl Route {
             end_s_m: s_curve,
             fitting_end_s_m,
             anti_slip,
-            bore: Bore { pieces, radius_m: self.inner_diameter_m / 2.0 },
+            bore: Bore {
+                pieces,
+                radius_m: self.inner_diameter_m / 2.0,
+            },
         })
     }
 }
@@ -443,7 +543,11 @@ mod tests {
             heading_rad: 0.0,
             fittings: vec![
                 Fitting::Straight { length_m: 2.0 },
-                Fitting::Elbow { angle_rad: FRAC_PI_2, radius_m: 0.15, direction_rad: 0.0 },
+                Fitting::Elbow {
+                    angle_rad: FRAC_PI_2,
+                    radius_m: 0.15,
+                    direction_rad: 0.0,
+                },
                 Fitting::Straight { length_m: 2.0 },
             ],
         }
@@ -455,7 +559,11 @@ mod tests {
         for roll in [0.0, -FRAC_PI_4, -FRAC_PI_2, 1.0] {
             for mode in [CurveMode::Wall, CurveMode::Centre] {
                 let d = case1(roll, mode).design(&robot).unwrap();
-                let offset = if mode == CurveMode::Wall { d.anti_slip.contact_offset_m } else { 0.0 };
+                let offset = if mode == CurveMode::Wall {
+                    d.anti_slip.contact_offset_m
+                } else {
+                    0.0
+                };
                 // At the end of every fitting the curve is at `offset` from the axis, on the
                 // body's −e_y side, and heads along the pipe.
                 for &s in &d.fitting_end_s_m {
@@ -475,7 +583,10 @@ mod tests {
                 let mut s = 0.0;
                 while s < d.end_s_m {
                     let (rho, _) = d.bore.radial(&d.curve.pose_at(s).position_m);
-                    assert!((rho - offset).abs() < 1e-9, "roll {roll} {mode:?} s {s}: rho {rho}");
+                    assert!(
+                        (rho - offset).abs() < 1e-9,
+                        "roll {roll} {mode:?} s {s}: rho {rho}"
+                    );
                     s += 0.01;
                 }
             }
@@ -502,11 +613,23 @@ mod tests {
         let mut r = case1(0.0, CurveMode::Wall);
         r.fittings = vec![
             Fitting::Straight { length_m: 2.0 },
-            Fitting::Elbow { angle_rad: FRAC_PI_2, radius_m: 0.15, direction_rad: 0.0 },
+            Fitting::Elbow {
+                angle_rad: FRAC_PI_2,
+                radius_m: 0.15,
+                direction_rad: 0.0,
+            },
             Fitting::Straight { length_m: 0.3 },
-            Fitting::Elbow { angle_rad: FRAC_PI_2, radius_m: 0.15, direction_rad: FRAC_PI_2 },
+            Fitting::Elbow {
+                angle_rad: FRAC_PI_2,
+                radius_m: 0.15,
+                direction_rad: FRAC_PI_2,
+            },
             Fitting::Straight { length_m: 2.5 },
-            Fitting::Elbow { angle_rad: FRAC_PI_2, radius_m: 0.15, direction_rad: FRAC_PI_2 },
+            Fitting::Elbow {
+                angle_rad: FRAC_PI_2,
+                radius_m: 0.15,
+                direction_rad: FRAC_PI_2,
+            },
             Fitting::Straight { length_m: 2.0 },
         ];
         let d = r.design(&robot).unwrap();
@@ -518,12 +641,28 @@ mod tests {
     fn bad_fittings_are_named() {
         let robot = RobotParams::default();
         let mut r = case1(0.0, CurveMode::Wall);
-        r.fittings[1] = Fitting::Elbow { angle_rad: 4.0, radius_m: 0.15, direction_rad: 0.0 };
+        r.fittings[1] = Fitting::Elbow {
+            angle_rad: 4.0,
+            radius_m: 0.15,
+            direction_rad: 0.0,
+        };
         let e = r.design(&robot).unwrap_err();
         assert!(e.to_string().contains("route.fittings[1].angle_rad"), "{e}");
-        r.fittings[1] = Fitting::Elbow { angle_rad: 1.0, radius_m: 0.05, direction_rad: 0.0 };
-        assert!(r.design(&robot).unwrap_err().to_string().contains("route.fittings[1].radius_m"));
+        r.fittings[1] = Fitting::Elbow {
+            angle_rad: 1.0,
+            radius_m: 0.05,
+            direction_rad: 0.0,
+        };
+        assert!(r
+            .design(&robot)
+            .unwrap_err()
+            .to_string()
+            .contains("route.fittings[1].radius_m"));
         r.fittings.clear();
-        assert!(r.design(&robot).unwrap_err().to_string().contains("route.fittings"));
+        assert!(r
+            .design(&robot)
+            .unwrap_err()
+            .to_string()
+            .contains("route.fittings"));
     }
 }

@@ -115,16 +115,31 @@ impl SchedulerParams {
     /// Checks the parameters.
     pub fn validate(&self) -> Result<(), Error> {
         if self.modules < 1 || self.modules > MAX_MODULES {
-            return Err(Error::param("scheduler.modules", self.modules as f64, format!("1..={MAX_MODULES}")));
+            return Err(Error::param(
+                "scheduler.modules",
+                self.modules as f64,
+                format!("1..={MAX_MODULES}"),
+            ));
         }
         crate::error::positive("scheduler.link_length_m", self.link_length_m)?;
         crate::error::positive("scheduler.transition_rate_m_s", self.transition_rate_m_s)?;
         crate::error::positive("scheduler.dt_s", self.dt_s)?;
         if !(self.l_min_m > 0.0 && self.l_min_m < 4.0 * self.link_length_m) {
-            return Err(Error::param("scheduler.l_min_m", self.l_min_m, "a length in (0, 4l)"));
+            return Err(Error::param(
+                "scheduler.l_min_m",
+                self.l_min_m,
+                "a length in (0, 4l)",
+            ));
         }
-        if !(self.head_min_s_m.is_finite() && self.head_max_s_m.is_finite() && self.head_min_s_m <= self.head_max_s_m) {
-            return Err(Error::param("scheduler.head_max_s_m", self.head_max_s_m, "finite head limits with min <= max"));
+        if !(self.head_min_s_m.is_finite()
+            && self.head_max_s_m.is_finite()
+            && self.head_min_s_m <= self.head_max_s_m)
+        {
+            return Err(Error::param(
+                "scheduler.head_max_s_m",
+                self.head_max_s_m,
+                "finite head limits with min <= max",
+            ));
         }
         Ok(())
     }
@@ -179,13 +194,20 @@ pub struct BodyArcs {
 impl Plan {
     /// The initial plan: every module in anti-slip mode with the head at `head_s_m`.
     /// Fails if a module would sit in a curved region or the head is outside its limits.
-    pub fn initial(params: &SchedulerParams, regions: &Regions, head_s_m: f64) -> Result<Plan, Error> {
+    pub fn initial(
+        params: &SchedulerParams,
+        regions: &Regions,
+        head_s_m: f64,
+    ) -> Result<Plan, Error> {
         params.validate()?;
         if !(head_s_m >= params.head_min_s_m && head_s_m <= params.head_max_s_m) {
             return Err(Error::param(
                 "start.head_s_m",
                 head_s_m,
-                format!("an arc in [{}, {}] m", params.head_min_s_m, params.head_max_s_m),
+                format!(
+                    "an arc in [{}, {}] m",
+                    params.head_min_s_m, params.head_max_s_m
+                ),
             ));
         }
         let mut plan = Plan {
@@ -248,7 +270,11 @@ impl Plan {
     /// Arc positions of the simplified model's joints (Section 5.2).
     pub fn arcs(&self, link_length_m: f64) -> BodyArcs {
         let l = link_length_m;
-        let mut a = BodyArcs { axle_s_m: [0.0; MAX_UNITS], axle_rate_m_s: [0.0; MAX_UNITS], yaw_s_m: [0.0; MAX_UNITS] };
+        let mut a = BodyArcs {
+            axle_s_m: [0.0; MAX_UNITS],
+            axle_rate_m_s: [0.0; MAX_UNITS],
+            yaw_s_m: [0.0; MAX_UNITS],
+        };
         a.axle_s_m[0] = self.head_s_m - 2.0 * l;
         a.axle_rate_m_s[0] = self.head_rate_m_s;
         a.yaw_s_m[0] = self.head_s_m - l;
@@ -275,7 +301,11 @@ impl Plan {
     /// Number of regions the whole body has passed (tail beyond the region's end).
     pub fn regions_passed(&self, regions: &Regions, link_length_m: f64) -> usize {
         let tail = self.tail_s_m(link_length_m);
-        regions.as_slice().iter().filter(|r| tail >= r.end_s_m - ARC_EPS_M).count()
+        regions
+            .as_slice()
+            .iter()
+            .filter(|r| tail >= r.end_s_m - ARC_EPS_M)
+            .count()
     }
 }
 
@@ -286,8 +316,16 @@ pub fn step(plan: &Plan, op: &Operator, regions: &Regions, p: &SchedulerParams) 
     next.dt_s = p.dt_s;
     next.head_rate_m_s = 0.0;
     next.length_rate_m_s = [0.0; MAX_MODULES];
-    next.omega_add_rad_s = if op.omega_add_rad_s.is_finite() { op.omega_add_rad_s } else { 0.0 };
-    let v = if op.head_speed_m_s.is_finite() { op.head_speed_m_s } else { 0.0 };
+    next.omega_add_rad_s = if op.omega_add_rad_s.is_finite() {
+        op.omega_add_rad_s
+    } else {
+        0.0
+    };
+    let v = if op.head_speed_m_s.is_finite() {
+        op.head_speed_m_s
+    } else {
+        0.0
+    };
     if v == 0.0 {
         return next;
     }
@@ -306,7 +344,9 @@ pub fn step(plan: &Plan, op: &Operator, regions: &Regions, p: &SchedulerParams) 
         if plan.mode[j] != Mode::Normal || plan.region[j] == NO_REGION {
             continue;
         }
-        let Some(r) = regs.get(plan.region[j] as usize) else { continue };
+        let Some(r) = regs.get(plan.region[j] as usize) else {
+            continue;
+        };
         let (front, rear) = plan.module_ends(j, l);
         let anchor = if forward && rear > r.end_s_m + ARC_EPS_M {
             Some(Anchor::Rear)
@@ -372,7 +412,14 @@ pub fn step(plan: &Plan, op: &Operator, regions: &Regions, p: &SchedulerParams) 
     next
 }
 
-fn start_transition(next: &mut Plan, j: usize, mode: Mode, anchor: Anchor, region: u8, p: &SchedulerParams) {
+fn start_transition(
+    next: &mut Plan,
+    j: usize,
+    mode: Mode,
+    anchor: Anchor,
+    region: u8,
+    p: &SchedulerParams,
+) {
     next.mode[j] = mode;
     next.anchor = anchor;
     next.region[j] = region;
@@ -383,8 +430,14 @@ fn start_transition(next: &mut Plan, j: usize, mode: Mode, anchor: Anchor, regio
 fn advance_transition(next: &mut Plan, j: usize, p: &SchedulerParams) {
     let len = next.length_m[j];
     let (new_len, done_mode) = match next.mode[j] {
-        Mode::Extending => ((len + p.transition_rate_m_s * p.dt_s).min(p.l_normal_m()), Mode::Normal),
-        _ => ((len - p.transition_rate_m_s * p.dt_s).max(p.l_min_m), Mode::AntiSlip),
+        Mode::Extending => (
+            (len + p.transition_rate_m_s * p.dt_s).min(p.l_normal_m()),
+            Mode::Normal,
+        ),
+        _ => (
+            (len - p.transition_rate_m_s * p.dt_s).max(p.l_min_m),
+            Mode::AntiSlip,
+        ),
     };
     let delta = new_len - len;
     next.length_m[j] = new_len;
@@ -393,7 +446,11 @@ fn advance_transition(next: &mut Plan, j: usize, p: &SchedulerParams) {
         next.head_s_m += delta;
         next.head_rate_m_s = delta / p.dt_s;
     }
-    let target = if done_mode == Mode::Normal { p.l_normal_m() } else { p.l_min_m };
+    let target = if done_mode == Mode::Normal {
+        p.l_normal_m()
+    } else {
+        p.l_min_m
+    };
     if new_len == target {
         next.mode[j] = done_mode;
         if done_mode == Mode::AntiSlip {

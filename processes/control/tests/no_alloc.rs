@@ -39,7 +39,11 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
         heading_rad: 0.0,
         fittings: vec![
             Fitting::Straight { length_m: 2.0 },
-            Fitting::Elbow { angle_rad: std::f64::consts::FRAC_PI_2, radius_m: 0.15, direction_rad: 0.0 },
+            Fitting::Elbow {
+                angle_rad: std::f64::consts::FRAC_PI_2,
+                radius_m: 0.15,
+                direction_rad: 0.0,
+            },
             Fitting::Straight { length_m: 2.0 },
         ],
     };
@@ -54,7 +58,10 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
         head_max_s_m: d.end_s_m,
     };
     let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
-    let op = Operator { head_speed_m_s: 0.05, omega_add_rad_s: 0.2 };
+    let op = Operator {
+        head_speed_m_s: 0.05,
+        omega_add_rad_s: 0.2,
+    };
     let mut checksum = 0.0;
     let mut seen = [false; 4];
     let before = ALLOCATIONS.load(Ordering::SeqCst);

@@ -10,8 +10,16 @@ use pipesnake_control::scheduler::{step, Mode, Operator, Plan, SchedulerParams};
 use proptest::prelude::*;
 
 fn bend() -> impl Strategy<Value = Fitting> {
-    (0.3f64..std::f64::consts::PI, 0.11f64..0.5, -std::f64::consts::PI..std::f64::consts::PI)
-        .prop_map(|(angle_rad, radius_m, direction_rad)| Fitting::Elbow { angle_rad, radius_m, direction_rad })
+    (
+        0.3f64..std::f64::consts::PI,
+        0.11f64..0.5,
+        -std::f64::consts::PI..std::f64::consts::PI,
+    )
+        .prop_map(|(angle_rad, radius_m, direction_rad)| Fitting::Elbow {
+            angle_rad,
+            radius_m,
+            direction_rad,
+        })
 }
 
 fn route() -> impl Strategy<Value = Route> {
@@ -26,9 +34,18 @@ fn route() -> impl Strategy<Value = Route> {
             let last = bends.len() - 1;
             for (k, (b, gap)) in bends.into_iter().enumerate() {
                 fittings.push(b);
-                fittings.push(Fitting::Straight { length_m: if k == last { 2.0 } else { gap } });
+                fittings.push(Fitting::Straight {
+                    length_m: if k == last { 2.0 } else { gap },
+                });
             }
-            Route { inner_diameter_m: 0.203, roll_rad, curve_mode, press_margin_m, heading_rad: 0.3, fittings }
+            Route {
+                inner_diameter_m: 0.203,
+                roll_rad,
+                curve_mode,
+                press_margin_m,
+                heading_rad: 0.3,
+                fittings,
+            }
         })
 }
 

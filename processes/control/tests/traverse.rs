@@ -12,14 +12,25 @@ const ELBOW_RADIUS_M: f64 = 0.15;
 const DT_S: f64 = 0.01;
 
 fn elbow(direction_rad: f64) -> Fitting {
-    Fitting::Elbow { angle_rad: FRAC_PI_2, radius_m: ELBOW_RADIUS_M, direction_rad }
+    Fitting::Elbow {
+        angle_rad: FRAC_PI_2,
+        radius_m: ELBOW_RADIUS_M,
+        direction_rad,
+    }
 }
 
 fn route(roll_rad: f64, curve_mode: CurveMode, middle: Vec<Fitting>) -> Route {
     let mut fittings = vec![Fitting::Straight { length_m: 2.0 }];
     fittings.extend(middle);
     fittings.push(Fitting::Straight { length_m: 2.0 });
-    Route { inner_diameter_m: 0.203, roll_rad, curve_mode, press_margin_m: 0.003, heading_rad: 0.0, fittings }
+    Route {
+        inner_diameter_m: 0.203,
+        roll_rad,
+        curve_mode,
+        press_margin_m: 0.003,
+        heading_rad: 0.0,
+        fittings,
+    }
 }
 
 /// What happened during a traverse.
@@ -56,7 +67,11 @@ fn params(robot: &RobotParams, d: &DesignedRoute) -> SchedulerParams {
 fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> bool) -> Traverse {
     let robot = RobotParams::default();
     let p = params(&robot, d);
-    let offset = if std::ptr::eq(&d.curve, &d.curve) && d.curve == d.contact_curve { 0.0 } else { d.anti_slip.contact_offset_m };
+    let offset = if std::ptr::eq(&d.curve, &d.curve) && d.curve == d.contact_curve {
+        0.0
+    } else {
+        d.anti_slip.contact_offset_m
+    };
     let mut plan = start;
     let mut t = Traverse {
         ticks: 0,
@@ -73,7 +88,10 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
         worst_bend_wheel_error_rad_s: 0.0,
     };
     let mut previous: Option<(Plan, pipesnake_control::joints::JointTargets)> = None;
-    let op = Operator { head_speed_m_s: speed_m_s, omega_add_rad_s: 0.0 };
+    let op = Operator {
+        head_speed_m_s: speed_m_s,
+        omega_add_rad_s: 0.0,
+    };
     while !done(&plan) {
         assert!(t.ticks < 200_000, "traverse did not finish: {plan:?}");
         let next = step(&plan, &op, &d.regions, &p);
@@ -87,17 +105,37 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
         }
         plan = next;
         t.ticks += 1;
-        let busy = (0..robot.modules).filter(|&j| matches!(plan.mode[j], Mode::Extending | Mode::Contracting)).count();
+        let busy = (0..robot.modules)
+            .filter(|&j| matches!(plan.mode[j], Mode::Extending | Mode::Contracting))
+            .count();
         t.max_simultaneous_transitions = t.max_simultaneous_transitions.max(busy);
         let jt = joint_targets(&d.curve, &plan, &robot);
         assert!(!jt.any_clamped(), "tick {}: clamped {jt:?}", plan.tick);
         let n = robot.units();
-        let body = place_on_curve(&jt.yaw_rad[..n], &jt.pitch_rad[..n - 1], &plan, &d.curve, offset, &robot);
+        let body = place_on_curve(
+            &jt.yaw_rad[..n],
+            &jt.pitch_rad[..n - 1],
+            &plan,
+            &d.curve,
+            offset,
+            &robot,
+        );
         for a in 0..n {
-            let pen = d.bore.wheel_penetration_m(&body.axle_m[a], &body.axle_direction(a), robot.wheel_radius_m, robot.wheel_rim_offset_m);
+            let pen = d.bore.wheel_penetration_m(
+                &body.axle_m[a],
+                &body.axle_direction(a),
+                robot.wheel_radius_m,
+                robot.wheel_rim_offset_m,
+            );
             assert!(pen.is_finite());
             if pen > t.worst_penetration_m && std::env::var("TRAVERSE_DEBUG").is_ok() {
-                eprintln!("tick {} axle {a} pen {:.2} mm head {:.3} modes {:?}", plan.tick, pen * 1e3, plan.head_s_m, &plan.mode[..5]);
+                eprintln!(
+                    "tick {} axle {a} pen {:.2} mm head {:.3} modes {:?}",
+                    plan.tick,
+                    pen * 1e3,
+                    plan.head_s_m,
+                    &plan.mode[..5]
+                );
             }
             t.worst_penetration_m = t.worst_penetration_m.max(pen);
         }
@@ -107,10 +145,17 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
         // module at both ticks): a braced module's own wheels, the wheels of a module changing
         // length next to it (eq. 7's Ψ̇ term), normal-mode wheels in the same straight.
         let arcs = plan.arcs(robot.link_length_m);
-        let braced: Vec<usize> = (0..robot.modules).filter(|&k| plan.mode[k] == Mode::AntiSlip).collect();
+        let braced: Vec<usize> = (0..robot.modules)
+            .filter(|&k| plan.mode[k] == Mode::AntiSlip)
+            .collect();
         let place_by = |k: usize, p: &Plan, jt: &pipesnake_control::joints::JointTargets| {
-            let b = pipesnake_control::fk::Body::from_angles(&jt.yaw_rad[..n], &jt.pitch_rad[..n - 1], robot.link_length_m);
-            let (pts, tg) = pipesnake_control::fk::simplified_targets(&b, p, &d.curve, offset, &robot, Some(k));
+            let b = pipesnake_control::fk::Body::from_angles(
+                &jt.yaw_rad[..n],
+                &jt.pitch_rad[..n - 1],
+                robot.link_length_m,
+            );
+            let (pts, tg) =
+                pipesnake_control::fk::simplified_targets(&b, p, &d.curve, offset, &robot, Some(k));
             b.placed(&pipesnake_control::fk::fit_pose(&pts, &tg))
         };
         if let Some((prev_plan, prev_jt)) = previous {
@@ -123,9 +168,15 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
                 }
                 let s_axle = arcs.axle_s_m[a];
                 let Some(&k) = braced.iter().min_by(|&&x, &&y| {
-                    let dist = |q: usize| (arcs.axle_s_m[2 * q] - s_axle).abs().min((arcs.axle_s_m[2 * q + 2] - s_axle).abs());
+                    let dist = |q: usize| {
+                        (arcs.axle_s_m[2 * q] - s_axle)
+                            .abs()
+                            .min((arcs.axle_s_m[2 * q + 2] - s_axle).abs())
+                    };
                     dist(x).total_cmp(&dist(y))
-                }) else { continue };
+                }) else {
+                    continue;
+                };
                 if prev_plan.mode[k] != Mode::AntiSlip {
                     continue; // the anchor only just braced: the body re-seats
                 }
@@ -134,8 +185,15 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
                 // (first order in l/R' at a curvature step; l/R' = 0.59 in case 4): checked
                 // against the looser BEND_WHEEL_TOL_RAD_S.
                 let (e0, e1) = (arcs.axle_s_m[2 * k + 2], arcs.axle_s_m[2 * k]);
-                let (lo, hi) = (e0.min(s_axle - robot.link_length_m), e1.max(s_axle + robot.link_length_m));
-                let crosses_bend = d.regions.as_slice().iter().any(|r| r.start_s_m < hi && r.end_s_m > lo);
+                let (lo, hi) = (
+                    e0.min(s_axle - robot.link_length_m),
+                    e1.max(s_axle + robot.link_length_m),
+                );
+                let crosses_bend = d
+                    .regions
+                    .as_slice()
+                    .iter()
+                    .any(|r| r.start_s_m < hi && r.end_s_m > lo);
                 let now = place_by(k, &plan, &jt);
                 let prev = place_by(k, &prev_plan, &prev_jt);
                 let axle = now.axle_direction(a);
@@ -159,7 +217,11 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
                     t.worst_wheel_error_rad_s = err;
                     t.worst_wheel_at = format!(
                         "tick {} axle {} commanded {:.4} expected {:.4} modes {:?}",
-                        plan.tick, a + 1, jt.wheel_rad_s[a], expected, &plan.mode[..robot.modules]
+                        plan.tick,
+                        a + 1,
+                        jt.wheel_rad_s[a],
+                        expected,
+                        &plan.mode[..robot.modules]
                     );
                 }
             }
@@ -199,14 +261,21 @@ fn forward_traverse(r: &Route) -> (DesignedRoute, Traverse) {
     let dd = d.clone();
     let t = run(&d, start, 0.05, move |plan| {
         plan.head_s_m >= dd.end_s_m - 1e-12
-            && plan.mode[..plan.modules].iter().all(|m| *m == Mode::AntiSlip)
+            && plan.mode[..plan.modules]
+                .iter()
+                .all(|m| *m == Mode::AntiSlip)
             || plan.regions_passed(&dd.regions, l) == regions && plan.head_s_m >= dd.end_s_m - 1e-12
     });
     (d, t)
 }
 
 fn assert_cycles(t: &Traverse, fittings: usize) {
-    let cycle = [Mode::Extending, Mode::Normal, Mode::Contracting, Mode::AntiSlip];
+    let cycle = [
+        Mode::Extending,
+        Mode::Normal,
+        Mode::Contracting,
+        Mode::AntiSlip,
+    ];
     for (j, seq) in t.sequences.iter().enumerate() {
         let mut expected = vec![Mode::AntiSlip];
         for _ in 0..fittings {
@@ -251,14 +320,34 @@ fn check_wall(r: Route, fittings: usize) {
     );
     println!(
         "wheels: {} checks, worst error {:.4} rad/s at {}; {} through a bend, worst {:.3} rad/s",
-        t.wheel_checks, t.worst_wheel_error_rad_s, t.worst_wheel_at, t.wheel_skipped, t.worst_bend_wheel_error_rad_s
+        t.wheel_checks,
+        t.worst_wheel_error_rad_s,
+        t.worst_wheel_at,
+        t.wheel_skipped,
+        t.worst_bend_wheel_error_rad_s
     );
     assert_cycles(&t, fittings);
     assert!(t.wheel_checks > 10_000);
-    assert!(t.worst_wheel_error_rad_s <= WHEEL_TOL_RAD_S, "{}", t.worst_wheel_at);
-    assert!(t.worst_bend_wheel_error_rad_s <= BEND_WHEEL_TOL_RAD_S, "{}", t.worst_bend_wheel_error_rad_s);
-    assert!(t.worst_penetration_m <= d.anti_slip.press_margin_m + PENETRATION_TOL_M, "{}", t.worst_penetration_m);
-    assert!(t.worst_tracking_m <= TRACKING_TOL_M, "{}", t.worst_tracking_m);
+    assert!(
+        t.worst_wheel_error_rad_s <= WHEEL_TOL_RAD_S,
+        "{}",
+        t.worst_wheel_at
+    );
+    assert!(
+        t.worst_bend_wheel_error_rad_s <= BEND_WHEEL_TOL_RAD_S,
+        "{}",
+        t.worst_bend_wheel_error_rad_s
+    );
+    assert!(
+        t.worst_penetration_m <= d.anti_slip.press_margin_m + PENETRATION_TOL_M,
+        "{}",
+        t.worst_penetration_m
+    );
+    assert!(
+        t.worst_tracking_m <= TRACKING_TOL_M,
+        "{}",
+        t.worst_tracking_m
+    );
 }
 
 #[test]
@@ -286,7 +375,10 @@ fn case4_rolled_half_pi() {
 #[test]
 fn case4_horizontal_layout() {
     // Cases 4/6 in a horizontal layout: the elbow turns left, the robot rolled −π/2.
-    check_wall(route(-FRAC_PI_2, CurveMode::Wall, vec![elbow(-FRAC_PI_2)]), 1);
+    check_wall(
+        route(-FRAC_PI_2, CurveMode::Wall, vec![elbow(-FRAC_PI_2)]),
+        1,
+    );
 }
 
 #[test]
@@ -294,7 +386,11 @@ fn two_elbows_in_different_directions() {
     let r = route(
         0.0,
         CurveMode::Wall,
-        vec![elbow(0.0), Fitting::Straight { length_m: 1.6 }, elbow(FRAC_PI_2)],
+        vec![
+            elbow(0.0),
+            Fitting::Straight { length_m: 1.6 },
+            elbow(FRAC_PI_2),
+        ],
     );
     check_wall(r, 2);
 }
@@ -313,7 +409,11 @@ fn case3_rolled_quarter_pi_centre_axis() {
     // commanded body is shorter through the bend than the path its wheels ride: the fit is
     // visibly worse than in wall mode. Stated bounds; measured 32.5 mm penetration and 68 mm
     // tracking (against the contact line parameterised by the centre curve's arc).
-    assert!(t.worst_penetration_m <= d.anti_slip.press_margin_m + 0.035, "{}", t.worst_penetration_m);
+    assert!(
+        t.worst_penetration_m <= d.anti_slip.press_margin_m + 0.035,
+        "{}",
+        t.worst_penetration_m
+    );
     assert!(t.worst_tracking_m <= 0.075, "{}", t.worst_tracking_m);
     let _ = PI;
 }
@@ -324,7 +424,10 @@ fn backing_out_of_case1() {
     let (d, forward) = forward_traverse(&r);
     let head0 = d.regions.as_slice()[0].start_s_m - 0.05;
     let back = run(&d, forward.final_plan, -0.05, move |plan| {
-        plan.head_s_m <= head0 + 1e-12 && plan.mode[..plan.modules].iter().all(|m| *m == Mode::AntiSlip)
+        plan.head_s_m <= head0 + 1e-12
+            && plan.mode[..plan.modules]
+                .iter()
+                .all(|m| *m == Mode::AntiSlip)
     });
     println!(
         "back out: {} ticks, worst penetration {:.2} mm, tracking {:.2} mm, wheels {:.4} rad/s at {}",
@@ -334,7 +437,13 @@ fn backing_out_of_case1() {
         back.worst_wheel_error_rad_s,
         back.worst_wheel_at
     );
-    let cycle = vec![Mode::AntiSlip, Mode::Extending, Mode::Normal, Mode::Contracting, Mode::AntiSlip];
+    let cycle = vec![
+        Mode::AntiSlip,
+        Mode::Extending,
+        Mode::Normal,
+        Mode::Contracting,
+        Mode::AntiSlip,
+    ];
     for (j, seq) in back.sequences.iter().enumerate() {
         assert_eq!(seq, &cycle, "module {}", j + 1);
     }
@@ -344,5 +453,9 @@ fn backing_out_of_case1() {
     assert!(back.worst_penetration_m <= d.anti_slip.press_margin_m + PENETRATION_TOL_M);
     assert!(back.worst_tracking_m <= TRACKING_TOL_M);
     assert!(back.wheel_checks > 10_000);
-    assert!(back.worst_wheel_error_rad_s <= WHEEL_TOL_RAD_S, "{}", back.worst_wheel_at);
+    assert!(
+        back.worst_wheel_error_rad_s <= WHEEL_TOL_RAD_S,
+        "{}",
+        back.worst_wheel_at
+    );
 }

@@ -184,13 +184,21 @@ impl Gamepad {
                 None
             }
         };
-        Gamepad { gilrs, mapping, active: None, curve_select: 0, waiting: true }
+        Gamepad {
+            gilrs,
+            mapping,
+            active: None,
+            curve_select: 0,
+            waiting: true,
+        }
     }
 }
 
 impl OperatorSource for Gamepad {
     fn sample(&mut self, _t_s: f64) -> Sample {
-        let Some(g) = self.gilrs.as_mut() else { return Sample::default() };
+        let Some(g) = self.gilrs.as_mut() else {
+            return Sample::default();
+        };
         while let Some(ev) = g.next_event() {
             match ev.event {
                 gilrs::EventType::Disconnected if Some(ev.id) == self.active => {
@@ -208,10 +216,13 @@ impl OperatorSource for Gamepad {
             }
         }
         if self.active.is_none_or(|id| !g.gamepad(id).is_connected()) {
-            self.active = g.gamepads().find(|(_, gp)| gp.is_connected()).map(|(id, gp)| {
-                tracing::info!(name = gp.name(), "gamepad connected");
-                id
-            });
+            self.active = g
+                .gamepads()
+                .find(|(_, gp)| gp.is_connected())
+                .map(|(id, gp)| {
+                    tracing::info!(name = gp.name(), "gamepad connected");
+                    id
+                });
         }
         let Some(id) = self.active else {
             self.waiting = true;
@@ -220,8 +231,10 @@ impl OperatorSource for Gamepad {
         self.waiting = false;
         let gp = g.gamepad(id);
         Sample {
-            head_speed_m_s: self.mapping.shape(gp.value(self.mapping.head)) * self.mapping.max_head_speed_m_s,
-            omega_add_rad_s: self.mapping.shape(gp.value(self.mapping.omega)) * self.mapping.max_omega_add_rad_s,
+            head_speed_m_s: self.mapping.shape(gp.value(self.mapping.head))
+                * self.mapping.max_head_speed_m_s,
+            omega_add_rad_s: self.mapping.shape(gp.value(self.mapping.omega))
+                * self.mapping.max_omega_add_rad_s,
             enable: gp.is_pressed(self.mapping.enable),
             estop: gp.is_pressed(self.mapping.estop),
             connected: true,
@@ -239,11 +252,24 @@ mod tests {
 
     #[test]
     fn released_enable_or_lost_device_is_a_zero_command() {
-        let s = Sample { head_speed_m_s: 0.05, omega_add_rad_s: 0.3, enable: true, estop: false, connected: true, curve_select: 0 };
+        let s = Sample {
+            head_speed_m_s: 0.05,
+            omega_add_rad_s: 0.3,
+            enable: true,
+            estop: false,
+            connected: true,
+            curve_select: 0,
+        };
         assert_eq!(to_command(&s, 0).head_speed_m_s, 0.05);
         let off = to_command(&Sample { enable: false, ..s }, 0);
         assert_eq!((off.head_speed_m_s, off.omega_add_rad_s), (0.0, 0.0));
-        let lost = to_command(&Sample { connected: false, ..s }, 0);
+        let lost = to_command(
+            &Sample {
+                connected: false,
+                ..s
+            },
+            0,
+        );
         assert_eq!((lost.head_speed_m_s, lost.connected), (0.0, 0));
         let stop = to_command(&Sample { estop: true, ..s }, 0);
         assert_eq!((stop.head_speed_m_s, stop.estop), (0.0, 1));

@@ -31,14 +31,18 @@ fn main() {
     let source: Box<dyn OperatorSource> = match config.input.source {
         InputSource::Script => {
             let Some(path) = config.scenario.clone() else {
-                config_exit(&format!("{}: field `scenario`: input.source = \"script\" needs a scenario", args.config.display()))
+                config_exit(&format!(
+                    "{}: field `scenario`: input.source = \"script\" needs a scenario",
+                    args.config.display()
+                ))
             };
             let s = Scenario::load(&path, &config.robot).unwrap_or_else(|e| config_exit(&e));
             Box::new(Script(s.scenario.operator))
         }
         InputSource::Gamepad => {
-            let mapping = Mapping::new(&config.input.gamepad)
-                .unwrap_or_else(|(field, p)| config_exit(&format!("{}: field `{field}`: {p}", args.config.display())));
+            let mapping = Mapping::new(&config.input.gamepad).unwrap_or_else(|(field, p)| {
+                config_exit(&format!("{}: field `{field}`: {p}", args.config.display()))
+            });
             Box::new(Gamepad::new(mapping))
         }
     };
@@ -80,7 +84,13 @@ fn run(config: &StackConfig, mut source: Box<dyn OperatorSource>) -> anyhow::Res
         notifier.watchdog(now);
         loops += 1;
         if loops % (config.input.rate_hz as u64).max(1) == 0 {
-            health.send(&Health { loops, pid: std::process::id(), process: 0, state: if sample.connected { 1 } else { 2 }, ..Default::default() })?;
+            health.send(&Health {
+                loops,
+                pid: std::process::id(),
+                process: 0,
+                state: if sample.connected { 1 } else { 2 },
+                ..Default::default()
+            })?;
         }
     }
     notifier.stopping();

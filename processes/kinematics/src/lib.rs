@@ -52,9 +52,14 @@ impl Kinematics {
 
     /// Joint targets for `plan` (eqs. 3–8): the hot path, no allocation.
     pub fn targets(&self, plan: &Plan) -> Result<JointTargets, Skip> {
-        let Some((version, curve)) = &self.curve else { return Err(Skip::NoCurve) };
+        let Some((version, curve)) = &self.curve else {
+            return Err(Skip::NoCurve);
+        };
         if *version != plan.curve_version {
-            return Err(Skip::CurveVersion { wanted: plan.curve_version, have: *version });
+            return Err(Skip::CurveVersion {
+                wanted: plan.curve_version,
+                have: *version,
+            });
         }
         let p = plan.to_control().map_err(Skip::BadPlan)?;
         let jt = joint_targets(curve, &p, &self.robot);

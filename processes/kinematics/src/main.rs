@@ -104,7 +104,14 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
         loops += 1;
         if now.saturating_sub(last_health) > 1_000_000_000 {
             last_health = now;
-            health.send(&Health { loops, faults, pid: std::process::id(), process: 2, state: 1, ..Default::default() })?;
+            health.send(&Health {
+                loops,
+                faults,
+                pid: std::process::id(),
+                process: 2,
+                state: 1,
+                ..Default::default()
+            })?;
         }
     }
     notifier.stopping();

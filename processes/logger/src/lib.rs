@@ -48,7 +48,9 @@ pub struct Writer<W: Write> {
 impl<W: Write> Writer<W> {
     /// Wraps `out`.
     pub fn new(out: W) -> Self {
-        Writer { out: std::io::BufWriter::with_capacity(1 << 16, out) }
+        Writer {
+            out: std::io::BufWriter::with_capacity(1 << 16, out),
+        }
     }
 
     /// Appends a record.
@@ -80,7 +82,12 @@ pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
         }
         match serde_json::from_str::<Record>(&line) {
             Ok(r) => out.push(r),
-            Err(e) => return Ok((out, Some(format!("{}: line {}: {e}", path.display(), k + 1)))),
+            Err(e) => {
+                return Ok((
+                    out,
+                    Some(format!("{}: line {}: {e}", path.display(), k + 1)),
+                ))
+            }
         }
     }
     Ok((out, None))
@@ -91,7 +98,9 @@ pub fn messages<T: serde::de::DeserializeOwned>(records: &[Record], topic: &str)
     records
         .iter()
         .filter_map(|r| match r {
-            Record::Message { topic: t, msg, .. } if t == topic => serde_json::from_value(msg.clone()).ok(),
+            Record::Message { topic: t, msg, .. } if t == topic => {
+                serde_json::from_value(msg.clone()).ok()
+            }
             _ => None,
         })
         .collect()
@@ -108,13 +117,25 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("log.jsonl");
         let mut w = Writer::new(std::fs::File::create(&path).unwrap());
-        w.write(&Record::Meta { prefix: "p".into(), config: "c".into(), scenario: String::new() }).unwrap();
+        w.write(&Record::Meta {
+            prefix: "p".into(),
+            config: "c".into(),
+            scenario: String::new(),
+        })
+        .unwrap();
         let mut p = Plan::default();
         p.head_s_m = 1.25;
         p.header.seq = 1;
-        w.write(&Record::Message { topic: "plan".into(), log_ns: 5, msg: serde_json::to_value(p).unwrap() }).unwrap();
+        w.write(&Record::Message {
+            topic: "plan".into(),
+            log_ns: 5,
+            msg: serde_json::to_value(p).unwrap(),
+        })
+        .unwrap();
         w.flush().unwrap();
-        w.get_mut().write_all(b"{\"kind\":\"message\",\"top").unwrap();
+        w.get_mut()
+            .write_all(b"{\"kind\":\"message\",\"top")
+            .unwrap();
         let (records, torn) = read(&path).unwrap();
         assert_eq!(records.len(), 2);
         assert!(torn.unwrap().contains("line 3"));

@@ -45,7 +45,11 @@ impl<T: Message + serde::Serialize> Topic<T> {
     fn drain(&mut self, w: &mut Writer<std::fs::File>) -> anyhow::Result<usize> {
         let mut err = None;
         let n = self.sub.drain(|m| {
-            let rec = Record::Message { topic: T::TOPIC.leaf().to_string(), log_ns: monotonic_ns(), msg: serde_json::to_value(m).unwrap_or_default() };
+            let rec = Record::Message {
+                topic: T::TOPIC.leaf().to_string(),
+                log_ns: monotonic_ns(),
+                msg: serde_json::to_value(m).unwrap_or_default(),
+            };
             if let Err(e) = w.write(&rec) {
                 err = Some(e);
             }
@@ -56,29 +60,62 @@ impl<T: Message + serde::Serialize> Topic<T> {
         Ok(n)
     }
     fn stats(&self) -> (String, u64, u64, u64) {
-        (T::TOPIC.leaf().to_string(), self.sub.received, self.sub.gaps, self.sub.restarts)
+        (
+            T::TOPIC.leaf().to_string(),
+            self.sub.received,
+            self.sub.gaps,
+            self.sub.restarts,
+        )
     }
 }
 
 fn run(args: &Args, config: &StackConfig) -> anyhow::Result<()> {
     let ipc = Ipc::new(&config.prefix, "logger")?;
     let buf = 1024;
-    let mut operator = Topic { sub: ipc.subscriber::<OperatorCommand>(buf)? };
-    let mut plan = Topic { sub: ipc.subscriber::<Plan>(buf)? };
-    let mut curve = Topic { sub: ipc.subscriber::<TargetCurve>(buf)? };
-    let mut targets = Topic { sub: ipc.subscriber::<JointTargets>(buf)? };
-    let mut servo = Topic { sub: ipc.subscriber::<ServoState>(buf)? };
-    let mut truth = Topic { sub: ipc.subscriber::<GroundTruth>(buf)? };
-    let mut health = Topic { sub: ipc.subscriber::<Health>(buf)? };
-    let path = args.out.clone().unwrap_or_else(|| config.logger.dir.join(format!("{}.jsonl", config.prefix)));
+    let mut operator = Topic {
+        sub: ipc.subscriber::<OperatorCommand>(buf)?,
+    };
+    let mut plan = Topic {
+        sub: ipc.subscriber::<Plan>(buf)?,
+    };
+    let mut curve = Topic {
+        sub: ipc.subscriber::<TargetCurve>(buf)?,
+    };
+    let mut targets = Topic {
+        sub: ipc.subscriber::<JointTargets>(buf)?,
+    };
+    let mut servo = Topic {
+        sub: ipc.subscriber::<ServoState>(buf)?,
+    };
+    let mut truth = Topic {
+        sub: ipc.subscriber::<GroundTruth>(buf)?,
+    };
+    let mut health = Topic {
+        sub: ipc.subscriber::<Health>(buf)?,
+    };
+    let path = args
+        .out
+        .clone()
+        .unwrap_or_else(|| config.logger.dir.join(format!("{}.jsonl", config.prefix)));
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    let file = std::fs::OpenOptions::new().create(true).append(true).open(&path)?;
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)?;
     let mut w = Writer::new(file);
     let config_text = std::fs::read_to_string(&args.config).unwrap_or_default();
-    let scenario_text = config.scenario.as_ref().and_then(|p| std::fs::read_to_string(p).ok()).unwrap_or_default();
-    w.write(&Record::Meta { prefix: config.prefix.clone(), config: config_text, scenario: scenario_text })?;
+    let scenario_text = config
+        .scenario
+        .as_ref()
+        .and_then(|p| std::fs::read_to_string(p).ok())
+        .unwrap_or_default();
+    w.write(&Record::Meta {
+        prefix: config.prefix.clone(),
+        config: config_text,
+        scenario: scenario_text,
+    })?;
     w.flush()?;
     tracing::info!(path = %path.display(), "logging every topic");
     let mut notifier = Notifier::from_env();
@@ -102,7 +139,15 @@ fn run(args: &Args, config: &StackConfig) -> anyhow::Result<()> {
             last_sync = now;
         }
     }
-    let topics = vec![operator.stats(), plan.stats(), curve.stats(), targets.stats(), servo.stats(), truth.stats(), health.stats()];
+    let topics = vec![
+        operator.stats(),
+        plan.stats(),
+        curve.stats(),
+        targets.stats(),
+        servo.stats(),
+        truth.stats(),
+        health.stats(),
+    ];
     for (t, n, gaps, restarts) in &topics {
         if *gaps > 0 {
             tracing::warn!(topic = %t, messages = n, gaps, restarts, "messages lost");

@@ -78,7 +78,12 @@ pub struct GeometryArgs {
 }
 
 fn robot(d: &Dimensions) -> RobotParams {
-    RobotParams { link_length_m: d.link_length_m, wheel_radius_m: d.wheel_radius_m, wheel_rim_offset_m: d.rim_offset_m, ..Default::default() }
+    RobotParams {
+        link_length_m: d.link_length_m,
+        wheel_radius_m: d.wheel_radius_m,
+        wheel_rim_offset_m: d.rim_offset_m,
+        ..Default::default()
+    }
 }
 
 /// Runs the analysis and prints it.
@@ -99,17 +104,39 @@ pub fn run(a: &Analyze) -> Result<()> {
                     })
                 );
             } else {
-                println!("pipe D = {:.1} mm (effective {:.1} mm), l = {:.1} mm, r = {:.1} mm", g.dims.diameter_m * 1e3, s.effective_diameter_m * 1e3, g.dims.link_length_m * 1e3, g.dims.wheel_radius_m * 1e3);
-                println!("Ψ at contact      {:.4} rad ({:.2}°), L = {:.1} mm", s.psi_contact_rad, s.psi_contact_rad.to_degrees(), s.l_contact_m * 1e3);
-                println!("Ψ commanded       {:.4} rad ({:.2}°) with a {:.1} mm press margin", s.psi_rad, s.psi_rad.to_degrees(), s.press_margin_m * 1e3);
+                println!(
+                    "pipe D = {:.1} mm (effective {:.1} mm), l = {:.1} mm, r = {:.1} mm",
+                    g.dims.diameter_m * 1e3,
+                    s.effective_diameter_m * 1e3,
+                    g.dims.link_length_m * 1e3,
+                    g.dims.wheel_radius_m * 1e3
+                );
+                println!(
+                    "Ψ at contact      {:.4} rad ({:.2}°), L = {:.1} mm",
+                    s.psi_contact_rad,
+                    s.psi_contact_rad.to_degrees(),
+                    s.l_contact_m * 1e3
+                );
+                println!(
+                    "Ψ commanded       {:.4} rad ({:.2}°) with a {:.1} mm press margin",
+                    s.psi_rad,
+                    s.psi_rad.to_degrees(),
+                    s.press_margin_m * 1e3
+                );
                 println!("L_min             {:.1} mm", s.l_min_m * 1e3);
-                println!("contact line      {:.1} mm from the pipe axis", s.contact_offset_m * 1e3);
+                println!(
+                    "contact line      {:.1} mm from the pipe axis",
+                    s.contact_offset_m * 1e3
+                );
             }
         }
         Analyze::Force(f) => {
             let theta = match f.theta_rad {
                 Some(t) => t,
-                None => AntiSlip::new(&robot(&f.dims), f.dims.diameter_m, f.dims.press_margin_m)?.psi_rad,
+                None => {
+                    AntiSlip::new(&robot(&f.dims), f.dims.diameter_m, f.dims.press_margin_m)?
+                        .psi_rad
+                }
             };
             let input = ForceInput {
                 modules: f.modules,
@@ -140,9 +167,18 @@ pub fn run(a: &Analyze) -> Result<()> {
                 );
             } else {
                 let yes = |b: bool| if b { "holds" } else { "FAILS" };
-                println!("m = {}, m' = {} in anti-slip mode, θ = {:.4} rad, μ = {}", f.modules, f.anti_slip, theta, f.mu);
-                println!("Σ f_i     = {:8.2} N   (eq. 13: friction of the anti-slip modules)", r.friction_force_n);
-                println!("M_m g     = {:8.2} N   (eq. 11: {} kg)", r.weight_n, f.mass_kg);
+                println!(
+                    "m = {}, m' = {} in anti-slip mode, θ = {:.4} rad, μ = {}",
+                    f.modules, f.anti_slip, theta, f.mu
+                );
+                println!(
+                    "Σ f_i     = {:8.2} N   (eq. 13: friction of the anti-slip modules)",
+                    r.friction_force_n
+                );
+                println!(
+                    "M_m g     = {:8.2} N   (eq. 11: {} kg)",
+                    r.weight_n, f.mass_kg
+                );
                 println!("F_wheel   = {:8.2} N   (eq. 14)", r.wheel_force_n);
                 println!("eq. (13) Σ f_i ≥ M_m g: {}", yes(r.no_slip));
                 println!("eq. (14) F_wheel ≥ M_m g: {}", yes(r.can_lift));

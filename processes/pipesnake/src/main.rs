@@ -69,12 +69,31 @@ fn main() {
                 EXIT_CONFIG
             }
         },
-        Command::Run { scenario, log_dir, config, time_scale, units, driver } => {
-            let opts = RunOptions { scenario, log_dir, config, time_scale, units, driver, progress: true };
+        Command::Run {
+            scenario,
+            log_dir,
+            config,
+            time_scale,
+            units,
+            driver,
+        } => {
+            let opts = RunOptions {
+                scenario,
+                log_dir,
+                config,
+                time_scale,
+                units,
+                driver,
+                progress: true,
+            };
             match pipesnake::run::run(&opts) {
                 Ok(s) => {
                     print_summary(&s);
-                    if s.finished { 0 } else { EXIT_FAILURE }
+                    if s.finished {
+                        0
+                    } else {
+                        EXIT_FAILURE
+                    }
                 }
                 Err(RunError::Config(e)) => {
                     eprintln!("error: {e}");
@@ -86,7 +105,11 @@ fn main() {
                 }
             }
         }
-        Command::Launch { config, units, driver } => launch(config, units, driver),
+        Command::Launch {
+            config,
+            units,
+            driver,
+        } => launch(config, units, driver),
     };
     std::process::exit(code);
 }
@@ -126,7 +149,10 @@ fn launch(config: PathBuf, units: Option<PathBuf>, driver: Driver) -> i32 {
     };
     let env: HashMap<String, String> = [
         ("PIPESNAKE_BIN".to_string(), bin.display().to_string()),
-        ("PIPESNAKE_CONFIG".to_string(), config_abs.display().to_string()),
+        (
+            "PIPESNAKE_CONFIG".to_string(),
+            config_abs.display().to_string(),
+        ),
     ]
     .into();
     let runtime = std::env::temp_dir().join(format!("pipesnake-launch-{}", cfg.prefix));
@@ -137,7 +163,10 @@ fn launch(config: PathBuf, units: Option<PathBuf>, driver: Driver) -> i32 {
             return EXIT_FAILURE;
         }
     };
-    println!("pipesnake stack up (prefix {}); Ctrl-C stops it", cfg.prefix);
+    println!(
+        "pipesnake stack up (prefix {}); Ctrl-C stops it",
+        cfg.prefix
+    );
     let mut code = 0;
     while !signals::terminating() {
         std::thread::sleep(std::time::Duration::from_millis(20));

@@ -108,14 +108,29 @@ fn modes_string(p: &Plan) -> String {
 }
 
 /// Prepares the run's config; errors here are the user's inputs (exit 2).
-pub fn prepare(opts: &RunOptions) -> Result<(StackConfig, PathBuf, PathBuf, pipesnake_types::scenario::LoadedScenario), RunError> {
+pub fn prepare(
+    opts: &RunOptions,
+) -> Result<
+    (
+        StackConfig,
+        PathBuf,
+        PathBuf,
+        pipesnake_types::scenario::LoadedScenario,
+    ),
+    RunError,
+> {
     let mut config = match &opts.config {
         Some(p) => StackConfig::load(p).map_err(|e| RunError::Config(e.to_string()))?,
         None => StackConfig::default(),
     };
-    let scenario_path = std::fs::canonicalize(&opts.scenario)
-        .map_err(|e| RunError::Config(format!("{}: cannot read the scenario: {e}", opts.scenario.display())))?;
-    let loaded = Scenario::load(&scenario_path, &config.robot).map_err(|e| RunError::Config(e.to_string()))?;
+    let scenario_path = std::fs::canonicalize(&opts.scenario).map_err(|e| {
+        RunError::Config(format!(
+            "{}: cannot read the scenario: {e}",
+            opts.scenario.display()
+        ))
+    })?;
+    let loaded = Scenario::load(&scenario_path, &config.robot)
+        .map_err(|e| RunError::Config(e.to_string()))?;
     if opts.driver == Driver::Serial {
         return Err(RunError::Config(
             "--driver serial: the Dynamixel servo-driver is not part of this build yet (issue 4); use --driver sim".into(),
@@ -123,13 +138,26 @@ pub fn prepare(opts: &RunOptions) -> Result<(StackConfig, PathBuf, PathBuf, pipe
     }
     if let Some(ts) = opts.time_scale {
         if !(ts.is_finite() && ts > 0.0 && ts <= 50.0) {
-            return Err(RunError::Config(format!("--time-scale {ts}: expected a factor in (0, 50]")));
+            return Err(RunError::Config(format!(
+                "--time-scale {ts}: expected a factor in (0, 50]"
+            )));
         }
         config.time_scale = ts;
     }
-    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    let log_dir = opts.log_dir.clone().unwrap_or_else(|| PathBuf::from("logs").join(format!("{}-{stamp}", loaded.scenario.name)));
-    std::fs::create_dir_all(&log_dir).map_err(|e| RunError::Config(format!("{}: cannot create the log directory: {e}", log_dir.display())))?;
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let log_dir = opts
+        .log_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("logs").join(format!("{}-{stamp}", loaded.scenario.name)));
+    std::fs::create_dir_all(&log_dir).map_err(|e| {
+        RunError::Config(format!(
+            "{}: cannot create the log directory: {e}",
+            log_dir.display()
+        ))
+    })?;
     let log_dir = std::fs::canonicalize(&log_dir).map_err(|e| RunError::Config(e.to_string()))?;
     config.prefix = format!("run{}x{}", std::process::id(), stamp % 100_000);
     config.scenario = Some(scenario_path);
@@ -138,8 +166,10 @@ pub fn prepare(opts: &RunOptions) -> Result<(StackConfig, PathBuf, PathBuf, pipe
     config.planner.state_file = Some(log_dir.join("planner.state"));
     let _ = std::fs::remove_file(log_dir.join("planner.state"));
     let config_path = log_dir.join("stack.toml");
-    let text = toml::to_string(&config).map_err(|e| RunError::Failed(anyhow!("serialising the run's config: {e}")))?;
-    std::fs::write(&config_path, text).map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
+    let text = toml::to_string(&config)
+        .map_err(|e| RunError::Failed(anyhow!("serialising the run's config: {e}")))?;
+    std::fs::write(&config_path, text)
+        .map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
     Ok((config, config_path, log_dir, loaded))
 }
 
@@ -158,8 +188,14 @@ pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
         .filter(|u| u.name != "pipesnake-servo-driver.service")
         .collect();
     let env: HashMap<String, String> = [
-        ("PIPESNAKE_BIN".to_string(), bin_dir()?.display().to_string()),
-        ("PIPESNAKE_CONFIG".to_string(), config_path.display().to_string()),
+        (
+            "PIPESNAKE_BIN".to_string(),
+            bin_dir()?.display().to_string(),
+        ),
+        (
+            "PIPESNAKE_CONFIG".to_string(),
+            config_path.display().to_string(),
+        ),
     ]
     .into();
     let ipc = Ipc::new(&config.prefix, "run")?;
@@ -168,7 +204,12 @@ pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
     let log = log_dir.join(format!("{}.jsonl", config.prefix));
     let wall0 = Instant::now();
     if opts.progress {
-        println!("run {} (prefix {}), log {}", loaded.scenario.name, config.prefix, log.display());
+        println!(
+            "run {} (prefix {}), log {}",
+            loaded.scenario.name,
+            config.prefix,
+            log.display()
+        );
     }
     let mut sup = Supervisor::start(&units, env, &log_dir.join("run"))?;
     let mut last = None::<Plan>;
@@ -189,7 +230,8 @@ pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
         log: log.clone(),
         config: config_path.clone(),
     };
-    let wall_limit = Duration::from_secs_f64(loaded.scenario.time_limit_s / config.time_scale * 2.0 + 60.0);
+    let wall_limit =
+        Duration::from_secs_f64(loaded.scenario.time_limit_s / config.time_scale * 2.0 + 60.0);
     let mut last_progress = Instant::now();
     let mut start_tick = None;
     loop {
@@ -200,9 +242,15 @@ pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
         std::thread::sleep(Duration::from_millis(10));
         for ev in sup.poll() {
             match ev {
-                Event::Failed { unit, reason } => s.reason = Some(format!("{unit} failed: {reason}")),
-                Event::Restarted { unit, pid } if opts.progress => println!("  {unit} restarted (pid {pid})"),
-                Event::WatchdogTimeout(unit) if opts.progress => println!("  {unit} missed its watchdog"),
+                Event::Failed { unit, reason } => {
+                    s.reason = Some(format!("{unit} failed: {reason}"))
+                }
+                Event::Restarted { unit, pid } if opts.progress => {
+                    println!("  {unit} restarted (pid {pid})")
+                }
+                Event::WatchdogTimeout(unit) if opts.progress => {
+                    println!("  {unit} missed its watchdog")
+                }
                 _ => {}
             }
         }
@@ -252,7 +300,10 @@ pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
             }
         }
         if wall0.elapsed() > wall_limit {
-            s.reason = Some(format!("no progress: the stack ran {:?} of wall time without finishing", wall0.elapsed()));
+            s.reason = Some(format!(
+                "no progress: the stack ran {:?} of wall time without finishing",
+                wall0.elapsed()
+            ));
             break;
         }
     }
@@ -261,18 +312,40 @@ pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
     s.restarts = sup.restarts.clone();
     sup.stop_all();
     s.wall_duration_s = wall0.elapsed().as_secs_f64();
-    let _ = std::fs::write(log_dir.join("summary.json"), serde_json::to_string_pretty(&s).unwrap_or_default());
+    let _ = std::fs::write(
+        log_dir.join("summary.json"),
+        serde_json::to_string_pretty(&s).unwrap_or_default(),
+    );
     Ok(s)
 }
 
 /// Prints the summary.
 pub fn print_summary(s: &Summary) {
     println!("scenario        {}", s.scenario);
-    println!("result          {}", if s.finished { "finished: the head reached the route's end with every fitting passed".to_string() } else { format!("NOT finished: {}", s.reason.clone().unwrap_or_default()) });
-    println!("duration        {:.1} s simulated, {:.1} s wall", s.sim_duration_s, s.wall_duration_s);
-    println!("fittings        {}/{} passed, {} mode transitions", s.regions_passed, s.regions_total, s.transitions);
-    println!("tracking error  {:.1} mm worst (normal-mode joints from the target curve)", s.worst_tracking_m * 1e3);
-    println!("penetration     {:.1} mm worst (wheel beyond the wall; the press margin is by design)", s.worst_penetration_m * 1e3);
+    println!(
+        "result          {}",
+        if s.finished {
+            "finished: the head reached the route's end with every fitting passed".to_string()
+        } else {
+            format!("NOT finished: {}", s.reason.clone().unwrap_or_default())
+        }
+    );
+    println!(
+        "duration        {:.1} s simulated, {:.1} s wall",
+        s.sim_duration_s, s.wall_duration_s
+    );
+    println!(
+        "fittings        {}/{} passed, {} mode transitions",
+        s.regions_passed, s.regions_total, s.transitions
+    );
+    println!(
+        "tracking error  {:.1} mm worst (normal-mode joints from the target curve)",
+        s.worst_tracking_m * 1e3
+    );
+    println!(
+        "penetration     {:.1} mm worst (wheel beyond the wall; the press margin is by design)",
+        s.worst_penetration_m * 1e3
+    );
     println!("slip            {:.4} m/s worst", s.worst_slip_m_s);
     println!("safe state      {} ticks", s.safe_state_ticks);
     if !s.restarts.is_empty() {

@@ -55,7 +55,9 @@ pub fn parse_timespan(v: &str) -> Option<Duration> {
     if v == "infinity" {
         return Some(Duration::from_secs(u32::MAX as u64));
     }
-    let split = v.find(|c: char| !(c.is_ascii_digit() || c == '.')).unwrap_or(v.len());
+    let split = v
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(v.len());
     let (num, unit) = v.split_at(split);
     let n: f64 = num.parse().ok()?;
     let scale = match unit.trim() {
@@ -104,23 +106,38 @@ impl Unit {
             match (section.as_str(), key) {
                 ("Unit", "Description") => u.description = value.to_string(),
                 ("Unit", "After") => u.after.extend(value.split_whitespace().map(String::from)),
-                ("Unit", "Conflicts") => u.conflicts.extend(value.split_whitespace().map(String::from)),
+                ("Unit", "Conflicts") => u
+                    .conflicts
+                    .extend(value.split_whitespace().map(String::from)),
                 ("Service", "Type") => u.notify = value == "notify",
                 ("Service", "ExecStart") => u.exec_start = value.to_string(),
                 ("Service", "Environment") => {
                     for pair in value.split_whitespace() {
-                        let (k, v) = pair.split_once('=').ok_or_else(|| bad("expected VAR=value"))?;
+                        let (k, v) = pair
+                            .split_once('=')
+                            .ok_or_else(|| bad("expected VAR=value"))?;
                         u.environment.push((k.to_string(), v.to_string()));
                     }
                 }
-                ("Service", "Restart") => u.restart_on_failure = matches!(value, "on-failure" | "always" | "on-abnormal"),
-                ("Service", "RestartSec") => u.restart_sec = parse_timespan(value).ok_or_else(|| bad("not a time span"))?,
-                ("Service", "WatchdogSec") => u.watchdog = Some(parse_timespan(value).ok_or_else(|| bad("not a time span"))?),
-                ("Service", "TimeoutStartSec") => u.start_timeout = parse_timespan(value).ok_or_else(|| bad("not a time span"))?,
-                ("Service", "TimeoutStopSec") => u.stop_timeout = parse_timespan(value).ok_or_else(|| bad("not a time span"))?,
+                ("Service", "Restart") => {
+                    u.restart_on_failure = matches!(value, "on-failure" | "always" | "on-abnormal")
+                }
+                ("Service", "RestartSec") => {
+                    u.restart_sec = parse_timespan(value).ok_or_else(|| bad("not a time span"))?
+                }
+                ("Service", "WatchdogSec") => {
+                    u.watchdog = Some(parse_timespan(value).ok_or_else(|| bad("not a time span"))?)
+                }
+                ("Service", "TimeoutStartSec") => {
+                    u.start_timeout = parse_timespan(value).ok_or_else(|| bad("not a time span"))?
+                }
+                ("Service", "TimeoutStopSec") => {
+                    u.stop_timeout = parse_timespan(value).ok_or_else(|| bad("not a time span"))?
+                }
                 ("Service", "CPUAffinity") => {
                     for c in value.split_whitespace() {
-                        u.cpu_affinity.push(c.parse().map_err(|_| bad("expected CPU numbers"))?);
+                        u.cpu_affinity
+                            .push(c.parse().map_err(|_| bad("expected CPU numbers"))?);
                     }
                 }
                 _ => {} // systemd-only directives (Limit*, StateDirectory, EnvironmentFile, ...)
@@ -138,7 +155,12 @@ impl Unit {
         let lookup = |var: &str| -> Result<String> {
             env.get(var)
                 .cloned()
-                .or_else(|| self.environment.iter().find(|(k, _)| k == var).map(|(_, v)| v.clone()))
+                .or_else(|| {
+                    self.environment
+                        .iter()
+                        .find(|(k, _)| k == var)
+                        .map(|(_, v)| v.clone())
+                })
                 .ok_or_else(|| anyhow!("{}: ExecStart uses ${var}, which is not set", self.name))
         };
         let mut out = String::new();
@@ -147,10 +169,14 @@ impl Unit {
             out.push_str(&rest[..i]);
             rest = &rest[i + 1..];
             let (var, after) = if let Some(r) = rest.strip_prefix('{') {
-                let end = r.find('}').ok_or_else(|| anyhow!("{}: unterminated ${{ in ExecStart", self.name))?;
+                let end = r
+                    .find('}')
+                    .ok_or_else(|| anyhow!("{}: unterminated ${{ in ExecStart", self.name))?;
                 (&r[..end], &r[end + 1..])
             } else {
-                let end = rest.find(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).unwrap_or(rest.len());
+                let end = rest
+                    .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+                    .unwrap_or(rest.len());
                 (&rest[..end], &rest[end..])
             };
             out.push_str(&lookup(var)?);
@@ -164,25 +190,49 @@ impl Unit {
 /// The unit files shipped in `deploy/systemd/`, compiled in so that `pipesnake` works from any
 /// directory; `--units DIR` reads another set.
 pub const SHIPPED_UNITS: [(&str, &str); 6] = [
-    ("pipesnake-logger.service", include_str!("../../../deploy/systemd/pipesnake-logger.service")),
-    ("pipesnake-input.service", include_str!("../../../deploy/systemd/pipesnake-input.service")),
-    ("pipesnake-planner.service", include_str!("../../../deploy/systemd/pipesnake-planner.service")),
-    ("pipesnake-kinematics.service", include_str!("../../../deploy/systemd/pipesnake-kinematics.service")),
-    ("pipesnake-simulator.service", include_str!("../../../deploy/systemd/pipesnake-simulator.service")),
-    ("pipesnake-servo-driver.service", include_str!("../../../deploy/systemd/pipesnake-servo-driver.service")),
+    (
+        "pipesnake-logger.service",
+        include_str!("../../../deploy/systemd/pipesnake-logger.service"),
+    ),
+    (
+        "pipesnake-input.service",
+        include_str!("../../../deploy/systemd/pipesnake-input.service"),
+    ),
+    (
+        "pipesnake-planner.service",
+        include_str!("../../../deploy/systemd/pipesnake-planner.service"),
+    ),
+    (
+        "pipesnake-kinematics.service",
+        include_str!("../../../deploy/systemd/pipesnake-kinematics.service"),
+    ),
+    (
+        "pipesnake-simulator.service",
+        include_str!("../../../deploy/systemd/pipesnake-simulator.service"),
+    ),
+    (
+        "pipesnake-servo-driver.service",
+        include_str!("../../../deploy/systemd/pipesnake-servo-driver.service"),
+    ),
 ];
 
 /// Loads units from `dir`, or the shipped ones.
 pub fn load_units(dir: Option<&Path>) -> Result<Vec<Unit>> {
     match dir {
-        None => SHIPPED_UNITS.iter().map(|(n, t)| Unit::parse(n, t)).collect(),
+        None => SHIPPED_UNITS
+            .iter()
+            .map(|(n, t)| Unit::parse(n, t))
+            .collect(),
         Some(d) => {
             let mut units = vec![];
             for entry in std::fs::read_dir(d).with_context(|| format!("reading {}", d.display()))? {
                 let p = entry?.path();
                 if p.extension().is_some_and(|e| e == "service") {
                     let text = std::fs::read_to_string(&p)?;
-                    units.push(Unit::parse(&p.file_name().unwrap().to_string_lossy(), &text)?);
+                    units.push(Unit::parse(
+                        &p.file_name().unwrap().to_string_lossy(),
+                        &text,
+                    )?);
                 }
             }
             Ok(units)
@@ -197,7 +247,10 @@ pub fn start_order(units: &[Unit]) -> Result<Vec<Unit>> {
     left.sort_by(|a, b| a.name.cmp(&b.name));
     while !left.is_empty() {
         let names: Vec<String> = left.iter().map(|u| u.name.clone()).collect();
-        let Some(i) = left.iter().position(|u| u.after.iter().all(|a| !names.contains(a))) else {
+        let Some(i) = left
+            .iter()
+            .position(|u| u.after.iter().all(|a| !names.contains(a)))
+        else {
             bail!("the units' After= form a cycle: {names:?}");
         };
         out.push(left.remove(i));
@@ -264,7 +317,11 @@ fn spawn(unit: &Unit, env: &HashMap<String, String>, socket_path: &Path) -> Resu
     let argv = unit.argv(env)?;
     let program = PathBuf::from(&argv[0]);
     if !program.exists() {
-        bail!("{}: {} does not exist (build it with `cargo build --release --workspace`)", unit.name, program.display());
+        bail!(
+            "{}: {} does not exist (build it with `cargo build --release --workspace`)",
+            unit.name,
+            program.display()
+        );
     }
     let mut cmd = Command::new(&program);
     cmd.args(&argv[1..]);
@@ -301,19 +358,31 @@ fn spawn(unit: &Unit, env: &HashMap<String, String>, socket_path: &Path) -> Resu
             Ok(())
         });
     }
-    cmd.spawn().with_context(|| format!("starting {}", program.display()))
+    cmd.spawn()
+        .with_context(|| format!("starting {}", program.display()))
 }
 
 impl Supervisor {
     /// Starts `units` in order, each notify unit waited for until ready. `env` provides the
     /// variables of `ExecStart=`; `runtime_dir` holds the notification sockets.
-    pub fn start(units: &[Unit], env: HashMap<String, String>, runtime_dir: &Path) -> Result<Supervisor> {
+    pub fn start(
+        units: &[Unit],
+        env: HashMap<String, String>,
+        runtime_dir: &Path,
+    ) -> Result<Supervisor> {
         std::fs::create_dir_all(runtime_dir)?;
-        let mut s = Supervisor { running: vec![], env, runtime_dir: runtime_dir.to_path_buf(), stopping: false, restarts: HashMap::new() };
+        let mut s = Supervisor {
+            running: vec![],
+            env,
+            runtime_dir: runtime_dir.to_path_buf(),
+            stopping: false,
+            restarts: HashMap::new(),
+        };
         for unit in start_order(units)? {
             let socket_path = s.runtime_dir.join(format!("{}.notify", unit.name));
             let _ = std::fs::remove_file(&socket_path);
-            let socket = UnixDatagram::bind(&socket_path).with_context(|| format!("binding {}", socket_path.display()))?;
+            let socket = UnixDatagram::bind(&socket_path)
+                .with_context(|| format!("binding {}", socket_path.display()))?;
             socket.set_nonblocking(true)?;
             let child = match spawn(&unit, &s.env, &socket_path) {
                 Ok(c) => c,
@@ -324,7 +393,18 @@ impl Supervisor {
             };
             tracing::info!(unit = %unit.name, pid = child.id(), "started");
             let now = Instant::now();
-            s.running.push(Running { unit, child: Some(child), socket, socket_path, ready: false, last_ping: now, started: now, failures: 0, restart_at: None, status: String::new() });
+            s.running.push(Running {
+                unit,
+                child: Some(child),
+                socket,
+                socket_path,
+                ready: false,
+                last_ping: now,
+                started: now,
+                failures: 0,
+                restart_at: None,
+                status: String::new(),
+            });
             let idx = s.running.len() - 1;
             if s.running[idx].unit.notify {
                 let deadline = Instant::now() + s.running[idx].unit.start_timeout;
@@ -352,12 +432,18 @@ impl Supervisor {
 
     /// The pid of a unit's running process.
     pub fn pid(&self, unit: &str) -> Option<u32> {
-        self.running.iter().find(|r| r.unit.name == unit).and_then(|r| r.child.as_ref().map(|c| c.id()))
+        self.running
+            .iter()
+            .find(|r| r.unit.name == unit)
+            .and_then(|r| r.child.as_ref().map(|c| c.id()))
     }
 
     /// The last `STATUS=` of a unit.
     pub fn status(&self, unit: &str) -> Option<&str> {
-        self.running.iter().find(|r| r.unit.name == unit).map(|r| r.status.as_str())
+        self.running
+            .iter()
+            .find(|r| r.unit.name == unit)
+            .map(|r| r.status.as_str())
     }
 
     /// Reads notifications, reaps exits, enforces watchdogs, performs due restarts.
@@ -385,23 +471,37 @@ impl Supervisor {
                     let (code, signal) = (status.code(), status.signal());
                     r.child = None;
                     r.ready = false;
-                    events.push(Event::Exited { unit: r.unit.name.clone(), code, signal });
+                    events.push(Event::Exited {
+                        unit: r.unit.name.clone(),
+                        code,
+                        signal,
+                    });
                     if self.stopping {
                         continue;
                     }
                     let failed = code != Some(0);
                     if code == Some(pipesnake_runtime::EXIT_CONFIG) {
-                        events.push(Event::Failed { unit: r.unit.name.clone(), reason: "configuration error (exit 2): not restarted".into() });
+                        events.push(Event::Failed {
+                            unit: r.unit.name.clone(),
+                            reason: "configuration error (exit 2): not restarted".into(),
+                        });
                     } else if failed && r.unit.restart_on_failure {
                         if now.duration_since(r.started) > Duration::from_secs(10) {
                             r.failures = 0;
                         }
-                        let backoff = r.unit.restart_sec.mul_f64(2f64.powi(r.failures as i32)).min(Duration::from_secs(5));
+                        let backoff = r
+                            .unit
+                            .restart_sec
+                            .mul_f64(2f64.powi(r.failures as i32))
+                            .min(Duration::from_secs(5));
                         r.failures += 1;
                         r.restart_at = Some(now + backoff);
                         tracing::warn!(unit = %r.unit.name, ?code, ?signal, ?backoff, "failed; restarting");
                     } else if failed {
-                        events.push(Event::Failed { unit: r.unit.name.clone(), reason: format!("exited with {code:?} / signal {signal:?}") });
+                        events.push(Event::Failed {
+                            unit: r.unit.name.clone(),
+                            reason: format!("exited with {code:?} / signal {signal:?}"),
+                        });
                     }
                 } else if let (true, Some(w)) = (r.ready, r.unit.watchdog) {
                     if now.duration_since(r.last_ping) > w {
@@ -424,9 +524,15 @@ impl Supervisor {
                             r.last_ping = now;
                             *self.restarts.entry(r.unit.name.clone()).or_default() += 1;
                             tracing::info!(unit = %r.unit.name, pid, "restarted");
-                            events.push(Event::Restarted { unit: r.unit.name.clone(), pid });
+                            events.push(Event::Restarted {
+                                unit: r.unit.name.clone(),
+                                pid,
+                            });
                         }
-                        Err(e) => events.push(Event::Failed { unit: r.unit.name.clone(), reason: format!("{e:#}") }),
+                        Err(e) => events.push(Event::Failed {
+                            unit: r.unit.name.clone(),
+                            reason: format!("{e:#}"),
+                        }),
                     }
                 }
             }
@@ -474,19 +580,36 @@ mod tests {
     #[test]
     fn shipped_units_parse_and_order() {
         let units = load_units(None).unwrap();
-        let order: Vec<String> = start_order(&units).unwrap().into_iter().map(|u| u.name).collect();
+        let order: Vec<String> = start_order(&units)
+            .unwrap()
+            .into_iter()
+            .map(|u| u.name)
+            .collect();
         let pos = |n: &str| order.iter().position(|x| x == n).unwrap();
         assert!(pos("pipesnake-logger.service") < pos("pipesnake-input.service"));
         assert!(pos("pipesnake-planner.service") < pos("pipesnake-kinematics.service"));
         assert!(pos("pipesnake-kinematics.service") < pos("pipesnake-simulator.service"));
-        let k = units.iter().find(|u| u.name == "pipesnake-kinematics.service").unwrap();
+        let k = units
+            .iter()
+            .find(|u| u.name == "pipesnake-kinematics.service")
+            .unwrap();
         assert_eq!(k.cpu_affinity, vec![1]);
         assert!(k.notify && k.restart_on_failure);
         assert_eq!(k.watchdog, Some(Duration::from_secs(2)));
         assert_eq!(k.restart_sec, Duration::from_millis(200));
-        let env: HashMap<String, String> = [("PIPESNAKE_BIN".to_string(), "/opt/b".to_string()), ("PIPESNAKE_CONFIG".to_string(), "/c.toml".to_string())].into();
-        assert_eq!(k.argv(&env).unwrap(), vec!["/opt/b/pipesnake-kinematics", "--config", "/c.toml"]);
-        let sim = units.iter().find(|u| u.name == "pipesnake-simulator.service").unwrap();
+        let env: HashMap<String, String> = [
+            ("PIPESNAKE_BIN".to_string(), "/opt/b".to_string()),
+            ("PIPESNAKE_CONFIG".to_string(), "/c.toml".to_string()),
+        ]
+        .into();
+        assert_eq!(
+            k.argv(&env).unwrap(),
+            vec!["/opt/b/pipesnake-kinematics", "--config", "/c.toml"]
+        );
+        let sim = units
+            .iter()
+            .find(|u| u.name == "pipesnake-simulator.service")
+            .unwrap();
         assert_eq!(sim.conflicts, vec!["pipesnake-servo-driver.service"]);
     }
 
@@ -497,8 +620,15 @@ mod tests {
         assert_eq!(parse_timespan("2min"), Some(Duration::from_secs(120)));
         assert_eq!(parse_timespan("7"), Some(Duration::from_secs(7)));
         assert_eq!(parse_timespan("fast"), None);
-        let e = Unit::parse("x.service", "[Service]\nExecStart=/bin/true\nRestartSec=soon\n").unwrap_err();
+        let e = Unit::parse(
+            "x.service",
+            "[Service]\nExecStart=/bin/true\nRestartSec=soon\n",
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("x.service: line 3"), "{e}");
-        assert!(Unit::parse("y.service", "[Service]\nType=notify\n").unwrap_err().to_string().contains("no ExecStart"));
+        assert!(Unit::parse("y.service", "[Service]\nType=notify\n")
+            .unwrap_err()
+            .to_string()
+            .contains("no ExecStart"));
     }
 }

@@ -54,7 +54,11 @@ struct SavedState {
 
 impl Planner {
     /// A planner for `scenario` under `config`, resuming from `resume` when given.
-    pub fn new(config: &StackConfig, scenario: &LoadedScenario, resume: Option<scheduler::Plan>) -> Result<Planner> {
+    pub fn new(
+        config: &StackConfig,
+        scenario: &LoadedScenario,
+        resume: Option<scheduler::Plan>,
+    ) -> Result<Planner> {
         let designed = scenario.designed.clone();
         let robot = scenario.robot;
         let params = SchedulerParams {
@@ -63,17 +67,26 @@ impl Planner {
             l_min_m: designed.anti_slip.l_min_m,
             transition_rate_m_s: config.planner.transition_rate_m_s,
             dt_s: config.dt_s(),
-            head_min_s_m: 2.0 * robot.link_length_m + robot.modules as f64 * designed.anti_slip.l_min_m,
+            head_min_s_m: 2.0 * robot.link_length_m
+                + robot.modules as f64 * designed.anti_slip.l_min_m,
             head_max_s_m: designed.end_s_m,
         };
         let plan = match resume {
             Some(p) => {
                 if p.modules != robot.modules {
-                    bail!("the saved plan has {} modules, the robot {}", p.modules, robot.modules);
+                    bail!(
+                        "the saved plan has {} modules, the robot {}",
+                        p.modules,
+                        robot.modules
+                    );
                 }
                 p
             }
-            None => scheduler::Plan::initial(&params, &designed.regions, scenario.scenario.start.head_s_m)?,
+            None => scheduler::Plan::initial(
+                &params,
+                &designed.regions,
+                scenario.scenario.start.head_s_m,
+            )?,
         };
         Ok(Planner {
             robot,
@@ -89,7 +102,12 @@ impl Planner {
 
     /// The curve message to publish.
     pub fn curve_message(&self) -> TargetCurve {
-        TargetCurve::from_control(self.curve_version, &self.designed.curve, &self.designed.regions, self.designed.end_s_m)
+        TargetCurve::from_control(
+            self.curve_version,
+            &self.designed.curve,
+            &self.designed.regions,
+            self.designed.end_s_m,
+        )
     }
 
     /// The scheduler state.
@@ -121,8 +139,16 @@ impl Planner {
                 } else if !robot_ready {
                     (Operator::default(), Hold::RobotSafe)
                 } else {
-                    let v = c.head_speed_m_s.clamp(-self.max_head_speed_m_s, self.max_head_speed_m_s);
-                    (Operator { head_speed_m_s: v, omega_add_rad_s: c.omega_add_rad_s }, Hold::None)
+                    let v = c
+                        .head_speed_m_s
+                        .clamp(-self.max_head_speed_m_s, self.max_head_speed_m_s);
+                    (
+                        Operator {
+                            head_speed_m_s: v,
+                            omega_add_rad_s: c.omega_add_rad_s,
+                        },
+                        Hold::None,
+                    )
                 }
             }
         };
@@ -133,20 +159,30 @@ impl Planner {
         msg.header.origin_stamp_ns = op.map(|c| c.header.stamp_ns).unwrap_or(0);
         msg.curve_version = self.curve_version;
         msg.regions_total = self.designed.regions.as_slice().len() as u32;
-        msg.regions_passed = self.plan.regions_passed(&self.designed.regions, self.robot.link_length_m) as u32;
+        msg.regions_passed = self
+            .plan
+            .regions_passed(&self.designed.regions, self.robot.link_length_m)
+            as u32;
         msg.estop = self.estop_latched as u8;
         msg.operator_fresh = op.is_some() as u8;
         msg.finished = (self.plan.head_s_m >= self.designed.end_s_m - 1e-9
-            && self.plan.mode[..self.plan.modules].iter().all(|m| *m == Mode::AntiSlip)
+            && self.plan.mode[..self.plan.modules]
+                .iter()
+                .all(|m| *m == Mode::AntiSlip)
             && msg.regions_passed == msg.regions_total) as u8;
         msg
     }
 
     /// Writes the resumable state (atomically: write then rename).
     pub fn save(&self, path: &Path, msg: &Plan) -> Result<()> {
-        let state = SavedState { route_end_s_m: self.designed.end_s_m, segments: self.designed.curve.segments().len(), plan: *msg };
+        let state = SavedState {
+            route_end_s_m: self.designed.end_s_m,
+            segments: self.designed.curve.segments().len(),
+            plan: *msg,
+        };
         let tmp = path.with_extension("tmp");
-        std::fs::write(&tmp, serde_json::to_vec(&state)?).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::write(&tmp, serde_json::to_vec(&state)?)
+            .with_context(|| format!("writing {}", tmp.display()))?;
         std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
         Ok(())
     }
@@ -163,8 +199,12 @@ pub fn load_state(path: &Path, designed: &DesignedRoute) -> Option<scheduler::Pl
             return None;
         }
     };
-    if state.route_end_s_m != designed.end_s_m || state.segments != designed.curve.segments().len() {
-        tracing::warn!("ignoring the planner state {}: it is for another route", path.display());
+    if state.route_end_s_m != designed.end_s_m || state.segments != designed.curve.segments().len()
+    {
+        tracing::warn!(
+            "ignoring the planner state {}: it is for another route",
+            path.display()
+        );
         return None;
     }
     match state.plan.to_control() {

@@ -23,9 +23,13 @@ fn main() {
     signals::install();
     let config = StackConfig::load(&args.config).unwrap_or_else(|e| config_exit(&e));
     let Some(scenario_path) = config.scenario.clone() else {
-        config_exit(&format!("{}: field `scenario`: the planner needs a route; set it", args.config.display()))
+        config_exit(&format!(
+            "{}: field `scenario`: the planner needs a route; set it",
+            args.config.display()
+        ))
     };
-    let scenario = Scenario::load(&scenario_path, &config.robot).unwrap_or_else(|e| config_exit(&e));
+    let scenario =
+        Scenario::load(&scenario_path, &config.robot).unwrap_or_else(|e| config_exit(&e));
     if let Err(e) = run(&config, &scenario) {
         tracing::error!("{e:#}");
         std::process::exit(pipesnake_runtime::EXIT_FAILURE);
@@ -37,23 +41,37 @@ fn config_exit(e: &dyn std::fmt::Display) -> ! {
     std::process::exit(EXIT_CONFIG)
 }
 
-fn run(config: &StackConfig, scenario: &pipesnake_types::scenario::LoadedScenario) -> anyhow::Result<()> {
+fn run(
+    config: &StackConfig,
+    scenario: &pipesnake_types::scenario::LoadedScenario,
+) -> anyhow::Result<()> {
     let ipc = Ipc::new(&config.prefix, "planner")?;
     let mut operator = ipc.subscriber::<OperatorCommand>(4)?;
     let mut servos = ipc.subscriber::<ServoState>(4)?;
     let mut plans = ipc.publisher::<Plan>()?;
     let mut curves = ipc.publisher::<TargetCurve>()?;
     let mut health = ipc.publisher::<Health>()?;
-    let resume = config.planner.state_file.as_ref().and_then(|p| load_state(p, &scenario.designed));
+    let resume = config
+        .planner
+        .state_file
+        .as_ref()
+        .and_then(|p| load_state(p, &scenario.designed));
     if let Some(p) = &resume {
-        tracing::info!(tick = p.tick, head_s_m = p.head_s_m, "resuming from the saved plan");
+        tracing::info!(
+            tick = p.tick,
+            head_s_m = p.head_s_m,
+            "resuming from the saved plan"
+        );
     }
     let mut planner = Planner::new(config, scenario, resume)?;
     curves.send(&planner.curve_message())?;
 
     let wall_deadline_ns = (config.planner.operator_deadline_s / config.time_scale * 1e9) as u64;
     let mut notifier = Notifier::from_env();
-    notifier.ready(&format!("planning {} at {} Hz", scenario.scenario.name, config.rate_hz));
+    notifier.ready(&format!(
+        "planning {} at {} Hz",
+        scenario.scenario.name, config.rate_hz
+    ));
     let mut ticker = Ticker::new(config.wall_period_ns());
     let (mut last_op, mut last_op_ns) = (None::<OperatorCommand>, 0u64);
     let (mut last_servo, mut last_servo_ns) = (None::<ServoState>, 0u64);
@@ -67,10 +85,12 @@ fn run(config: &StackConfig, scenario: &pipesnake_types::scenario::LoadedScenari
         if let Some(s) = servos.latest()? {
             (last_servo, last_servo_ns) = (Some(s), now);
         }
-        let op = last_op.as_ref().filter(|_| now.saturating_sub(last_op_ns) <= wall_deadline_ns);
-        let robot_ready = last_servo
+        let op = last_op
             .as_ref()
-            .is_some_and(|s| s.safe_state == 0 && now.saturating_sub(last_servo_ns) <= wall_deadline_ns);
+            .filter(|_| now.saturating_sub(last_op_ns) <= wall_deadline_ns);
+        let robot_ready = last_servo.as_ref().is_some_and(|s| {
+            s.safe_state == 0 && now.saturating_sub(last_servo_ns) <= wall_deadline_ns
+        });
         let msg = planner.tick(op, robot_ready);
         plans.send(&msg)?;
         curves.update_connections()?;
@@ -83,10 +103,20 @@ fn run(config: &StackConfig, scenario: &pipesnake_types::scenario::LoadedScenari
         notifier.watchdog(now);
         loops += 1;
         if loops % (config.rate_hz as u64).max(1) == 0 {
-            let mut h = Health { loops, faults, pid: std::process::id(), process: 1, state: 1, ..Default::default() };
+            let mut h = Health {
+                loops,
+                faults,
+                pid: std::process::id(),
+                process: 1,
+                state: 1,
+                ..Default::default()
+            };
             h.header.tick = msg.header.tick;
             health.send(&h)?;
-            notifier.status(&format!("tick {} s_h {:.3} m hold {:?}", msg.header.tick, msg.head_s_m, planner.last_hold));
+            notifier.status(&format!(
+                "tick {} s_h {:.3} m hold {:?}",
+                msg.header.tick, msg.head_s_m, planner.last_hold
+            ));
         }
     }
     notifier.stopping();

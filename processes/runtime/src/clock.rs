@@ -14,7 +14,11 @@ pub struct Ticker {
 impl Ticker {
     /// A ticker whose first deadline is one period from now.
     pub fn new(period_ns: u64) -> Self {
-        Ticker { period_ns, next_ns: monotonic_ns() + period_ns, overruns: 0 }
+        Ticker {
+            period_ns,
+            next_ns: monotonic_ns() + period_ns,
+            overruns: 0,
+        }
     }
 
     /// Sleeps until the next deadline (at most `max_sleep_ns` at a time so that signals are seen)
@@ -38,9 +42,17 @@ impl Ticker {
 
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (returns early on a signal).
 pub fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec { tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t, tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long };
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
     // SAFETY: clock_nanosleep reads one timespec; a null remainder is allowed with TIMER_ABSTIME.
     unsafe {
-        libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut());
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
     }
 }

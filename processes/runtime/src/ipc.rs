@@ -12,8 +12,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use pipesnake_types::messages::Header;
-use pipesnake_types::names::Topic;
 use pipesnake_types::monotonic_ns;
+use pipesnake_types::names::Topic;
 use std::fmt::Debug;
 use std::time::Duration;
 
@@ -70,7 +70,9 @@ pub fn qos(topic: Topic) -> (usize, usize) {
     match topic {
         // The last command, plan, curve, targets and servo state are delivered to a late or
         // restarted subscriber at once: a restarted planner resumes from its last plan.
-        Topic::Operator | Topic::Plan | Topic::Curve | Topic::JointTargets | Topic::ServoState => (1, 1024),
+        Topic::Operator | Topic::Plan | Topic::Curve | Topic::JointTargets | Topic::ServoState => {
+            (1, 1024)
+        }
         Topic::GroundTruth | Topic::Health => (0, 1024),
     }
 }
@@ -94,7 +96,10 @@ impl Ipc {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| anyhow!("cannot create the iceoryx2 node {name:?}: {e:?}"))?;
-        Ok(Ipc { node, prefix: prefix.to_string() })
+        Ok(Ipc {
+            node,
+            prefix: prefix.to_string(),
+        })
     }
 
     fn service_name(&self, topic: Topic) -> Result<ServiceName> {
@@ -102,7 +107,10 @@ impl Ipc {
         ServiceName::new(&name).map_err(|e| anyhow!("service name {name:?}: {e:?}"))
     }
 
-    fn pubsub<T: Message>(&self) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>> {
+    fn pubsub<T: Message>(
+        &self,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>>
+    {
         let (history, buffer) = qos(T::TOPIC);
         self.node
             .service_builder(&self.service_name(T::TOPIC)?)
@@ -118,7 +126,10 @@ impl Ipc {
             .map_err(|e| anyhow!("cannot open the {} service: {e:?}", T::TOPIC.leaf()))
     }
 
-    fn event(&self, topic: Topic) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
+    fn event(
+        &self,
+        topic: Topic,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
         self.node
             .service_builder(&self.service_name(topic)?)
             .event()
@@ -141,7 +152,11 @@ impl Ipc {
             .notifier_builder()
             .create()
             .map_err(|e| anyhow!("cannot create a {} notifier: {e:?}", T::TOPIC.leaf()))?;
-        Ok(Pub { publisher, notifier, seq: 0 })
+        Ok(Pub {
+            publisher,
+            notifier,
+            seq: 0,
+        })
     }
 
     /// A subscriber of `T` with a receive buffer of `buffer` samples.
@@ -157,7 +172,14 @@ impl Ipc {
             .listener_builder()
             .create()
             .map_err(|e| anyhow!("cannot create a {} listener: {e:?}", T::TOPIC.leaf()))?;
-        Ok(Sub { subscriber, listener, last_seq: [0; SOURCES], gaps: 0, restarts: 0, received: 0 })
+        Ok(Sub {
+            subscriber,
+            listener,
+            last_seq: [0; SOURCES],
+            gaps: 0,
+            restarts: 0,
+            received: 0,
+        })
     }
 
     /// The stack's prefix.
@@ -189,15 +211,25 @@ impl<T: Message> Pub<T> {
             // A message that descends from no operator input is its own origin.
             h.origin_stamp_ns = stamp;
         }
-        let sample = self.publisher.loan_uninit().map_err(|e| anyhow!("loan on {}: {e:?}", T::TOPIC.leaf()))?;
-        sample.write_payload(msg).send().map_err(|e| anyhow!("send on {}: {e:?}", T::TOPIC.leaf()))?;
-        self.notifier.notify().map_err(|e| anyhow!("notify on {}: {e:?}", T::TOPIC.leaf()))?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| anyhow!("loan on {}: {e:?}", T::TOPIC.leaf()))?;
+        sample
+            .write_payload(msg)
+            .send()
+            .map_err(|e| anyhow!("send on {}: {e:?}", T::TOPIC.leaf()))?;
+        self.notifier
+            .notify()
+            .map_err(|e| anyhow!("notify on {}: {e:?}", T::TOPIC.leaf()))?;
         Ok(stamp)
     }
 
     /// Delivers history to subscribers that connected since the last send (for rare topics).
     pub fn update_connections(&self) -> Result<()> {
-        self.publisher.update_connections().map_err(|e| anyhow!("update connections on {}: {e:?}", T::TOPIC.leaf()))
+        self.publisher
+            .update_connections()
+            .map_err(|e| anyhow!("update connections on {}: {e:?}", T::TOPIC.leaf()))
     }
 
     /// Messages sent.
@@ -269,7 +301,10 @@ impl<T: Message> Sub<T> {
 
     /// Consumes pending notifications without blocking.
     pub fn clear_events(&self) -> Result<()> {
-        self.listener.try_wait(|_| {}).map(|_| ()).map_err(|e| anyhow!("try_wait on {}: {e:?}", T::TOPIC.leaf()))
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|e| anyhow!("try_wait on {}: {e:?}", T::TOPIC.leaf()))
     }
 
     /// True if a message is pending.

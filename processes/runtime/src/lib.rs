@@ -23,7 +23,11 @@ pub const EXIT_FAILURE: i32 = 1;
 pub fn init_tracing(process: &str) {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Warn);
     tracing::debug!(process, "tracing initialised");
 }

@@ -31,7 +31,11 @@ impl Notifier {
             .and_then(|v| v.parse::<u64>().ok())
             .filter(|&us| us > 0)
             .map(Duration::from_micros);
-        Notifier { socket, watchdog, last_ping_ns: 0 }
+        Notifier {
+            socket,
+            watchdog,
+            last_ping_ns: 0,
+        }
     }
 
     /// Sends a raw notification (e.g. `"READY=1\nSTATUS=serving"`).
@@ -45,7 +49,10 @@ impl Notifier {
 
     /// Reports readiness.
     pub fn ready(&self, status: &str) {
-        self.send(&format!("READY=1\nSTATUS={status}\nMAINPID={}", std::process::id()));
+        self.send(&format!(
+            "READY=1\nSTATUS={status}\nMAINPID={}",
+            std::process::id()
+        ));
     }
 
     /// Reports a status line.

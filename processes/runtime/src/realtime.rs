@@ -21,7 +21,11 @@ pub fn apply(cpu: Option<usize>, priority: i32, lock_memory: bool) -> Applied {
         // SAFETY: sysconf takes a constant.
         let available = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
         if cpu >= available {
-            tracing::warn!(cpu, available, "cannot pin to CPU {cpu}: only {available} CPUs; not pinned");
+            tracing::warn!(
+                cpu,
+                available,
+                "cannot pin to CPU {cpu}: only {available} CPUs; not pinned"
+            );
         } else {
             // SAFETY: cpu_set_t is plain data; sched_setaffinity reads it.
             let rc = unsafe {
@@ -32,18 +36,28 @@ pub fn apply(cpu: Option<usize>, priority: i32, lock_memory: bool) -> Applied {
             if rc == 0 {
                 out.cpu = Some(cpu);
             } else {
-                tracing::warn!(cpu, "sched_setaffinity failed: {}", std::io::Error::last_os_error());
+                tracing::warn!(
+                    cpu,
+                    "sched_setaffinity failed: {}",
+                    std::io::Error::last_os_error()
+                );
             }
         }
     }
     if priority > 0 {
-        let param = libc::sched_param { sched_priority: priority };
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
         // SAFETY: sched_setscheduler reads one sched_param.
         let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
         if rc == 0 {
             out.fifo_priority = Some(priority);
         } else {
-            tracing::warn!(priority, "SCHED_FIFO not permitted ({}); running with the default scheduler", std::io::Error::last_os_error());
+            tracing::warn!(
+                priority,
+                "SCHED_FIFO not permitted ({}); running with the default scheduler",
+                std::io::Error::last_os_error()
+            );
         }
     }
     if lock_memory {
@@ -52,7 +66,10 @@ pub fn apply(cpu: Option<usize>, priority: i32, lock_memory: bool) -> Applied {
         if rc == 0 {
             out.memory_locked = true;
         } else {
-            tracing::warn!("mlockall not permitted ({}); memory may page", std::io::Error::last_os_error());
+            tracing::warn!(
+                "mlockall not permitted ({}); memory may page",
+                std::io::Error::last_os_error()
+            );
         }
     }
     out

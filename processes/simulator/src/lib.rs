@@ -47,7 +47,12 @@ pub struct Sim {
 
 impl Sim {
     /// A robot standing braced at the start of `designed` in the shape of `start`.
-    pub fn new(robot: RobotParams, designed: DesignedRoute, config: SimulatorConfig, start: &scheduler::Plan) -> Self {
+    pub fn new(
+        robot: RobotParams,
+        designed: DesignedRoute,
+        config: SimulatorConfig,
+        start: &scheduler::Plan,
+    ) -> Self {
         let jt = joint_targets(&designed.curve, start, &robot);
         Sim {
             robot,
@@ -72,7 +77,12 @@ impl Sim {
 
     /// Advances the model by `dt_s`. `targets` is the newest joint targets if still fresh (within
     /// the deadline), `plan` the newest plan (for the arcs of the simplified model).
-    pub fn step(&mut self, dt_s: f64, targets: Option<&JointTargets>, plan: Option<&Plan>) -> (ServoState, GroundTruth) {
+    pub fn step(
+        &mut self,
+        dt_s: f64,
+        targets: Option<&JointTargets>,
+        plan: Option<&Plan>,
+    ) -> (ServoState, GroundTruth) {
         let n = self.robot.units();
         let safe = targets.is_none_or(|t| t.hold != 0 || t.units as usize != n);
         let max_step = self.config.joint_speed_limit_rad_s * dt_s;
@@ -83,17 +93,27 @@ impl Sim {
             for u in 0..n {
                 self.yaw_rad[u] += (t.yaw_rad[u] - self.yaw_rad[u]).clamp(-max_step, max_step);
                 if u + 1 < n {
-                    self.pitch_rad[u] += (t.pitch_rad[u] - self.pitch_rad[u]).clamp(-max_step, max_step);
+                    self.pitch_rad[u] +=
+                        (t.pitch_rad[u] - self.pitch_rad[u]).clamp(-max_step, max_step);
                 }
                 let limit = self.robot.wheel_speed_limit_rad_s;
-                self.wheel_speed_rad_s[u] = if u == 0 { 0.0 } else { t.wheel_rad_s[u].clamp(-limit, limit) };
+                self.wheel_speed_rad_s[u] = if u == 0 {
+                    0.0
+                } else {
+                    t.wheel_rad_s[u].clamp(-limit, limit)
+                };
             }
         }
         for u in 0..n {
             self.wheel_angle_rad[u] += self.wheel_speed_rad_s[u] * dt_s;
         }
 
-        let mut servo = ServoState { units: n as u32, safe_state: safe as u8, backend: 0, ..Default::default() };
+        let mut servo = ServoState {
+            units: n as u32,
+            safe_state: safe as u8,
+            backend: 0,
+            ..Default::default()
+        };
         if let Some(t) = targets {
             servo.header.tick = t.header.tick;
             servo.header.origin_stamp_ns = t.header.origin_stamp_ns;
@@ -111,11 +131,18 @@ impl Sim {
                 servo.pitch[u] = reading(self.quantise(self.pitch_rad[u]), 0.0);
             }
             if u > 0 {
-                servo.wheel[u] = reading(self.quantise(self.wheel_angle_rad[u]), self.wheel_speed_rad_s[u]);
+                servo.wheel[u] = reading(
+                    self.quantise(self.wheel_angle_rad[u]),
+                    self.wheel_speed_rad_s[u],
+                );
             }
         }
 
-        let mut truth = GroundTruth { units: n as u32, safe_state: safe as u8, ..Default::default() };
+        let mut truth = GroundTruth {
+            units: n as u32,
+            safe_state: safe as u8,
+            ..Default::default()
+        };
         truth.header = servo.header;
         if let Some(plan_msg) = plan {
             if let Ok(p) = plan_msg.to_control() {
@@ -125,10 +152,18 @@ impl Sim {
         (servo, truth)
     }
 
-    fn ground_truth(&mut self, plan: &scheduler::Plan, safe: bool, dt_s: f64, truth: &mut GroundTruth) {
+    fn ground_truth(
+        &mut self,
+        plan: &scheduler::Plan,
+        safe: bool,
+        dt_s: f64,
+        truth: &mut GroundTruth,
+    ) {
         let n = self.robot.units();
         let r = self.robot.wheel_radius_m;
-        let head = *self.head_s_m.get_or_insert(plan.head_s_m - plan.head_rate_m_s * dt_s);
+        let head = *self
+            .head_s_m
+            .get_or_insert(plan.head_s_m - plan.head_rate_m_s * dt_s);
         // Odometry from the braced modules' end wheels.
         let mut sum = 0.0;
         let mut count = 0;
@@ -144,14 +179,27 @@ impl Sim {
                 count += 1;
             }
         }
-        let head_rate = if safe { 0.0 } else if count > 0 { sum / count as f64 } else { plan.head_rate_m_s };
+        let head_rate = if safe {
+            0.0
+        } else if count > 0 {
+            sum / count as f64
+        } else {
+            plan.head_rate_m_s
+        };
         let head = head + head_rate * dt_s;
         self.head_s_m = Some(head);
         truth.head_s_m = head;
 
         let mut at = *plan;
         at.head_s_m = head;
-        let body = place_on_curve(&self.yaw_rad[..n], &self.pitch_rad[..n - 1], &at, &self.designed.curve, 0.0, &self.robot);
+        let body = place_on_curve(
+            &self.yaw_rad[..n],
+            &self.pitch_rad[..n - 1],
+            &at,
+            &self.designed.curve,
+            0.0,
+            &self.robot,
+        );
         truth.head_m = body.head_m.into();
         let mut no_slip_plan = at;
         no_slip_plan.omega_add_rad_s = 0.0;
@@ -167,7 +215,8 @@ impl Sim {
             truth.penetration_m[a] = pen;
             self.worst_penetration_m = self.worst_penetration_m.max(pen);
             if a > 0 {
-                let slip = r * (self.wheel_speed_rad_s[a] - if safe { 0.0 } else { no_slip.wheel_rad_s[a] });
+                let slip = r
+                    * (self.wheel_speed_rad_s[a] - if safe { 0.0 } else { no_slip.wheel_rad_s[a] });
                 truth.slip_m_s[a] = slip;
                 self.worst_slip_m_s = self.worst_slip_m_s.max(slip.abs());
             }
@@ -196,7 +245,7 @@ impl Sim {
 mod tests {
     use super::*;
     use pipesnake_control::route::{CurveMode, Fitting, Route};
-    use pipesnake_control::scheduler::{SchedulerParams, Operator};
+    use pipesnake_control::scheduler::{Operator, SchedulerParams};
 
     fn setup() -> (RobotParams, DesignedRoute, SchedulerParams, scheduler::Plan) {
         let robot = RobotParams::default();
@@ -208,20 +257,33 @@ mod tests {
             heading_rad: 0.0,
             fittings: vec![
                 Fitting::Straight { length_m: 2.0 },
-                Fitting::Elbow { angle_rad: 1.5707963267948966, radius_m: 0.15, direction_rad: 0.0 },
+                Fitting::Elbow {
+                    angle_rad: 1.5707963267948966,
+                    radius_m: 0.15,
+                    direction_rad: 0.0,
+                },
                 Fitting::Straight { length_m: 2.0 },
             ],
         };
         let d = route.design(&robot).unwrap();
         let p = SchedulerParams {
-            modules: 5, link_length_m: 0.088, l_min_m: d.anti_slip.l_min_m, transition_rate_m_s: 0.02,
-            dt_s: 0.01, head_min_s_m: 0.0, head_max_s_m: d.end_s_m,
+            modules: 5,
+            link_length_m: 0.088,
+            l_min_m: d.anti_slip.l_min_m,
+            transition_rate_m_s: 0.02,
+            dt_s: 0.01,
+            head_min_s_m: 0.0,
+            head_max_s_m: d.end_s_m,
         };
         let start = scheduler::Plan::initial(&p, &d.regions, 1.95).unwrap();
         (robot, d, p, start)
     }
 
-    fn msgs(d: &DesignedRoute, robot: &RobotParams, plan: &scheduler::Plan) -> (JointTargets, Plan) {
+    fn msgs(
+        d: &DesignedRoute,
+        robot: &RobotParams,
+        plan: &scheduler::Plan,
+    ) -> (JointTargets, Plan) {
         let mut t = JointTargets::default();
         t.set_from_control(&joint_targets(&d.curve, plan, robot));
         let mut p = Plan::default();
@@ -233,15 +295,27 @@ mod tests {
     fn follows_targets_and_its_odometry_tracks_the_plan() {
         let (robot, d, p, mut plan) = setup();
         let mut sim = Sim::new(robot, d.clone(), SimulatorConfig::default(), &plan);
-        let op = Operator { head_speed_m_s: 0.05, omega_add_rad_s: 0.0 };
+        let op = Operator {
+            head_speed_m_s: 0.05,
+            omega_add_rad_s: 0.0,
+        };
         for _ in 0..3000 {
             plan = scheduler::step(&plan, &op, &d.regions, &p);
             let (t, pm) = msgs(&d, &robot, &plan);
             let (servo, truth) = sim.step(0.01, Some(&t), Some(&pm));
             assert_eq!(servo.safe_state, 0);
-            assert!((truth.head_s_m - plan.head_s_m).abs() < 1e-6, "{} vs {}", truth.head_s_m, plan.head_s_m);
+            assert!(
+                (truth.head_s_m - plan.head_s_m).abs() < 1e-6,
+                "{} vs {}",
+                truth.head_s_m,
+                plan.head_s_m
+            );
         }
-        assert!(sim.worst_penetration_m < 0.02, "{}", sim.worst_penetration_m);
+        assert!(
+            sim.worst_penetration_m < 0.02,
+            "{}",
+            sim.worst_penetration_m
+        );
         assert!(sim.worst_slip_m_s < 1e-9, "{}", sim.worst_slip_m_s);
     }
 
@@ -249,7 +323,10 @@ mod tests {
     fn stale_targets_hold_the_safe_state_and_the_robot_stays_put() {
         let (robot, d, p, mut plan) = setup();
         let mut sim = Sim::new(robot, d.clone(), SimulatorConfig::default(), &plan);
-        let op = Operator { head_speed_m_s: 0.05, omega_add_rad_s: 0.0 };
+        let op = Operator {
+            head_speed_m_s: 0.05,
+            omega_add_rad_s: 0.0,
+        };
         for _ in 0..200 {
             plan = scheduler::step(&plan, &op, &d.regions, &p);
             let (t, pm) = msgs(&d, &robot, &plan);

@@ -30,7 +30,10 @@ fn main() {
     signals::install();
     let config = StackConfig::load(&args.config).unwrap_or_else(|e| config_exit(&e));
     let Some(path) = config.scenario.clone() else {
-        config_exit(&format!("{}: field `scenario`: the simulator needs a pipe; set it", args.config.display()))
+        config_exit(&format!(
+            "{}: field `scenario`: the simulator needs a pipe; set it",
+            args.config.display()
+        ))
     };
     let scenario = Scenario::load(&path, &config.robot).unwrap_or_else(|e| config_exit(&e));
     if let Err(e) = run(&config, scenario) {
@@ -39,7 +42,10 @@ fn main() {
     }
 }
 
-fn run(config: &StackConfig, scenario: pipesnake_types::scenario::LoadedScenario) -> anyhow::Result<()> {
+fn run(
+    config: &StackConfig,
+    scenario: pipesnake_types::scenario::LoadedScenario,
+) -> anyhow::Result<()> {
     let ipc = Ipc::new(&config.prefix, "simulator")?;
     let mut targets = ipc.subscriber::<JointTargets>(4)?;
     let mut plans = ipc.subscriber::<Plan>(4)?;
@@ -74,9 +80,16 @@ fn run(config: &StackConfig, scenario: pipesnake_types::scenario::LoadedScenario
         if let Some(p) = plans.latest()? {
             last_plan = Some(p);
         }
-        let fresh = last_t.as_ref().filter(|_| now.saturating_sub(last_t_ns) <= deadline_ns);
+        let fresh = last_t
+            .as_ref()
+            .filter(|_| now.saturating_sub(last_t_ns) <= deadline_ns);
         let (mut servo, truth) = sim.step(config.dt_s(), fresh, last_plan.as_ref());
-        for r in servo.yaw.iter_mut().chain(servo.pitch.iter_mut()).chain(servo.wheel.iter_mut()) {
+        for r in servo
+            .yaw
+            .iter_mut()
+            .chain(servo.pitch.iter_mut())
+            .chain(servo.wheel.iter_mut())
+        {
             r.age_ns = now.saturating_sub(last_t_ns);
         }
         servo_pub.send(&servo)?;
@@ -84,7 +97,13 @@ fn run(config: &StackConfig, scenario: pipesnake_types::scenario::LoadedScenario
         notifier.watchdog(now);
         loops += 1;
         if loops % (config.rate_hz as u64).max(1) == 0 {
-            health.send(&Health { loops, pid: std::process::id(), process: 4, state: 1, ..Default::default() })?;
+            health.send(&Health {
+                loops,
+                pid: std::process::id(),
+                process: 4,
+                state: 1,
+                ..Default::default()
+            })?;
         }
     }
     notifier.stopping();
