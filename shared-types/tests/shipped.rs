@@ -16,7 +16,15 @@ fn deploy() -> PathBuf {
 fn the_shipped_stack_config_is_valid() {
     let c = StackConfig::load(&deploy().join("stack.toml")).unwrap();
     assert_eq!(c.rate_hz, 100.0);
-    assert_eq!(c.robot, pipesnake_control::robot::RobotParams { yaw_limit_rad: 2.618, pitch_limit_rad: 2.618, wheel_speed_limit_rad_s: 8.168, ..Default::default() });
+    assert_eq!(
+        c.robot,
+        pipesnake_control::robot::RobotParams {
+            yaw_limit_rad: 2.618,
+            pitch_limit_rad: 2.618,
+            wheel_speed_limit_rad_s: 8.168,
+            ..Default::default()
+        }
+    );
 }
 
 #[test]
@@ -39,15 +47,26 @@ fn every_shipped_scenario_completes_on_the_control_core() {
         let mut t = 0.0;
         loop {
             let done = plan.head_s_m >= d.end_s_m - 1e-9
-                && plan.mode[..plan.modules].iter().all(|m| *m == Mode::AntiSlip)
-                && plan.regions_passed(&d.regions, s.robot.link_length_m) == d.regions.as_slice().len();
+                && plan.mode[..plan.modules]
+                    .iter()
+                    .all(|m| *m == Mode::AntiSlip)
+                && plan.regions_passed(&d.regions, s.robot.link_length_m)
+                    == d.regions.as_slice().len();
             if done {
                 break;
             }
-            assert!(t < s.scenario.time_limit_s, "{}: not finished within {} s", path.display(), s.scenario.time_limit_s);
+            assert!(
+                t < s.scenario.time_limit_s,
+                "{}: not finished within {} s",
+                path.display(),
+                s.scenario.time_limit_s
+            );
             let st = s.scenario.operator.at(t);
             let op = if st.enable && !st.estop {
-                Operator { head_speed_m_s: st.head_speed_m_s, omega_add_rad_s: st.omega_add_rad_s }
+                Operator {
+                    head_speed_m_s: st.head_speed_m_s,
+                    omega_add_rad_s: st.omega_add_rad_s,
+                }
             } else {
                 Operator::default()
             };
@@ -59,5 +78,8 @@ fn every_shipped_scenario_completes_on_the_control_core() {
         names.push(s.scenario.name.clone());
     }
     names.sort();
-    assert_eq!(names, ["case1", "case2", "case3", "case4", "case5", "case6"]);
+    assert_eq!(
+        names,
+        ["case1", "case2", "case3", "case4", "case5", "case6"]
+    );
 }
