@@ -405,7 +405,12 @@ mod tests {
             v1::sync_write(
                 30,
                 4,
-                &[(1, &ps(2048, 0)), (2, &ps(1024, 100)), (3, &ps(0, 200))]
+                // The SDK row's id 3 speed is 200 with bit 10 set (wheel-mode direction): 0x04C8.
+                &[
+                    (1, &ps(2048, 0)),
+                    (2, &ps(1024, 100)),
+                    (3, &ps(0, 200 | 0x400))
+                ]
             ),
             hex("FF FF FE 13 83 1E 04 01 00 08 00 00 02 00 04 64 00 03 00 00 C8 04 07")
         );
