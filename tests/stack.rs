@@ -201,7 +201,7 @@ fn a_missing_gamepad_is_waited_for() {
         ),
     )
     .unwrap();
-    let mut child = std::process::Command::new(bin_dir().join("pipesnake-input"))
+    let child = std::process::Command::new(bin_dir().join("pipesnake-input"))
         .arg("--config")
         .arg(&cfg)
         .stderr(std::process::Stdio::piped())
