@@ -7,4 +7,7 @@
 
 #![warn(missing_docs)]
 
+pub mod bus;
+pub mod emulator;
 pub mod protocol;
+pub mod table;

@@ -180,6 +180,14 @@ pub mod v1 {
     pub fn status(id: u8, error: u8, params: &[u8]) -> Vec<u8> {
         packet(id, error, params)
     }
+
+    /// Decodes an instruction packet (what the emulator receives): (id, instruction, params).
+    pub fn decode_instruction(
+        buf: &[u8],
+    ) -> Result<((u8, u8, Vec<u8>), usize), (DecodeError, usize)> {
+        // Same framing as a status packet, with INST in the error byte's place.
+        decode_status(buf).map(|(s, n)| ((s.id, s.error, s.params), n))
+    }
 }
 
 /// Protocol 2.0.
@@ -317,13 +325,19 @@ pub mod v2 {
         packet(id, inst::STATUS, &p)
     }
 
-    /// Decodes the status packet at the start of `buf` (after skipping bytes before a header);
-    /// returns it and the number of bytes consumed.
-    pub fn decode_status(buf: &[u8]) -> Result<(Status, usize), (DecodeError, usize)> {
+    /// Decodes an instruction packet (what the emulator receives): (id, instruction, params).
+    pub fn decode_instruction(
+        buf: &[u8],
+    ) -> Result<((u8, u8, Vec<u8>), usize), (DecodeError, usize)> {
+        let (id, body, n) = decode_frame(buf)?;
+        Ok(((id, body[0], body[1..].to_vec()), n))
+    }
+
+    fn decode_frame(buf: &[u8]) -> Result<(u8, Vec<u8>, usize), (DecodeError, usize)> {
         let start = buf
             .windows(4)
             .position(|w| w == HEADER)
-            .ok_or((DecodeError::Incomplete, 0))?;
+            .ok_or((DecodeError::Incomplete, buf.len().saturating_sub(3)))?;
         let b = &buf[start..];
         if b.len() < 7 {
             return Err((DecodeError::Incomplete, start));
@@ -341,20 +355,26 @@ pub mod v2 {
         if expected != received {
             return Err((DecodeError::Checksum { expected, received }, start + total));
         }
-        let body = unstuff(&b[7..total - 2]);
+        Ok((b[4], unstuff(&b[7..total - 2]), start + total))
+    }
+
+    /// Decodes the status packet at the start of `buf` (after skipping bytes before a header);
+    /// returns it and the number of bytes consumed.
+    pub fn decode_status(buf: &[u8]) -> Result<(Status, usize), (DecodeError, usize)> {
+        let (id, body, n) = decode_frame(buf)?;
         if body[0] != inst::STATUS {
-            return Err((DecodeError::NotStatus(body[0]), start + total));
+            return Err((DecodeError::NotStatus(body[0]), n));
         }
         if body.len() < 2 {
-            return Err((DecodeError::BadLength(len), start + total));
+            return Err((DecodeError::BadLength(body.len()), n));
         }
         Ok((
             Status {
-                id: b[4],
+                id,
                 error: body[1],
                 params: body[2..].to_vec(),
             },
-            start + total,
+            n,
         ))
     }
 }

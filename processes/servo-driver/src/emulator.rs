@@ -1,0 +1,318 @@
+//! A robot's worth of MX-64s on a byte stream: the bus emulator behind `pipesnake dxl emulate`
+//! and the driver's tests. Each servo has a control table; positions move toward their goals
+//! at the servo's speed, wheel-mode servos turn at their goal speed, and faults can be injected
+//! per servo (dropped replies, corrupt checksums, error bits, reply delays). Both protocols.
+
+use crate::protocol::{inst, v1 as p1, v2 as p2, BROADCAST_ID};
+use crate::table::{self, Protocol};
+use std::collections::BTreeMap;
+
+/// Faults to inject for one servo.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Faults {
+    /// Drop every n-th reply (0: never, 1: always).
+    pub drop_every: u32,
+    /// Corrupt the checksum of every n-th reply (0: never).
+    pub corrupt_every: u32,
+    /// Error bits set in every status packet.
+    pub error_bits: u8,
+    /// Extra reply delay, µs (only with wire timing).
+    pub delay_us: u32,
+}
+
+/// One emulated servo.
+#[derive(Debug, Clone)]
+pub struct Servo {
+    /// Control table bytes.
+    pub table: [u8; 256],
+    /// Present position with sub-tick precision.
+    position: f64,
+    /// Faults.
+    pub faults: Faults,
+    replies: u32,
+}
+
+/// The emulated bus.
+#[derive(Debug, Clone)]
+pub struct Emulator {
+    /// The protocol it answers.
+    pub protocol: Protocol,
+    /// The servos by id.
+    pub servos: BTreeMap<u8, Servo>,
+    /// Maximum joint speed, ticks/s (MX-64: 78 rpm ≈ 5325 ticks/s).
+    pub max_speed_ticks_s: f64,
+}
+
+fn rd16(t: &[u8; 256], a: usize) -> u16 {
+    u16::from_le_bytes([t[a], t[a + 1]])
+}
+
+fn rd32(t: &[u8; 256], a: usize) -> i32 {
+    i32::from_le_bytes([t[a], t[a + 1], t[a + 2], t[a + 3]])
+}
+
+impl Emulator {
+    /// Servos `ids` at their centre position, torque off, factory defaults.
+    pub fn new(protocol: Protocol, ids: &[u8]) -> Emulator {
+        let mut servos = BTreeMap::new();
+        for &id in ids {
+            let mut t = [0u8; 256];
+            match protocol {
+                Protocol::V1 => {
+                    t[..2].copy_from_slice(&table::MODEL_MX64_V1.to_le_bytes());
+                    t[table::v1::ID as usize] = id;
+                    t[table::v1::BAUD_RATE as usize] = 1;
+                    t[table::v1::RETURN_DELAY as usize] = 250;
+                    t[table::v1::CCW_ANGLE_LIMIT as usize..][..2]
+                        .copy_from_slice(&4095u16.to_le_bytes());
+                    t[table::v1::GOAL_POSITION as usize..][..2]
+                        .copy_from_slice(&2048u16.to_le_bytes());
+                    t[table::v1::PRESENT_POSITION as usize..][..2]
+                        .copy_from_slice(&2048u16.to_le_bytes());
+                }
+                Protocol::V2 => {
+                    t[..2].copy_from_slice(&table::MODEL_MX64_V2.to_le_bytes());
+                    t[table::v2::ID as usize] = id;
+                    t[table::v2::OPERATING_MODE as usize] = 3;
+                    t[table::v2::GOAL_POSITION as usize..][..4]
+                        .copy_from_slice(&2048i32.to_le_bytes());
+                    t[table::v2::PRESENT_POSITION as usize..][..4]
+                        .copy_from_slice(&2048i32.to_le_bytes());
+                }
+            }
+            servos.insert(
+                id,
+                Servo {
+                    table: t,
+                    position: 2048.0,
+                    faults: Faults::default(),
+                    replies: 0,
+                },
+            );
+        }
+        Emulator {
+            protocol,
+            servos,
+            max_speed_ticks_s: 78.0 / 60.0 * 4096.0,
+        }
+    }
+
+    /// Moves every servo by `dt_s`.
+    pub fn advance(&mut self, dt_s: f64) {
+        let max = self.max_speed_ticks_s * dt_s;
+        for s in self.servos.values_mut() {
+            let t = &mut s.table;
+            match self.protocol {
+                Protocol::V1 => {
+                    let torque = t[table::v1::TORQUE_ENABLE as usize] != 0;
+                    let wheel = rd16(t, 6) == 0 && rd16(t, 8) == 0;
+                    let speed_raw = rd16(t, table::v1::MOVING_SPEED as usize);
+                    let mut speed_ticks = 0.0;
+                    if torque && wheel {
+                        let mag = (speed_raw & 0x3FF) as f64 * table::V1_SPEED_RAD_S
+                            / table::RAD_PER_TICK;
+                        speed_ticks = if speed_raw & 0x400 != 0 { -mag } else { mag };
+                        s.position = (s.position + speed_ticks * dt_s).rem_euclid(4096.0);
+                    } else if torque {
+                        let goal = rd16(t, table::v1::GOAL_POSITION as usize) as f64;
+                        let lim = if speed_raw == 0 {
+                            max
+                        } else {
+                            (speed_raw as f64 * table::V1_SPEED_RAD_S / table::RAD_PER_TICK * dt_s)
+                                .min(max)
+                        };
+                        let step = (goal - s.position).clamp(-lim, lim);
+                        s.position += step;
+                        speed_ticks = step / dt_s;
+                    }
+                    let p = s.position.round() as u16 % 4096;
+                    t[36..38].copy_from_slice(&p.to_le_bytes());
+                    let v = ((speed_ticks.abs() * table::RAD_PER_TICK / table::V1_SPEED_RAD_S)
+                        .round() as u16)
+                        .min(1023)
+                        | if speed_ticks < 0.0 { 0x400 } else { 0 };
+                    t[38..40].copy_from_slice(&v.to_le_bytes());
+                }
+                Protocol::V2 => {
+                    let torque = t[table::v2::TORQUE_ENABLE as usize] != 0;
+                    let mode = t[table::v2::OPERATING_MODE as usize];
+                    let mut speed_ticks = 0.0;
+                    if torque && mode == 1 {
+                        speed_ticks = rd32(t, table::v2::GOAL_VELOCITY as usize) as f64
+                            * table::V2_VELOCITY_RAD_S
+                            / table::RAD_PER_TICK;
+                        s.position += speed_ticks * dt_s;
+                    } else if torque {
+                        let goal = rd32(t, table::v2::GOAL_POSITION as usize) as f64;
+                        let step = (goal - s.position).clamp(-max, max);
+                        s.position += step;
+                        speed_ticks = step / dt_s;
+                    }
+                    t[132..136].copy_from_slice(&(s.position.round() as i32).to_le_bytes());
+                    let v = (speed_ticks * table::RAD_PER_TICK / table::V2_VELOCITY_RAD_S).round()
+                        as i32;
+                    t[128..132].copy_from_slice(&v.to_le_bytes());
+                }
+            }
+        }
+    }
+
+    fn reply(&mut self, id: u8, params: &[u8], out: &mut Vec<u8>) {
+        let protocol = self.protocol;
+        let Some(s) = self.servos.get_mut(&id) else {
+            return;
+        };
+        s.replies += 1;
+        let f = s.faults;
+        if f.drop_every > 0 && s.replies % f.drop_every == 0 {
+            return;
+        }
+        let mut pkt = match protocol {
+            Protocol::V1 => p1::status(id, f.error_bits, params),
+            Protocol::V2 => p2::status(id, f.error_bits, params),
+        };
+        if f.corrupt_every > 0 && s.replies % f.corrupt_every == 0 {
+            let n = pkt.len();
+            pkt[n - 1] ^= 0x5A;
+        }
+        out.extend_from_slice(&pkt);
+    }
+
+    fn read(&self, id: u8, addr: usize, len: usize) -> Option<Vec<u8>> {
+        let s = self.servos.get(&id)?;
+        (addr + len <= 256).then(|| s.table[addr..addr + len].to_vec())
+    }
+
+    fn write(&mut self, id: u8, addr: usize, data: &[u8]) {
+        if let Some(s) = self.servos.get_mut(&id) {
+            if addr + data.len() <= 256 {
+                s.table[addr..addr + data.len()].copy_from_slice(data);
+            }
+        }
+    }
+
+    /// Handles one instruction packet; appends the replies (in bus order) to `out`.
+    pub fn handle(&mut self, id: u8, instruction: u8, params: &[u8], out: &mut Vec<u8>) {
+        match (self.protocol, instruction) {
+            (_, inst::PING) if id != BROADCAST_ID => {
+                let p = match self.protocol {
+                    Protocol::V1 => vec![],
+                    Protocol::V2 => {
+                        let m = self.read(id, 0, 2).unwrap_or_default();
+                        vec![
+                            m.first().copied().unwrap_or(0),
+                            m.get(1).copied().unwrap_or(0),
+                            41,
+                        ]
+                    }
+                };
+                self.reply(id, &p, out);
+            }
+            (Protocol::V1, inst::READ) if params.len() == 2 => {
+                if let Some(d) = self.read(id, params[0] as usize, params[1] as usize) {
+                    self.reply(id, &d, out);
+                }
+            }
+            (Protocol::V2, inst::READ) if params.len() == 4 => {
+                let (a, l) = (
+                    u16::from_le_bytes([params[0], params[1]]) as usize,
+                    u16::from_le_bytes([params[2], params[3]]) as usize,
+                );
+                if let Some(d) = self.read(id, a, l) {
+                    self.reply(id, &d, out);
+                }
+            }
+            (Protocol::V1, inst::WRITE) if !params.is_empty() => {
+                self.write(id, params[0] as usize, &params[1..]);
+                if id != BROADCAST_ID {
+                    self.reply(id, &[], out);
+                }
+            }
+            (Protocol::V2, inst::WRITE) if params.len() >= 2 => {
+                self.write(
+                    id,
+                    u16::from_le_bytes([params[0], params[1]]) as usize,
+                    &params[2..],
+                );
+                if id != BROADCAST_ID {
+                    self.reply(id, &[], out);
+                }
+            }
+            (Protocol::V1, inst::SYNC_WRITE) if params.len() >= 2 => {
+                let (addr, len) = (params[0] as usize, params[1] as usize);
+                for item in params[2..].chunks(len + 1) {
+                    if item.len() == len + 1 {
+                        self.write(item[0], addr, &item[1..]);
+                    }
+                }
+            }
+            (Protocol::V2, inst::SYNC_WRITE) if params.len() >= 4 => {
+                let (addr, len) = (
+                    u16::from_le_bytes([params[0], params[1]]) as usize,
+                    u16::from_le_bytes([params[2], params[3]]) as usize,
+                );
+                for item in params[4..].chunks(len + 1) {
+                    if item.len() == len + 1 {
+                        self.write(item[0], addr, &item[1..]);
+                    }
+                }
+            }
+            (Protocol::V1, inst::BULK_READ) if !params.is_empty() => {
+                for item in params[1..].chunks(3) {
+                    if let [len, id, addr] = *item {
+                        if let Some(d) = self.read(id, addr as usize, len as usize) {
+                            self.reply(id, &d, out);
+                        }
+                    }
+                }
+            }
+            (Protocol::V2, inst::SYNC_READ) if params.len() >= 4 => {
+                let (addr, len) = (
+                    u16::from_le_bytes([params[0], params[1]]) as usize,
+                    u16::from_le_bytes([params[2], params[3]]) as usize,
+                );
+                for &id in &params[4..] {
+                    if let Some(d) = self.read(id, addr, len) {
+                        self.reply(id, &d, out);
+                    }
+                }
+            }
+            _ => {
+                if id != BROADCAST_ID && self.servos.contains_key(&id) {
+                    let bits = match self.protocol {
+                        Protocol::V1 => table::v1::ERR_INSTRUCTION,
+                        Protocol::V2 => 0x02,
+                    };
+                    let saved = self.servos[&id].faults.error_bits;
+                    self.servos.get_mut(&id).unwrap().faults.error_bits |= bits;
+                    self.reply(id, &[], out);
+                    self.servos.get_mut(&id).unwrap().faults.error_bits = saved;
+                }
+            }
+        }
+    }
+
+    /// Feeds received bytes: every complete instruction packet in `buf` is handled and removed;
+    /// a corrupt one is discarded (a real servo stays silent).
+    pub fn feed(&mut self, buf: &mut Vec<u8>, out: &mut Vec<u8>) {
+        loop {
+            let r = match self.protocol {
+                Protocol::V1 => p1::decode_instruction(buf),
+                Protocol::V2 => p2::decode_instruction(buf),
+            };
+            match r {
+                Ok(((id, instruction, params), n)) => {
+                    buf.drain(..n);
+                    self.handle(id, instruction, &params, out);
+                }
+                Err((crate::protocol::DecodeError::Incomplete, skip)) => {
+                    buf.drain(..skip.min(buf.len()));
+                    return;
+                }
+                Err((_, n)) => {
+                    buf.drain(..n.max(1).min(buf.len()));
+                }
+            }
+        }
+    }
+}

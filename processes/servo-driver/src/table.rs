@@ -1,0 +1,194 @@
+//! MX-64 control tables (protocol 1.0 model 310, protocol 2.0 model 311) and the unit
+//! conversions, from `reference/hardware.md`:
+//! * position: 4096 ticks a turn, 2048 = the servo's centre (0 rad before calibration);
+//! * speed, protocol 1.0: 0.114 rpm per unit; in wheel mode (both angle limits 0) bit 10 is the
+//!   direction (set: clockwise) and bits 0–9 the magnitude;
+//! * velocity, protocol 2.0: 0.229 rpm per unit, signed 32-bit;
+//! * load, protocol 1.0: bits 0–9 magnitude in 0.1 % of the torque limit, bit 10 direction.
+//!
+//! A servo's calibration maps the joint angle of the crate convention to servo ticks:
+//! ticks = 2048 + sign · (angle − zero_offset) / (2π / 4096).
+
+use std::f64::consts::TAU;
+
+/// Which protocol a bus speaks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Protocol {
+    /// Dynamixel protocol 1.0.
+    V1,
+    /// Dynamixel protocol 2.0.
+    V2,
+}
+
+/// Model numbers.
+pub const MODEL_MX64_V1: u16 = 310;
+/// Model number of an MX-64 on protocol 2.0 firmware.
+pub const MODEL_MX64_V2: u16 = 311;
+
+/// Protocol 1.0 addresses.
+pub mod v1 {
+    /// Model number (2 bytes).
+    pub const MODEL_NUMBER: u8 = 0;
+    /// ID.
+    pub const ID: u8 = 3;
+    /// Baud rate (bps = 2 000 000 / (value + 1)).
+    pub const BAUD_RATE: u8 = 4;
+    /// Return delay time (2 µs units).
+    pub const RETURN_DELAY: u8 = 5;
+    /// CW angle limit (2 bytes).
+    pub const CW_ANGLE_LIMIT: u8 = 6;
+    /// CCW angle limit (2 bytes).
+    pub const CCW_ANGLE_LIMIT: u8 = 8;
+    /// Max torque (2 bytes).
+    pub const MAX_TORQUE: u8 = 14;
+    /// Torque enable.
+    pub const TORQUE_ENABLE: u8 = 24;
+    /// Goal position (2 bytes).
+    pub const GOAL_POSITION: u8 = 30;
+    /// Moving speed (2 bytes).
+    pub const MOVING_SPEED: u8 = 32;
+    /// Torque limit (2 bytes).
+    pub const TORQUE_LIMIT: u8 = 34;
+    /// Present position (2 bytes).
+    pub const PRESENT_POSITION: u8 = 36;
+    /// Present speed (2 bytes).
+    pub const PRESENT_SPEED: u8 = 38;
+    /// Present load (2 bytes).
+    pub const PRESENT_LOAD: u8 = 40;
+    /// Error bits: input voltage.
+    pub const ERR_VOLTAGE: u8 = 0x01;
+    /// Error bits: angle limit.
+    pub const ERR_ANGLE: u8 = 0x02;
+    /// Error bits: overheating.
+    pub const ERR_OVERHEAT: u8 = 0x04;
+    /// Error bits: range.
+    pub const ERR_RANGE: u8 = 0x08;
+    /// Error bits: checksum.
+    pub const ERR_CHECKSUM: u8 = 0x10;
+    /// Error bits: overload.
+    pub const ERR_OVERLOAD: u8 = 0x20;
+    /// Error bits: instruction.
+    pub const ERR_INSTRUCTION: u8 = 0x40;
+}
+
+/// Protocol 2.0 addresses.
+pub mod v2 {
+    /// Model number (2 bytes).
+    pub const MODEL_NUMBER: u16 = 0;
+    /// ID.
+    pub const ID: u16 = 7;
+    /// Baud rate.
+    pub const BAUD_RATE: u16 = 8;
+    /// Return delay time.
+    pub const RETURN_DELAY: u16 = 9;
+    /// Operating mode (1 velocity, 3 position, 4 extended position).
+    pub const OPERATING_MODE: u16 = 11;
+    /// Torque enable.
+    pub const TORQUE_ENABLE: u16 = 64;
+    /// Hardware error status.
+    pub const HARDWARE_ERROR: u16 = 70;
+    /// Bus watchdog (20 ms units).
+    pub const BUS_WATCHDOG: u16 = 98;
+    /// Goal velocity (4 bytes).
+    pub const GOAL_VELOCITY: u16 = 104;
+    /// Goal position (4 bytes).
+    pub const GOAL_POSITION: u16 = 116;
+    /// Present current (2 bytes).
+    pub const PRESENT_CURRENT: u16 = 126;
+    /// Present velocity (4 bytes).
+    pub const PRESENT_VELOCITY: u16 = 128;
+    /// Present position (4 bytes).
+    pub const PRESENT_POSITION: u16 = 132;
+}
+
+/// rad/s per protocol 1.0 speed unit.
+pub const V1_SPEED_RAD_S: f64 = 0.114 * TAU / 60.0;
+/// rad/s per protocol 2.0 velocity unit.
+pub const V2_VELOCITY_RAD_S: f64 = 0.229 * TAU / 60.0;
+/// rad per position tick.
+pub const RAD_PER_TICK: f64 = TAU / 4096.0;
+
+/// How one servo's ticks relate to the joint angle of the crate convention.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Calibration {
+    /// +1 or −1.
+    pub sign: f64,
+    /// Joint angle at the servo's centre (2048), rad.
+    pub zero_offset_rad: f64,
+}
+
+impl Default for Calibration {
+    fn default() -> Self {
+        Calibration {
+            sign: 1.0,
+            zero_offset_rad: 0.0,
+        }
+    }
+}
+
+impl Calibration {
+    /// Goal ticks for a joint angle (clamped to 0..=4095; whether it was is the caller's check).
+    pub fn ticks(&self, angle_rad: f64) -> u16 {
+        let t = 2048.0 + self.sign * (angle_rad - self.zero_offset_rad) / RAD_PER_TICK;
+        t.round().clamp(0.0, 4095.0) as u16
+    }
+
+    /// Joint angle for present ticks.
+    pub fn angle_rad(&self, ticks: i64) -> f64 {
+        self.zero_offset_rad + self.sign * (ticks as f64 - 2048.0) * RAD_PER_TICK
+    }
+
+    /// Protocol 1.0 wheel-mode moving speed for ω (positive: counter-clockwise before the sign).
+    pub fn v1_wheel_speed(&self, speed_rad_s: f64) -> u16 {
+        let s = self.sign * speed_rad_s;
+        let mag = (s.abs() / V1_SPEED_RAD_S).round().min(1023.0) as u16;
+        if s < 0.0 && mag > 0 {
+            mag | 0x400
+        } else {
+            mag
+        }
+    }
+
+    /// ω from a protocol 1.0 present speed (bit 10: clockwise).
+    pub fn v1_speed_rad_s(&self, raw: u16) -> f64 {
+        let mag = (raw & 0x3FF) as f64 * V1_SPEED_RAD_S;
+        self.sign * if raw & 0x400 != 0 { -mag } else { mag }
+    }
+
+    /// Protocol 2.0 goal velocity for ω.
+    pub fn v2_velocity(&self, speed_rad_s: f64) -> i32 {
+        (self.sign * speed_rad_s / V2_VELOCITY_RAD_S).round() as i32
+    }
+
+    /// ω from a protocol 2.0 present velocity.
+    pub fn v2_speed_rad_s(&self, raw: i32) -> f64 {
+        self.sign * raw as f64 * V2_VELOCITY_RAD_S
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn conversions_round_trip_with_sign_and_offset() {
+        let c = Calibration {
+            sign: -1.0,
+            zero_offset_rad: 0.1,
+        };
+        for a in [-1.2, 0.0, 0.1, 0.9] {
+            assert!((c.angle_rad(c.ticks(a) as i64) - a).abs() <= RAD_PER_TICK / 2.0 + 1e-12);
+        }
+        assert_eq!(Calibration::default().ticks(0.0), 2048);
+        assert_eq!(Calibration::default().ticks(100.0), 4095);
+        let d = Calibration::default();
+        assert_eq!(d.v1_wheel_speed(-200.0 * V1_SPEED_RAD_S), 200 | 0x400);
+        assert!((d.v1_speed_rad_s(200 | 0x400) + 200.0 * V1_SPEED_RAD_S).abs() < 1e-12);
+        assert_eq!(
+            c.v1_wheel_speed(1.0),
+            (1.0 / V1_SPEED_RAD_S).round() as u16 | 0x400
+        );
+        assert_eq!(d.v2_velocity(1.0), (1.0 / V2_VELOCITY_RAD_S).round() as i32);
+        assert!((c.v2_speed_rad_s(c.v2_velocity(2.0)) - 2.0).abs() < V2_VELOCITY_RAD_S);
+    }
+}

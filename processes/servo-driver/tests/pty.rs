@@ -1,0 +1,166 @@
+//! The bus against the emulator through a real pty, both protocols, with injected faults.
+
+use pipesnake_servo_driver::bus::{Bus, Fault};
+use pipesnake_servo_driver::emulator::{Emulator, Faults};
+use pipesnake_servo_driver::table::{self, Calibration, Protocol};
+use std::os::fd::{FromRawFd, OwnedFd};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// A pty pair: the master runs the emulator in a thread; returns the slave's path.
+fn emulate(emu: Arc<Mutex<Emulator>>) -> String {
+    let (mut master, mut slave) = (0, 0);
+    let mut name = [0 as libc::c_char; 128];
+    // SAFETY: openpty writes two fds and a NUL-terminated name into the buffers given.
+    let rc = unsafe {
+        libc::openpty(
+            &mut master,
+            &mut slave,
+            name.as_mut_ptr(),
+            std::ptr::null(),
+            std::ptr::null(),
+        )
+    };
+    assert_eq!(rc, 0);
+    // SAFETY: cfmakeraw on the slave's termios so bytes pass unchanged.
+    unsafe {
+        let mut t: libc::termios = std::mem::zeroed();
+        libc::tcgetattr(slave, &mut t);
+        libc::cfmakeraw(&mut t);
+        libc::tcsetattr(slave, libc::TCSANOW, &t);
+    }
+    let path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
+        .to_string_lossy()
+        .into_owned();
+    // SAFETY: master is a fresh fd we own.
+    let master = unsafe { OwnedFd::from_raw_fd(master) };
+    std::mem::forget(unsafe { OwnedFd::from_raw_fd(slave) }); // keep the slave open while the test runs
+    let file = std::fs::File::from(master);
+    std::thread::spawn(move || {
+        use std::io::{Read, Write};
+        let mut rx = Vec::new();
+        let mut buf = [0u8; 1024];
+        let mut f = file;
+        let mut last = std::time::Instant::now();
+        loop {
+            let n = match f.read(&mut buf) {
+                Ok(0) | Err(_) => return,
+                Ok(n) => n,
+            };
+            rx.extend_from_slice(&buf[..n]);
+            let mut out = Vec::new();
+            {
+                let mut e = emu.lock().unwrap();
+                let now = std::time::Instant::now();
+                e.advance((now - last).as_secs_f64());
+                last = now;
+                e.feed(&mut rx, &mut out);
+            }
+            if !out.is_empty() && f.write_all(&out).is_err() {
+                return;
+            }
+        }
+    });
+    path
+}
+
+fn open(path: &str, protocol: Protocol) -> Bus<Box<dyn serialport::SerialPort>> {
+    let port = serialport::new(path, 1_000_000)
+        .timeout(Duration::from_millis(5))
+        .open()
+        .unwrap();
+    Bus::new(port, protocol, 1_000_000)
+}
+
+fn cycle(protocol: Protocol) {
+    let ids: Vec<u8> = (1..=31).collect();
+    let emu = Arc::new(Mutex::new(Emulator::new(protocol, &ids)));
+    let path = emulate(emu.clone());
+    let mut bus = open(&path, protocol);
+    // Every servo answers a ping; an absent id times out.
+    for &id in &ids {
+        bus.ping(id).unwrap_or_else(|f| panic!("ping {id}: {f:?}"));
+    }
+    assert_eq!(bus.ping(40), Err(Fault::Timeout));
+    // Torque on, then one SYNC_WRITE of goals and one read of every present position.
+    let (torque, goal, present, width) = match protocol {
+        Protocol::V1 => (
+            table::v1::TORQUE_ENABLE as u16,
+            table::v1::GOAL_POSITION as u16,
+            table::v1::PRESENT_POSITION as u16,
+            2,
+        ),
+        Protocol::V2 => (
+            table::v2::TORQUE_ENABLE,
+            table::v2::GOAL_POSITION,
+            table::v2::PRESENT_POSITION,
+            4,
+        ),
+    };
+    for &id in &ids {
+        bus.write(id, torque, &[1]).unwrap();
+    }
+    let cal = Calibration::default();
+    let goals: Vec<(u8, Vec<u8>)> = ids
+        .iter()
+        .map(|&id| {
+            let t = cal.ticks(0.01 * id as f64) as u32;
+            (id, t.to_le_bytes()[..width].to_vec())
+        })
+        .collect();
+    let items: Vec<(u8, &[u8])> = goals.iter().map(|(id, d)| (*id, d.as_slice())).collect();
+    bus.sync_write(goal, width as u16, &items).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    let replies = bus.read_many(present, width as u16, &ids);
+    assert_eq!(replies.len(), 31);
+    for (id, r) in ids.iter().zip(&replies) {
+        let s = r.as_ref().unwrap_or_else(|f| panic!("id {id}: {f:?}"));
+        let mut b = [0u8; 4];
+        b[..width].copy_from_slice(&s.params[..width]);
+        let angle = cal.angle_rad(i32::from_le_bytes(b) as i64);
+        assert!(
+            (angle - 0.01 * *id as f64).abs() < 2.0 * table::RAD_PER_TICK,
+            "id {id}: {angle}"
+        );
+    }
+    // Faults: id 3 drops every reply, id 5 corrupts, id 7 reports overload; the others answer.
+    {
+        let mut e = emu.lock().unwrap();
+        e.servos.get_mut(&3).unwrap().faults = Faults {
+            drop_every: 1,
+            ..Default::default()
+        };
+        e.servos.get_mut(&5).unwrap().faults = Faults {
+            corrupt_every: 1,
+            ..Default::default()
+        };
+        e.servos.get_mut(&7).unwrap().faults = Faults {
+            error_bits: 0x20,
+            ..Default::default()
+        };
+    }
+    let replies = bus.read_many(present, width as u16, &ids);
+    for (id, r) in ids.iter().zip(&replies) {
+        match id {
+            3 => assert_eq!(r, &Err(Fault::Timeout), "id 3"),
+            5 => assert!(matches!(r, Err(Fault::Corrupt(_))), "id 5: {r:?}"),
+            7 => assert_eq!(r.as_ref().unwrap().error, 0x20),
+            _ => assert!(r.is_ok(), "id {id}: {r:?}"),
+        }
+    }
+    assert!(
+        bus.stats.timeouts >= 2 && bus.stats.corrupt >= 1,
+        "{:?}",
+        bus.stats
+    );
+}
+
+#[test]
+fn protocol1_bus_cycle_through_a_pty() {
+    cycle(Protocol::V1);
+}
+
+#[test]
+fn protocol2_bus_cycle_through_a_pty() {
+    cycle(Protocol::V2);
+}
