@@ -305,3 +305,56 @@ fn case1_twice_gives_bit_identical_joint_targets() {
         );
     }
 }
+
+#[test]
+fn case1_through_the_servo_driver_against_the_bus_emulator() {
+    let dir = temp_dir("serial");
+    let link = dir.join("ttyDXL");
+    let mut emu = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args(["dxl", "emulate", "--protocol", "1", "--link"])
+        .arg(&link)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    for _ in 0..200 {
+        if link.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let logs = dir.join("logs");
+    let child = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args([
+            "run",
+            "--driver",
+            "serial",
+            "--protocol",
+            "1",
+            "--time-scale",
+            "4",
+            "--scenario",
+        ])
+        .arg(scenario("case1"))
+        .arg("--port")
+        .arg(&link)
+        .arg("--log-dir")
+        .arg(&logs)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = finish(child);
+    kill(emu.id() as i32, libc::SIGTERM);
+    let _ = emu.wait();
+    assert_finished(&out, &logs);
+    let servos: Vec<ServoState> = messages(&log(&logs), "servo_state");
+    let last = servos.last().unwrap();
+    assert_eq!(
+        last.backend, 1,
+        "the servo state came from the Dynamixel driver"
+    );
+    // The emulated servos followed the targets: the last read-back is the final braced shape.
+    assert!(last.pitch[1].position_rad < -1.5, "{:?}", last.pitch[1]);
+    assert!((0..11).all(|u| last.yaw[u].torque_on == 1 && last.yaw[u].stale == 0));
+}

@@ -245,6 +245,161 @@ impl Default for SimulatorConfig {
     }
 }
 
+/// One servo on the Dynamixel bus.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoConfig {
+    /// Dynamixel id.
+    pub id: u8,
+    /// `"yaw <i>"`, `"pitch <i>"` or `"wheel <i>"` (1-based joint / axle index).
+    pub role: String,
+    /// +1 or −1: servo direction relative to the crate's joint convention.
+    #[serde(default = "one")]
+    pub sign: f64,
+    /// Joint angle at the servo's centre position (2048), rad.
+    #[serde(default)]
+    pub zero_offset_rad: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// The Dynamixel servo-driver.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriverConfig {
+    /// Serial device (an RS-485 adapter, or the emulator's pty link).
+    pub port: PathBuf,
+    /// Baud rate, bit/s (up to 3 000 000 on protocol 1.0).
+    pub baud: u32,
+    /// Dynamixel protocol, 1 or 2.
+    pub protocol: u8,
+    /// A servo that has not answered for this long is marked stale, s.
+    pub stale_after_s: f64,
+    /// The servos; empty: the default map for the robot (yaw i → id i, pitch i → id n + i,
+    /// wheel i → id 2n − 1 + i for i = 2..n, i.e. ids 1..31 for the paper's robot).
+    pub servos: Vec<ServoConfig>,
+}
+
+impl Default for DriverConfig {
+    fn default() -> Self {
+        DriverConfig {
+            port: PathBuf::from("/dev/ttyUSB0"),
+            baud: 1_000_000,
+            protocol: 1,
+            stale_after_s: 0.1,
+            servos: vec![],
+        }
+    }
+}
+
+/// A servo's role on the robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Role {
+    /// Yaw joint i (0-based index).
+    Yaw(usize),
+    /// Pitch joint i (0-based).
+    Pitch(usize),
+    /// Wheel of axle i (0-based; axle 0 has no motor).
+    Wheel(usize),
+}
+
+impl DriverConfig {
+    /// The servo map with roles resolved, checked against a robot of `units` units: every
+    /// joint and driven wheel exactly once, ids unique and below 253.
+    pub fn resolved(
+        &self,
+        file: &Path,
+        units: usize,
+    ) -> Result<Vec<(u8, Role, f64, f64)>, ConfigError> {
+        let list: Vec<ServoConfig> = if self.servos.is_empty() {
+            let n = units as u8;
+            let mut v = vec![];
+            for i in 1..=n {
+                v.push(ServoConfig {
+                    id: i,
+                    role: format!("yaw {i}"),
+                    sign: 1.0,
+                    zero_offset_rad: 0.0,
+                });
+            }
+            for i in 1..n {
+                v.push(ServoConfig {
+                    id: n + i,
+                    role: format!("pitch {i}"),
+                    sign: 1.0,
+                    zero_offset_rad: 0.0,
+                });
+            }
+            for i in 2..=n {
+                v.push(ServoConfig {
+                    id: 2 * n - 1 + i,
+                    role: format!("wheel {i}"),
+                    sign: 1.0,
+                    zero_offset_rad: 0.0,
+                });
+            }
+            v
+        } else {
+            self.servos.clone()
+        };
+        let mut out = vec![];
+        let mut seen_ids = std::collections::HashSet::new();
+        let mut seen_roles = std::collections::HashSet::new();
+        for (k, s) in list.iter().enumerate() {
+            let field = |f: &str| format!("driver.servos[{k}].{f}");
+            let mut parts = s.role.split_whitespace();
+            let (kind, idx) = (
+                parts.next().unwrap_or(""),
+                parts.next().and_then(|i| i.parse::<usize>().ok()),
+            );
+            let role = match (kind, idx) {
+                ("yaw", Some(i)) if (1..=units).contains(&i) => Role::Yaw(i - 1),
+                ("pitch", Some(i)) if (1..units).contains(&i) => Role::Pitch(i - 1),
+                ("wheel", Some(i)) if (2..=units).contains(&i) => Role::Wheel(i - 1),
+                _ => {
+                    return Err(ConfigError::new(file, field("role"), format!("{:?} is invalid: expected \"yaw 1..{units}\", \"pitch 1..{}\" or \"wheel 2..{units}\"", s.role, units - 1)))
+                }
+            };
+            if s.id >= 253 || !seen_ids.insert(s.id) {
+                return Err(ConfigError::new(
+                    file,
+                    field("id"),
+                    format!("{} is invalid: ids must be unique and below 253", s.id),
+                ));
+            }
+            if !seen_roles.insert(role) {
+                return Err(ConfigError::new(
+                    file,
+                    field("role"),
+                    format!("{:?} appears twice", s.role),
+                ));
+            }
+            if s.sign != 1.0 && s.sign != -1.0 {
+                return Err(ConfigError::new(
+                    file,
+                    field("sign"),
+                    format!("{} is invalid: expected 1 or -1", s.sign),
+                ));
+            }
+            if !s.zero_offset_rad.is_finite() {
+                return Err(ConfigError::new(
+                    file,
+                    field("zero_offset_rad"),
+                    "expected a finite angle",
+                ));
+            }
+            out.push((s.id, role, s.sign, s.zero_offset_rad));
+        }
+        let expected = units + (units - 1) + (units - 1);
+        if out.len() != expected {
+            return Err(ConfigError::new(file, "driver.servos", format!("{} servos listed; a robot of {units} units has {expected} (every joint and driven wheel once)", out.len())));
+        }
+        Ok(out)
+    }
+}
+
 /// Logger settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -288,6 +443,8 @@ pub struct StackConfig {
     pub simulator: SimulatorConfig,
     /// Logger.
     pub logger: LoggerConfig,
+    /// Dynamixel servo-driver.
+    pub driver: DriverConfig,
 }
 
 impl Default for StackConfig {
@@ -303,6 +460,7 @@ impl Default for StackConfig {
             kinematics: KinematicsConfig::default(),
             simulator: SimulatorConfig::default(),
             logger: LoggerConfig::default(),
+            driver: DriverConfig::default(),
         }
     }
 }
@@ -405,6 +563,30 @@ impl StackConfig {
             ));
         }
         positive(file, "logger.sync_interval_s", self.logger.sync_interval_s)?;
+        if !matches!(self.driver.protocol, 1 | 2) {
+            return Err(ConfigError::new(
+                file,
+                "driver.protocol",
+                format!("{} is invalid: expected 1 or 2", self.driver.protocol),
+            ));
+        }
+        let max_baud = if self.driver.protocol == 1 {
+            3_000_000
+        } else {
+            4_500_000
+        };
+        if self.driver.baud < 9600 || self.driver.baud > max_baud {
+            return Err(ConfigError::new(
+                file,
+                "driver.baud",
+                format!(
+                    "{} is invalid: expected 9600..={max_baud}",
+                    self.driver.baud
+                ),
+            ));
+        }
+        positive(file, "driver.stale_after_s", self.driver.stale_after_s)?;
+        self.driver.resolved(file, self.robot.units())?;
         if !(0..=99).contains(&self.kinematics.realtime_priority) {
             return Err(ConfigError::new(
                 file,

@@ -18,6 +18,22 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+enum Dxl {
+    /// Emulate a robot's worth of MX-64s on a pty linked at PATH.
+    Emulate {
+        /// Where to put the symlink to the pty (the driver's --port).
+        #[arg(long)]
+        link: PathBuf,
+        /// Protocol, 1 or 2.
+        #[arg(long, default_value_t = 1)]
+        protocol: u8,
+        /// Modules of the robot (ids follow the driver's default map).
+        #[arg(long, default_value_t = 5)]
+        modules: usize,
+    },
+}
+
+#[derive(Subcommand)]
 enum Command {
     /// Run a scenario on the simulator, end to end.
     Run {
@@ -39,7 +55,19 @@ enum Command {
         /// Simulator or the Dynamixel driver.
         #[arg(long, value_enum, default_value = "sim")]
         driver: Driver,
+        /// Serial port of the Dynamixel bus (with --driver serial).
+        #[arg(long)]
+        port: Option<PathBuf>,
+        /// Baud rate (with --driver serial).
+        #[arg(long)]
+        baud: Option<u32>,
+        /// Dynamixel protocol, 1 or 2 (with --driver serial).
+        #[arg(long)]
+        protocol: Option<u8>,
     },
+    /// Dynamixel tools.
+    #[command(subcommand)]
+    Dxl(Dxl),
     /// Supervise the stack from its unit files where systemd is not running.
     Launch {
         /// Stack config.
@@ -69,6 +97,11 @@ fn main() {
                 EXIT_CONFIG
             }
         },
+        Command::Dxl(Dxl::Emulate {
+            link,
+            protocol,
+            modules,
+        }) => emulate(&link, protocol, modules),
         Command::Run {
             scenario,
             log_dir,
@@ -76,6 +109,9 @@ fn main() {
             time_scale,
             units,
             driver,
+            port,
+            baud,
+            protocol,
         } => {
             let opts = RunOptions {
                 scenario,
@@ -85,6 +121,9 @@ fn main() {
                 units,
                 driver,
                 progress: true,
+                port,
+                baud,
+                protocol,
             };
             match pipesnake::run::run(&opts) {
                 Ok(s) => {
@@ -185,4 +224,51 @@ fn launch(config: PathBuf, units: Option<PathBuf>, driver: Driver) -> i32 {
     }
     sup.stop_all();
     code
+}
+
+fn emulate(link: &std::path::Path, protocol: u8, modules: usize) -> i32 {
+    use pipesnake_servo_driver::{emulator::Emulator, table::Protocol};
+    let protocol = match protocol {
+        1 => Protocol::V1,
+        2 => Protocol::V2,
+        p => {
+            eprintln!("error: --protocol {p}: expected 1 or 2");
+            return EXIT_CONFIG;
+        }
+    };
+    let mut cfg = StackConfig::default();
+    cfg.robot.modules = modules;
+    if let Err(e) = cfg.robot.validate("--modules") {
+        eprintln!("error: {e}");
+        return EXIT_CONFIG;
+    }
+    let ids: Vec<u8> = match cfg
+        .driver
+        .resolved(std::path::Path::new("defaults"), cfg.robot.units())
+    {
+        Ok(s) => s.iter().map(|s| s.0).collect(),
+        Err(e) => {
+            eprintln!("error: {e}");
+            return EXIT_CONFIG;
+        }
+    };
+    let emu = std::sync::Arc::new(std::sync::Mutex::new(Emulator::new(protocol, &ids)));
+    match pipesnake_servo_driver::pty::serve(emu, Some(link)) {
+        Ok(dev) => println!(
+            "{} MX-64s (protocol {:?}) on {} -> {}",
+            ids.len(),
+            protocol,
+            link.display(),
+            dev.display()
+        ),
+        Err(e) => {
+            eprintln!("error: {}: {e}", link.display());
+            return EXIT_FAILURE;
+        }
+    }
+    while !signals::terminating() {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let _ = std::fs::remove_file(link);
+    0
 }

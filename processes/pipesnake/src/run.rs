@@ -42,6 +42,12 @@ pub struct RunOptions {
     pub driver: Driver,
     /// Print progress lines.
     pub progress: bool,
+    /// Serial port for `--driver serial`.
+    pub port: Option<PathBuf>,
+    /// Baud rate for `--driver serial`.
+    pub baud: Option<u32>,
+    /// Dynamixel protocol for `--driver serial`.
+    pub protocol: Option<u8>,
 }
 
 /// How a run went (also written as `summary.json` in the log directory).
@@ -132,9 +138,19 @@ pub fn prepare(
     let loaded = Scenario::load(&scenario_path, &config.robot)
         .map_err(|e| RunError::Config(e.to_string()))?;
     if opts.driver == Driver::Serial {
-        return Err(RunError::Config(
-            "--driver serial: the Dynamixel servo-driver is not part of this build yet (issue 4); use --driver sim".into(),
-        ));
+        let Some(port) = &opts.port else {
+            return Err(RunError::Config("--driver serial needs --port PATH (a serial device or `pipesnake dxl emulate`'s link)".into()));
+        };
+        config.driver.port = port.clone();
+        if let Some(b) = opts.baud {
+            config.driver.baud = b;
+        }
+        if let Some(p) = opts.protocol {
+            config.driver.protocol = p;
+        }
+        config
+            .validate(Path::new("--driver options"))
+            .map_err(|e| RunError::Config(e.to_string()))?;
     }
     if let Some(ts) = opts.time_scale {
         if !(ts.is_finite() && ts > 0.0 && ts <= 50.0) {
@@ -185,7 +201,13 @@ pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
     let units: Vec<_> = load_units(opts.units.as_deref())
         .map_err(|e| RunError::Config(format!("{e:#}")))?
         .into_iter()
-        .filter(|u| u.name != "pipesnake-servo-driver.service")
+        .filter(|u| {
+            u.name
+                != match opts.driver {
+                    Driver::Sim => "pipesnake-servo-driver.service",
+                    Driver::Serial => "pipesnake-simulator.service",
+                }
+        })
         .collect();
     let env: HashMap<String, String> = [
         (
@@ -342,10 +364,14 @@ pub fn print_summary(s: &Summary) {
         "tracking error  {:.1} mm worst (normal-mode joints from the target curve)",
         s.worst_tracking_m * 1e3
     );
-    println!(
-        "penetration     {:.1} mm worst (wheel beyond the wall; the press margin is by design)",
-        s.worst_penetration_m * 1e3
-    );
+    if s.worst_penetration_m.is_finite() {
+        println!(
+            "penetration     {:.1} mm worst (wheel beyond the wall; the press margin is by design)",
+            s.worst_penetration_m * 1e3
+        );
+    } else {
+        println!("penetration     n/a (no simulator ground truth with the servo-driver)");
+    }
     println!("slip            {:.4} m/s worst", s.worst_slip_m_s);
     println!("safe state      {} ticks", s.safe_state_ticks);
     if !s.restarts.is_empty() {

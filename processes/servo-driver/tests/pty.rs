@@ -3,65 +3,14 @@
 use pipesnake_servo_driver::bus::{Bus, Fault};
 use pipesnake_servo_driver::emulator::{Emulator, Faults};
 use pipesnake_servo_driver::table::{self, Calibration, Protocol};
-use std::os::fd::{FromRawFd, OwnedFd};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-/// A pty pair: the master runs the emulator in a thread; returns the slave's path.
 fn emulate(emu: Arc<Mutex<Emulator>>) -> String {
-    let (mut master, mut slave) = (0, 0);
-    let mut name = [0 as libc::c_char; 128];
-    // SAFETY: openpty writes two fds and a NUL-terminated name into the buffers given.
-    let rc = unsafe {
-        libc::openpty(
-            &mut master,
-            &mut slave,
-            name.as_mut_ptr(),
-            std::ptr::null(),
-            std::ptr::null(),
-        )
-    };
-    assert_eq!(rc, 0);
-    // SAFETY: cfmakeraw on the slave's termios so bytes pass unchanged.
-    unsafe {
-        let mut t: libc::termios = std::mem::zeroed();
-        libc::tcgetattr(slave, &mut t);
-        libc::cfmakeraw(&mut t);
-        libc::tcsetattr(slave, libc::TCSANOW, &t);
-    }
-    let path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
-        .to_string_lossy()
-        .into_owned();
-    // SAFETY: master is a fresh fd we own.
-    let master = unsafe { OwnedFd::from_raw_fd(master) };
-    std::mem::forget(unsafe { OwnedFd::from_raw_fd(slave) }); // keep the slave open while the test runs
-    let file = std::fs::File::from(master);
-    std::thread::spawn(move || {
-        use std::io::{Read, Write};
-        let mut rx = Vec::new();
-        let mut buf = [0u8; 1024];
-        let mut f = file;
-        let mut last = std::time::Instant::now();
-        loop {
-            let n = match f.read(&mut buf) {
-                Ok(0) | Err(_) => return,
-                Ok(n) => n,
-            };
-            rx.extend_from_slice(&buf[..n]);
-            let mut out = Vec::new();
-            {
-                let mut e = emu.lock().unwrap();
-                let now = std::time::Instant::now();
-                e.advance((now - last).as_secs_f64());
-                last = now;
-                e.feed(&mut rx, &mut out);
-            }
-            if !out.is_empty() && f.write_all(&out).is_err() {
-                return;
-            }
-        }
-    });
-    path
+    pipesnake_servo_driver::pty::serve(emu, None)
+        .unwrap()
+        .display()
+        .to_string()
 }
 
 fn open(path: &str, protocol: Protocol) -> Bus<Box<dyn serialport::SerialPort>> {

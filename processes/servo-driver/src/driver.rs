@@ -1,0 +1,391 @@
+//! The servo-driver's logic: start-up of the bus and one bus cycle per control tick.
+//!
+//! * Start-up pings every configured id and names the missing ones, checks model numbers, sets
+//!   the return delay to 0, configures joint or wheel mode (1.0: angle limits 0/4095 or 0/0;
+//!   2.0: operating mode 3 or 1) and, on 2.0, the bus watchdog so servos stop if the driver dies.
+//!   Torque goes on only with the first valid command, from the present positions.
+//! * A cycle is one SYNC_WRITE (1.0: goal position and moving speed, addresses 30–33, in one
+//!   packet; 2.0: one BULK_WRITE of goal position or goal velocity) and one BULK_READ (1.0) or
+//!   SYNC_READ (2.0) of present position, speed and load.
+//! * Joint goals are rate-limited from the present positions (a decorator on the targets), so no
+//!   servo jumps when torque comes on or targets resume.
+//! * Safe state (no fresh targets, or a hold): joints held where they are, torque on, wheels 0.
+//! * Every fault — timeout, corrupt reply, error bits — is counted per servo, and a servo that
+//!   stops answering is marked stale with its age while the others keep working.
+
+use crate::bus::{Bus, Fault, Port};
+use crate::table::{self, Calibration, Protocol};
+use pipesnake_types::config::Role;
+use pipesnake_types::messages::{JointTargets, ServoReading, ServoState};
+use std::time::Duration;
+
+/// One configured servo.
+#[derive(Debug, Clone)]
+pub struct Servo {
+    /// Bus id.
+    pub id: u8,
+    /// Role on the robot.
+    pub role: Role,
+    /// Calibration.
+    pub cal: Calibration,
+    /// Name for logs, e.g. `pitch 3`.
+    pub name: String,
+    reading: ServoReading,
+    present_rad: Option<f64>,
+    goal_rad: f64,
+    last_answer_ns: u64,
+}
+
+/// Why start-up failed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StartupError {
+    /// These servos did not answer a ping.
+    Missing(Vec<String>),
+    /// A servo reported another model.
+    WrongModel {
+        /// The servo.
+        servo: String,
+        /// Its model number.
+        model: u16,
+    },
+    /// A configuration write failed.
+    Configure {
+        /// The servo.
+        servo: String,
+        /// The fault.
+        fault: String,
+    },
+}
+
+impl std::fmt::Display for StartupError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StartupError::Missing(s) => write!(f, "no answer from {}", s.join(", ")),
+            StartupError::WrongModel { servo, model } => {
+                write!(f, "{servo} is model {model}, not an MX-64")
+            }
+            StartupError::Configure { servo, fault } => write!(f, "configuring {servo}: {fault}"),
+        }
+    }
+}
+
+impl std::error::Error for StartupError {}
+
+/// The driver.
+pub struct Driver<P: Port> {
+    bus: Bus<P>,
+    servos: Vec<Servo>,
+    units: usize,
+    torque_on: bool,
+    max_speed_rad_s: f64,
+    stale_after_ns: u64,
+}
+
+fn name(role: Role) -> String {
+    match role {
+        Role::Yaw(i) => format!("yaw {}", i + 1),
+        Role::Pitch(i) => format!("pitch {}", i + 1),
+        Role::Wheel(i) => format!("wheel {}", i + 1),
+    }
+}
+
+impl<P: Port> Driver<P> {
+    /// A driver for `servos` (id, role, sign, zero offset) of a robot of `units` units.
+    pub fn new(
+        bus: Bus<P>,
+        servos: &[(u8, Role, f64, f64)],
+        units: usize,
+        max_speed_rad_s: f64,
+        stale_after: Duration,
+    ) -> Self {
+        let servos = servos
+            .iter()
+            .map(|&(id, role, sign, zero_offset_rad)| Servo {
+                id,
+                role,
+                cal: Calibration {
+                    sign,
+                    zero_offset_rad,
+                },
+                name: format!("{} (id {id})", name(role)),
+                reading: ServoReading {
+                    present: 1,
+                    ..Default::default()
+                },
+                present_rad: None,
+                goal_rad: 0.0,
+                last_answer_ns: 0,
+            })
+            .collect();
+        Driver {
+            bus,
+            servos,
+            units,
+            torque_on: false,
+            max_speed_rad_s,
+            stale_after_ns: stale_after.as_nanos() as u64,
+        }
+    }
+
+    /// The bus's counters.
+    pub fn stats(&self) -> &crate::bus::Stats {
+        &self.bus.stats
+    }
+
+    fn is_wheel(s: &Servo) -> bool {
+        matches!(s.role, Role::Wheel(_))
+    }
+
+    /// Pings, checks and configures every servo (torque stays off).
+    pub fn startup(&mut self) -> Result<(), StartupError> {
+        let mut missing = vec![];
+        for s in &self.servos {
+            if self.bus.ping(s.id).is_err() {
+                missing.push(s.name.clone());
+            }
+        }
+        if !missing.is_empty() {
+            return Err(StartupError::Missing(missing));
+        }
+        let protocol = self.bus.protocol;
+        for i in 0..self.servos.len() {
+            let (id, wheel, sname) = (
+                self.servos[i].id,
+                Self::is_wheel(&self.servos[i]),
+                self.servos[i].name.clone(),
+            );
+            let cfg = |f: Fault| StartupError::Configure {
+                servo: sname.clone(),
+                fault: format!("{f:?}"),
+            };
+            let m = self.bus.read(id, 0, 2).map_err(cfg)?;
+            let model = u16::from_le_bytes([m.params[0], m.params[1]]);
+            let want = if protocol == Protocol::V1 {
+                table::MODEL_MX64_V1
+            } else {
+                table::MODEL_MX64_V2
+            };
+            if model != want {
+                return Err(StartupError::WrongModel {
+                    servo: sname,
+                    model,
+                });
+            }
+            match protocol {
+                Protocol::V1 => {
+                    self.bus
+                        .write(id, table::v1::TORQUE_ENABLE as u16, &[0])
+                        .map_err(cfg)?;
+                    self.bus
+                        .write(id, table::v1::RETURN_DELAY as u16, &[0])
+                        .map_err(cfg)?;
+                    let ccw: u16 = if wheel { 0 } else { 4095 };
+                    let limits = [0u16.to_le_bytes(), ccw.to_le_bytes()].concat();
+                    self.bus
+                        .write(id, table::v1::CW_ANGLE_LIMIT as u16, &limits)
+                        .map_err(cfg)?;
+                }
+                Protocol::V2 => {
+                    self.bus
+                        .write(id, table::v2::TORQUE_ENABLE, &[0])
+                        .map_err(cfg)?;
+                    self.bus
+                        .write(id, table::v2::RETURN_DELAY, &[0])
+                        .map_err(cfg)?;
+                    self.bus
+                        .write(id, table::v2::OPERATING_MODE, &[if wheel { 1 } else { 3 }])
+                        .map_err(cfg)?;
+                    // 5 × 20 ms: the servos stop if no packet reaches them for 100 ms.
+                    self.bus
+                        .write(id, table::v2::BUS_WATCHDOG, &[5])
+                        .map_err(cfg)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn torque(&mut self, on: bool) {
+        let addr = match self.bus.protocol {
+            Protocol::V1 => table::v1::TORQUE_ENABLE as u16,
+            Protocol::V2 => table::v2::TORQUE_ENABLE,
+        };
+        let items: Vec<(u8, Vec<u8>)> =
+            self.servos.iter().map(|s| (s.id, vec![on as u8])).collect();
+        let refs: Vec<(u8, &[u8])> = items.iter().map(|(i, d)| (*i, d.as_slice())).collect();
+        if self.bus.sync_write(addr, 1, &refs).is_ok() {
+            self.torque_on = on;
+        }
+    }
+
+    /// One bus cycle at `now_ns` for `dt_s` of control period. `targets` is the newest joint
+    /// targets if fresh; `None` (or a hold) is the safe state.
+    pub fn cycle(&mut self, targets: Option<&JointTargets>, now_ns: u64, dt_s: f64) -> ServoState {
+        let safe = targets.is_none_or(|t| t.hold != 0 || t.units as usize != self.units);
+        if !safe
+            && !self.torque_on
+            && self
+                .servos
+                .iter()
+                .all(|s| s.present_rad.is_some() || Self::is_wheel(s))
+        {
+            // First valid command: goals start at the present positions.
+            for s in &mut self.servos {
+                s.goal_rad = s.present_rad.unwrap_or(0.0);
+            }
+            self.write_goals(None);
+            self.torque(true);
+        }
+        if self.torque_on {
+            let max_step = self.max_speed_rad_s * dt_s;
+            for s in &mut self.servos {
+                let target = match (s.role, targets.filter(|_| !safe)) {
+                    (Role::Yaw(i), Some(t)) => t.yaw_rad[i],
+                    (Role::Pitch(i), Some(t)) => t.pitch_rad[i],
+                    (Role::Wheel(i), Some(t)) => t.wheel_rad_s[i],
+                    // Safe state: hold where the joint is (its last goal), stop the wheel.
+                    (Role::Wheel(_), None) => 0.0,
+                    (_, None) => s.goal_rad,
+                };
+                s.goal_rad = if Self::is_wheel(s) {
+                    target
+                } else {
+                    s.goal_rad + (target - s.goal_rad).clamp(-max_step, max_step)
+                };
+            }
+            self.write_goals(Some(()));
+        }
+        self.read_back(now_ns);
+        let mut st = ServoState {
+            units: self.units as u32,
+            safe_state: safe as u8,
+            backend: 1,
+            ..Default::default()
+        };
+        if let Some(t) = targets {
+            st.header.tick = t.header.tick;
+            st.header.origin_stamp_ns = t.header.origin_stamp_ns;
+        }
+        for s in &self.servos {
+            let mut r = s.reading;
+            r.torque_on = self.torque_on as u8;
+            r.age_ns = now_ns.saturating_sub(s.last_answer_ns);
+            r.stale = (s.last_answer_ns == 0 || r.age_ns > self.stale_after_ns) as u8;
+            match s.role {
+                Role::Yaw(i) => st.yaw[i] = r,
+                Role::Pitch(i) => st.pitch[i] = r,
+                Role::Wheel(i) => st.wheel[i] = r,
+            }
+        }
+        st
+    }
+
+    fn write_goals(&mut self, _moving: Option<()>) {
+        match self.bus.protocol {
+            Protocol::V1 => {
+                let data: Vec<(u8, [u8; 4])> = self
+                    .servos
+                    .iter()
+                    .map(|s| {
+                        let (pos, speed) = if Self::is_wheel(s) {
+                            (0u16, s.cal.v1_wheel_speed(s.goal_rad))
+                        } else {
+                            (s.cal.ticks(s.goal_rad), 0u16)
+                        };
+                        let mut b = [0u8; 4];
+                        b[..2].copy_from_slice(&pos.to_le_bytes());
+                        b[2..].copy_from_slice(&speed.to_le_bytes());
+                        (s.id, b)
+                    })
+                    .collect();
+                let items: Vec<(u8, &[u8])> =
+                    data.iter().map(|(i, b)| (*i, b.as_slice())).collect();
+                let _ = self
+                    .bus
+                    .sync_write(table::v1::GOAL_POSITION as u16, 4, &items);
+            }
+            Protocol::V2 => {
+                let data: Vec<(u8, u16, [u8; 4])> = self
+                    .servos
+                    .iter()
+                    .map(|s| {
+                        if Self::is_wheel(s) {
+                            (
+                                s.id,
+                                table::v2::GOAL_VELOCITY,
+                                s.cal.v2_velocity(s.goal_rad).to_le_bytes(),
+                            )
+                        } else {
+                            (
+                                s.id,
+                                table::v2::GOAL_POSITION,
+                                (s.cal.ticks(s.goal_rad) as i32).to_le_bytes(),
+                            )
+                        }
+                    })
+                    .collect();
+                let items: Vec<(u8, u16, &[u8])> = data
+                    .iter()
+                    .map(|(i, a, b)| (*i, *a, b.as_slice()))
+                    .collect();
+                let _ = self.bus.send(&crate::protocol::v2::bulk_write(&items));
+            }
+        }
+    }
+
+    fn read_back(&mut self, now_ns: u64) {
+        let ids: Vec<u8> = self.servos.iter().map(|s| s.id).collect();
+        let protocol = self.bus.protocol;
+        let replies = match protocol {
+            Protocol::V1 => self
+                .bus
+                .read_many(table::v1::PRESENT_POSITION as u16, 6, &ids),
+            Protocol::V2 => self.bus.read_many(table::v2::PRESENT_CURRENT, 10, &ids),
+        };
+        for (s, r) in self.servos.iter_mut().zip(replies) {
+            match r {
+                Ok(status) => {
+                    let p = &status.params;
+                    let (ticks, speed, load) = match protocol {
+                        Protocol::V1 if p.len() >= 6 => {
+                            let pos = u16::from_le_bytes([p[0], p[1]]) as i64;
+                            let spd = s.cal.v1_speed_rad_s(u16::from_le_bytes([p[2], p[3]]));
+                            let raw = u16::from_le_bytes([p[4], p[5]]);
+                            let load = (raw & 0x3FF) as f64 / 1023.0
+                                * if raw & 0x400 != 0 { -1.0 } else { 1.0 };
+                            (pos, spd, load)
+                        }
+                        Protocol::V2 if p.len() >= 10 => {
+                            let cur = i16::from_le_bytes([p[0], p[1]]) as f64 / 2047.0;
+                            let vel = s
+                                .cal
+                                .v2_speed_rad_s(i32::from_le_bytes([p[2], p[3], p[4], p[5]]));
+                            let pos = i32::from_le_bytes([p[6], p[7], p[8], p[9]]) as i64;
+                            (pos, vel, cur)
+                        }
+                        _ => {
+                            s.reading.faults += 1;
+                            continue;
+                        }
+                    };
+                    s.reading.position_rad = s.cal.angle_rad(ticks);
+                    s.reading.speed_rad_s = speed;
+                    s.reading.load = load;
+                    s.reading.error_bits = status.error;
+                    if status.error != 0 {
+                        s.reading.faults += 1;
+                        tracing::warn!(servo = %s.name, error_bits = status.error, "servo reports an error");
+                    }
+                    if !Self::is_wheel(s) {
+                        s.present_rad = Some(s.reading.position_rad);
+                    }
+                    s.last_answer_ns = now_ns;
+                }
+                Err(f) => {
+                    s.reading.faults += 1;
+                    tracing::debug!(servo = %s.name, ?f, "no reading");
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,104 @@
+//! pipesnake-servo-driver: the Dynamixel bus as the stack's servo process. Same contract as the
+//! simulator: subscribes to joint targets, publishes servo state, one bus cycle per tick.
+
+use clap::Parser;
+use pipesnake_runtime::{clock::Ticker, notify::Notifier, signals, Ipc, EXIT_CONFIG};
+use pipesnake_servo_driver::bus::Bus;
+use pipesnake_servo_driver::driver::Driver;
+use pipesnake_servo_driver::table::Protocol;
+use pipesnake_types::config::StackConfig;
+use pipesnake_types::messages::{Health, JointTargets, ServoState};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// The servo-driver process of the pipesnake stack.
+#[derive(Parser)]
+#[command(version, about)]
+struct Args {
+    /// The stack's config file (its `[driver]` section names port, baud, protocol, servos).
+    #[arg(long)]
+    config: PathBuf,
+}
+
+fn config_exit(e: &dyn std::fmt::Display) -> ! {
+    tracing::error!("{e}");
+    std::process::exit(EXIT_CONFIG)
+}
+
+fn main() {
+    let args = Args::parse();
+    pipesnake_runtime::init_tracing("servo-driver");
+    signals::install();
+    let config = StackConfig::load(&args.config).unwrap_or_else(|e| config_exit(&e));
+    let servos = config
+        .driver
+        .resolved(&args.config, config.robot.units())
+        .unwrap_or_else(|e| config_exit(&e));
+    if let Err(e) = run(&config, &servos) {
+        tracing::error!("{e:#}");
+        std::process::exit(pipesnake_runtime::EXIT_FAILURE);
+    }
+}
+
+fn run(
+    config: &StackConfig,
+    servos: &[(u8, pipesnake_types::config::Role, f64, f64)],
+) -> anyhow::Result<()> {
+    let d = &config.driver;
+    let port = serialport::new(d.port.to_string_lossy(), d.baud)
+        .timeout(Duration::from_millis(5))
+        .open()
+        .map_err(|e| anyhow::anyhow!("opening {}: {e}", d.port.display()))?;
+    let protocol = if d.protocol == 1 {
+        Protocol::V1
+    } else {
+        Protocol::V2
+    };
+    let bus = Bus::new(port, protocol, d.baud);
+    let mut driver = Driver::new(
+        bus,
+        servos,
+        config.robot.units(),
+        config.simulator.joint_speed_limit_rad_s,
+        Duration::from_secs_f64(d.stale_after_s / config.time_scale),
+    );
+    driver.startup()?;
+    tracing::info!(servos = servos.len(), port = %d.port.display(), "bus configured; torque comes on with the first command");
+    let ipc = Ipc::new(&config.prefix, "servo-driver")?;
+    let mut targets = ipc.subscriber::<JointTargets>(4)?;
+    let mut states = ipc.publisher::<ServoState>()?;
+    let mut health = ipc.publisher::<Health>()?;
+    let deadline_ns = (config.simulator.targets_deadline_s / config.time_scale * 1e9) as u64;
+    let mut notifier = Notifier::from_env();
+    notifier.ready("driving the bus");
+    let mut ticker = Ticker::new(config.wall_period_ns());
+    let (mut last, mut last_ns) = (None::<JointTargets>, 0u64);
+    let mut loops = 0u64;
+    while !signals::terminating() {
+        let now = ticker.wait();
+        if let Some(t) = targets.latest()? {
+            (last, last_ns) = (Some(t), now);
+        }
+        let fresh = last
+            .as_ref()
+            .filter(|_| now.saturating_sub(last_ns) <= deadline_ns);
+        let st = driver.cycle(fresh, now, config.dt_s());
+        states.send(&st)?;
+        notifier.watchdog(now);
+        loops += 1;
+        if loops % (config.rate_hz as u64).max(1) == 0 {
+            let s = driver.stats();
+            health.send(&Health {
+                loops,
+                faults: s.timeouts + s.corrupt,
+                pid: std::process::id(),
+                process: 3,
+                state: 1,
+                ..Default::default()
+            })?;
+        }
+    }
+    notifier.stopping();
+    tracing::info!(stats = ?driver.stats(), "servo-driver stopping");
+    Ok(())
+}

@@ -1,0 +1,75 @@
+//! The emulator on a pseudo-terminal, so the real driver opens it like a device: a pty pair, the
+//! emulator serving the master side in a thread, and optionally a symlink at a path of the
+//! user's choice pointing at the slave side.
+
+use crate::emulator::Emulator;
+use std::io;
+use std::os::fd::{FromRawFd, OwnedFd};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+/// Serves `emu` on a new pty; returns the slave's device path (also linked at `link`).
+pub fn serve(emu: Arc<Mutex<Emulator>>, link: Option<&Path>) -> io::Result<PathBuf> {
+    let (mut master, mut slave) = (0, 0);
+    let mut name = [0 as libc::c_char; 128];
+    // SAFETY: openpty writes two fds and a NUL-terminated name into the buffers given.
+    let rc = unsafe {
+        libc::openpty(
+            &mut master,
+            &mut slave,
+            name.as_mut_ptr(),
+            std::ptr::null(),
+            std::ptr::null(),
+        )
+    };
+    if rc != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    // SAFETY: raw mode on the slave's termios so bytes pass unchanged.
+    unsafe {
+        let mut t: libc::termios = std::mem::zeroed();
+        libc::tcgetattr(slave, &mut t);
+        libc::cfmakeraw(&mut t);
+        libc::tcsetattr(slave, libc::TCSANOW, &t);
+    }
+    // SAFETY: name is NUL-terminated by openpty.
+    let path = PathBuf::from(
+        unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
+            .to_string_lossy()
+            .into_owned(),
+    );
+    // SAFETY: both fds are fresh and ours. The slave stays open for the process's life so the
+    // master does not see a hang-up between driver sessions.
+    let master = std::fs::File::from(unsafe { OwnedFd::from_raw_fd(master) });
+    std::mem::forget(unsafe { OwnedFd::from_raw_fd(slave) });
+    if let Some(link) = link {
+        let _ = std::fs::remove_file(link);
+        std::os::unix::fs::symlink(&path, link)?;
+    }
+    std::thread::spawn(move || {
+        use std::io::{Read, Write};
+        let mut f = master;
+        let mut rx = Vec::new();
+        let mut buf = [0u8; 4096];
+        let mut last = std::time::Instant::now();
+        loop {
+            let n = match f.read(&mut buf) {
+                Ok(0) | Err(_) => return,
+                Ok(n) => n,
+            };
+            rx.extend_from_slice(&buf[..n]);
+            let mut out = Vec::new();
+            {
+                let Ok(mut e) = emu.lock() else { return };
+                let now = std::time::Instant::now();
+                e.advance((now - last).as_secs_f64());
+                last = now;
+                e.feed(&mut rx, &mut out);
+            }
+            if !out.is_empty() && f.write_all(&out).is_err() {
+                return;
+            }
+        }
+    });
+    Ok(path)
+}
