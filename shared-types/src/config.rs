@@ -278,7 +278,7 @@ pub struct DriverConfig {
     /// A servo that has not answered for this long is marked stale, s.
     pub stale_after_s: f64,
     /// The servos; empty: the default map for the robot (yaw i → id i, pitch i → id n + i,
-    /// wheel i → id 2n − 1 + i for i = 2..n, i.e. ids 1..31 for the paper's robot).
+    /// wheel i → id 2n − 2 + i for i = 2..n, i.e. ids 1..31 for the paper's robot).
     pub servos: Vec<ServoConfig>,
 }
 
@@ -334,7 +334,7 @@ impl DriverConfig {
             }
             for i in 2..=n {
                 v.push(ServoConfig {
-                    id: 2 * n - 1 + i,
+                    id: 2 * n - 2 + i,
                     role: format!("wheel {i}"),
                     sign: 1.0,
                     zero_offset_rad: 0.0,

@@ -257,6 +257,34 @@ impl Emulator {
                     }
                 }
             }
+            (Protocol::V2, inst::BULK_WRITE) => {
+                let mut rest = params;
+                while rest.len() >= 5 {
+                    let (id, addr, len) = (
+                        rest[0],
+                        u16::from_le_bytes([rest[1], rest[2]]) as usize,
+                        u16::from_le_bytes([rest[3], rest[4]]) as usize,
+                    );
+                    if rest.len() < 5 + len {
+                        break;
+                    }
+                    self.write(id, addr, &rest[5..5 + len]);
+                    rest = &rest[5 + len..];
+                }
+            }
+            (Protocol::V2, inst::BULK_READ) => {
+                for item in params.chunks(5) {
+                    if let [id, a0, a1, l0, l1] = *item {
+                        if let Some(d) = self.read(
+                            id,
+                            u16::from_le_bytes([a0, a1]) as usize,
+                            u16::from_le_bytes([l0, l1]) as usize,
+                        ) {
+                            self.reply(id, &d, out);
+                        }
+                    }
+                }
+            }
             (Protocol::V1, inst::BULK_READ) if !params.is_empty() => {
                 for item in params[1..].chunks(3) {
                     if let [len, id, addr] = *item {
