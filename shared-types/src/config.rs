@@ -277,6 +277,8 @@ pub struct DriverConfig {
     pub protocol: u8,
     /// A servo that has not answered for this long is marked stale, s.
     pub stale_after_s: f64,
+    /// Busy-poll the port for replies (saves a kernel wake-up per cycle; costs a busy core).
+    pub spin_wait: bool,
     /// The servos; empty: the default map for the robot (yaw i → id i, pitch i → id n + i,
     /// wheel i → id 2n − 2 + i for i = 2..n, i.e. ids 1..31 for the paper's robot).
     pub servos: Vec<ServoConfig>,
@@ -289,6 +291,7 @@ impl Default for DriverConfig {
             baud: 1_000_000,
             protocol: 1,
             stale_after_s: 0.1,
+            spin_wait: false,
             servos: vec![],
         }
     }

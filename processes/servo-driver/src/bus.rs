@@ -23,11 +23,25 @@ impl Port for Box<dyn serialport::SerialPort> {
         io::Write::flush(self)
     }
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
-        self.set_timeout(timeout.max(Duration::from_micros(100)))
-            .map_err(io::Error::other)?;
+        // A zero timeout polls; a short one is rounded up to what the port can wait.
+        self.set_timeout(if timeout.is_zero() {
+            timeout
+        } else {
+            timeout.max(Duration::from_micros(100))
+        })
+        .map_err(io::Error::other)?;
         match io::Read::read(self, buf) {
             Ok(n) => Ok(n),
-            Err(e) if e.kind() == io::ErrorKind::TimedOut => Ok(0),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::TimedOut
+                        | io::ErrorKind::WouldBlock
+                        | io::ErrorKind::Interrupted
+                ) =>
+            {
+                Ok(0)
+            }
             Err(e) => Err(e),
         }
     }
@@ -71,6 +85,9 @@ pub struct Bus<P: Port> {
     rx: Vec<u8>,
     /// Counters.
     pub stats: Stats,
+    /// Busy-poll the port while waiting for replies instead of sleeping in the kernel: saves a
+    /// wake-up per transaction (tens of µs on a VM) at the price of a busy core.
+    pub spin: bool,
 }
 
 impl<P: Port> Bus<P> {
@@ -83,6 +100,7 @@ impl<P: Port> Bus<P> {
             margin_us: 3_000,
             rx: Vec::with_capacity(4096),
             stats: Stats::default(),
+            spin: false,
         }
     }
 
@@ -119,6 +137,24 @@ impl<P: Port> Bus<P> {
         packet: &[u8],
         expect: &[(u8, usize)],
     ) -> Vec<Result<Status, Fault>> {
+        self.transact_after(&[], packet, expect)
+    }
+
+    /// As [`Bus::transact`], with `before` (a packet that gets no reply, e.g. the SYNC_WRITE of
+    /// the same cycle) sent back to back in the same write.
+    pub fn transact_after(
+        &mut self,
+        before: &[u8],
+        packet: &[u8],
+        expect: &[(u8, usize)],
+    ) -> Vec<Result<Status, Fault>> {
+        let mut bytes = Vec::with_capacity(before.len() + packet.len());
+        bytes.extend_from_slice(before);
+        bytes.extend_from_slice(packet);
+        if !before.is_empty() {
+            self.stats.sent += 1;
+        }
+        let packet = bytes.as_slice();
         if let Err(f) = self.send(packet) {
             return expect.iter().map(|_| Err(f.clone())).collect();
         }
@@ -135,7 +171,12 @@ impl<P: Port> Bus<P> {
             if now >= deadline {
                 break;
             }
-            match self.port.recv(&mut buf, deadline - now) {
+            let wait = if self.spin {
+                Duration::ZERO
+            } else {
+                deadline - now
+            };
+            match self.port.recv(&mut buf, wait) {
                 Ok(0) => continue,
                 Ok(n) => self.rx.extend_from_slice(&buf[..n]),
                 Err(e) => {
@@ -233,6 +274,17 @@ impl<P: Port> Bus<P> {
 
     /// One BULK_READ (1.0) or SYNC_READ (2.0) of `len` bytes at `addr` from every id.
     pub fn read_many(&mut self, addr: u16, len: u16, ids: &[u8]) -> Vec<Result<Status, Fault>> {
+        self.read_many_after(&[], addr, len, ids)
+    }
+
+    /// As [`Bus::read_many`], after `before` in the same write (one bus cycle: goals, then reads).
+    pub fn read_many_after(
+        &mut self,
+        before: &[u8],
+        addr: u16,
+        len: u16,
+        ids: &[u8],
+    ) -> Vec<Result<Status, Fault>> {
         let pkt = match self.protocol {
             Protocol::V1 => {
                 let items: Vec<(u8, u8, u8)> =
@@ -242,6 +294,6 @@ impl<P: Port> Bus<P> {
             Protocol::V2 => p2::sync_read(addr, len, ids),
         };
         let expect: Vec<(u8, usize)> = ids.iter().map(|&id| (id, len as usize)).collect();
-        self.transact(&pkt, &expect)
+        self.transact_after(before, &pkt, &expect)
     }
 }

@@ -127,6 +127,11 @@ impl<P: Port> Driver<P> {
         }
     }
 
+    /// Busy-poll the bus for replies (see [`Bus::spin`]).
+    pub fn set_spin(&mut self, spin: bool) {
+        self.bus.spin = spin;
+    }
+
     /// The bus's counters.
     pub fn stats(&self) -> &crate::bus::Stats {
         &self.bus.stats
@@ -140,7 +145,8 @@ impl<P: Port> Driver<P> {
     pub fn startup(&mut self) -> Result<(), StartupError> {
         let mut missing = vec![];
         for s in &self.servos {
-            if self.bus.ping(s.id).is_err() {
+            // Three tries: a single lost reply is a fault to count, not a missing servo.
+            if !(0..3).any(|_| self.bus.ping(s.id).is_ok()) {
                 missing.push(s.name.clone());
             }
         }
@@ -233,7 +239,8 @@ impl<P: Port> Driver<P> {
             for s in &mut self.servos {
                 s.goal_rad = s.present_rad.unwrap_or(0.0);
             }
-            self.write_goals(None);
+            let goals = self.goals_packet();
+            let _ = self.bus.send(&goals);
             self.torque(true);
         }
         if self.torque_on {
@@ -253,9 +260,13 @@ impl<P: Port> Driver<P> {
                     s.goal_rad + (target - s.goal_rad).clamp(-max_step, max_step)
                 };
             }
-            self.write_goals(Some(()));
         }
-        self.read_back(now_ns);
+        let goals = if self.torque_on {
+            self.goals_packet()
+        } else {
+            Vec::new()
+        };
+        self.read_back(&goals, now_ns);
         let mut st = ServoState {
             units: self.units as u32,
             safe_state: safe as u8,
@@ -280,7 +291,7 @@ impl<P: Port> Driver<P> {
         st
     }
 
-    fn write_goals(&mut self, _moving: Option<()>) {
+    fn goals_packet(&self) -> Vec<u8> {
         match self.bus.protocol {
             Protocol::V1 => {
                 let data: Vec<(u8, [u8; 4])> = self
@@ -300,9 +311,7 @@ impl<P: Port> Driver<P> {
                     .collect();
                 let items: Vec<(u8, &[u8])> =
                     data.iter().map(|(i, b)| (*i, b.as_slice())).collect();
-                let _ = self
-                    .bus
-                    .sync_write(table::v1::GOAL_POSITION as u16, 4, &items);
+                crate::protocol::v1::sync_write(table::v1::GOAL_POSITION, 4, &items)
             }
             Protocol::V2 => {
                 let data: Vec<(u8, u16, [u8; 4])> = self
@@ -328,19 +337,22 @@ impl<P: Port> Driver<P> {
                     .iter()
                     .map(|(i, a, b)| (*i, *a, b.as_slice()))
                     .collect();
-                let _ = self.bus.send(&crate::protocol::v2::bulk_write(&items));
+                crate::protocol::v2::bulk_write(&items)
             }
         }
     }
 
-    fn read_back(&mut self, now_ns: u64) {
+    fn read_back(&mut self, goals: &[u8], now_ns: u64) {
         let ids: Vec<u8> = self.servos.iter().map(|s| s.id).collect();
         let protocol = self.bus.protocol;
         let replies = match protocol {
-            Protocol::V1 => self
+            Protocol::V1 => {
+                self.bus
+                    .read_many_after(goals, table::v1::PRESENT_POSITION as u16, 6, &ids)
+            }
+            Protocol::V2 => self
                 .bus
-                .read_many(table::v1::PRESENT_POSITION as u16, 6, &ids),
-            Protocol::V2 => self.bus.read_many(table::v2::PRESENT_CURRENT, 10, &ids),
+                .read_many_after(goals, table::v2::PRESENT_CURRENT, 10, &ids),
         };
         for (s, r) in self.servos.iter_mut().zip(replies) {
             match r {

@@ -41,6 +41,11 @@ pub struct Emulator {
     pub servos: BTreeMap<u8, Servo>,
     /// Maximum joint speed, ticks/s (MX-64: 78 rpm ≈ 5325 ticks/s).
     pub max_speed_ticks_s: f64,
+    /// Emulate the wire: replies are held back by the time the request and the replies take on
+    /// a bus at this baud rate (10 bits a byte), plus each servo's injected delay. None: instant.
+    pub wire_baud: Option<u32>,
+    /// Injected delay accumulated by the replies of the current packet, µs.
+    pub pending_delay_us: u64,
 }
 
 fn rd16(t: &[u8; 256], a: usize) -> u16 {
@@ -94,7 +99,15 @@ impl Emulator {
             protocol,
             servos,
             max_speed_ticks_s: 78.0 / 60.0 * 4096.0,
+            wire_baud: None,
+            pending_delay_us: 0,
         }
+    }
+
+    /// Time the wire takes for `bytes` bytes at `wire_baud` (0 without wire timing), µs.
+    pub fn wire_us(&self, bytes: usize) -> u64 {
+        self.wire_baud
+            .map_or(0, |b| (bytes as u64 * 10 * 1_000_000).div_ceil(b as u64))
     }
 
     /// Moves every servo by `dt_s`.
@@ -164,6 +177,7 @@ impl Emulator {
         };
         s.replies += 1;
         let f = s.faults;
+        self.pending_delay_us += f.delay_us as u64;
         if f.drop_every > 0 && s.replies % f.drop_every == 0 {
             return;
         }

@@ -63,6 +63,7 @@ fn run(
         Duration::from_secs_f64(d.stale_after_s / config.time_scale),
     );
     driver.startup()?;
+    driver.set_spin(d.spin_wait);
     tracing::info!(servos = servos.len(), port = %d.port.display(), "bus configured; torque comes on with the first command");
     let ipc = Ipc::new(&config.prefix, "servo-driver")?;
     let mut targets = ipc.subscriber::<JointTargets>(4)?;

@@ -52,6 +52,7 @@ pub fn serve(emu: Arc<Mutex<Emulator>>, link: Option<&Path>) -> io::Result<PathB
         let mut rx = Vec::new();
         let mut buf = [0u8; 4096];
         let mut last = std::time::Instant::now();
+        let mut wire_bytes = 0usize;
         loop {
             let n = match f.read(&mut buf) {
                 Ok(0) | Err(_) => return,
@@ -59,12 +60,32 @@ pub fn serve(emu: Arc<Mutex<Emulator>>, link: Option<&Path>) -> io::Result<PathB
             };
             rx.extend_from_slice(&buf[..n]);
             let mut out = Vec::new();
+            let hold_us;
             {
                 let Ok(mut e) = emu.lock() else { return };
                 let now = std::time::Instant::now();
                 e.advance((now - last).as_secs_f64());
                 last = now;
+                e.pending_delay_us = 0;
+                let before = rx.len();
                 e.feed(&mut rx, &mut out);
+                // Packets without replies (SYNC_WRITE) still occupy the half-duplex wire: their
+                // time is paid before the next reply can start.
+                wire_bytes += before - rx.len();
+                hold_us = if out.is_empty() {
+                    0
+                } else {
+                    let t = e.wire_us(wire_bytes + out.len()) + e.pending_delay_us;
+                    wire_bytes = 0;
+                    t
+                };
+            }
+            if hold_us > 0 {
+                // The request and the replies on the wire (and any injected servo delay).
+                let until = std::time::Instant::now() + std::time::Duration::from_micros(hold_us);
+                while std::time::Instant::now() < until {
+                    std::hint::spin_loop();
+                }
             }
             if !out.is_empty() && f.write_all(&out).is_err() {
                 return;
