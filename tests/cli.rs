@@ -54,3 +54,97 @@ fn geometry_gives_l_min_and_refuses_a_pipe_it_cannot_brace_in() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("anti_slip"));
 }
+
+#[test]
+fn dxl_scan_and_set_against_the_emulator() {
+    let dir = pipesnake_e2e::temp_dir("dxl");
+    let link = dir.join("ttyDXL");
+    let mut emu = Command::new(bin_dir().join("pipesnake"))
+        .args(["dxl", "emulate", "--protocol", "2", "--link"])
+        .arg(&link)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    for _ in 0..200 {
+        if link.exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let scan = || {
+        let out = Command::new(bin_dir().join("pipesnake"))
+            .args([
+                "dxl",
+                "scan",
+                "--baud",
+                "1000000",
+                "--protocol",
+                "2",
+                "--max-id",
+                "40",
+                "--port",
+            ])
+            .arg(&link)
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        String::from_utf8_lossy(&out.stdout).to_string()
+    };
+    let before = scan();
+    assert!(before.contains("31 servo(s) found"), "{before}");
+    assert!(
+        before.contains("id   7  model  311 (MX-64)  protocol 2"),
+        "{before}"
+    );
+    let out = Command::new(bin_dir().join("pipesnake"))
+        .args([
+            "dxl",
+            "set",
+            "--baud",
+            "1000000",
+            "--protocol",
+            "2",
+            "--id",
+            "7",
+            "--new-id",
+            "35",
+            "--return-delay",
+            "0",
+            "--port",
+        ])
+        .arg(&link)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let after = scan();
+    assert!(
+        !after.contains("id   7 ") && after.contains("id  35 "),
+        "{after}"
+    );
+    // A servo that is not there is an error that names it.
+    let out = Command::new(bin_dir().join("pipesnake"))
+        .args([
+            "dxl",
+            "set",
+            "--baud",
+            "1000000",
+            "--protocol",
+            "2",
+            "--id",
+            "7",
+            "--new-id",
+            "9",
+            "--port",
+        ])
+        .arg(&link)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("servo 7 does not answer"));
+    pipesnake_e2e::kill(emu.id() as i32, libc::SIGTERM);
+    let _ = emu.wait();
+}

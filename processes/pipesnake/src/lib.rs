@@ -5,5 +5,6 @@
 #![warn(missing_docs)]
 
 pub mod analyze;
+pub mod dxl;
 pub mod run;
 pub mod supervisor;

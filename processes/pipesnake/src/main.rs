@@ -19,6 +19,49 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Dxl {
+    /// Find the servos on a bus: every id at every baud rate and protocol asked for.
+    Scan {
+        /// Serial port.
+        #[arg(long)]
+        port: PathBuf,
+        /// Baud rates to try.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "57600,1000000,2000000,3000000"
+        )]
+        baud: Vec<u32>,
+        /// Protocols to try.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        protocol: Vec<u8>,
+        /// Highest id to ping.
+        #[arg(long, default_value_t = 252)]
+        max_id: u8,
+    },
+    /// Change one servo's id, baud rate or return delay (torque must be off).
+    Set {
+        /// Serial port.
+        #[arg(long)]
+        port: PathBuf,
+        /// Current baud rate.
+        #[arg(long, default_value_t = 57600)]
+        baud: u32,
+        /// Protocol.
+        #[arg(long, default_value_t = 1)]
+        protocol: u8,
+        /// The servo's current id.
+        #[arg(long)]
+        id: u8,
+        /// New id.
+        #[arg(long)]
+        new_id: Option<u8>,
+        /// New baud rate register value (1.0: bps = 2 000 000 / (value + 1); 1 = 1 Mbps).
+        #[arg(long)]
+        baud_register: Option<u8>,
+        /// New return delay register value (2 µs units on 1.0; 0 for the bus-limited rate).
+        #[arg(long)]
+        return_delay: Option<u8>,
+    },
     /// Emulate a robot's worth of MX-64s on a pty linked at PATH.
     Emulate {
         /// Where to put the symlink to the pty (the driver's --port).
@@ -102,6 +145,29 @@ fn main() {
             protocol,
             modules,
         }) => emulate(&link, protocol, modules),
+        Command::Dxl(Dxl::Scan {
+            port,
+            baud,
+            protocol,
+            max_id,
+        }) => report(pipesnake::dxl::scan(&port, &baud, &protocol, max_id)),
+        Command::Dxl(Dxl::Set {
+            port,
+            baud,
+            protocol,
+            id,
+            new_id,
+            baud_register,
+            return_delay,
+        }) => report(pipesnake::dxl::set(
+            &port,
+            baud,
+            protocol,
+            id,
+            new_id,
+            baud_register,
+            return_delay,
+        )),
         Command::Run {
             scenario,
             log_dir,
@@ -271,4 +337,14 @@ fn emulate(link: &std::path::Path, protocol: u8, modules: usize) -> i32 {
     }
     let _ = std::fs::remove_file(link);
     0
+}
+
+fn report(r: anyhow::Result<()>) -> i32 {
+    match r {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            EXIT_FAILURE
+        }
+    }
 }

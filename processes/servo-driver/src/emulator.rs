@@ -46,6 +46,7 @@ pub struct Emulator {
     pub wire_baud: Option<u32>,
     /// Injected delay accumulated by the replies of the current packet, µs.
     pub pending_delay_us: u64,
+    renamed: Vec<(u8, u8, Servo)>,
 }
 
 fn rd16(t: &[u8; 256], a: usize) -> u16 {
@@ -101,6 +102,7 @@ impl Emulator {
             max_speed_ticks_s: 78.0 / 60.0 * 4096.0,
             wire_baud: None,
             pending_delay_us: 0,
+            renamed: vec![],
         }
     }
 
@@ -203,10 +205,38 @@ impl Emulator {
                 s.table[addr..addr + data.len()].copy_from_slice(data);
             }
         }
+        // A new id takes effect at once (after the reply, which still comes from the old id).
+        let id_addr = match self.protocol {
+            Protocol::V1 => table::v1::ID as usize,
+            Protocol::V2 => table::v2::ID as usize,
+        };
+        if (addr..addr + data.len()).contains(&id_addr) {
+            let new = data[id_addr - addr];
+            if new != id && !self.servos.contains_key(&new) {
+                if let Some(s) = self.servos.remove(&id) {
+                    self.renamed.push((id, new, s));
+                }
+            }
+        }
     }
 
     /// Handles one instruction packet; appends the replies (in bus order) to `out`.
     pub fn handle(&mut self, id: u8, instruction: u8, params: &[u8], out: &mut Vec<u8>) {
+        self.handle_inner(id, instruction, params, out);
+        for (old, new, s) in self.renamed.drain(..) {
+            if instruction == inst::WRITE && old == id {
+                // The status of the WRITE that renamed it, from its old id.
+                let pkt = match self.protocol {
+                    Protocol::V1 => p1::status(old, s.faults.error_bits, &[]),
+                    Protocol::V2 => p2::status(old, s.faults.error_bits, &[]),
+                };
+                out.extend_from_slice(&pkt);
+            }
+            self.servos.insert(new, s);
+        }
+    }
+
+    fn handle_inner(&mut self, id: u8, instruction: u8, params: &[u8], out: &mut Vec<u8>) {
         match (self.protocol, instruction) {
             (_, inst::PING) if id != BROADCAST_ID => {
                 let p = match self.protocol {
