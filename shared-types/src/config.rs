@@ -259,6 +259,13 @@ pub struct ServoConfig {
     /// Joint angle at the servo's centre position (2048), rad.
     #[serde(default)]
     pub zero_offset_rad: f64,
+    /// Mechanical limits of this joint, rad (goals are clamped to them, and counted); for a
+    /// wheel, the speed limit |ω| in rad/s as `max_rad`.
+    #[serde(default)]
+    pub min_rad: Option<f64>,
+    /// See `min_rad`.
+    #[serde(default)]
+    pub max_rad: Option<f64>,
 }
 
 fn one() -> f64 {
@@ -297,6 +304,21 @@ impl Default for DriverConfig {
     }
 }
 
+/// A configured servo, resolved and checked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoSpec {
+    /// Bus id.
+    pub id: u8,
+    /// Role.
+    pub role: Role,
+    /// Direction sign.
+    pub sign: f64,
+    /// Joint angle at the servo's centre, rad.
+    pub zero_offset_rad: f64,
+    /// Goal limits (rad for joints, rad/s for wheels as ±max).
+    pub limits: Option<(f64, f64)>,
+}
+
 /// A servo's role on the robot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Role {
@@ -311,11 +333,7 @@ pub enum Role {
 impl DriverConfig {
     /// The servo map with roles resolved, checked against a robot of `units` units: every
     /// joint and driven wheel exactly once, ids unique and below 253.
-    pub fn resolved(
-        &self,
-        file: &Path,
-        units: usize,
-    ) -> Result<Vec<(u8, Role, f64, f64)>, ConfigError> {
+    pub fn resolved(&self, file: &Path, units: usize) -> Result<Vec<ServoSpec>, ConfigError> {
         let list: Vec<ServoConfig> = if self.servos.is_empty() {
             let n = units as u8;
             let mut v = vec![];
@@ -325,6 +343,8 @@ impl DriverConfig {
                     role: format!("yaw {i}"),
                     sign: 1.0,
                     zero_offset_rad: 0.0,
+                    min_rad: None,
+                    max_rad: None,
                 });
             }
             for i in 1..n {
@@ -333,6 +353,8 @@ impl DriverConfig {
                     role: format!("pitch {i}"),
                     sign: 1.0,
                     zero_offset_rad: 0.0,
+                    min_rad: None,
+                    max_rad: None,
                 });
             }
             for i in 2..=n {
@@ -341,6 +363,8 @@ impl DriverConfig {
                     role: format!("wheel {i}"),
                     sign: 1.0,
                     zero_offset_rad: 0.0,
+                    min_rad: None,
+                    max_rad: None,
                 });
             }
             v
@@ -393,7 +417,32 @@ impl DriverConfig {
                     "expected a finite angle",
                 ));
             }
-            out.push((s.id, role, s.sign, s.zero_offset_rad));
+            let limits = match (s.min_rad, s.max_rad) {
+                (None, None) => None,
+                (lo, Some(hi)) if matches!(role, Role::Wheel(_)) && lo.is_none() && hi > 0.0 => {
+                    Some((-hi, hi))
+                }
+                (Some(lo), Some(hi))
+                    if lo.is_finite()
+                        && hi.is_finite()
+                        && lo < hi
+                        && !matches!(role, Role::Wheel(_)) =>
+                {
+                    Some((lo, hi))
+                }
+                _ => return Err(ConfigError::new(
+                    file,
+                    field("max_rad"),
+                    "joints need both min_rad < max_rad; wheels only max_rad > 0 (a speed limit)",
+                )),
+            };
+            out.push(ServoSpec {
+                id: s.id,
+                role,
+                sign: s.sign,
+                zero_offset_rad: s.zero_offset_rad,
+                limits,
+            });
         }
         let expected = units + (units - 1) + (units - 1);
         if out.len() != expected {

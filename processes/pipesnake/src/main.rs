@@ -73,6 +73,12 @@ enum Dxl {
         /// Modules of the robot (ids follow the driver's default map).
         #[arg(long, default_value_t = 5)]
         modules: usize,
+        /// Emulate the wire at this baud rate (replies take their real time).
+        #[arg(long)]
+        wire_baud: Option<u32>,
+        /// Inject faults: ID:drop=N,corrupt=N,error=BITS,delay_us=N (repeatable).
+        #[arg(long)]
+        fault: Vec<String>,
     },
 }
 
@@ -144,7 +150,9 @@ fn main() {
             link,
             protocol,
             modules,
-        }) => emulate(&link, protocol, modules),
+            wire_baud,
+            fault,
+        }) => emulate(&link, protocol, modules, wire_baud, &fault),
         Command::Dxl(Dxl::Scan {
             port,
             baud,
@@ -292,8 +300,49 @@ fn launch(config: PathBuf, units: Option<PathBuf>, driver: Driver) -> i32 {
     code
 }
 
-fn emulate(link: &std::path::Path, protocol: u8, modules: usize) -> i32 {
+/// Parses `ID:drop=N,corrupt=N,error=BITS,delay_us=N`.
+fn parse_fault(spec: &str) -> Result<(u8, pipesnake_servo_driver::emulator::Faults), String> {
+    let bad = || format!("--fault {spec:?}: expected ID:drop=N,corrupt=N,error=BITS,delay_us=N");
+    let (id, rest) = spec.split_once(':').ok_or_else(bad)?;
+    let id: u8 = id.parse().map_err(|_| bad())?;
+    let mut f = pipesnake_servo_driver::emulator::Faults::default();
+    for kv in rest.split(',') {
+        let (k, v) = kv.split_once('=').ok_or_else(bad)?;
+        let num = |v: &str| -> Result<u32, String> {
+            match v.strip_prefix("0x") {
+                Some(h) => u32::from_str_radix(h, 16).map_err(|_| bad()),
+                None => v.parse().map_err(|_| bad()),
+            }
+        };
+        match k {
+            "drop" => f.drop_every = num(v)?,
+            "corrupt" => f.corrupt_every = num(v)?,
+            "error" => f.error_bits = num(v)? as u8,
+            "delay_us" => f.delay_us = num(v)?,
+            _ => return Err(bad()),
+        }
+    }
+    Ok((id, f))
+}
+
+fn emulate(
+    link: &std::path::Path,
+    protocol: u8,
+    modules: usize,
+    wire_baud: Option<u32>,
+    faults: &[String],
+) -> i32 {
     use pipesnake_servo_driver::{emulator::Emulator, table::Protocol};
+    let mut parsed = vec![];
+    for f in faults {
+        match parse_fault(f) {
+            Ok(p) => parsed.push(p),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return EXIT_CONFIG;
+            }
+        }
+    }
     let protocol = match protocol {
         1 => Protocol::V1,
         2 => Protocol::V2,
@@ -312,13 +361,24 @@ fn emulate(link: &std::path::Path, protocol: u8, modules: usize) -> i32 {
         .driver
         .resolved(std::path::Path::new("defaults"), cfg.robot.units())
     {
-        Ok(s) => s.iter().map(|s| s.0).collect(),
+        Ok(s) => s.iter().map(|s| s.id).collect(),
         Err(e) => {
             eprintln!("error: {e}");
             return EXIT_CONFIG;
         }
     };
-    let emu = std::sync::Arc::new(std::sync::Mutex::new(Emulator::new(protocol, &ids)));
+    let mut emulator = Emulator::new(protocol, &ids);
+    emulator.wire_baud = wire_baud;
+    for (id, f) in parsed {
+        match emulator.servos.get_mut(&id) {
+            Some(s) => s.faults = f,
+            None => {
+                eprintln!("error: --fault: no servo {id} on this robot");
+                return EXIT_CONFIG;
+            }
+        }
+    }
+    let emu = std::sync::Arc::new(std::sync::Mutex::new(emulator));
     match pipesnake_servo_driver::pty::serve(emu, Some(link)) {
         Ok(dev) => println!(
             "{} MX-64s (protocol {:?}) on {} -> {}",

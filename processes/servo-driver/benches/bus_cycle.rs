@@ -17,7 +17,7 @@ fn main() {
     let servos = DriverConfig::default()
         .resolved(std::path::Path::new("bench"), 11)
         .unwrap();
-    let ids: Vec<u8> = servos.iter().map(|s| s.0).collect();
+    let ids: Vec<u8> = servos.iter().map(|s| s.id).collect();
     println!(
         "{:<10} {:>9} {:>6} {:>14} {:>14} {:>10}",
         "protocol", "baud", "wait", "theory (µs)", "achieved (µs)", "rate (%)"

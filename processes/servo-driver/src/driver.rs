@@ -15,7 +15,7 @@
 
 use crate::bus::{Bus, Fault, Port};
 use crate::table::{self, Calibration, Protocol};
-use pipesnake_types::config::Role;
+use pipesnake_types::config::{Role, ServoSpec};
 use pipesnake_types::messages::{JointTargets, ServoReading, ServoState};
 use std::time::Duration;
 
@@ -30,6 +30,10 @@ pub struct Servo {
     pub cal: Calibration,
     /// Name for logs, e.g. `pitch 3`.
     pub name: String,
+    /// Goal limits (rad; for wheels rad/s).
+    pub limits: Option<(f64, f64)>,
+    /// Goals clamped to `limits` so far.
+    pub clamped: u64,
     reading: ServoReading,
     present_rad: Option<f64>,
     goal_rad: f64,
@@ -93,21 +97,23 @@ impl<P: Port> Driver<P> {
     /// A driver for `servos` (id, role, sign, zero offset) of a robot of `units` units.
     pub fn new(
         bus: Bus<P>,
-        servos: &[(u8, Role, f64, f64)],
+        servos: &[ServoSpec],
         units: usize,
         max_speed_rad_s: f64,
         stale_after: Duration,
     ) -> Self {
         let servos = servos
             .iter()
-            .map(|&(id, role, sign, zero_offset_rad)| Servo {
-                id,
-                role,
+            .map(|spec| Servo {
+                id: spec.id,
+                role: spec.role,
                 cal: Calibration {
-                    sign,
-                    zero_offset_rad,
+                    sign: spec.sign,
+                    zero_offset_rad: spec.zero_offset_rad,
                 },
-                name: format!("{} (id {id})", name(role)),
+                limits: spec.limits,
+                clamped: 0,
+                name: format!("{} (id {})", name(spec.role), spec.id),
                 reading: ServoReading {
                     present: 1,
                     ..Default::default()
@@ -185,6 +191,10 @@ impl<P: Port> Driver<P> {
                     self.bus
                         .write(id, table::v1::RETURN_DELAY as u16, &[0])
                         .map_err(cfg)?;
+                    // Full torque: the robot braces with it (eq. 13 assumes the stall torque).
+                    self.bus
+                        .write(id, table::v1::TORQUE_LIMIT as u16, &1023u16.to_le_bytes())
+                        .map_err(cfg)?;
                     let ccw: u16 = if wheel { 0 } else { 4095 };
                     let limits = [0u16.to_le_bytes(), ccw.to_le_bytes()].concat();
                     self.bus
@@ -254,6 +264,17 @@ impl<P: Port> Driver<P> {
                     (Role::Wheel(_), None) => 0.0,
                     (_, None) => s.goal_rad,
                 };
+                let target = match s.limits {
+                    Some((lo, hi)) if target < lo || target > hi => {
+                        if s.clamped == 0 {
+                            tracing::warn!(servo = %s.name, target, lo, hi, "goal beyond the servo's limits: clamped");
+                        }
+                        s.clamped += 1;
+                        s.reading.faults += 1;
+                        target.clamp(lo, hi)
+                    }
+                    _ => target,
+                };
                 s.goal_rad = if Self::is_wheel(s) {
                     target
                 } else {
@@ -277,11 +298,15 @@ impl<P: Port> Driver<P> {
             st.header.tick = t.header.tick;
             st.header.origin_stamp_ns = t.header.origin_stamp_ns;
         }
-        for s in &self.servos {
+        for s in &mut self.servos {
             let mut r = s.reading;
             r.torque_on = self.torque_on as u8;
             r.age_ns = now_ns.saturating_sub(s.last_answer_ns);
             r.stale = (s.last_answer_ns == 0 || r.age_ns > self.stale_after_ns) as u8;
+            if r.stale == 1 && s.reading.stale == 0 && s.last_answer_ns != 0 {
+                tracing::warn!(servo = %s.name, age_ms = r.age_ns / 1_000_000, faults = r.faults, "servo stopped answering: stale");
+            }
+            s.reading.stale = r.stale;
             match s.role {
                 Role::Yaw(i) => st.yaw[i] = r,
                 Role::Pitch(i) => st.pitch[i] = r,

@@ -40,10 +40,7 @@ fn main() {
     }
 }
 
-fn run(
-    config: &StackConfig,
-    servos: &[(u8, pipesnake_types::config::Role, f64, f64)],
-) -> anyhow::Result<()> {
+fn run(config: &StackConfig, servos: &[pipesnake_types::config::ServoSpec]) -> anyhow::Result<()> {
     let d = &config.driver;
     let port = serialport::new(d.port.to_string_lossy(), d.baud)
         .timeout(Duration::from_millis(5))

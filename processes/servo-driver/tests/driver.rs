@@ -10,7 +10,7 @@ use pipesnake_types::messages::JointTargets;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-fn servos() -> Vec<(u8, Role, f64, f64)> {
+fn servos() -> Vec<pipesnake_types::config::ServoSpec> {
     DriverConfig::default()
         .resolved(std::path::Path::new("test"), 11)
         .unwrap()
@@ -147,4 +147,38 @@ fn protocol1_drive_faults_and_safe_state() {
 #[test]
 fn protocol2_drive_faults_and_safe_state() {
     drive(Protocol::V2);
+}
+
+#[test]
+fn goals_beyond_a_servos_limits_are_clamped_and_counted() {
+    let ids: Vec<u8> = (1..=31).collect();
+    let emu = Arc::new(Mutex::new(Emulator::new(Protocol::V1, &ids)));
+    let path = pipesnake_servo_driver::pty::serve(emu, None).unwrap();
+    let port = serialport::new(path.to_string_lossy(), 1_000_000)
+        .timeout(Duration::from_millis(5))
+        .open()
+        .unwrap();
+    let mut specs = servos();
+    specs[4].limits = Some((-0.2, 0.2)); // yaw 5
+    let mut d = Driver::new(
+        Bus::new(port, Protocol::V1, 1_000_000),
+        &specs,
+        11,
+        8.0,
+        Duration::from_millis(50),
+    );
+    d.startup().unwrap();
+    d.cycle(None, now(), 0.01);
+    let mut st = d.cycle(Some(&targets(0.3, 0.0)), now(), 0.01);
+    for _ in 0..40 {
+        std::thread::sleep(Duration::from_millis(5));
+        st = d.cycle(Some(&targets(0.3, 0.0)), now(), 0.01);
+    }
+    assert!(
+        (st.yaw[4].position_rad - 0.2).abs() < 0.005,
+        "{}",
+        st.yaw[4].position_rad
+    );
+    assert!((st.yaw[3].position_rad - 0.3).abs() < 0.005);
+    assert!(st.yaw[4].faults > 0 && st.yaw[3].faults == 0);
 }
