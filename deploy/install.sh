@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 prefix=${PREFIX:-/usr/local}
 install -d "$prefix/bin" /etc/pipesnake /etc/pipesnake/scenarios /etc/systemd/system
-for b in pipesnake pipesnake-input pipesnake-planner pipesnake-kinematics pipesnake-simulator pipesnake-logger; do
+for b in pipesnake pipesnake-input pipesnake-planner pipesnake-kinematics pipesnake-simulator pipesnake-servo-driver pipesnake-logger; do
   install -m 0755 "target/release/$b" "$prefix/bin/$b"
 done
 [ -e /etc/pipesnake/stack.toml ] || install -m 0644 deploy/stack.toml /etc/pipesnake/stack.toml
