@@ -6,5 +6,6 @@
 
 pub mod analyze;
 pub mod dxl;
+pub mod latency;
 pub mod run;
 pub mod supervisor;

@@ -18,6 +18,18 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+enum Log {
+    /// Per-hop and end-to-end latency from the stamps in a log.
+    Latency {
+        /// The log (.jsonl).
+        log: PathBuf,
+        /// Also write the figures as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
 enum Dxl {
     /// Find the servos on a bus: every id at every baud rate and protocol asked for.
     Scan {
@@ -117,6 +129,9 @@ enum Command {
     /// Dynamixel tools.
     #[command(subcommand)]
     Dxl(Dxl),
+    /// Recorded runs.
+    #[command(subcommand)]
+    Log(Log),
     /// Supervise the stack from its unit files where systemd is not running.
     Launch {
         /// Stack config.
@@ -153,6 +168,15 @@ fn main() {
             wire_baud,
             fault,
         }) => emulate(&link, protocol, modules, wire_baud, &fault),
+        Command::Log(Log::Latency { log, json }) => {
+            report(pipesnake::latency::analyse(&log).and_then(|rows| {
+                pipesnake::latency::print(&rows);
+                if let Some(j) = json {
+                    std::fs::write(&j, serde_json::to_string_pretty(&rows)?)?;
+                }
+                Ok(())
+            }))
+        }
         Command::Dxl(Dxl::Scan {
             port,
             baud,
