@@ -6,28 +6,13 @@
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use pipesnake_control::joints::joint_targets;
 use pipesnake_control::robot::RobotParams;
-use pipesnake_control::route::{CurveMode, DesignedRoute, Fitting, Route};
+use pipesnake_control::route::{DesignedRoute, Route};
 use pipesnake_control::scheduler::{step, Mode, Operator, Plan, SchedulerParams};
 use std::time::Instant;
 
 fn setup() -> (RobotParams, DesignedRoute, SchedulerParams, Plan) {
     let robot = RobotParams::default();
-    let route = Route {
-        inner_diameter_m: 0.203,
-        roll_rad: 0.0,
-        curve_mode: CurveMode::Wall,
-        press_margin_m: 0.003,
-        heading_rad: 0.0,
-        fittings: vec![
-            Fitting::Straight { length_m: 2.0 },
-            Fitting::Elbow {
-                angle_rad: std::f64::consts::FRAC_PI_2,
-                radius_m: 0.15,
-                direction_rad: 0.0,
-            },
-            Fitting::Straight { length_m: 2.0 },
-        ],
-    };
+    let route = Route::paper_case1();
     let d = route.design(&robot).unwrap();
     let p = SchedulerParams {
         modules: 5,

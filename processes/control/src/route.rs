@@ -301,6 +301,28 @@ pub struct DesignedRoute {
 }
 
 impl Route {
+    /// The paper's case 1: a 2 m horizontal VU 200 pipe (D = 203 mm), a VUDL200 90° elbow up
+    /// (centreline radius not published: 150 mm), a 2 m vertical pipe; robot not rolled, curve
+    /// along the wall, 3 mm press margin. A fixture for benchmarks and tests.
+    pub fn paper_case1() -> Route {
+        Route {
+            inner_diameter_m: 0.203,
+            roll_rad: 0.0,
+            curve_mode: CurveMode::Wall,
+            press_margin_m: 0.003,
+            heading_rad: 0.0,
+            fittings: vec![
+                Fitting::Straight { length_m: 2.0 },
+                Fitting::Elbow {
+                    angle_rad: std::f64::consts::FRAC_PI_2,
+                    radius_m: 0.15,
+                    direction_rad: 0.0,
+                },
+                Fitting::Straight { length_m: 2.0 },
+            ],
+        }
+    }
+
     /// Checks the route; errors name the field as `route.fittings[k].name`.
     pub fn validate(&self) -> Result<(), Error> {
         positive("route.inner_diameter_m", self.inner_diameter_m)?;

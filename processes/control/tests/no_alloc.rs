@@ -3,7 +3,7 @@
 
 use pipesnake_control::joints::joint_targets;
 use pipesnake_control::robot::RobotParams;
-use pipesnake_control::route::{CurveMode, Fitting, Route};
+use pipesnake_control::route::Route;
 use pipesnake_control::scheduler::{step, Mode, Operator, Plan, SchedulerParams};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -31,22 +31,7 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn a_whole_traverse_allocates_nothing_per_tick() {
     let robot = RobotParams::default();
-    let route = Route {
-        inner_diameter_m: 0.203,
-        roll_rad: 0.0,
-        curve_mode: CurveMode::Wall,
-        press_margin_m: 0.003,
-        heading_rad: 0.0,
-        fittings: vec![
-            Fitting::Straight { length_m: 2.0 },
-            Fitting::Elbow {
-                angle_rad: std::f64::consts::FRAC_PI_2,
-                radius_m: 0.15,
-                direction_rad: 0.0,
-            },
-            Fitting::Straight { length_m: 2.0 },
-        ],
-    };
+    let route = Route::paper_case1();
     let d = route.design(&robot).unwrap();
     let p = SchedulerParams {
         modules: 5,

@@ -244,27 +244,12 @@ impl Sim {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pipesnake_control::route::{CurveMode, Fitting, Route};
+    use pipesnake_control::route::Route;
     use pipesnake_control::scheduler::{Operator, SchedulerParams};
 
     fn setup() -> (RobotParams, DesignedRoute, SchedulerParams, scheduler::Plan) {
         let robot = RobotParams::default();
-        let route = Route {
-            inner_diameter_m: 0.203,
-            roll_rad: 0.0,
-            curve_mode: CurveMode::Wall,
-            press_margin_m: 0.003,
-            heading_rad: 0.0,
-            fittings: vec![
-                Fitting::Straight { length_m: 2.0 },
-                Fitting::Elbow {
-                    angle_rad: 1.5707963267948966,
-                    radius_m: 0.15,
-                    direction_rad: 0.0,
-                },
-                Fitting::Straight { length_m: 2.0 },
-            ],
-        };
+        let route = Route::paper_case1();
         let d = route.design(&robot).unwrap();
         let p = SchedulerParams {
             modules: 5,
