@@ -3,7 +3,7 @@
 
 use clap::Parser;
 use pipesnake_input::{to_command, Gamepad, Mapping, OperatorSource, Script};
-use pipesnake_runtime::{clock::Ticker, notify::Notifier, signals, Ipc, EXIT_CONFIG};
+use pipesnake_runtime::{clock::Ticker, notify::Notifier, signals, Ipc};
 use pipesnake_types::config::{InputSource, StackConfig};
 use pipesnake_types::messages::{Health, OperatorCommand, Plan};
 use pipesnake_types::scenario::Scenario;
@@ -18,30 +18,30 @@ struct Args {
     config: PathBuf,
 }
 
-fn config_exit(e: &dyn std::fmt::Display) -> ! {
-    tracing::error!("{e}");
-    std::process::exit(EXIT_CONFIG)
-}
-
 fn main() {
     let args = Args::parse();
     pipesnake_runtime::init_tracing("input");
     signals::install();
-    let config = StackConfig::load(&args.config).unwrap_or_else(|e| config_exit(&e));
+    let config =
+        StackConfig::load(&args.config).unwrap_or_else(|e| pipesnake_runtime::exit_config(&e));
     let source: Box<dyn OperatorSource> = match config.input.source {
         InputSource::Script => {
             let Some(path) = config.scenario.clone() else {
-                config_exit(&format!(
+                pipesnake_runtime::exit_config(&format!(
                     "{}: field `scenario`: input.source = \"script\" needs a scenario",
                     args.config.display()
                 ))
             };
-            let s = Scenario::load(&path, &config.robot).unwrap_or_else(|e| config_exit(&e));
+            let s = Scenario::load(&path, &config.robot)
+                .unwrap_or_else(|e| pipesnake_runtime::exit_config(&e));
             Box::new(Script(s.scenario.operator))
         }
         InputSource::Gamepad => {
             let mapping = Mapping::new(&config.input.gamepad).unwrap_or_else(|(field, p)| {
-                config_exit(&format!("{}: field `{field}`: {p}", args.config.display()))
+                pipesnake_runtime::exit_config(&format!(
+                    "{}: field `{field}`: {p}",
+                    args.config.display()
+                ))
             });
             Box::new(Gamepad::new(mapping))
         }

@@ -3,9 +3,9 @@
 
 use clap::Parser;
 use pipesnake_planner::{load_state, Planner};
-use pipesnake_runtime::{clock::Ticker, notify::Notifier, signals, Ipc, EXIT_CONFIG};
+use pipesnake_runtime::{clock::Ticker, notify::Notifier, signals, Ipc};
 use pipesnake_types::messages::{Health, OperatorCommand, Plan, ServoState, TargetCurve};
-use pipesnake_types::{config::StackConfig, monotonic_ns, scenario::Scenario};
+use pipesnake_types::{config::StackConfig, scenario::Scenario};
 use std::path::PathBuf;
 
 /// The planner process of the pipesnake stack.
@@ -21,24 +21,20 @@ fn main() {
     let args = Args::parse();
     pipesnake_runtime::init_tracing("planner");
     signals::install();
-    let config = StackConfig::load(&args.config).unwrap_or_else(|e| config_exit(&e));
+    let config =
+        StackConfig::load(&args.config).unwrap_or_else(|e| pipesnake_runtime::exit_config(&e));
     let Some(scenario_path) = config.scenario.clone() else {
-        config_exit(&format!(
+        pipesnake_runtime::exit_config(&format!(
             "{}: field `scenario`: the planner needs a route; set it",
             args.config.display()
         ))
     };
-    let scenario =
-        Scenario::load(&scenario_path, &config.robot).unwrap_or_else(|e| config_exit(&e));
+    let scenario = Scenario::load(&scenario_path, &config.robot)
+        .unwrap_or_else(|e| pipesnake_runtime::exit_config(&e));
     if let Err(e) = run(&config, &scenario) {
         tracing::error!("{e:#}");
         std::process::exit(pipesnake_runtime::EXIT_FAILURE);
     }
-}
-
-fn config_exit(e: &dyn std::fmt::Display) -> ! {
-    tracing::error!("{e}");
-    std::process::exit(EXIT_CONFIG)
 }
 
 fn run(
@@ -121,6 +117,5 @@ fn run(
     }
     notifier.stopping();
     tracing::info!(signal = ?signals::signal(), overruns = ticker.overruns, "planner stopping");
-    let _ = monotonic_ns();
     Ok(())
 }

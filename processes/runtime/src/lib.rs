@@ -18,6 +18,12 @@ pub const EXIT_CONFIG: i32 = 2;
 /// Exit code for a failure while running.
 pub const EXIT_FAILURE: i32 = 1;
 
+/// Logs a config or scenario error and exits with [`EXIT_CONFIG`] (nothing was started).
+pub fn exit_config(e: &dyn std::fmt::Display) -> ! {
+    tracing::error!("{e}");
+    std::process::exit(EXIT_CONFIG)
+}
+
 /// Sends tracing output to stderr (`RUST_LOG` filters, default `info`) and forwards iceoryx2's
 /// own log at warning level and above.
 pub fn init_tracing(process: &str) {

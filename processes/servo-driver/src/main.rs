@@ -2,7 +2,7 @@
 //! simulator: subscribes to joint targets, publishes servo state, one bus cycle per tick.
 
 use clap::Parser;
-use pipesnake_runtime::{clock::Ticker, notify::Notifier, signals, Ipc, EXIT_CONFIG};
+use pipesnake_runtime::{clock::Ticker, notify::Notifier, signals, Ipc};
 use pipesnake_servo_driver::bus::Bus;
 use pipesnake_servo_driver::driver::Driver;
 use pipesnake_servo_driver::table::Protocol;
@@ -20,20 +20,16 @@ struct Args {
     config: PathBuf,
 }
 
-fn config_exit(e: &dyn std::fmt::Display) -> ! {
-    tracing::error!("{e}");
-    std::process::exit(EXIT_CONFIG)
-}
-
 fn main() {
     let args = Args::parse();
     pipesnake_runtime::init_tracing("servo-driver");
     signals::install();
-    let config = StackConfig::load(&args.config).unwrap_or_else(|e| config_exit(&e));
+    let config =
+        StackConfig::load(&args.config).unwrap_or_else(|e| pipesnake_runtime::exit_config(&e));
     let servos = config
         .driver
         .resolved(&args.config, config.robot.units())
-        .unwrap_or_else(|e| config_exit(&e));
+        .unwrap_or_else(|e| pipesnake_runtime::exit_config(&e));
     if let Err(e) = run(&config, &servos) {
         tracing::error!("{e:#}");
         std::process::exit(pipesnake_runtime::EXIT_FAILURE);

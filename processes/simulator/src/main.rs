@@ -3,7 +3,7 @@
 
 use clap::Parser;
 use pipesnake_control::scheduler::{Plan as SchedPlan, SchedulerParams};
-use pipesnake_runtime::{clock::Ticker, notify::Notifier, signals, Ipc, EXIT_CONFIG};
+use pipesnake_runtime::{clock::Ticker, notify::Notifier, signals, Ipc};
 use pipesnake_simulator::Sim;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{GroundTruth, Health, JointTargets, Plan, ServoState};
@@ -19,23 +19,20 @@ struct Args {
     config: PathBuf,
 }
 
-fn config_exit(e: &dyn std::fmt::Display) -> ! {
-    tracing::error!("{e}");
-    std::process::exit(EXIT_CONFIG)
-}
-
 fn main() {
     let args = Args::parse();
     pipesnake_runtime::init_tracing("simulator");
     signals::install();
-    let config = StackConfig::load(&args.config).unwrap_or_else(|e| config_exit(&e));
+    let config =
+        StackConfig::load(&args.config).unwrap_or_else(|e| pipesnake_runtime::exit_config(&e));
     let Some(path) = config.scenario.clone() else {
-        config_exit(&format!(
+        pipesnake_runtime::exit_config(&format!(
             "{}: field `scenario`: the simulator needs a pipe; set it",
             args.config.display()
         ))
     };
-    let scenario = Scenario::load(&path, &config.robot).unwrap_or_else(|e| config_exit(&e));
+    let scenario =
+        Scenario::load(&path, &config.robot).unwrap_or_else(|e| pipesnake_runtime::exit_config(&e));
     if let Err(e) = run(&config, scenario) {
         tracing::error!("{e:#}");
         std::process::exit(pipesnake_runtime::EXIT_FAILURE);
