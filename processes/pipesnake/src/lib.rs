@@ -7,5 +7,6 @@
 pub mod analyze;
 pub mod dxl;
 pub mod latency;
+pub mod replay;
 pub mod run;
 pub mod supervisor;

@@ -132,6 +132,14 @@ enum Command {
     /// Recorded runs.
     #[command(subcommand)]
     Log(Log),
+    /// Recompute a run's joint targets from its log and compare them bit for bit.
+    Replay {
+        /// The log (.jsonl).
+        log: PathBuf,
+        /// Check every joint target (the only mode so far).
+        #[arg(long)]
+        verify: bool,
+    },
     /// Supervise the stack from its unit files where systemd is not running.
     Launch {
         /// Stack config.
@@ -168,6 +176,16 @@ fn main() {
             wire_baud,
             fault,
         }) => emulate(&link, protocol, modules, wire_baud, &fault),
+        Command::Replay { log, verify: _ } => match pipesnake::replay::verify(&log) {
+            Ok(v) => {
+                println!("{} joint-target messages recomputed bit for bit ({} without their plan in the log)", v.identical, v.without_plan);
+                0
+            }
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                EXIT_FAILURE
+            }
+        },
         Command::Log(Log::Latency { log, json }) => {
             report(pipesnake::latency::analyse(&log).and_then(|rows| {
                 pipesnake::latency::print(&rows);
