@@ -85,20 +85,34 @@ fn killed_kinematics_is_restarted_and_the_robot_holds_meanwhile() {
     );
     let servos: Vec<ServoState> = messages(&records, "servo_state");
     let truth: Vec<GroundTruth> = messages(&records, "ground_truth");
-    // The safe-state stretch after the kill (in the vertical pipe, past the elbow).
-    let safe: Vec<&GroundTruth> = truth
+    // Every stretch of consecutive safe-state ticks (the one after the kill, and any a loaded
+    // machine adds): within it the head and the body stay exactly where they were.
+    let mut stretches: Vec<Vec<&GroundTruth>> = vec![];
+    let mut in_safe = false;
+    for t in &truth {
+        if t.safe_state == 1 {
+            if !in_safe {
+                stretches.push(vec![]);
+            }
+            stretches.last_mut().unwrap().push(t);
+        }
+        in_safe = t.safe_state == 1;
+    }
+    let longest_in_vertical = stretches
         .iter()
-        .filter(|t| t.safe_state == 1 && t.head_s_m > 2.6)
-        .collect();
+        .filter(|s| s[0].head_s_m > 2.6)
+        .map(|s| s.len())
+        .max()
+        .unwrap_or(0);
     assert!(
-        safe.len() > 5,
-        "{} safe-state ticks in the vertical pipe",
-        safe.len()
+        longest_in_vertical > 5,
+        "{longest_in_vertical} safe-state ticks in the vertical pipe"
     );
-    let h0 = safe[0].head_s_m;
-    for t in &safe {
-        assert_eq!(t.head_s_m, h0, "the robot slid while held");
-        assert_eq!(t.axle_m, safe[0].axle_m, "the body moved while held");
+    for stretch in &stretches {
+        for t in stretch {
+            assert_eq!(t.head_s_m, stretch[0].head_s_m, "the robot slid while held");
+            assert_eq!(t.axle_m, stretch[0].axle_m, "the body moved while held");
+        }
     }
     for st in servos.iter().filter(|st| st.safe_state == 1) {
         for u in 0..st.units as usize {

@@ -43,6 +43,8 @@ pub struct Sim {
     pub worst_slip_m_s: f64,
     /// Ticks spent in the safe state.
     pub safe_ticks: u64,
+    /// The plan the body was last placed with; held while the servos hold.
+    placed_with: Option<Plan>,
 }
 
 impl Sim {
@@ -67,6 +69,7 @@ impl Sim {
             worst_tracking_m: 0.0,
             worst_slip_m_s: 0.0,
             safe_ticks: 0,
+            placed_with: None,
         }
     }
 
@@ -144,9 +147,17 @@ impl Sim {
             ..Default::default()
         };
         truth.header = servo.header;
-        if let Some(plan_msg) = plan {
+        // While the servos hold, the body stays where the last applied plan put it, whatever the
+        // planner publishes meanwhile.
+        let placing = if safe {
+            self.placed_with.or(plan.copied())
+        } else {
+            plan.copied()
+        };
+        if let Some(plan_msg) = placing {
             if let Ok(p) = plan_msg.to_control() {
                 self.ground_truth(&p, safe, dt_s, &mut truth);
+                self.placed_with = Some(plan_msg);
             }
         }
         (servo, truth)
