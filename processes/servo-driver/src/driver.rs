@@ -208,6 +208,10 @@ impl<P: Port> Driver<P> {
                     self.bus
                         .write(id, table::v2::RETURN_DELAY, &[0])
                         .map_err(cfg)?;
+                    // Full output: the robot braces with it (eq. 13 assumes the stall torque).
+                    self.bus
+                        .write(id, table::v2::GOAL_PWM, &table::v2::PWM_FULL.to_le_bytes())
+                        .map_err(cfg)?;
                     self.bus
                         .write(id, table::v2::OPERATING_MODE, &[if wheel { 1 } else { 3 }])
                         .map_err(cfg)?;

@@ -89,6 +89,10 @@ pub mod v2 {
     pub const HARDWARE_ERROR: u16 = 70;
     /// Bus watchdog (20 ms units).
     pub const BUS_WATCHDOG: u16 = 98;
+    /// Goal PWM (2 bytes; the output limit in position and velocity mode; 885 = 100 %).
+    pub const GOAL_PWM: u16 = 100;
+    /// Full PWM.
+    pub const PWM_FULL: u16 = 885;
     /// Goal velocity (4 bytes).
     pub const GOAL_VELOCITY: u16 = 104;
     /// Goal position (4 bytes).

@@ -29,13 +29,9 @@ fn setup(
         .timeout(Duration::from_millis(5))
         .open()
         .unwrap();
-    let driver = Driver::new(
-        Bus::new(port, protocol, 1_000_000),
-        &servos(),
-        11,
-        8.0,
-        Duration::from_millis(50),
-    );
+    let mut bus = Bus::new(port, protocol, 1_000_000);
+    bus.margin_us = 20_000; // faults, not timing, are under test here
+    let driver = Driver::new(bus, &servos(), 11, 8.0, Duration::from_millis(50));
     (emu, driver)
 }
 
@@ -160,13 +156,9 @@ fn goals_beyond_a_servos_limits_are_clamped_and_counted() {
         .unwrap();
     let mut specs = servos();
     specs[4].limits = Some((-0.2, 0.2)); // yaw 5
-    let mut d = Driver::new(
-        Bus::new(port, Protocol::V1, 1_000_000),
-        &specs,
-        11,
-        8.0,
-        Duration::from_millis(50),
-    );
+    let mut bus = Bus::new(port, Protocol::V1, 1_000_000);
+    bus.margin_us = 20_000;
+    let mut d = Driver::new(bus, &specs, 11, 8.0, Duration::from_millis(50));
     d.startup().unwrap();
     d.cycle(None, now(), 0.01);
     let mut st = d.cycle(Some(&targets(0.3, 0.0)), now(), 0.01);

@@ -18,7 +18,10 @@ fn open(path: &str, protocol: Protocol) -> Bus<Box<dyn serialport::SerialPort>> 
         .timeout(Duration::from_millis(5))
         .open()
         .unwrap();
-    Bus::new(port, protocol, 1_000_000)
+    let mut bus = Bus::new(port, protocol, 1_000_000);
+    // A generous margin: these tests check faults, not timing, and share two cores with others.
+    bus.margin_us = 20_000;
+    bus
 }
 
 fn cycle(protocol: Protocol) {
