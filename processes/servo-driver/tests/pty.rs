@@ -105,6 +105,34 @@ fn cycle(protocol: Protocol) {
         "{:?}",
         bus.stats
     );
+    // A servo whose reply comes later than the computed timeout is a timeout for it alone;
+    // one delayed within the margin still answers; the late reply does not poison the next one.
+    {
+        let mut e = emu.lock().unwrap();
+        e.wire_baud = Some(1_000_000);
+        for s in e.servos.values_mut() {
+            s.faults = Faults::default();
+        }
+        e.servos.get_mut(&9).unwrap().faults = Faults {
+            delay_us: 500,
+            ..Default::default()
+        };
+    }
+    let r = bus.read(9, present, width as u16);
+    assert!(r.is_ok(), "500 µs late is inside the margin: {r:?}");
+    emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults {
+        delay_us: 100_000,
+        ..Default::default()
+    };
+    assert_eq!(bus.read(9, present, width as u16), Err(Fault::Timeout));
+    std::thread::sleep(Duration::from_millis(120));
+    emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults::default();
+    let r = bus.read(10, present, width as u16);
+    assert_eq!(
+        r.map(|s| s.id),
+        Ok(10),
+        "a late reply does not poison the next transaction"
+    );
 }
 
 #[test]
