@@ -50,6 +50,74 @@ fn case1_runs_to_completion() {
         "{:?}",
         truth.last().unwrap().head_m
     );
+    let log_path = std::path::PathBuf::from(s["log"].as_str().unwrap());
+    // Every hop has a latency from the stamps (figures are reported, not asserted as goals).
+    let json = dir.join("latency.json");
+    let out = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args(["log", "latency"])
+        .arg(&log_path)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(rows.as_array().unwrap().len(), 5);
+    for row in rows.as_array().unwrap() {
+        assert!(row["count"].as_u64().unwrap() > 1000, "{row}");
+        assert!(row["p50_us"].as_f64().unwrap() >= 0.0, "{row}");
+    }
+    // Replay recomputes every joint target bit for bit.
+    let out = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args(["replay", "--verify"])
+        .arg(&log_path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let n: usize = text.split_whitespace().next().unwrap().parse().unwrap();
+    assert!(n > 10_000, "{text}");
+    // A tampered log is caught at its tick and field.
+    let tampered = dir.join("tampered.jsonl");
+    let mut changed = None;
+    let lines: Vec<String> = std::fs::read_to_string(&log_path)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            let tick = v["msg"]["header"]["tick"].as_u64().unwrap_or(0);
+            if changed.is_none() && v["topic"] == "joint_targets" && tick >= 5000 {
+                changed = Some(tick);
+                let x = v["msg"]["pitch_rad"][3].as_f64().unwrap();
+                v["msg"]["pitch_rad"][3] = serde_json::json!(x + 1e-12);
+                v.to_string()
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    let tick = changed.expect("no joint targets beyond tick 5000");
+    std::fs::write(&tampered, lines.join("\n")).unwrap();
+    let out = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args(["replay", "--verify"])
+        .arg(&tampered)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!("tick {tick}:")) && err.contains("pitch_rad[3]"),
+        "{err}"
+    );
 }
 
 #[test]
