@@ -34,15 +34,7 @@ fn every_shipped_scenario_completes_on_the_control_core() {
         let path = entry.unwrap().path();
         let s = Scenario::load(&path, &Default::default()).unwrap_or_else(|e| panic!("{e}"));
         let d = &s.designed;
-        let p = SchedulerParams {
-            modules: s.robot.modules,
-            link_length_m: s.robot.link_length_m,
-            l_min_m: d.anti_slip.l_min_m,
-            transition_rate_m_s: 0.02,
-            dt_s: 0.01,
-            head_min_s_m: 0.0,
-            head_max_s_m: d.end_s_m,
-        };
+        let p = SchedulerParams::for_route(&s.robot, d, 0.02, 0.01);
         let mut plan = Plan::initial(&p, &d.regions, s.scenario.start.head_s_m).unwrap();
         let mut t = 0.0;
         loop {

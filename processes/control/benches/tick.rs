@@ -14,15 +14,7 @@ fn setup() -> (RobotParams, DesignedRoute, SchedulerParams, Plan) {
     let robot = RobotParams::default();
     let route = Route::paper_case1();
     let d = route.design(&robot).unwrap();
-    let p = SchedulerParams {
-        modules: 5,
-        link_length_m: robot.link_length_m,
-        l_min_m: d.anti_slip.l_min_m,
-        transition_rate_m_s: 0.02,
-        dt_s: 0.01,
-        head_min_s_m: 0.0,
-        head_max_s_m: d.end_s_m,
-    };
+    let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
     let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
     let op = Operator {
         head_speed_m_s: 0.05,

@@ -112,6 +112,26 @@ pub struct SchedulerParams {
 }
 
 impl SchedulerParams {
+    /// The parameters for `robot` on a designed route: L_min from its anti-slip geometry, the
+    /// head between the tail at the route's entrance (every module braced) and the route's end.
+    pub fn for_route(
+        robot: &crate::robot::RobotParams,
+        route: &crate::route::DesignedRoute,
+        transition_rate_m_s: f64,
+        dt_s: f64,
+    ) -> Self {
+        SchedulerParams {
+            modules: robot.modules,
+            link_length_m: robot.link_length_m,
+            l_min_m: route.anti_slip.l_min_m,
+            transition_rate_m_s,
+            dt_s,
+            head_min_s_m: 2.0 * robot.link_length_m
+                + robot.modules as f64 * route.anti_slip.l_min_m,
+            head_max_s_m: route.end_s_m,
+        }
+    }
+
     /// Checks the parameters.
     pub fn validate(&self) -> Result<(), Error> {
         if self.modules < 1 || self.modules > MAX_MODULES {

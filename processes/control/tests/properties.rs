@@ -59,10 +59,7 @@ proptest! {
         let limited = RobotParams { pitch_limit_rad: pitch_limit, yaw_limit_rad: yaw_limit,
             wheel_speed_limit_rad_s: 2.0, ..RobotParams::default() };
         let d = r.design(&free).unwrap();
-        let p = SchedulerParams {
-            modules: 5, link_length_m: 0.088, l_min_m: d.anti_slip.l_min_m, transition_rate_m_s: 0.05,
-            dt_s: 0.02, head_min_s_m: 1.4, head_max_s_m: d.end_s_m,
-        };
+        let p = SchedulerParams::for_route(&free, &d, 0.05, 0.02);
         let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
         let op = Operator { head_speed_m_s: 0.1, omega_add_rad_s: 0.3 };
         let mut ticks = 0;

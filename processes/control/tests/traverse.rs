@@ -53,15 +53,7 @@ struct Traverse {
 }
 
 fn params(robot: &RobotParams, d: &DesignedRoute) -> SchedulerParams {
-    SchedulerParams {
-        modules: robot.modules,
-        link_length_m: robot.link_length_m,
-        l_min_m: d.anti_slip.l_min_m,
-        transition_rate_m_s: 0.02,
-        dt_s: DT_S,
-        head_min_s_m: 2.0 * robot.link_length_m + robot.modules as f64 * d.anti_slip.l_min_m,
-        head_max_s_m: d.end_s_m,
-    }
+    SchedulerParams::for_route(robot, d, 0.02, DT_S)
 }
 
 fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> bool) -> Traverse {

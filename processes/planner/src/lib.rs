@@ -61,16 +61,12 @@ impl Planner {
     ) -> Result<Planner> {
         let designed = scenario.designed.clone();
         let robot = scenario.robot;
-        let params = SchedulerParams {
-            modules: robot.modules,
-            link_length_m: robot.link_length_m,
-            l_min_m: designed.anti_slip.l_min_m,
-            transition_rate_m_s: config.planner.transition_rate_m_s,
-            dt_s: config.dt_s(),
-            head_min_s_m: 2.0 * robot.link_length_m
-                + robot.modules as f64 * designed.anti_slip.l_min_m,
-            head_max_s_m: designed.end_s_m,
-        };
+        let params = SchedulerParams::for_route(
+            &robot,
+            &designed,
+            config.planner.transition_rate_m_s,
+            config.dt_s(),
+        );
         let plan = match resume {
             Some(p) => {
                 if p.modules != robot.modules {

@@ -5,7 +5,7 @@ use pipesnake_servo_driver::bus::Bus;
 use pipesnake_servo_driver::driver::{Driver, StartupError};
 use pipesnake_servo_driver::emulator::{Emulator, Faults};
 use pipesnake_servo_driver::table::Protocol;
-use pipesnake_types::config::{DriverConfig, Role};
+use pipesnake_types::config::DriverConfig;
 use pipesnake_types::messages::JointTargets;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;

@@ -51,15 +51,8 @@ fn run(
     let mut health = ipc.publisher::<Health>()?;
     let robot = scenario.robot;
     let d = &scenario.designed;
-    let params = SchedulerParams {
-        modules: robot.modules,
-        link_length_m: robot.link_length_m,
-        l_min_m: d.anti_slip.l_min_m,
-        transition_rate_m_s: config.planner.transition_rate_m_s,
-        dt_s: config.dt_s(),
-        head_min_s_m: f64::NEG_INFINITY.max(-1e9),
-        head_max_s_m: d.end_s_m,
-    };
+    let params =
+        SchedulerParams::for_route(&robot, d, config.planner.transition_rate_m_s, config.dt_s());
     let start = SchedPlan::initial(&params, &d.regions, scenario.scenario.start.head_s_m)?;
     let mut sim = Sim::new(robot, d.clone(), config.simulator.clone(), &start);
     let deadline_ns = (config.simulator.targets_deadline_s / config.time_scale * 1e9) as u64;
