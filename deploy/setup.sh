@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# Installs the system packages pipesnake builds against (gilrs needs libudev and pkg-config) on
-# Debian/Ubuntu, only when they are missing. Safe to run again.
+# Installs what pipesnake builds and is tested against, only when missing; safe to run again:
+# Debian packages (gilrs needs libudev and pkg-config; `pipesnake plot` draws its text with
+# DejaVu Sans) and Python's `mcap` (the official MCAP reader the end-to-end tests check logs with).
 set -euo pipefail
 need=()
-for pkg in libudev-dev pkg-config; do
+for pkg in libudev-dev pkg-config fonts-dejavu-core; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then
@@ -12,4 +13,8 @@ if [ ${#need[@]} -gt 0 ]; then
   [ "$(id -u)" -eq 0 ] || sudo="sudo"
   $sudo apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${need[@]}"
+fi
+if ! python3 -c "import mcap" 2>/dev/null; then
+  echo "installing Python's mcap reader (for the tests)"
+  python3 -m pip install --quiet --disable-pip-version-check mcap
 fi

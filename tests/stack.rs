@@ -51,6 +51,69 @@ fn case1_runs_to_completion() {
         truth.last().unwrap().head_m
     );
     let log_path = std::path::PathBuf::from(s["log"].as_str().unwrap());
+    // The official MCAP reader: every topic with its JSON schema, the counts of the logger's own
+    // summary, config and scenario attached.
+    let c = mcap_check(&log_path);
+    assert_eq!(c["torn"], serde_json::Value::Null, "{c}");
+    let Some(Record::Summary { topics }) = records.last() else {
+        panic!()
+    };
+    for (topic, n, _, _) in topics {
+        assert_eq!(c["topics"][topic].as_u64(), Some(*n), "{topic}: {c}");
+        assert_eq!(
+            c["summary_counts"][topic].as_u64(),
+            Some(*n),
+            "{topic}: {c}"
+        );
+        assert_eq!(c["schemas"][topic][1], "jsonschema", "{c}");
+        assert_eq!(c["schemas"][topic][2], "json", "{c}");
+    }
+    assert_eq!(
+        c["attachments"],
+        serde_json::json!(["stack.toml", "scenario.toml"])
+    );
+    // log info agrees, and log echo prints the topic.
+    let out = pipesnake(&["log", "info", "--json", log_path.to_str().unwrap()]);
+    let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(info["clean_stop"], true);
+    for t in info["topics"].as_array().unwrap() {
+        assert_eq!(t["gaps"], 0, "{t}");
+        let n = topics
+            .iter()
+            .find(|x| x.0 == t["topic"].as_str().unwrap())
+            .unwrap()
+            .1;
+        assert_eq!(t["messages"].as_u64(), Some(n), "{t}");
+    }
+    let plan_rate = info["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"] == "plan")
+        .unwrap()["rate_hz"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (plan_rate - 800.0).abs() < 80.0,
+        "100 Hz at 8x real time: {plan_rate}"
+    );
+    let out = pipesnake(&[
+        "log",
+        "echo",
+        log_path.to_str().unwrap(),
+        "plan",
+        "--limit",
+        "3",
+    ]);
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    assert_eq!(lines[2]["header"]["seq"], 3);
+    let out = pipesnake(&["log", "echo", log_path.to_str().unwrap(), "nonsense"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no topic `nonsense`; the log has: "));
     // Every hop has a latency from the stamps (figures are reported, not asserted as goals).
     let json = dir.join("latency.json");
     let out = std::process::Command::new(bin_dir().join("pipesnake"))
@@ -86,27 +149,23 @@ fn case1_runs_to_completion() {
     let text = String::from_utf8_lossy(&out.stdout).to_string();
     let n: usize = text.split_whitespace().next().unwrap().parse().unwrap();
     assert!(n > 10_000, "{text}");
+    assert!(text.contains(" plans re-planned from the logged operator commands bit for bit (0 planner restarts followed)"), "{text}");
     // A tampered log is caught at its tick and field.
-    let tampered = dir.join("tampered.jsonl");
+    let tampered = dir.join("tampered.mcap");
     let mut changed = None;
-    let lines: Vec<String> = std::fs::read_to_string(&log_path)
-        .unwrap()
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            let tick = v["msg"]["header"]["tick"].as_u64().unwrap_or(0);
-            if changed.is_none() && v["topic"] == "joint_targets" && tick >= 5000 {
+    let (mut records, _) = pipesnake_logger::read(&log_path).unwrap();
+    for r in &mut records {
+        if let pipesnake_logger::Record::Message { topic, msg, .. } = r {
+            let tick = msg["header"]["tick"].as_u64().unwrap_or(0);
+            if changed.is_none() && topic == "joint_targets" && tick >= 5000 {
                 changed = Some(tick);
-                let x = v["msg"]["pitch_rad"][3].as_f64().unwrap();
-                v["msg"]["pitch_rad"][3] = serde_json::json!(x + 1e-12);
-                v.to_string()
-            } else {
-                l.to_string()
+                let x = msg["pitch_rad"][3].as_f64().unwrap();
+                msg["pitch_rad"][3] = serde_json::json!(x + 1e-12);
             }
-        })
-        .collect();
+        }
+    }
     let tick = changed.expect("no joint targets beyond tick 5000");
-    std::fs::write(&tampered, lines.join("\n")).unwrap();
+    pipesnake_logger::write(&tampered, &records).unwrap();
     let out = std::process::Command::new(bin_dir().join("pipesnake"))
         .args(["replay", "--verify"])
         .arg(&tampered)
@@ -218,6 +277,74 @@ fn killed_planner_resumes_where_it_was() {
         );
     }
     assert_eq!(restarts, 1, "the log shows one planner restart");
+    // The replay re-plans across the restart from the logged commands, bit for bit.
+    let out = pipesnake(&["replay", "--verify", _s["log"].as_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("(1 planner restarts followed)"), "{text}");
+}
+
+fn pipesnake(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(bin_dir().join("pipesnake"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// The official MCAP reader's view of a log (tests/mcap_check.py, PyPI `mcap`).
+fn mcap_check(path: &std::path::Path) -> serde_json::Value {
+    let out = std::process::Command::new("python3")
+        .arg(root().join("tests/mcap_check.py"))
+        .arg(path)
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "tests/mcap_check.py needs Python's mcap package (pip install mcap; .ci/run installs it): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn killed_logger_leaves_a_readable_file_and_its_successor_a_new_one() {
+    let dir = temp_dir("kill-logger");
+    let child = start_run(&scenario("case1"), &dir, SCALE);
+    let prefix = prefix(&dir);
+    wait_for_head(&prefix, 2.7, Duration::from_secs(120));
+    // Past at least one sync interval (1 s), so that a chunk has been closed and synced.
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = pid_of("pipesnake-logger", &dir).expect("the logger is not running");
+    kill(pid, libc::SIGKILL);
+    let out = finish(child);
+    let s = assert_finished(&out, &dir);
+    let first = std::path::PathBuf::from(s["log"].as_str().unwrap());
+    // Our reader: everything up to the last synced chunk, the tear named.
+    let (records, torn) = pipesnake_logger::read(&first).unwrap();
+    assert!(torn.is_some(), "the killed logger's file has no end");
+    let plans: Vec<Plan> = messages(&records, "plan");
+    assert!(plans.len() > 100, "{} plans survived", plans.len());
+    assert!(plans
+        .windows(2)
+        .all(|w| w[1].header.seq == w[0].header.seq + 1));
+    // The official reader reads the same file as far.
+    let c = mcap_check(&first);
+    assert_eq!(
+        c["topics"]["plan"].as_u64().unwrap() as usize,
+        plans.len(),
+        "{c}"
+    );
+    // The restarted logger wrote <prefix>.1.mcap, complete, and left the first file alone.
+    let second = first.with_extension("1.mcap");
+    let (records, torn) = pipesnake_logger::read(&second).unwrap();
+    assert_eq!(torn, None);
+    assert!(matches!(records.last(), Some(Record::Summary { .. })));
+    let later: Vec<Plan> = messages(&records, "plan");
+    assert!(later.first().unwrap().header.tick > plans.last().unwrap().header.tick);
 }
 
 #[test]

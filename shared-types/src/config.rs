@@ -204,6 +204,8 @@ impl Default for PlannerConfig {
 pub struct KinematicsConfig {
     /// CPU the process pins itself to; the others stay off it (systemd CPUAffinity).
     pub cpu: usize,
+    /// Pin to `cpu` (false: leave placement to the kernel).
+    pub pin: bool,
     /// SCHED_FIFO priority when permitted (0 disables).
     pub realtime_priority: i32,
     /// Lock memory (mlockall) when permitted.
@@ -216,6 +218,7 @@ impl Default for KinematicsConfig {
     fn default() -> Self {
         KinematicsConfig {
             cpu: 1,
+            pin: true,
             realtime_priority: 50,
             lock_memory: true,
             wait: WaitMode::Event,

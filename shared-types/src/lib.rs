@@ -9,6 +9,7 @@
 #![warn(missing_docs)]
 
 pub mod config;
+pub mod docs;
 pub mod messages;
 pub mod names;
 pub mod scenario;

@@ -12,10 +12,13 @@ use pipesnake_control::joints;
 use pipesnake_control::route::{Region, Regions};
 use pipesnake_control::scheduler::{self, Anchor, Mode};
 use pipesnake_control::{Error, MAX_MODULES, MAX_REGIONS, MAX_SEGMENTS, MAX_UNITS};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Common header of every message.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
 pub struct Header {
     /// Sequence number per publisher, from 1; a gap means lost messages.
@@ -29,7 +32,9 @@ pub struct Header {
 }
 
 /// The operator's command, published by the input process at a fixed rate (a heartbeat).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
 #[type_name("pipesnake/OperatorCommand/v1")]
 pub struct OperatorCommand {
@@ -52,9 +57,11 @@ pub struct OperatorCommand {
 }
 
 /// The planner's output for one control tick (Section 5.2).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
-#[type_name("pipesnake/Plan/v1")]
+#[type_name("pipesnake/Plan/v2")]
 pub struct Plan {
     /// Header; `tick` is the control tick.
     pub header: Header,
@@ -92,6 +99,19 @@ pub struct Plan {
     pub finished: u8,
     /// 1 while the operator input is fresh (a heartbeat within the deadline).
     pub operator_fresh: u8,
+    /// Why this tick held the robot still: 0 moving, 1 no fresh operator command, 2 dead-man
+    /// released, 3 emergency stop latched, 4 servos in their safe state (or silent).
+    pub hold: u8,
+    /// 1 when the servos reported fresh, non-safe state at this tick (the planner's input).
+    pub robot_ready: u8,
+    /// Padding.
+    pub reserved: [u8; 6],
+    /// `header.seq` of the operator command this tick used (0: none was fresh), so a replay can
+    /// re-run the planner from the logged commands.
+    pub operator_seq: u64,
+    /// The tick's scheduled wake-up, CLOCK_MONOTONIC ns (`header.stamp_ns − deadline_ns` is the
+    /// planner's wake-up jitter plus its compute time).
+    pub deadline_ns: u64,
 }
 
 impl Plan {
@@ -149,7 +169,9 @@ impl Plan {
 
 /// The target curve (eq. 1) with its regions; published rarely, with history so that a late or
 /// restarted subscriber gets it at once.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
 #[type_name("pipesnake/TargetCurve/v1")]
 pub struct TargetCurve {
@@ -246,9 +268,11 @@ fn nalgebra_matrix(r: &[f64; 9]) -> pipesnake_control::curve::Rotation {
 }
 
 /// Joint and wheel targets for one tick (eqs. 3–8), kinematics → servo-driver | simulator.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
-#[type_name("pipesnake/JointTargets/v1")]
+#[type_name("pipesnake/JointTargets/v2")]
 pub struct JointTargets {
     /// Header; `tick` is the plan's tick.
     pub header: Header,
@@ -272,6 +296,9 @@ pub struct JointTargets {
     pub hold: u8,
     /// Padding.
     pub reserved: [u8; 3],
+    /// When the kinematics process took the plan of `header.tick` in, CLOCK_MONOTONIC ns
+    /// (`header.stamp_ns` minus this is the computation, eqs. 3–8).
+    pub plan_received_ns: u64,
 }
 
 impl JointTargets {
@@ -288,7 +315,9 @@ impl JointTargets {
 }
 
 /// One servo's reading.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
 pub struct ServoReading {
     /// Present position (joint angle in the crate convention), rad; wheels: accumulated, rad.
@@ -312,9 +341,11 @@ pub struct ServoReading {
 }
 
 /// Servo state: every joint and wheel servo, servo-driver | simulator → planner, logger.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
-#[type_name("pipesnake/ServoState/v1")]
+#[type_name("pipesnake/ServoState/v2")]
 pub struct ServoState {
     /// Header; `tick` is the tick of the joint targets last applied.
     pub header: Header,
@@ -332,10 +363,17 @@ pub struct ServoState {
     pub backend: u8,
     /// Padding.
     pub reserved: [u8; 2],
+    /// When the joint targets of `header.tick` were taken in, CLOCK_MONOTONIC ns (0: none).
+    pub targets_received_ns: u64,
+    /// When the command built from them was handed to the serial port (the driver) or applied
+    /// (the simulator), CLOCK_MONOTONIC ns (0: no command this cycle).
+    pub command_written_ns: u64,
 }
 
 /// What the simulator knows and a real robot does not: where the body is in the pipe.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
 #[type_name("pipesnake/GroundTruth/v1")]
 pub struct GroundTruth {
@@ -363,9 +401,11 @@ pub struct GroundTruth {
 }
 
 /// A process's health, every process → supervisor, logger.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
 #[repr(C)]
-#[type_name("pipesnake/Health/v1")]
+#[type_name("pipesnake/Health/v2")]
 pub struct Health {
     /// Header.
     pub header: Header,
@@ -383,6 +423,10 @@ pub struct Health {
     pub reserved: [u8; 2],
     /// Last error, UTF-8, zero-padded.
     pub last_error: [u8; 32],
+    /// Messages this process missed on its inputs, from sequence numbers.
+    pub input_gaps: u64,
+    /// Messages this process received on its main input.
+    pub input_received: u64,
 }
 
 /// The processes of the stack.
@@ -406,13 +450,13 @@ pub enum ProcessKind {
 // Layout contract: a change here must bump the version in the type name.
 const _: () = assert!(core::mem::size_of::<Header>() == 32);
 const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 56);
-const _: () = assert!(core::mem::size_of::<Plan>() == 232);
+const _: () = assert!(core::mem::size_of::<Plan>() == 256);
 const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1304);
-const _: () = assert!(core::mem::size_of::<JointTargets>() == 464);
+const _: () = assert!(core::mem::size_of::<JointTargets>() == 472);
 const _: () = assert!(core::mem::size_of::<ServoReading>() == 40);
-const _: () = assert!(core::mem::size_of::<ServoState>() == 2080);
+const _: () = assert!(core::mem::size_of::<ServoState>() == 2096);
 const _: () = assert!(core::mem::size_of::<GroundTruth>() == 760);
-const _: () = assert!(core::mem::size_of::<Health>() == 88);
+const _: () = assert!(core::mem::size_of::<Health>() == 104);
 const _: () = assert!(core::mem::align_of::<ServoState>() == 8);
 
 #[cfg(test)]
@@ -435,7 +479,13 @@ mod tests {
             ]
         };
         for n in names {
-            assert!(n.starts_with("pipesnake/") && n.ends_with("/v1"), "{n}");
+            let version = n.rsplit('/').next().unwrap();
+            assert!(
+                n.starts_with("pipesnake/")
+                    && version.starts_with('v')
+                    && version[1..].parse::<u32>().is_ok(),
+                "{n}"
+            );
         }
     }
 

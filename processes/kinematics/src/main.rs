@@ -47,7 +47,7 @@ fn main() {
 
 fn run(config: &StackConfig) -> anyhow::Result<()> {
     let k = &config.kinematics;
-    let applied = realtime::apply(Some(k.cpu), k.realtime_priority, k.lock_memory);
+    let applied = realtime::apply(k.pin.then_some(k.cpu), k.realtime_priority, k.lock_memory);
     tracing::info!(?applied, wait = ?k.wait, "kinematics set up");
     let ipc = Ipc::new(&config.prefix, "kinematics")?;
     let mut plans = ipc.subscriber::<Plan>(2)?;
@@ -65,6 +65,7 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
                 plans.wait(Duration::from_millis(50))?;
             }
             WaitMode::Spin => {
+                // Poll without sleeping: this process has its core to itself.
                 while !plans.has_samples()? && !signals::terminating() {
                     std::hint::spin_loop();
                 }
@@ -84,9 +85,11 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
         }
         let mut pending = None;
         plans.drain(|p| pending = Some(*p))?;
+        let received = monotonic_ns();
         if let Some(plan) = pending {
             match kin.targets(&plan) {
-                Ok(t) => {
+                Ok(mut t) => {
+                    t.plan_received_ns = received;
                     targets.send(&t)?;
                     warned = None;
                 }
@@ -110,6 +113,8 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
                 pid: std::process::id(),
                 process: 2,
                 state: 1,
+                input_gaps: plans.gaps,
+                input_received: plans.received,
                 ..Default::default()
             })?;
         }

@@ -1,21 +1,31 @@
-//! The logger's file format: JSON lines, one record per message, so that any tool reads it and
-//! a killed logger leaves every line it flushed readable. The first record is the run's
-//! metadata (config and scenario text); each message record carries its topic, the time it was
-//! logged and the message itself with its header (sequence numbers make gaps visible); the last
-//! record of a clean stop is a summary with the gaps counted per topic.
-//! (MCAP output for Foxglove is the logging issue's; this format is what replay reads today.)
+//! The logger's file format: one MCAP file per run (<https://mcap.dev>), so that Foxglove,
+//! Lichtblick and the official `mcap` readers open it. Every topic is a channel whose messages are
+//! JSON (`message_encoding = "json"`) described by a JSON Schema generated from the message type
+//! (`schema_encoding = "jsonschema"`, named by the versioned type name, field descriptions with
+//! units from the doc comments). The run's config and scenario are attachments (`stack.toml`,
+//! `scenario.toml`) and its prefix a metadata record (`pipesnake`); a clean stop adds a metadata
+//! record (`pipesnake.summary`) with messages, gaps and publisher restarts per topic, then the
+//! MCAP summary and footer.
+//!
+//! Times: `log_time` is when the logger took the message in and `publish_time` the message's own
+//! `header.stamp_ns`, both CLOCK_MONOTONIC ns like every stamp of the stack; the `pipesnake`
+//! metadata gives `realtime_minus_monotonic_ns` to turn them into wall-clock time.
+//!
+//! Chunks are zstd-compressed and closed at every [`Writer::flush`] (the logger flushes and
+//! fsyncs at intervals), so a killed logger leaves a file readable up to its last flushed chunk:
+//! [`read`] returns those records and says where the file was torn.
 
 #![warn(missing_docs)]
 
 use serde::{Deserialize, Serialize};
-use std::io::{BufRead, Write};
+use std::collections::{BTreeMap, HashMap};
+use std::io::{Seek, Write};
 use std::path::Path;
 
-/// One line of the log.
+/// A log's contents, in the order written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Record {
-    /// The run's metadata (first line).
+    /// The run's metadata.
     Meta {
         /// Stack prefix.
         prefix: String,
@@ -40,57 +50,255 @@ pub enum Record {
     },
 }
 
-/// Writes records as JSON lines.
-pub struct Writer<W: Write> {
-    out: std::io::BufWriter<W>,
+/// A logging error.
+pub type Error = mcap::McapError;
+
+/// Writes a run's MCAP file.
+pub struct Writer<W: Write + Seek> {
+    mcap: mcap::Writer<W>,
+    channels: HashMap<String, u16>,
+    sequence: u32,
 }
 
-impl<W: Write> Writer<W> {
-    /// Wraps `out`.
-    pub fn new(out: W) -> Self {
-        Writer {
-            out: std::io::BufWriter::with_capacity(1 << 16, out),
+impl<W: Write + Seek> Writer<W> {
+    /// Starts the file with the run's metadata and attachments.
+    pub fn new(out: W, prefix: &str, config: &str, scenario: &str) -> Result<Self, Error> {
+        let mut mcap = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(1 << 20))
+            .profile("")
+            .library(concat!("pipesnake-logger ", env!("CARGO_PKG_VERSION")))
+            .create(out)?;
+        let realtime = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as i128)
+            .unwrap_or(0);
+        let offset = realtime - pipesnake_types::monotonic_ns() as i128;
+        mcap.write_metadata(&mcap::records::Metadata {
+            name: "pipesnake".into(),
+            metadata: BTreeMap::from([
+                ("prefix".to_string(), prefix.to_string()),
+                (
+                    "realtime_minus_monotonic_ns".to_string(),
+                    offset.to_string(),
+                ),
+            ]),
+        })?;
+        for (name, text) in [("stack.toml", config), ("scenario.toml", scenario)] {
+            mcap.attach(&mcap::Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: name.into(),
+                media_type: "application/toml".into(),
+                data: std::borrow::Cow::Borrowed(text.as_bytes()),
+            })?;
         }
+        Ok(Writer {
+            mcap,
+            channels: HashMap::new(),
+            sequence: 0,
+        })
     }
 
-    /// Appends a record.
-    pub fn write(&mut self, r: &Record) -> std::io::Result<()> {
-        serde_json::to_writer(&mut self.out, r)?;
-        self.out.write_all(b"\n")
+    /// Declares the channel of `topic` (messages of `type_name` described by `schema`).
+    pub fn channel(
+        &mut self,
+        topic: &str,
+        type_name: &str,
+        schema: &serde_json::Value,
+    ) -> Result<u16, Error> {
+        let schema_id = self.mcap.add_schema(
+            type_name,
+            "jsonschema",
+            &serde_json::to_vec(schema).unwrap_or_default(),
+        )?;
+        let id = self
+            .mcap
+            .add_channel(schema_id, topic, "json", &BTreeMap::new())?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
     }
 
-    /// Flushes buffered records to the file.
-    pub fn flush(&mut self) -> std::io::Result<()> {
-        self.out.flush()
+    /// Appends one message (its JSON) on a declared channel.
+    pub fn message(
+        &mut self,
+        channel: u16,
+        log_ns: u64,
+        publish_ns: u64,
+        json: &[u8],
+    ) -> Result<(), Error> {
+        self.sequence = self.sequence.wrapping_add(1);
+        self.mcap.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: self.sequence,
+                log_time: log_ns,
+                publish_time: publish_ns,
+            },
+            json,
+        )
     }
 
-    /// The underlying writer.
-    pub fn get_mut(&mut self) -> &mut W {
-        self.out.get_mut()
+    /// Closes the current chunk and flushes it to the file.
+    pub fn flush(&mut self) -> Result<(), Error> {
+        self.mcap.flush()
+    }
+
+    /// Writes the summary of a clean stop, the MCAP summary section and footer.
+    pub fn finish(mut self, topics: &[(String, u64, u64, u64)]) -> Result<W, Error> {
+        let mut metadata = BTreeMap::new();
+        for (t, n, gaps, restarts) in topics {
+            metadata.insert(
+                t.clone(),
+                format!("{{\"messages\":{n},\"gaps\":{gaps},\"restarts\":{restarts}}}"),
+            );
+        }
+        self.mcap.write_metadata(&mcap::records::Metadata {
+            name: "pipesnake.summary".into(),
+            metadata,
+        })?;
+        self.mcap.finish()?;
+        Ok(self.mcap.into_inner())
     }
 }
 
-/// Reads every complete record of a log (a torn last line, as a killed logger may leave, is
-/// reported as the error of the second element, with everything before it returned).
+/// Reads every complete record of a log. A file cut short (a killed logger) yields everything
+/// up to its last complete chunk, with where it was torn as the second element.
 pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
-    let f = std::fs::File::open(path)?;
+    let bytes = std::fs::read(path)?;
     let mut out = Vec::new();
-    for (k, line) in std::io::BufReader::new(f).lines().enumerate() {
-        let line = line?;
-        if line.is_empty() {
-            continue;
-        }
-        match serde_json::from_str::<Record>(&line) {
-            Ok(r) => out.push(r),
+    let mut topics: HashMap<u16, String> = HashMap::new();
+    let (mut prefix, mut config, mut scenario) = (String::new(), String::new(), String::new());
+    let mut meta_at = None;
+    let mut torn = None;
+    let mut footer = false;
+    let reader = mcap::read::ChunkFlattener::new(&bytes).map_err(|e| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{}: {e}", path.display()),
+        )
+    })?;
+    for rec in reader {
+        match rec {
+            Ok(mcap::records::Record::Channel(c)) => {
+                topics.insert(c.id, c.topic);
+            }
+            Ok(mcap::records::Record::Message { header, data }) => {
+                let Some(topic) = topics.get(&header.channel_id) else {
+                    torn = Some(format!(
+                        "{}: a message on undeclared channel {}",
+                        path.display(),
+                        header.channel_id
+                    ));
+                    break;
+                };
+                match serde_json::from_slice(&data) {
+                    Ok(msg) => out.push(Record::Message {
+                        topic: topic.clone(),
+                        log_ns: header.log_time,
+                        msg,
+                    }),
+                    Err(e) => {
+                        torn = Some(format!(
+                            "{}: message {} on {topic}: {e}",
+                            path.display(),
+                            header.sequence
+                        ));
+                        break;
+                    }
+                }
+            }
+            Ok(mcap::records::Record::Metadata(m)) if m.name == "pipesnake" => {
+                prefix = m.metadata.get("prefix").cloned().unwrap_or_default();
+                meta_at.get_or_insert(out.len());
+            }
+            Ok(mcap::records::Record::Metadata(m)) if m.name == "pipesnake.summary" => {
+                let topics = m
+                    .metadata
+                    .iter()
+                    .map(|(t, v)| {
+                        let v: serde_json::Value = serde_json::from_str(v).unwrap_or_default();
+                        let n = |k: &str| v[k].as_u64().unwrap_or(0);
+                        (t.clone(), n("messages"), n("gaps"), n("restarts"))
+                    })
+                    .collect();
+                out.push(Record::Summary { topics });
+            }
+            Ok(mcap::records::Record::Attachment { header, data, .. }) => {
+                let text = String::from_utf8_lossy(&data).into_owned();
+                match header.name.as_str() {
+                    "stack.toml" => config = text,
+                    "scenario.toml" => scenario = text,
+                    _ => {}
+                }
+            }
+            Ok(mcap::records::Record::Footer(_)) => footer = true,
+            Ok(_) => {}
             Err(e) => {
-                return Ok((
-                    out,
-                    Some(format!("{}: line {}: {e}", path.display(), k + 1)),
-                ))
+                torn = Some(format!(
+                    "{}: torn after {} records: {e}",
+                    path.display(),
+                    out.len()
+                ));
+                break;
             }
         }
     }
-    Ok((out, None))
+    if torn.is_none() && !footer {
+        torn = Some(format!(
+            "{}: ends after {} records without the MCAP footer (the logger was killed; everything up to its last synced chunk is here)",
+            path.display(),
+            out.len()
+        ));
+    }
+    if let Some(at) = meta_at {
+        out.insert(
+            at,
+            Record::Meta {
+                prefix,
+                config,
+                scenario,
+            },
+        );
+    }
+    Ok((out, torn))
+}
+
+/// Writes `records` as a new log at `path` (for tools that derive a log from another, and tests
+/// that tamper with one). Schemas are not carried by [`Record`]: each channel gets an empty one.
+pub fn write(path: &Path, records: &[Record]) -> anyhow::Result<()> {
+    let (prefix, config, scenario) = records
+        .iter()
+        .find_map(|r| match r {
+            Record::Meta {
+                prefix,
+                config,
+                scenario,
+            } => Some((prefix.as_str(), config.as_str(), scenario.as_str())),
+            _ => None,
+        })
+        .unwrap_or(("", "", ""));
+    let file = std::fs::File::create(path)?;
+    let mut w = Writer::new(std::io::BufWriter::new(file), prefix, config, scenario)?;
+    let mut summary = vec![];
+    for r in records {
+        match r {
+            Record::Message { topic, log_ns, msg } => {
+                let ch = match w.channels.get(topic) {
+                    Some(&c) => c,
+                    None => {
+                        w.channel(topic, &format!("pipesnake/{topic}"), &serde_json::json!({}))?
+                    }
+                };
+                let stamp = msg["header"]["stamp_ns"].as_u64().unwrap_or(0);
+                w.message(ch, *log_ns, stamp, &serde_json::to_vec(msg)?)?;
+            }
+            Record::Summary { topics } => summary.clone_from(topics),
+            Record::Meta { .. } => {}
+        }
+    }
+    w.finish(&summary)?.flush()?;
+    Ok(())
 }
 
 /// The messages of one topic in a log, decoded.
@@ -111,35 +319,73 @@ mod tests {
     use super::*;
     use pipesnake_types::messages::Plan;
 
+    fn plan(seq: u64, s: f64) -> Plan {
+        let mut p = Plan::default();
+        p.head_s_m = s;
+        p.header.seq = seq;
+        p
+    }
+
     #[test]
-    fn round_trip_and_torn_tail() {
+    fn round_trip_summary_and_a_torn_tail() {
         let dir = std::env::temp_dir().join(format!("pipesnake-logger-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("log.jsonl");
-        let mut w = Writer::new(std::fs::File::create(&path).unwrap());
-        w.write(&Record::Meta {
-            prefix: "p".into(),
-            config: "c".into(),
-            scenario: String::new(),
-        })
+        let path = dir.join("log.mcap");
+        let f = std::fs::File::create(&path).unwrap();
+        let mut w = Writer::new(
+            std::io::BufWriter::new(f),
+            "p",
+            "rate_hz = 100.0",
+            "name = 'x'",
+        )
         .unwrap();
-        let mut p = Plan::default();
-        p.head_s_m = 1.25;
-        p.header.seq = 1;
-        w.write(&Record::Message {
-            topic: "plan".into(),
-            log_ns: 5,
-            msg: serde_json::to_value(p).unwrap(),
-        })
-        .unwrap();
-        w.flush().unwrap();
-        w.get_mut()
-            .write_all(b"{\"kind\":\"message\",\"top")
+        let ch = w
+            .channel(
+                "plan",
+                "pipesnake/Plan/v2",
+                &serde_json::json!({"type": "object"}),
+            )
             .unwrap();
+        for k in 1..=3 {
+            let json = serde_json::to_vec(&plan(k, k as f64 * 0.25)).unwrap();
+            w.message(ch, 10 + k, k, &json).unwrap();
+        }
+        w.flush().unwrap();
+        let json = serde_json::to_vec(&plan(4, 1.0)).unwrap();
+        w.message(ch, 14, 4, &json).unwrap();
+        w.finish(&[("plan".into(), 4, 0, 0)]).unwrap();
         let (records, torn) = read(&path).unwrap();
-        assert_eq!(records.len(), 2);
-        assert!(torn.unwrap().contains("line 3"));
+        assert_eq!(torn, None);
+        assert_eq!(
+            records[0],
+            Record::Meta {
+                prefix: "p".into(),
+                config: "rate_hz = 100.0".into(),
+                scenario: "name = 'x'".into()
+            }
+        );
         let plans: Vec<Plan> = messages(&records, "plan");
-        assert_eq!(plans, vec![p]);
+        assert_eq!(
+            plans,
+            (1..=4)
+                .map(|k| plan(k, k as f64 * 0.25))
+                .collect::<Vec<_>>()
+        );
+        assert_eq!(
+            records.last(),
+            Some(&Record::Summary {
+                topics: vec![("plan".into(), 4, 0, 0)]
+            })
+        );
+
+        // Cut inside the last chunk: the first chunk's three plans remain, and the cut is named.
+        let bytes = std::fs::read(&path).unwrap();
+        let first_end = bytes.len() - 40; // inside the summary section
+        let cut = dir.join("cut.mcap");
+        std::fs::write(&cut, &bytes[..first_end]).unwrap();
+        let (records, torn) = read(&cut).unwrap();
+        assert!(torn.is_some(), "a cut file is reported torn");
+        let plans: Vec<Plan> = messages(&records, "plan");
+        assert!(plans.len() >= 3 && plans[..3] == [plan(1, 0.25), plan(2, 0.5), plan(3, 0.75)]);
     }
 }

@@ -5,8 +5,11 @@
 #![warn(missing_docs)]
 
 pub mod analyze;
+pub mod bench;
 pub mod dxl;
 pub mod latency;
+pub mod loginfo;
+pub mod plot;
 pub mod replay;
 pub mod run;
 pub mod supervisor;

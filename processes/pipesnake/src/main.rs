@@ -1,11 +1,12 @@
 //! `pipesnake`: the user's command. Flags to library calls, errors to exit codes
 //! (0 success, 1 failure while running, 2 bad input — nothing started).
 
+use anyhow::Context;
 use clap::{Parser, Subcommand};
 use pipesnake::run::{print_summary, Driver, RunError, RunOptions};
 use pipesnake::supervisor::{load_units, Event, Supervisor};
 use pipesnake_runtime::{signals, EXIT_CONFIG, EXIT_FAILURE};
-use pipesnake_types::config::StackConfig;
+use pipesnake_types::config::{StackConfig, WaitMode};
 use std::collections::HashMap;
 use std::path::PathBuf;
 
@@ -19,13 +20,72 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Log {
+    /// Topics, message counts, rates, duration and gaps of a log.
+    Info {
+        /// The log (.mcap).
+        log: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print one topic's messages as JSON lines.
+    Echo {
+        /// The log (.mcap).
+        log: PathBuf,
+        /// Topic (operator, plan, curve, joint_targets, servo_state, ground_truth, health).
+        topic: String,
+        /// At most this many messages.
+        #[arg(long)]
+        limit: Option<usize>,
+    },
     /// Per-hop and end-to-end latency from the stamps in a log.
     Latency {
-        /// The log (.jsonl).
+        /// The log (.mcap).
         log: PathBuf,
         /// Also write the figures as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum Bench {
+    /// Latency per hop and end to end: in one process, over Unix sockets, over iceoryx2.
+    Latency {
+        /// Seconds measured per variant (after a 1 s warm-up).
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// Control rate, Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        rate: f64,
+        /// Only this wait mode for the iceoryx2 variants (default: both).
+        #[arg(long, value_parser = ["event", "spin"])]
+        wait: Option<String>,
+        /// Only pinned or only unpinned (default: both).
+        #[arg(long, value_parser = ["pinned", "unpinned"])]
+        pinning: Option<String>,
+        /// Only these transports: inproc, uds, iox (repeatable; default: all).
+        #[arg(long, value_parser = ["inproc", "uds", "iox"])]
+        transport: Vec<String>,
+        /// The scenario whose route and operator script drive the planner.
+        #[arg(long, default_value = "deploy/scenarios/case1.toml")]
+        scenario: PathBuf,
+        /// Write the report as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Working directory for configs, sockets and process output.
+        #[arg(long, default_value = "target/bench-latency")]
+        work_dir: PathBuf,
+    },
+    /// The kinematics stage of the Unix-socket variant (started by `bench latency`).
+    #[command(hide = true)]
+    UdsStage {
+        #[arg(long)]
+        socket: PathBuf,
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long)]
+        pin: bool,
     },
 }
 
@@ -132,11 +192,28 @@ enum Command {
     /// Recorded runs.
     #[command(subcommand)]
     Log(Log),
+    /// Figures (SVG and PNG) of a run's log, or of a `bench latency --json` report.
+    Plot {
+        /// The log (.mcap), or with --bench the report (.json).
+        input: PathBuf,
+        /// Where the figures go.
+        #[arg(long, default_value = "figures")]
+        out: PathBuf,
+        /// The input is a `bench latency` report: draw the latency distributions.
+        #[arg(long)]
+        bench: bool,
+        /// TrueType font for the text (default: DejaVu Sans from fonts-dejavu-core).
+        #[arg(long)]
+        font: Option<PathBuf>,
+    },
+    /// Benchmarks of the running stack.
+    #[command(subcommand)]
+    Bench(Bench),
     /// Recompute a run's joint targets from its log and compare them bit for bit.
     Replay {
-        /// The log (.jsonl).
+        /// The log (.mcap).
         log: PathBuf,
-        /// Check every joint target (the only mode so far).
+        /// Check every plan and joint target (the only mode so far).
         #[arg(long)]
         verify: bool,
     },
@@ -179,6 +256,10 @@ fn main() {
         Command::Replay { log, verify: _ } => match pipesnake::replay::verify(&log) {
             Ok(v) => {
                 println!("{} joint-target messages recomputed bit for bit ({} without their plan in the log)", v.identical, v.without_plan);
+                println!(
+                    "{} plans re-planned from the logged operator commands bit for bit ({} planner restarts followed)",
+                    v.plans_identical, v.planner_restarts
+                );
                 0
             }
             Err(e) => {
@@ -186,6 +267,73 @@ fn main() {
                 EXIT_FAILURE
             }
         },
+        Command::Bench(Bench::Latency {
+            duration,
+            rate,
+            wait,
+            pinning,
+            transport,
+            scenario,
+            json,
+            work_dir,
+        }) => {
+            let opts = pipesnake::bench::Options {
+                duration_s: duration,
+                rate_hz: rate,
+                waits: match wait.as_deref() {
+                    Some("spin") => vec![WaitMode::Spin],
+                    Some(_) => vec![WaitMode::Event],
+                    None => vec![],
+                },
+                pinnings: pinning.map(|p| vec![p == "pinned"]).unwrap_or_default(),
+                transports: transport,
+                scenario,
+                work_dir,
+            };
+            report(pipesnake::bench::latency(&opts).and_then(|r| {
+                pipesnake::bench::print(&r);
+                if let Some(j) = json {
+                    std::fs::write(&j, serde_json::to_string_pretty(&r)?)
+                        .with_context(|| format!("writing {}", j.display()))?;
+                }
+                Ok(())
+            }))
+        }
+        Command::Bench(Bench::UdsStage {
+            socket,
+            config,
+            pin,
+        }) => report(pipesnake::bench::uds_stage(&socket, &config, pin)),
+        Command::Plot {
+            input,
+            out,
+            bench,
+            font,
+        } => {
+            let r = if bench {
+                pipesnake::plot::bench_figures(&input, &out, font.as_deref())
+            } else {
+                pipesnake::plot::run_figures(&input, &out, font.as_deref())
+            };
+            report(r.map(|files| {
+                for f in files {
+                    println!("{}", f.display());
+                }
+            }))
+        }
+        Command::Log(Log::Info { log, json }) => {
+            report(pipesnake::loginfo::info(&log).and_then(|i| {
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&i)?);
+                } else {
+                    pipesnake::loginfo::print_info(&log, &i);
+                }
+                Ok(())
+            }))
+        }
+        Command::Log(Log::Echo { log, topic, limit }) => {
+            report(pipesnake::loginfo::echo(&log, &topic, limit))
+        }
         Command::Log(Log::Latency { log, json }) => {
             report(pipesnake::latency::analyse(&log).and_then(|rows| {
                 pipesnake::latency::print(&rows);

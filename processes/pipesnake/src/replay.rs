@@ -1,14 +1,16 @@
-//! `pipesnake replay LOG --verify`: recomputes every logged joint-target message from the logged
-//! plan of the same tick and the logged curve with the kinematics library the process runs, and
-//! compares them bit for bit. The first difference is reported by tick and field. (Re-running
-//! the planner from the logged operator inputs is the logging issue's next step: the plan does
-//! not yet record why a tick held.)
+//! `pipesnake replay LOG --verify`: re-runs the planner from the logged operator commands (each
+//! plan names the command it used by its stamp, and whether the servos were ready: the planner's
+//! whole input) and the kinematics from the logged curve, with the libraries the processes run,
+//! and compares every plan and every joint target bit for bit. The first difference is reported
+//! by tick and field. A planner restart (the tick sequence resuming from the state file) is
+//! followed by re-seeding from the logged plan it resumed from, as the process did.
 
 use anyhow::{anyhow, bail, Result};
 use pipesnake_kinematics::Kinematics;
 use pipesnake_logger::{messages, read, Record};
+use pipesnake_planner::Planner;
 use pipesnake_types::config::StackConfig;
-use pipesnake_types::messages::{JointTargets, Plan, TargetCurve};
+use pipesnake_types::messages::{JointTargets, OperatorCommand, Plan, TargetCurve};
 use pipesnake_types::scenario::Scenario;
 use std::collections::HashMap;
 use std::path::Path;
@@ -16,6 +18,10 @@ use std::path::Path;
 /// What a verification found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Verified {
+    /// Plans re-planned from the logged operator commands and identical.
+    pub plans_identical: usize,
+    /// Planner restarts followed (re-seeded from the logged plan).
+    pub planner_restarts: usize,
     /// Joint-target messages recomputed and identical.
     pub identical: usize,
     /// Targets whose plan is not in the log (not verified).
@@ -80,9 +86,12 @@ pub fn verify(path: &Path) -> Result<Verified> {
         by_tick.entry(p.header.tick).or_default().push(p);
     }
     let mut v = Verified {
+        plans_identical: 0,
+        planner_restarts: 0,
         identical: 0,
         without_plan: 0,
     };
+    replan(&cfg, scenario, &records, &plans, &mut v)?;
     for t in &targets {
         let Some(candidates) = by_tick.get(&t.header.tick) else {
             v.without_plan += 1;
@@ -113,4 +122,117 @@ pub fn verify(path: &Path) -> Result<Verified> {
         v.identical += 1;
     }
     Ok(v)
+}
+
+/// The first field (a JSON path) where two messages differ, comparing numbers bit for bit.
+fn first_json_difference(
+    path: &str,
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+) -> Option<String> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => x.iter().find_map(|(k, va)| {
+            let p = if path.is_empty() {
+                k.clone()
+            } else {
+                format!("{path}.{k}")
+            };
+            match y.get(k) {
+                Some(vb) => first_json_difference(&p, va, vb),
+                None => Some(format!("{p}: missing")),
+            }
+        }),
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => x
+            .iter()
+            .zip(y)
+            .enumerate()
+            .find_map(|(i, (va, vb))| first_json_difference(&format!("{path}[{i}]"), va, vb)),
+        (Value::Number(x), Value::Number(y)) => {
+            let same = match (x.as_u64(), y.as_u64()) {
+                (Some(p), Some(q)) => p == q,
+                _ => x.as_f64().map(f64::to_bits) == y.as_f64().map(f64::to_bits),
+            };
+            (!same).then(|| format!("{path}: logged {x} recomputed {y}"))
+        }
+        _ => (a != b).then(|| format!("{path}: logged {a} recomputed {b}")),
+    }
+}
+
+/// Re-runs the planner over the log's plans from the logged operator commands.
+fn replan(
+    cfg: &StackConfig,
+    scenario_text: &str,
+    records: &[Record],
+    plans: &[Plan],
+    v: &mut Verified,
+) -> Result<()> {
+    if plans.is_empty() {
+        bail!("no plans to verify");
+    }
+    // The scenario as the run had it: Scenario::load validates and designs the route.
+    let tmp = std::env::temp_dir().join(format!("pipesnake-replay-{}.toml", std::process::id()));
+    std::fs::write(&tmp, scenario_text)?;
+    let loaded = Scenario::load(&tmp, &cfg.robot);
+    let _ = std::fs::remove_file(&tmp);
+    let loaded = loaded.map_err(|e| anyhow!("the logged scenario: {e}"))?;
+    let ops: HashMap<u64, OperatorCommand> = messages::<OperatorCommand>(records, "operator")
+        .into_iter()
+        .map(|c| (c.header.stamp_ns, c))
+        .collect();
+    let mut planner: Option<Planner> = None;
+    let mut previous: Option<&Plan> = None;
+    for (k, logged) in plans.iter().enumerate() {
+        let tick = logged.header.tick;
+        let follows = previous.is_some_and(|p| p.header.tick + 1 == tick);
+        // A restarted planner starts its sequence numbers over.
+        let restarted = previous.is_some_and(|p| logged.header.seq <= p.header.seq);
+        if planner.is_none() || !follows || restarted {
+            // The start of the log, or a restarted planner resuming from its state file (the
+            // plan of the tick before): re-seed from that plan as the process did.
+            let resume = match previous {
+                None if tick <= 1 => None,
+                _ => {
+                    let seed = plans[..k]
+                        .iter()
+                        .rev()
+                        .find(|p| p.header.tick + 1 == tick)
+                        .ok_or_else(|| {
+                            anyhow!("tick {tick}: the plan it resumed from is not in the log")
+                        })?;
+                    v.planner_restarts += restarted as usize;
+                    Some(
+                        seed.to_control()
+                            .map_err(|e| anyhow!("tick {}: {e}", tick - 1))?,
+                    )
+                }
+            };
+            planner = Some(Planner::new(cfg, &loaded, resume)?);
+        }
+        let p = planner.as_mut().expect("set above");
+        let op = match logged.operator_seq {
+            0 => None,
+            _ => Some(ops.get(&logged.header.origin_stamp_ns).ok_or_else(|| {
+                anyhow!(
+                    "tick {tick}: the operator command it used (seq {}) is not in the log",
+                    logged.operator_seq
+                )
+            })?),
+        };
+        let mut re = p.tick(op, logged.robot_ready == 1);
+        // What the process stamps, not plans: sequence, publication stamp, deadline.
+        re.header.seq = logged.header.seq;
+        re.header.stamp_ns = logged.header.stamp_ns;
+        re.deadline_ns = logged.deadline_ns;
+        if re.header.origin_stamp_ns == 0 {
+            re.header.origin_stamp_ns = logged.header.origin_stamp_ns;
+        }
+        let (a, b) = (serde_json::to_value(logged)?, serde_json::to_value(re)?);
+        if let Some(d) = first_json_difference("", &a, &b) {
+            bail!("plans diverge at tick {tick}: {d}");
+        }
+        v.plans_identical += 1;
+        previous = Some(logged);
+    }
+    Ok(())
 }

@@ -223,7 +223,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
     let ipc = Ipc::new(&config.prefix, "run")?;
     let mut plans = ipc.subscriber::<Plan>(64)?;
     let mut truths = ipc.subscriber::<GroundTruth>(256)?;
-    let log = log_dir.join(format!("{}.jsonl", config.prefix));
+    let log = log_dir.join(format!("{}.mcap", config.prefix));
     let wall0 = Instant::now();
     if opts.progress {
         println!(

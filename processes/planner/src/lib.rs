@@ -16,19 +16,35 @@ use pipesnake_types::scenario::LoadedScenario;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Why the planner is holding the robot still this tick (0 when it is not).
+/// Why the planner is holding the robot still this tick (0 when it is not); `Plan::hold`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
 pub enum Hold {
     /// Moving (or at least allowed to).
-    None,
+    None = 0,
     /// No fresh operator command.
-    OperatorStale,
+    OperatorStale = 1,
     /// The dead-man button is released.
-    NotEnabled,
+    NotEnabled = 2,
     /// The emergency stop is latched.
-    EStop,
+    EStop = 3,
     /// The servos hold their safe state (or report nothing): advancing would make targets jump.
-    RobotSafe,
+    RobotSafe = 4,
+}
+
+impl Hold {
+    /// The hold of a `Plan::hold` byte.
+    pub fn from_u8(v: u8) -> Option<Hold> {
+        [
+            Hold::None,
+            Hold::OperatorStale,
+            Hold::NotEnabled,
+            Hold::EStop,
+            Hold::RobotSafe,
+        ]
+        .get(v as usize)
+        .copied()
+    }
 }
 
 /// The planner: scheduler state plus the rules around it.
@@ -161,6 +177,9 @@ impl Planner {
             as u32;
         msg.estop = self.estop_latched as u8;
         msg.operator_fresh = op.is_some() as u8;
+        msg.operator_seq = op.map(|c| c.header.seq).unwrap_or(0);
+        msg.hold = hold as u8;
+        msg.robot_ready = robot_ready as u8;
         msg.finished = (self.plan.head_s_m >= self.designed.end_s_m - 1e-9
             && self.plan.mode[..self.plan.modules]
                 .iter()

@@ -87,7 +87,8 @@ fn run(
         let robot_ready = last_servo.as_ref().is_some_and(|s| {
             s.safe_state == 0 && now.saturating_sub(last_servo_ns) <= wall_deadline_ns
         });
-        let msg = planner.tick(op, robot_ready);
+        let mut msg = planner.tick(op, robot_ready);
+        msg.deadline_ns = now;
         plans.send(&msg)?;
         curves.update_connections()?;
         if let Some(path) = &config.planner.state_file {
@@ -105,6 +106,8 @@ fn run(
                 pid: std::process::id(),
                 process: 1,
                 state: 1,
+                input_gaps: operator.gaps,
+                input_received: operator.received,
                 ..Default::default()
             };
             h.header.tick = msg.header.tick;

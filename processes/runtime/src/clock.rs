@@ -14,6 +14,10 @@ pub struct Ticker {
 impl Ticker {
     /// A ticker whose first deadline is one period from now.
     pub fn new(period_ns: u64) -> Self {
+        // The kernel may defer a sleeper's wake-up by its timer slack (50 µs by default): ask
+        // for 1 ns so that the tick starts on time. Per thread; failure only costs precision.
+        // SAFETY: prctl with PR_SET_TIMERSLACK takes one integer.
+        unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
         Ticker {
             period_ns,
             next_ns: monotonic_ns() + period_ns,

@@ -29,6 +29,11 @@ pub trait Message: Copy + Default + Debug + ZeroCopySend + 'static {
     fn source(&self) -> usize {
         0
     }
+    /// Its versioned type name (`pipesnake/Plan/v2`), as iceoryx2 matches services by it.
+    fn type_name() -> &'static str {
+        // SAFETY: only reads the name the derive macro generated; nothing relies on it for layout.
+        unsafe { <Self as ZeroCopySend>::type_name() }
+    }
 }
 
 macro_rules! message {

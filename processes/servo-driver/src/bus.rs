@@ -85,6 +85,8 @@ pub struct Bus<P: Port> {
     rx: Vec<u8>,
     /// Counters.
     pub stats: Stats,
+    /// When the last write returned from the port, CLOCK_MONOTONIC ns.
+    pub last_sent_ns: u64,
     /// Busy-poll the port while waiting for replies instead of sleeping in the kernel: saves a
     /// wake-up per transaction (tens of µs on a VM) at the price of a busy core.
     pub spin: bool,
@@ -100,6 +102,7 @@ impl<P: Port> Bus<P> {
             margin_us: 3_000,
             rx: Vec::with_capacity(4096),
             stats: Stats::default(),
+            last_sent_ns: 0,
             spin: false,
         }
     }
@@ -127,7 +130,9 @@ impl<P: Port> Bus<P> {
     pub fn send(&mut self, packet: &[u8]) -> Result<(), Fault> {
         self.rx.clear();
         self.stats.sent += 1;
-        self.port.send(packet).map_err(|e| Fault::Io(e.to_string()))
+        let sent = self.port.send(packet).map_err(|e| Fault::Io(e.to_string()));
+        self.last_sent_ns = pipesnake_types::monotonic_ns();
+        sent
     }
 
     /// Sends `packet` and collects one reply per id of `expect` (in bus order), each with

@@ -302,6 +302,9 @@ impl<P: Port> Driver<P> {
             st.header.tick = t.header.tick;
             st.header.origin_stamp_ns = t.header.origin_stamp_ns;
         }
+        if !goals.is_empty() {
+            st.command_written_ns = self.bus.last_sent_ns;
+        }
         for s in &mut self.servos {
             let mut r = s.reading;
             r.torque_on = self.torque_on as u8;

@@ -1,13 +1,14 @@
 //! pipesnake-servo-driver: the Dynamixel bus as the stack's servo process. Same contract as the
-//! simulator: subscribes to joint targets, publishes servo state, one bus cycle per tick.
+//! simulator: subscribes to joint targets, publishes servo state, one bus cycle per joint-targets message, as it arrives.
 
 use clap::Parser;
-use pipesnake_runtime::{clock::Ticker, notify::Notifier, signals, Ipc};
+use pipesnake_runtime::{notify::Notifier, signals, Ipc};
 use pipesnake_servo_driver::bus::Bus;
 use pipesnake_servo_driver::driver::Driver;
 use pipesnake_servo_driver::table::Protocol;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{Health, JointTargets, ServoState};
+use pipesnake_types::monotonic_ns;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -65,18 +66,34 @@ fn run(config: &StackConfig, servos: &[pipesnake_types::config::ServoSpec]) -> a
     let deadline_ns = (config.simulator.targets_deadline_s / config.time_scale * 1e9) as u64;
     let mut notifier = Notifier::from_env();
     notifier.ready("driving the bus");
-    let mut ticker = Ticker::new(config.wall_period_ns());
+    // One bus cycle per joint-targets message, the moment it arrives (woken by its event, or
+    // spinning with `spin_wait`); without targets for 1.5 periods, a cycle anyway, so the servos
+    // keep being read and the safe state comes in at the deadline.
+    let period = Duration::from_nanos(config.wall_period_ns());
     let (mut last, mut last_ns) = (None::<JointTargets>, 0u64);
     let mut loops = 0u64;
     while !signals::terminating() {
-        let now = ticker.wait();
+        if d.spin_wait {
+            let give_up = monotonic_ns() + period.as_nanos() as u64 * 3 / 2;
+            // Poll, yielding between polls, so that it can share the hot core with kinematics.
+            while !targets.has_samples()? && monotonic_ns() < give_up && !signals::terminating() {
+                std::thread::yield_now();
+            }
+            targets.clear_events()?;
+        } else {
+            targets.wait(period * 3 / 2)?;
+        }
+        let now = monotonic_ns();
         if let Some(t) = targets.latest()? {
             (last, last_ns) = (Some(t), now);
         }
         let fresh = last
             .as_ref()
             .filter(|_| now.saturating_sub(last_ns) <= deadline_ns);
-        let st = driver.cycle(fresh, now, config.dt_s());
+        let mut st = driver.cycle(fresh, now, config.dt_s());
+        if fresh.is_some() {
+            st.targets_received_ns = last_ns;
+        }
         states.send(&st)?;
         notifier.watchdog(now);
         loops += 1;
@@ -88,6 +105,8 @@ fn run(config: &StackConfig, servos: &[pipesnake_types::config::ServoSpec]) -> a
                 pid: std::process::id(),
                 process: 3,
                 state: 1,
+                input_gaps: targets.gaps,
+                input_received: targets.received,
                 ..Default::default()
             })?;
         }

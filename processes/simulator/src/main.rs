@@ -74,6 +74,10 @@ fn run(
             .as_ref()
             .filter(|_| now.saturating_sub(last_t_ns) <= deadline_ns);
         let (mut servo, truth) = sim.step(config.dt_s(), fresh, last_plan.as_ref());
+        if fresh.is_some() {
+            servo.targets_received_ns = last_t_ns;
+            servo.command_written_ns = pipesnake_types::monotonic_ns();
+        }
         for r in servo
             .yaw
             .iter_mut()
@@ -92,6 +96,8 @@ fn run(
                 pid: std::process::id(),
                 process: 4,
                 state: 1,
+                input_gaps: targets.gaps,
+                input_received: targets.received,
                 ..Default::default()
             })?;
         }

@@ -1,0 +1,738 @@
+//! `pipesnake bench latency`: what each hop of the control tick costs on this machine, and what
+//! the same pipeline costs without shared memory. One run measures, one after the other and for
+//! the same duration and rate, these variants of planner → kinematics → servo-driver (the driver
+//! talks to the Dynamixel emulator on a real pty):
+//!
+//! - `inproc`: planner, kinematics and driver called in one thread — the floor, no IPC at all;
+//! - `uds`: kinematics in a child process, plans and targets as length-prefixed JSON over Unix
+//!   domain sockets (what one would otherwise write), the driver in the bench's receiving thread;
+//! - `iox-event`, `iox-spin`: the real stack processes (input, planner, kinematics, servo-driver)
+//!   launched from the shipped unit files, woken by iceoryx2 events or with kinematics and the
+//!   driver polling;
+//!
+//! each unpinned (the kernel places every process, default scheduler) and pinned (the shipped
+//! placement: kinematics alone on CPU 1 under SCHED_FIFO, the rest on CPU 0; spinning, the
+//! driver polls on CPU 0 yielding between polls, so the planner and input still get it). Latencies come from the stamps the messages carry (CLOCK_MONOTONIC,
+//! shared by all processes) into HDR histograms; losses from sequence numbers and ticks.
+
+use crate::run::bin_dir;
+use crate::supervisor::{load_units, Supervisor};
+use anyhow::{anyhow, bail, Context, Result};
+use hdrhistogram::Histogram;
+use pipesnake_input::{to_command, OperatorSource, Script};
+use pipesnake_kinematics::Kinematics;
+use pipesnake_planner::Planner;
+use pipesnake_runtime::{clock::Ticker, realtime, signals, Ipc};
+use pipesnake_servo_driver::{bus::Bus, driver::Driver, emulator::Emulator, pty, table::Protocol};
+use pipesnake_types::config::{InputSource, StackConfig, WaitMode};
+use pipesnake_types::messages::{Health, JointTargets, Plan, ServoState, TargetCurve};
+use pipesnake_types::monotonic_ns;
+use pipesnake_types::scenario::{LoadedScenario, Scenario};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::io::{Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Hop names, in table order.
+pub const HOPS: [&str; 7] = [
+    "planner tick lateness (wake-up + compute)",
+    "plan -> kinematics has it (IPC hop)",
+    "kinematics: plan in -> targets out",
+    "joint targets -> driver has them (IPC hop)",
+    "driver: targets in -> command bytes",
+    "plan -> command bytes on the port",
+    "operator input -> joint targets",
+];
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Seconds measured per variant (after a one-second warm-up).
+    pub duration_s: f64,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Wait modes of the iceoryx2 variants (empty: both).
+    pub waits: Vec<WaitMode>,
+    /// Pinnings (false: unpinned, true: pinned; empty: both).
+    pub pinnings: Vec<bool>,
+    /// Variants by transport: `inproc`, `uds`, `iox` (empty: all).
+    pub transports: Vec<String>,
+    /// The scenario whose route and operator script drive the planner.
+    pub scenario: PathBuf,
+    /// Working directory (configs, sockets, process output).
+    pub work_dir: PathBuf,
+}
+
+/// One hop's distribution, µs.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct HopStats {
+    /// What was measured.
+    pub hop: String,
+    /// Samples.
+    pub count: u64,
+    /// Percentiles and extremes, µs.
+    pub p50_us: f64,
+    /// 90th percentile, µs.
+    pub p90_us: f64,
+    /// 99th percentile, µs.
+    pub p99_us: f64,
+    /// 99.9th percentile, µs.
+    pub p999_us: f64,
+    /// Largest, µs.
+    pub max_us: f64,
+    /// (latency µs, fraction of samples at or below) for plotting the distribution.
+    pub cdf: Vec<(f64, f64)>,
+}
+
+/// Lost messages, counted from sequence numbers and tick numbers.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Loss {
+    /// Plans published during the measurement.
+    pub plans: u64,
+    /// Planned ticks for which no joint targets were published.
+    pub targets_missing: u64,
+    /// Ticks with joint targets that no command on the port was built from.
+    pub commands_missing: u64,
+    /// Gaps the kinematics process counted on its plan input (iceoryx2 variants).
+    pub kinematics_input_gaps: u64,
+    /// Gaps the driver counted on its joint-targets input (iceoryx2 variants).
+    pub driver_input_gaps: u64,
+    /// Gaps in what the bench itself received (must be 0 for the counts above to be complete).
+    pub bench_gaps: u64,
+}
+
+/// One variant's result.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Variant {
+    /// `inproc`, `uds-unpinned`, `iox-event-pinned`, …
+    pub name: String,
+    /// Seconds measured.
+    pub duration_s: f64,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Hops.
+    pub hops: Vec<HopStats>,
+    /// Losses.
+    pub loss: Loss,
+}
+
+/// The whole report (`--json`).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Report {
+    /// `uname -srm` and CPU model.
+    pub machine: String,
+    /// The variants in the order they ran.
+    pub variants: Vec<Variant>,
+}
+
+/// Latency samples of one variant, by hop.
+struct Recorder {
+    hist: BTreeMap<&'static str, Histogram<u64>>,
+}
+
+impl Recorder {
+    fn new() -> Self {
+        Recorder {
+            hist: BTreeMap::new(),
+        }
+    }
+    fn record(&mut self, hop: &'static str, from_ns: u64, to_ns: u64) {
+        if from_ns == 0 || to_ns == 0 {
+            return;
+        }
+        let h = self
+            .hist
+            .entry(hop)
+            .or_insert_with(|| Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("bounds"));
+        // Same clock in every process, so a negative difference is impossible; saturate anyway.
+        h.saturating_record(to_ns.saturating_sub(from_ns).max(1));
+    }
+    fn stats(&self) -> Vec<HopStats> {
+        HOPS.iter()
+            .filter_map(|hop| self.hist.get(hop).map(|h| (hop, h)))
+            .map(|(hop, h)| {
+                let us = |ns: u64| ns as f64 / 1e3;
+                let mut cdf = vec![];
+                for q in 0..=200 {
+                    let f = 1.0 - 10f64.powf(-(q as f64) * 4.0 / 200.0);
+                    cdf.push((us(h.value_at_quantile(f)), f));
+                }
+                cdf.push((us(h.max()), 1.0));
+                HopStats {
+                    hop: hop.to_string(),
+                    count: h.len(),
+                    p50_us: us(h.value_at_quantile(0.5)),
+                    p90_us: us(h.value_at_quantile(0.9)),
+                    p99_us: us(h.value_at_quantile(0.99)),
+                    p999_us: us(h.value_at_quantile(0.999)),
+                    max_us: us(h.max()),
+                    cdf,
+                }
+            })
+            .collect()
+    }
+}
+
+/// Runs every selected variant.
+pub fn latency(opts: &Options) -> Result<Report> {
+    if !(opts.rate_hz.is_finite() && opts.rate_hz >= 1.0 && opts.rate_hz <= 5000.0) {
+        bail!("--rate {}: expected 1 to 5000 Hz", opts.rate_hz);
+    }
+    if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
+        bail!(
+            "--duration {}: expected a positive number of seconds",
+            opts.duration_s
+        );
+    }
+    std::fs::create_dir_all(&opts.work_dir)
+        .with_context(|| format!("creating {}", opts.work_dir.display()))?;
+    let mut config = StackConfig::default();
+    config.rate_hz = opts.rate_hz;
+    config.time_scale = 1.0;
+    let scenario_path = std::fs::canonicalize(&opts.scenario)
+        .map_err(|e| anyhow!("{}: cannot read the scenario: {e}", opts.scenario.display()))?;
+    let loaded = Scenario::load(&scenario_path, &config.robot).map_err(|e| anyhow!("{e}"))?;
+    config.scenario = Some(scenario_path);
+    config.input.source = InputSource::Script;
+    let all = |v: &[String], t: &str| v.is_empty() || v.iter().any(|x| x == t);
+    let waits = if opts.waits.is_empty() {
+        vec![WaitMode::Event, WaitMode::Spin]
+    } else {
+        opts.waits.clone()
+    };
+    let pinnings = if opts.pinnings.is_empty() {
+        vec![false, true]
+    } else {
+        opts.pinnings.clone()
+    };
+    let mut out = vec![];
+    let pin_name = |p: bool| if p { "pinned" } else { "unpinned" };
+    if all(&opts.transports, "inproc") {
+        eprintln!("bench: inproc");
+        out.push(inproc(opts, &config, &loaded)?);
+    }
+    if all(&opts.transports, "uds") {
+        for &p in &pinnings {
+            eprintln!("bench: uds-{}", pin_name(p));
+            out.push(uds(opts, &config, &loaded, p)?);
+        }
+    }
+    if all(&opts.transports, "iox") {
+        for &w in &waits {
+            for &p in &pinnings {
+                let name = format!(
+                    "iox-{}-{}",
+                    if w == WaitMode::Spin { "spin" } else { "event" },
+                    pin_name(p)
+                );
+                eprintln!("bench: {name}");
+                out.push(iox(opts, &config, &name, w, p)?);
+            }
+            if signals::terminating() {
+                bail!("interrupted");
+            }
+        }
+    }
+    Ok(Report {
+        machine: machine(),
+        variants: out,
+    })
+}
+
+/// The machine, for the record.
+pub fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    // SAFETY: sysconf takes a constant.
+    let cpus = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default();
+    format!("{cpus} x {cpu}, Linux {kernel}")
+}
+
+/// An emulated robot's worth of MX-64s on a pty in this process, and a started driver on it.
+fn local_driver(config: &StackConfig) -> Result<Driver<Box<dyn serialport::SerialPort>>> {
+    let servos = config
+        .driver
+        .resolved(Path::new("defaults"), config.robot.units())
+        .map_err(|e| anyhow!("{e}"))?;
+    let ids: Vec<u8> = servos.iter().map(|s| s.id).collect();
+    let emu = Arc::new(Mutex::new(Emulator::new(Protocol::V1, &ids)));
+    let dev = pty::serve(emu, None).context("starting the emulator's pty")?;
+    let port = serialport::new(dev.to_string_lossy(), config.driver.baud)
+        .timeout(Duration::from_millis(5))
+        .open()
+        .with_context(|| format!("opening {}", dev.display()))?;
+    let mut driver = Driver::new(
+        Bus::new(port, Protocol::V1, config.driver.baud),
+        &servos,
+        config.robot.units(),
+        config.simulator.joint_speed_limit_rad_s,
+        Duration::from_secs_f64(config.driver.stale_after_s),
+    );
+    driver
+        .startup()
+        .map_err(|e| anyhow!("driver start-up: {e}"))?;
+    Ok(driver)
+}
+
+/// The operator command of the scenario's script at `tick`, stamped now.
+fn operator_at(
+    script: &mut Script,
+    tick: u64,
+    dt_s: f64,
+    seq: u64,
+) -> pipesnake_types::messages::OperatorCommand {
+    let mut c = to_command(&script.sample(tick as f64 * dt_s), script.kind());
+    let now = monotonic_ns();
+    c.header.seq = seq;
+    c.header.stamp_ns = now;
+    c.header.origin_stamp_ns = now;
+    c
+}
+
+fn record_targets(rec: &mut Recorder, plan_ns: u64, t: &JointTargets) {
+    rec.record(HOPS[1], plan_ns, t.plan_received_ns);
+    rec.record(HOPS[2], t.plan_received_ns, t.header.stamp_ns);
+    rec.record(HOPS[6], t.header.origin_stamp_ns, t.header.stamp_ns);
+}
+
+fn record_command(rec: &mut Recorder, plan_ns: u64, t: &JointTargets, st: &ServoState) {
+    rec.record(HOPS[3], t.header.stamp_ns, st.targets_received_ns);
+    rec.record(HOPS[4], st.targets_received_ns, st.command_written_ns);
+    rec.record(HOPS[5], plan_ns, st.command_written_ns);
+}
+
+/// The floor: one thread, no IPC.
+fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Result<Variant> {
+    let mut planner = Planner::new(config, loaded, None)?;
+    let mut kin = Kinematics::new(config.robot);
+    kin.set_curve(&planner.curve_message())
+        .map_err(|e| anyhow!("curve: {e}"))?;
+    let mut driver = local_driver(config)?;
+    let mut script = Script(loaded.scenario.operator.clone());
+    let mut rec = Recorder::new();
+    let mut loss = Loss::default();
+    let mut ticker = Ticker::new(config.wall_period_ns());
+    let (warm_up, end) = deadlines(opts);
+    let mut ready = false;
+    let mut seq = 0;
+    while monotonic_ns() < end && !signals::terminating() {
+        let deadline = ticker.wait();
+        seq += 1;
+        let op = operator_at(&mut script, planner.plan().tick, config.dt_s(), seq);
+        let mut plan = planner.tick(Some(&op), ready);
+        plan.header.stamp_ns = monotonic_ns();
+        let measuring = deadline >= warm_up;
+        loss.plans += measuring as u64;
+        let received = monotonic_ns();
+        let Ok(mut t) = kin.targets(&plan) else {
+            loss.targets_missing += measuring as u64;
+            continue;
+        };
+        t.plan_received_ns = received;
+        t.header.origin_stamp_ns = op.header.stamp_ns;
+        t.header.stamp_ns = monotonic_ns();
+        let st = driver.cycle(Some(&t), t.header.stamp_ns, config.dt_s());
+        ready = st.safe_state == 0;
+        if measuring {
+            rec.record(HOPS[0], deadline, plan.header.stamp_ns);
+            record_targets(&mut rec, plan.header.stamp_ns, &t);
+            let mut st = st;
+            st.targets_received_ns = t.header.stamp_ns;
+            if st.command_written_ns == 0 {
+                loss.commands_missing += 1;
+            } else {
+                record_command(&mut rec, plan.header.stamp_ns, &t, &st);
+            }
+        }
+    }
+    Ok(Variant {
+        name: "inproc".into(),
+        duration_s: opts.duration_s,
+        rate_hz: opts.rate_hz,
+        hops: rec.stats(),
+        loss,
+    })
+}
+
+fn deadlines(opts: &Options) -> (u64, u64) {
+    let now = monotonic_ns();
+    let warm_up = now + 1_000_000_000;
+    (warm_up, warm_up + (opts.duration_s * 1e9) as u64)
+}
+
+/// A frame on the Unix-socket pipeline: 4-byte little-endian length, then JSON.
+#[derive(Serialize, Deserialize)]
+enum Frame {
+    Curve(Box<TargetCurve>),
+    Plan(Box<Plan>),
+    Targets(Box<JointTargets>),
+    Stop,
+}
+
+fn write_frame(s: &mut UnixStream, f: &Frame) -> Result<()> {
+    let body = serde_json::to_vec(f)?;
+    let mut buf = Vec::with_capacity(body.len() + 4);
+    buf.extend_from_slice(&(body.len() as u32).to_le_bytes());
+    buf.extend_from_slice(&body);
+    s.write_all(&buf)?;
+    Ok(())
+}
+
+fn read_frame(s: &mut UnixStream, buf: &mut Vec<u8>) -> Result<Frame> {
+    let mut len = [0u8; 4];
+    s.read_exact(&mut len)?;
+    let n = u32::from_le_bytes(len) as usize;
+    if n > 1 << 20 {
+        bail!("frame of {n} bytes: not a pipesnake bench peer");
+    }
+    buf.resize(n, 0);
+    s.read_exact(buf)?;
+    Ok(serde_json::from_slice(buf)?)
+}
+
+/// The kinematics stage of the Unix-socket pipeline (`pipesnake bench uds-stage`): reads plans,
+/// writes targets stamped after computing them, as the kinematics process does.
+pub fn uds_stage(socket: &Path, config: &Path, pin: bool) -> Result<()> {
+    let config = StackConfig::load(config).map_err(|e| anyhow!("{e}"))?;
+    if pin {
+        realtime::apply(
+            Some(config.kinematics.cpu),
+            config.kinematics.realtime_priority,
+            true,
+        );
+    }
+    let mut s =
+        UnixStream::connect(socket).with_context(|| format!("connecting {}", socket.display()))?;
+    let mut kin = Kinematics::new(config.robot);
+    let mut buf = vec![];
+    loop {
+        match read_frame(&mut s, &mut buf)? {
+            Frame::Curve(c) => kin.set_curve(&c).map_err(|e| anyhow!("curve: {e}"))?,
+            Frame::Plan(p) => {
+                let received = monotonic_ns();
+                if let Ok(mut t) = kin.targets(&p) {
+                    t.plan_received_ns = received;
+                    t.header.origin_stamp_ns = p.header.origin_stamp_ns;
+                    t.header.seq = p.header.seq;
+                    t.header.stamp_ns = monotonic_ns();
+                    write_frame(&mut s, &Frame::Targets(Box::new(t)))?;
+                }
+            }
+            Frame::Stop | Frame::Targets(_) => {
+                write_frame(&mut s, &Frame::Stop)?;
+                return Ok(());
+            }
+        }
+    }
+}
+
+/// Plans out over a Unix socket to a kinematics child, targets back, the driver in this process.
+fn uds(
+    opts: &Options,
+    config: &StackConfig,
+    loaded: &LoadedScenario,
+    pin: bool,
+) -> Result<Variant> {
+    let name = format!("uds-{}", if pin { "pinned" } else { "unpinned" });
+    let sock = opts.work_dir.join(format!("{name}.sock"));
+    let _ = std::fs::remove_file(&sock);
+    let cfg_path = opts.work_dir.join(format!("{name}.toml"));
+    std::fs::write(&cfg_path, toml::to_string(config)?)?;
+    let listener =
+        UnixListener::bind(&sock).with_context(|| format!("binding {}", sock.display()))?;
+    let mut child = std::process::Command::new(std::env::current_exe()?)
+        .args(["bench", "uds-stage", "--socket"])
+        .arg(&sock)
+        .arg("--config")
+        .arg(&cfg_path)
+        .args(if pin { vec!["--pin"] } else { vec![] })
+        .spawn()
+        .context("starting the uds kinematics stage")?;
+    let (mut tx, _) = listener.accept()?;
+    let mut rx = tx.try_clone()?;
+    if pin {
+        realtime::apply(Some(0), 0, false);
+    }
+    let mut planner = Planner::new(config, loaded, None)?;
+    write_frame(&mut tx, &Frame::Curve(Box::new(planner.curve_message())))?;
+    // tick → (plan stamp, operator stamp), written by the planner thread, read by the receiver.
+    const RING: usize = 1 << 14;
+    let ring: Arc<Vec<(AtomicU64, AtomicU64)>> = Arc::new(
+        (0..RING)
+            .map(|_| (AtomicU64::new(0), AtomicU64::new(0)))
+            .collect(),
+    );
+    let ready = Arc::new(AtomicBool::new(false));
+    let (warm_up, end) = deadlines(opts);
+    let receiver = {
+        let (ring, ready, config) = (ring.clone(), ready.clone(), config.clone());
+        std::thread::spawn(move || -> Result<(Recorder, Loss, BTreeSet<u64>)> {
+            if pin {
+                realtime::apply(Some(0), 0, false);
+            }
+            let mut driver = local_driver(&config)?;
+            let (mut rec, mut loss, mut ticks) =
+                (Recorder::new(), Loss::default(), BTreeSet::new());
+            let mut buf = vec![];
+            while let Frame::Targets(t) = read_frame(&mut rx, &mut buf)? {
+                let received = monotonic_ns();
+                let mut st = driver.cycle(Some(&t), received, config.dt_s());
+                st.targets_received_ns = received;
+                ready.store(st.safe_state == 0, Ordering::Relaxed);
+                let slot = &ring[t.header.tick as usize % RING];
+                let plan_ns = slot.0.load(Ordering::Acquire);
+                if plan_ns >= warm_up {
+                    ticks.insert(t.header.tick);
+                    record_targets(&mut rec, plan_ns, &t);
+                    if st.command_written_ns == 0 {
+                        loss.commands_missing += 1;
+                    } else {
+                        record_command(&mut rec, plan_ns, &t, &st);
+                    }
+                }
+            }
+            Ok((rec, loss, ticks))
+        })
+    };
+    let mut script = Script(loaded.scenario.operator.clone());
+    let mut ticker = Ticker::new(config.wall_period_ns());
+    let mut planned = vec![];
+    let mut lateness = Recorder::new();
+    let mut seq = 0;
+    while monotonic_ns() < end && !signals::terminating() {
+        let deadline = ticker.wait();
+        seq += 1;
+        let op = operator_at(&mut script, planner.plan().tick, config.dt_s(), seq);
+        let mut plan = planner.tick(Some(&op), ready.load(Ordering::Relaxed));
+        plan.header.seq = seq;
+        plan.header.origin_stamp_ns = op.header.stamp_ns;
+        plan.header.stamp_ns = monotonic_ns();
+        let slot = &ring[plan.header.tick as usize % RING];
+        slot.1.store(op.header.stamp_ns, Ordering::Relaxed);
+        slot.0.store(plan.header.stamp_ns, Ordering::Release);
+        if deadline >= warm_up {
+            planned.push(plan.header.tick);
+            lateness.record(HOPS[0], deadline, plan.header.stamp_ns);
+        }
+        write_frame(&mut tx, &Frame::Plan(Box::new(plan)))?;
+    }
+    std::thread::sleep(Duration::from_millis(50));
+    write_frame(&mut tx, &Frame::Stop)?;
+    let _ = child.wait();
+    // The stage closes its end after Stop; the receiver's read then fails: that is its end.
+    let (mut rec, mut loss, ticks) = match receiver.join() {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => bail!("uds receiver: {e:#}"),
+        Err(_) => bail!("uds receiver panicked"),
+    };
+    let _ = std::fs::remove_file(&sock);
+    rec.hist.extend(lateness.hist);
+    loss.plans = planned.len() as u64;
+    loss.targets_missing = planned.iter().filter(|t| !ticks.contains(t)).count() as u64;
+    Ok(Variant {
+        name,
+        duration_s: opts.duration_s,
+        rate_hz: opts.rate_hz,
+        hops: rec.stats(),
+        loss,
+    })
+}
+
+/// The real processes over iceoryx2.
+fn iox(
+    opts: &Options,
+    base: &StackConfig,
+    name: &str,
+    wait: WaitMode,
+    pin: bool,
+) -> Result<Variant> {
+    let dir = opts.work_dir.join(name);
+    std::fs::create_dir_all(&dir)?;
+    let link = dir.join("ttyDXL");
+    let _ = std::fs::remove_file(&link);
+    let mut emulator = std::process::Command::new(std::env::current_exe()?)
+        .args(["dxl", "emulate", "--link"])
+        .arg(&link)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .context("starting the emulator")?;
+    let guard = KillOnDrop(&mut emulator);
+    let t0 = Instant::now();
+    while !link.exists() {
+        if t0.elapsed() > Duration::from_secs(10) {
+            bail!("the emulator did not create {} within 10 s", link.display());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut config = base.clone();
+    config.prefix = format!("bench{}{}", std::process::id(), name.replace('-', ""));
+    config.driver.port = link.clone();
+    config.kinematics.wait = wait;
+    config.driver.spin_wait = wait == WaitMode::Spin;
+    config.kinematics.pin = pin;
+    // SCHED_FIFO only when pinned and sleeping: a FIFO task that spins is throttled by the
+    // kernel (sched_rt_runtime_us: 50 ms off the CPU every second — measured here as 5 % of the
+    // ticks lost), so the spinning core runs under the default scheduler, alone on its CPU.
+    config.kinematics.realtime_priority = if pin && wait == WaitMode::Event {
+        50
+    } else {
+        0
+    };
+    // The operator's commands at the control rate, so that "operator input -> joint targets"
+    // measures the pipeline rather than the age of a 50 Hz gamepad sample.
+    config.input.rate_hz = config.rate_hz;
+    let cfg_path = dir.join("stack.toml");
+    std::fs::write(&cfg_path, toml::to_string(&config)?)?;
+    let mut units: Vec<_> = load_units(None)?
+        .into_iter()
+        .filter(|u| {
+            !matches!(
+                u.name.as_str(),
+                "pipesnake-simulator.service" | "pipesnake-logger.service"
+            )
+        })
+        .collect();
+    if !pin {
+        for u in &mut units {
+            u.cpu_affinity.clear();
+        }
+    }
+    let env: HashMap<String, String> = [
+        (
+            "PIPESNAKE_BIN".to_string(),
+            bin_dir()?.display().to_string(),
+        ),
+        (
+            "PIPESNAKE_CONFIG".to_string(),
+            cfg_path.display().to_string(),
+        ),
+        ("RUST_LOG".to_string(), "warn".to_string()),
+    ]
+    .into();
+    let ipc = Ipc::new(&config.prefix, "bench")?;
+    let mut plans = ipc.subscriber::<Plan>(1024)?;
+    let mut targets = ipc.subscriber::<JointTargets>(1024)?;
+    let mut servos = ipc.subscriber::<ServoState>(1024)?;
+    let mut health = ipc.subscriber::<Health>(64)?;
+    let mut sup = Supervisor::start(&units, env, &dir.join("processes"))?;
+    let (warm_up, end) = deadlines(opts);
+    let mut rec = Recorder::new();
+    let mut loss = Loss::default();
+    let mut plan_at: HashMap<u64, u64> = HashMap::new();
+    let mut target_at: HashMap<u64, JointTargets> = HashMap::new();
+    let (mut planned, mut targeted, mut commanded) =
+        (BTreeSet::new(), BTreeSet::new(), BTreeSet::new());
+    let mut last_health: HashMap<u8, Health> = HashMap::new();
+    let mut failure = None;
+    while monotonic_ns() < end + 100_000_000 && !signals::terminating() {
+        std::thread::sleep(Duration::from_millis(5));
+        for ev in sup.poll() {
+            if let crate::supervisor::Event::Failed { unit, reason } = ev {
+                failure = Some(format!("{unit} failed: {reason}"));
+            }
+        }
+        if failure.is_some() {
+            break;
+        }
+        plans.drain(|p| {
+            if p.deadline_ns >= warm_up && p.deadline_ns < end {
+                plan_at.insert(p.header.tick, p.header.stamp_ns);
+                planned.insert(p.header.tick);
+                rec.record(HOPS[0], p.deadline_ns, p.header.stamp_ns);
+            }
+        })?;
+        targets.drain(|t| {
+            if let Some(&p) = plan_at.get(&t.header.tick) {
+                targeted.insert(t.header.tick);
+                record_targets(&mut rec, p, t);
+                target_at.insert(t.header.tick, *t);
+            }
+        })?;
+        servos.drain(|s| {
+            if let (Some(t), Some(&p)) =
+                (target_at.get(&s.header.tick), plan_at.get(&s.header.tick))
+            {
+                if s.command_written_ns != 0 && commanded.insert(s.header.tick) {
+                    record_command(&mut rec, p, t, s);
+                }
+            }
+        })?;
+        health.drain(|h| {
+            last_health.insert(h.process, *h);
+        })?;
+    }
+    loss.bench_gaps = plans.gaps + targets.gaps + servos.gaps;
+    sup.stop_all();
+    drop(guard);
+    if let Some(f) = failure {
+        bail!(
+            "{name}: {f} (process output in {})",
+            dir.join("processes").display()
+        );
+    }
+    loss.plans = planned.len() as u64;
+    loss.targets_missing = planned.iter().filter(|t| !targeted.contains(t)).count() as u64;
+    loss.commands_missing = targeted.iter().filter(|t| !commanded.contains(t)).count() as u64;
+    loss.kinematics_input_gaps = last_health.get(&2).map(|h| h.input_gaps).unwrap_or(0);
+    loss.driver_input_gaps = last_health.get(&3).map(|h| h.input_gaps).unwrap_or(0);
+    if loss.plans == 0 {
+        bail!(
+            "{name}: no plans were published (process output in {})",
+            dir.join("processes").display()
+        );
+    }
+    Ok(Variant {
+        name: name.into(),
+        duration_s: opts.duration_s,
+        rate_hz: opts.rate_hz,
+        hops: rec.stats(),
+        loss,
+    })
+}
+
+struct KillOnDrop<'a>(&'a mut std::process::Child);
+
+impl Drop for KillOnDrop<'_> {
+    fn drop(&mut self) {
+        // SAFETY: kill takes a pid and a signal number.
+        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
+        let _ = self.0.wait();
+    }
+}
+
+/// Prints the report as one table per variant.
+pub fn print(r: &Report) {
+    println!("machine: {}", r.machine);
+    for v in &r.variants {
+        println!("\n{} ({} s at {} Hz)", v.name, v.duration_s, v.rate_hz);
+        println!(
+            "  {:<44} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "hop (µs)", "count", "p50", "p90", "p99", "p99.9", "max"
+        );
+        for h in &v.hops {
+            println!(
+                "  {:<44} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+                h.hop, h.count, h.p50_us, h.p90_us, h.p99_us, h.p999_us, h.max_us
+            );
+        }
+        let l = &v.loss;
+        println!(
+            "  lost: {} plans -> {} without targets, {} targets without a command; gaps: kinematics {}, driver {}, bench {}",
+            l.plans, l.targets_missing, l.commands_missing, l.kinematics_input_gaps, l.driver_input_gaps, l.bench_gaps
+        );
+    }
+}

@@ -1,0 +1,166 @@
+//! `pipesnake log info|echo LOG`: what a recorded run holds — topics, counts, rates, duration and
+//! gaps (recounted from sequence numbers, so a torn log without the logger's summary is covered
+//! too) — and one topic's messages as JSON lines, for `jq` and the like.
+
+use anyhow::{anyhow, bail, Result};
+use pipesnake_logger::{read, Record};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+
+/// One topic of a log.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct TopicInfo {
+    /// Topic leaf name.
+    pub topic: String,
+    /// Messages.
+    pub messages: u64,
+    /// Messages per second of log time.
+    pub rate_hz: f64,
+    /// Messages missing, from sequence numbers (per publisher).
+    pub gaps: u64,
+    /// Times a publisher's sequence started over (a restarted process).
+    pub restarts: u64,
+}
+
+/// A log's overview.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Info {
+    /// Stack prefix of the run.
+    pub prefix: String,
+    /// First to last message, s.
+    pub duration_s: f64,
+    /// Topics in name order.
+    pub topics: Vec<TopicInfo>,
+    /// Whether the logger's clean-stop summary is present.
+    pub clean_stop: bool,
+    /// Where the file was torn, if it was.
+    pub torn: Option<String>,
+}
+
+/// Reads the log at `path` and summarises it.
+pub fn info(path: &Path) -> Result<Info> {
+    let (records, torn) = read(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let mut prefix = String::new();
+    let mut clean_stop = false;
+    // (topic) -> (count, first, last, per-source last seq, gaps, restarts)
+    struct Acc {
+        n: u64,
+        first: u64,
+        last: u64,
+        seq: BTreeMap<u64, u64>,
+        gaps: u64,
+        restarts: u64,
+    }
+    let mut acc: BTreeMap<String, Acc> = BTreeMap::new();
+    for r in &records {
+        match r {
+            Record::Meta { prefix: p, .. } => prefix.clone_from(p),
+            Record::Summary { .. } => clean_stop = true,
+            Record::Message { topic, log_ns, msg } => {
+                let a = acc.entry(topic.clone()).or_insert(Acc {
+                    n: 0,
+                    first: *log_ns,
+                    last: *log_ns,
+                    seq: BTreeMap::new(),
+                    gaps: 0,
+                    restarts: 0,
+                });
+                a.n += 1;
+                a.first = a.first.min(*log_ns);
+                a.last = a.last.max(*log_ns);
+                // Health comes from every process, each with its own sequence.
+                let source = msg["process"].as_u64().unwrap_or(0);
+                let seq = msg["header"]["seq"].as_u64().unwrap_or(0);
+                let last = a.seq.entry(source).or_insert(0);
+                if seq <= *last {
+                    a.restarts += 1;
+                } else if *last != 0 {
+                    a.gaps += seq - *last - 1;
+                }
+                *last = seq;
+            }
+        }
+    }
+    let first = acc.values().map(|a| a.first).min().unwrap_or(0);
+    let last = acc.values().map(|a| a.last).max().unwrap_or(0);
+    let duration_s = last.saturating_sub(first) as f64 / 1e9;
+    let topics = acc
+        .into_iter()
+        .map(|(topic, a)| TopicInfo {
+            topic,
+            messages: a.n,
+            rate_hz: if a.last > a.first {
+                (a.n - 1) as f64 / ((a.last - a.first) as f64 / 1e9)
+            } else {
+                0.0
+            },
+            gaps: a.gaps,
+            restarts: a.restarts,
+        })
+        .collect();
+    Ok(Info {
+        prefix,
+        duration_s,
+        topics,
+        clean_stop,
+        torn,
+    })
+}
+
+/// Prints an [`Info`].
+pub fn print_info(path: &Path, i: &Info) {
+    println!("log       {}", path.display());
+    println!("prefix    {}", i.prefix);
+    println!("duration  {:.3} s", i.duration_s);
+    println!(
+        "end       {}",
+        match (&i.torn, i.clean_stop) {
+            (Some(t), _) => format!("torn: {t}"),
+            (None, true) => "clean stop (logger summary present)".into(),
+            (None, false) => "no logger summary (the logger did not stop cleanly)".into(),
+        }
+    );
+    println!(
+        "{:<16} {:>10} {:>10} {:>8} {:>9}",
+        "topic", "messages", "rate Hz", "gaps", "restarts"
+    );
+    for t in &i.topics {
+        println!(
+            "{:<16} {:>10} {:>10.1} {:>8} {:>9}",
+            t.topic, t.messages, t.rate_hz, t.gaps, t.restarts
+        );
+    }
+}
+
+/// Prints the messages of `topic` as JSON lines (at most `limit`).
+pub fn echo(path: &Path, topic: &str, limit: Option<usize>) -> Result<()> {
+    let (records, torn) = read(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let mut known = std::collections::BTreeSet::new();
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut n = 0;
+    for r in &records {
+        if let Record::Message { topic: t, msg, .. } = r {
+            known.insert(t.as_str());
+            if t == topic && limit.is_none_or(|l| n < l) {
+                serde_json::to_writer(&mut out, msg)?;
+                out.write_all(b"\n")?;
+                n += 1;
+            }
+        }
+    }
+    out.flush()?;
+    if n == 0 && !known.contains(topic) {
+        bail!(
+            "{}: no topic `{topic}`; the log has: {}",
+            path.display(),
+            known.into_iter().collect::<Vec<_>>().join(", ")
+        );
+    }
+    if let Some(t) = torn {
+        eprintln!("warning: {t}");
+    }
+    Ok(())
+}

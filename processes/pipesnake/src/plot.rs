@@ -1,0 +1,482 @@
+//! `pipesnake plot`: figures of a run in the paper's spirit, each as SVG and PNG — the mode of
+//! every module over time (Figs. 15–17: one band per module, coloured by mode), the time integral
+//! of ω_add (Figs. 18, 20), the joint-angle targets, the tracking error and wheel penetration,
+//! and the robot's shape in the pipe at several instants (side and top views) — and, from a
+//! `bench latency` report, the latency distribution of every hop by variant.
+//!
+//! Text is drawn with DejaVu Sans (Debian's fonts-dejavu-core), or the font given.
+
+use anyhow::{anyhow, bail, Context, Result};
+use pipesnake_control::scheduler::Mode;
+use pipesnake_logger::{messages, read};
+use pipesnake_types::messages::{GroundTruth, JointTargets, Plan};
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+const FONT_PATHS: [&str; 3] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/local/share/fonts/DejaVuSans.ttf",
+];
+
+/// Registers the font plotters draws text with (once per process).
+fn font(path: Option<&Path>) -> Result<()> {
+    static DONE: std::sync::OnceLock<std::result::Result<(), String>> = std::sync::OnceLock::new();
+    DONE.get_or_init(|| {
+        let candidates: Vec<PathBuf> = match path {
+            Some(p) => vec![p.to_path_buf()],
+            None => FONT_PATHS.iter().map(PathBuf::from).collect(),
+        };
+        let Some((p, bytes)) = candidates.iter().find_map(|p| std::fs::read(p).ok().map(|b| (p, b))) else {
+            return Err(format!(
+                "no font for the figures' text: looked for {}; install fonts-dejavu-core or pass --font PATH",
+                candidates.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+            ));
+        };
+        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+        plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+            .map_err(|_| format!("{}: not a usable TrueType/OpenType font", p.display()))
+    })
+    .clone()
+    .map_err(|e| anyhow!(e))
+}
+
+/// Colour of a mode (anti-slip, extending, normal, contracting).
+pub fn mode_colour(m: Mode) -> RGBColor {
+    match m {
+        Mode::AntiSlip => RGBColor(214, 39, 40),
+        Mode::Extending => RGBColor(255, 157, 0),
+        Mode::Normal => RGBColor(31, 119, 180),
+        Mode::Contracting => RGBColor(44, 160, 44),
+    }
+}
+
+const MODES: [(Mode, &str); 4] = [
+    (Mode::AntiSlip, "anti-slip"),
+    (Mode::Extending, "extending"),
+    (Mode::Normal, "normal"),
+    (Mode::Contracting, "contracting"),
+];
+
+/// Draws the body into `<dir>/<name>.svg` and `<dir>/<name>.png` (the same drawing code on
+/// both backends); evaluates to both paths.
+macro_rules! both {
+    ($dir:expr, $name:expr, $size:expr, |$root:ident| $body:block) => {{
+        let svg = $dir.join(format!("{}.svg", $name));
+        let png = $dir.join(format!("{}.png", $name));
+        {
+            let $root = SVGBackend::new(&svg, $size).into_drawing_area();
+            $root.fill(&WHITE).map_err(e)?;
+            let draw = || -> Result<()> {
+                let $root = &$root;
+                $body
+            };
+            draw()?;
+            $root
+                .present()
+                .map_err(|err| anyhow!("{}: {err}", svg.display()))?;
+        }
+        {
+            let $root = BitMapBackend::new(&png, $size).into_drawing_area();
+            $root.fill(&WHITE).map_err(e)?;
+            let draw = || -> Result<()> {
+                let $root = &$root;
+                $body
+            };
+            draw()?;
+            $root
+                .present()
+                .map_err(|err| anyhow!("{}: {err}", png.display()))?;
+        }
+        vec![svg, png]
+    }};
+}
+
+fn e<E: std::fmt::Display>(x: E) -> anyhow::Error {
+    anyhow!("drawing: {x}")
+}
+
+/// A mode stretch of one module: (module, start s, end s, mode).
+pub type Band = (usize, f64, f64, Mode);
+
+/// The mode bands of every module over time, from the plans (time = tick × dt).
+pub fn mode_bands(plans: &[Plan]) -> Vec<Band> {
+    let mut out: Vec<Band> = vec![];
+    let Some(first) = plans.first() else {
+        return out;
+    };
+    let m = first.modules as usize;
+    let mut open: Vec<Option<(f64, Mode)>> = vec![None; m];
+    let mut last_t = 0.0;
+    for p in plans {
+        let t = p.header.tick as f64 * p.dt_s;
+        last_t = t;
+        for (j, o) in open.iter_mut().enumerate() {
+            let Some(mode) = Mode::from_u8(p.mode[j]) else {
+                continue;
+            };
+            match *o {
+                Some((_, cur)) if cur == mode => {}
+                Some((t0, cur)) => {
+                    out.push((j, t0, t, cur));
+                    *o = Some((t, mode));
+                }
+                None => *o = Some((t, mode)),
+            }
+        }
+    }
+    for (j, o) in open.iter().enumerate() {
+        if let Some((t0, cur)) = o {
+            out.push((j, *t0, last_t, *cur));
+        }
+    }
+    out
+}
+
+/// Figures of the run logged at `log` into `out`; returns the files written.
+pub fn run_figures(log: &Path, out: &Path, font_path: Option<&Path>) -> Result<Vec<PathBuf>> {
+    font(font_path)?;
+    let (records, torn) = read(log).map_err(|err| anyhow!("{}: {err}", log.display()))?;
+    if let Some(t) = torn {
+        eprintln!("warning: {t} (plotting what precedes it)");
+    }
+    let plans: Vec<Plan> = messages(&records, "plan");
+    let targets: Vec<JointTargets> = messages(&records, "joint_targets");
+    let truth: Vec<GroundTruth> = messages(&records, "ground_truth");
+    if plans.is_empty() {
+        bail!("{}: no plans to plot", log.display());
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let t_of = |tick: u64| tick as f64 * plans[0].dt_s;
+    let t_end = t_of(plans.last().unwrap().header.tick);
+    let m = plans[0].modules as usize;
+    let mut files = vec![];
+
+    // Modes (Figs. 15–17).
+    let bands = mode_bands(&plans);
+    files.extend(both!(out, "modes", (1000, 90 + 50 * m as u32), |root| {
+        let mut c = ChartBuilder::on(root)
+            .caption("Mode of each module", ("sans-serif", 22))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(90)
+            .build_cartesian_2d(0.0..t_end.max(1e-3), 0.0..m as f64)
+            .map_err(e)?;
+        c.configure_mesh()
+            .disable_y_mesh()
+            .y_labels(m)
+            .y_label_formatter(&|y| format!("module {}", m - (*y as usize).min(m - 1)))
+            .x_desc("time (s)")
+            .draw()
+            .map_err(e)?;
+        for (j, t0, t1, mode) in &bands {
+            // Module 1 (the head's) on top.
+            let y = (m - 1 - j) as f64;
+            c.draw_series(std::iter::once(Rectangle::new(
+                [(*t0, y + 0.15), (*t1, y + 0.85)],
+                mode_colour(*mode).filled(),
+            )))
+            .map_err(e)?;
+        }
+        for (mode, name) in MODES {
+            c.draw_series(std::iter::once(Rectangle::new(
+                [(0.0, -1.0), (0.0, -1.0)],
+                mode_colour(mode).filled(),
+            )))
+            .map_err(e)?
+            .label(name)
+            .legend(move |(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 14, y + 5)], mode_colour(mode).filled())
+            });
+        }
+        c.configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
+        Ok(())
+    }));
+
+    // ∫ω_add dt (Figs. 18, 20).
+    let mut integral = vec![];
+    let mut acc = 0.0;
+    for p in &plans {
+        acc += p.omega_add_rad_s * p.dt_s;
+        integral.push((t_of(p.header.tick), acc, p.omega_add_rad_s));
+    }
+    let (lo, hi) = integral
+        .iter()
+        .fold((0.0f64, 0.0f64), |(lo, hi), (_, a, w)| {
+            (lo.min(*a).min(*w), hi.max(*a).max(*w))
+        });
+    files.extend(both!(out, "omega_add", (1000, 400), |root| {
+        let mut c = ChartBuilder::on(root)
+            .caption(
+                "Additional wheel speed ω_add and its time integral",
+                ("sans-serif", 22),
+            )
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_end.max(1e-3), (lo - 0.1)..(hi + 0.1))
+            .map_err(e)?;
+        c.configure_mesh()
+            .x_desc("time (s)")
+            .y_desc("rad/s, rad")
+            .draw()
+            .map_err(e)?;
+        c.draw_series(LineSeries::new(
+            integral.iter().map(|(t, a, _)| (*t, *a)),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(e)?
+        .label("∫ω_add dt (rad)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+        c.draw_series(LineSeries::new(
+            integral.iter().map(|(t, _, w)| (*t, *w)),
+            RED,
+        ))
+        .map_err(e)?
+        .label("ω_add (rad/s)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+        c.configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .draw()
+            .map_err(e)?;
+        Ok(())
+    }));
+
+    // Joint-angle targets.
+    if let Some(first) = targets.first() {
+        let n = first.units as usize;
+        let (lo, hi) = targets.iter().fold((0.0f64, 0.0f64), |(lo, hi), t| {
+            let it = t.yaw_rad[..n].iter().chain(&t.pitch_rad[..n - 1]);
+            it.fold((lo, hi), |(lo, hi), v| (lo.min(*v), hi.max(*v)))
+        });
+        files.extend(both!(out, "joints", (1000, 600), |root| {
+            let areas = root.split_evenly((2, 1));
+            for (k, (area, name)) in areas
+                .iter()
+                .zip(["yaw φ_i,d (rad)", "pitch ψ_i,d (rad)"])
+                .enumerate()
+            {
+                let mut c = ChartBuilder::on(area)
+                    .caption(format!("Joint targets: {name}"), ("sans-serif", 18))
+                    .margin(8)
+                    .x_label_area_size(30)
+                    .y_label_area_size(50)
+                    .build_cartesian_2d(0.0..t_end.max(1e-3), (lo - 0.05)..(hi + 0.05))
+                    .map_err(e)?;
+                c.configure_mesh().x_desc("time (s)").draw().map_err(e)?;
+                let count = if k == 0 { n } else { n - 1 };
+                for i in 0..count {
+                    let colour = Palette99::pick(i).to_rgba();
+                    c.draw_series(LineSeries::new(
+                        targets.iter().map(|t| {
+                            (
+                                t_of(t.header.tick),
+                                if k == 0 { t.yaw_rad[i] } else { t.pitch_rad[i] },
+                            )
+                        }),
+                        colour,
+                    ))
+                    .map_err(e)?;
+                }
+            }
+            Ok(())
+        }));
+    }
+
+    // Tracking error and penetration (simulator ground truth).
+    if !truth.is_empty() {
+        let series: Vec<(f64, f64, f64)> = truth
+            .iter()
+            .map(|g| {
+                let pen = g.penetration_m[..g.units as usize]
+                    .iter()
+                    .cloned()
+                    .fold(f64::NEG_INFINITY, f64::max);
+                (t_of(g.header.tick), g.tracking_error_m * 1e3, pen * 1e3)
+            })
+            .collect();
+        let hi = series.iter().fold(1.0f64, |h, (_, a, b)| h.max(*a).max(*b));
+        let lo = series.iter().fold(0.0f64, |l, (_, _, b)| l.min(*b));
+        files.extend(both!(out, "tracking", (1000, 400), |root| {
+            let mut c = ChartBuilder::on(root)
+                .caption(
+                    "Tracking error of normal-mode joints and worst wheel penetration",
+                    ("sans-serif", 20),
+                )
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..t_end.max(1e-3), (lo - 1.0)..(hi * 1.1))
+                .map_err(e)?;
+            c.configure_mesh()
+                .x_desc("time (s)")
+                .y_desc("mm")
+                .draw()
+                .map_err(e)?;
+            c.draw_series(LineSeries::new(
+                series.iter().map(|(t, a, _)| (*t, *a)),
+                BLUE,
+            ))
+            .map_err(e)?
+            .label("tracking error (mm)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
+            c.draw_series(LineSeries::new(
+                series.iter().map(|(t, _, b)| (*t, *b)),
+                RED,
+            ))
+            .map_err(e)?
+            .label("worst penetration (mm; negative: clearance)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+            c.configure_series_labels()
+                .border_style(BLACK)
+                .background_style(WHITE.mix(0.8))
+                .draw()
+                .map_err(e)?;
+            Ok(())
+        }));
+
+        // The robot's shape at six instants: side (x–z) and top (x–y) views, axles coloured by
+        // the mode of their module, the head's path as the curve followed.
+        let picks: Vec<&GroundTruth> = (0..6).map(|k| &truth[(truth.len() - 1) * k / 5]).collect();
+        let plan_at = |tick: u64| {
+            plans
+                .iter()
+                .rev()
+                .find(|p| p.header.tick <= tick)
+                .unwrap_or(&plans[0])
+        };
+        let path: Vec<[f64; 3]> = truth.iter().step_by(10).map(|g| g.head_m).collect();
+        let all = truth.iter().flat_map(|g| {
+            g.axle_m[..g.units as usize]
+                .iter()
+                .copied()
+                .chain([g.head_m])
+        });
+        let (mut mn, mut mx) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for p in all {
+            for a in 0..3 {
+                mn[a] = mn[a].min(p[a]);
+                mx[a] = mx[a].max(p[a]);
+            }
+        }
+        files.extend(both!(out, "shape", (1200, 700), |root| {
+            let (side, top) = root.split_horizontally(600);
+            for (area, (a, b), name) in [
+                (&side, (0, 2), "side view (x–z)"),
+                (&top, (0, 1), "top view (x–y)"),
+            ] {
+                let span = (mx[a] - mn[a]).max(mx[b] - mn[b]) + 0.1;
+                let mut c = ChartBuilder::on(area)
+                    .caption(format!("Robot in the pipe, {name}"), ("sans-serif", 18))
+                    .margin(10)
+                    .x_label_area_size(30)
+                    .y_label_area_size(50)
+                    .build_cartesian_2d(
+                        (mn[a] - 0.05)..(mn[a] + span),
+                        (mn[b] - 0.05)..(mn[b] + span),
+                    )
+                    .map_err(e)?;
+                c.configure_mesh()
+                    .x_desc("m")
+                    .y_desc("m")
+                    .draw()
+                    .map_err(e)?;
+                c.draw_series(LineSeries::new(
+                    path.iter().map(|p| (p[a], p[b])),
+                    BLACK.mix(0.3).stroke_width(6),
+                ))
+                .map_err(e)?;
+                for g in &picks {
+                    let plan = plan_at(g.header.tick);
+                    let n = g.units as usize;
+                    let pts: Vec<(f64, f64)> = std::iter::once(g.head_m)
+                        .chain(g.axle_m[..n].iter().copied())
+                        .map(|p| (p[a], p[b]))
+                        .collect();
+                    c.draw_series(LineSeries::new(pts.clone(), BLACK.stroke_width(1)))
+                        .map_err(e)?;
+                    for (i, p) in pts.iter().enumerate().skip(1) {
+                        // Axle i sits on pitch joint i; module j spans pitch joints 2j−1..2j+1:
+                        // colour axle i by module ⌈i/2⌉ (its front end or middle).
+                        let module = (i.div_ceil(2)).clamp(1, m) - 1;
+                        let colour = Mode::from_u8(plan.mode[module])
+                            .map(mode_colour)
+                            .unwrap_or(RGBColor(0, 0, 0));
+                        c.draw_series(std::iter::once(Circle::new(*p, 4, colour.filled())))
+                            .map_err(e)?;
+                    }
+                    c.draw_series(std::iter::once(Text::new(
+                        format!("{:.0} s", t_of(g.header.tick)),
+                        (g.head_m[a], g.head_m[b]),
+                        ("sans-serif", 13),
+                    )))
+                    .map_err(e)?;
+                }
+            }
+            Ok(())
+        }));
+    }
+    Ok(files)
+}
+
+/// Latency distributions of a `bench latency` report (one panel per hop, one line per variant).
+pub fn bench_figures(report: &Path, out: &Path, font_path: Option<&Path>) -> Result<Vec<PathBuf>> {
+    font(font_path)?;
+    let text =
+        std::fs::read_to_string(report).with_context(|| format!("reading {}", report.display()))?;
+    let r: crate::bench::Report = serde_json::from_str(&text)
+        .map_err(|err| anyhow!("{}: not a bench latency report: {err}", report.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let hops = crate::bench::HOPS;
+    Ok(both!(out, "latency", (1400, 1200), |root| {
+        let areas = root.split_evenly((4, 2));
+        for (area, hop) in areas.iter().zip(hops) {
+            let max = r
+                .variants
+                .iter()
+                .flat_map(|v| v.hops.iter().filter(|h| h.hop == hop).map(|h| h.p999_us))
+                .fold(1.0f64, f64::max);
+            let mut c = ChartBuilder::on(area)
+                .caption(hop, ("sans-serif", 15))
+                .margin(6)
+                .x_label_area_size(30)
+                .y_label_area_size(45)
+                .build_cartesian_2d((0.05f64..max * 1.5).log_scale(), 0.0..1.0)
+                .map_err(e)?;
+            c.configure_mesh()
+                .x_desc("µs (log)")
+                .y_desc("fraction ≤")
+                .draw()
+                .map_err(e)?;
+            for (k, v) in r.variants.iter().enumerate() {
+                let Some(h) = v.hops.iter().find(|h| h.hop == hop) else {
+                    continue;
+                };
+                let colour = Palette99::pick(k).to_rgba();
+                c.draw_series(LineSeries::new(
+                    h.cdf.iter().map(|(us, f)| (us.max(0.05), *f)),
+                    colour.stroke_width(2),
+                ))
+                .map_err(e)?
+                .label(v.name.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
+                });
+            }
+            c.configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .label_font(("sans-serif", 11))
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(e)?;
+        }
+        Ok(())
+    }))
+}

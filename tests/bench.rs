@@ -1,0 +1,114 @@
+//! `pipesnake bench latency` end to end: every variant runs its real pipeline (one process, Unix
+//! sockets to a child process, the stack's processes over iceoryx2) and reports every hop. The
+//! figures themselves are the benchmark's to report (README), not asserted here; what is asserted
+//! is that each variant measured what it claims, tick by tick.
+
+use pipesnake_e2e::*;
+
+#[test]
+fn bench_latency_measures_every_hop_of_every_variant() {
+    let dir = temp_dir("bench");
+    let json = dir.join("bench.json");
+    let out = std::process::Command::new(bin_dir().join("pipesnake"))
+        .current_dir(root())
+        .args([
+            "bench",
+            "latency",
+            "--duration",
+            "2",
+            "--rate",
+            "500",
+            "--json",
+        ])
+        .arg(&json)
+        .arg("--work-dir")
+        .arg(dir.join("work"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let names: Vec<&str> = r["variants"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "inproc",
+            "uds-unpinned",
+            "uds-pinned",
+            "iox-event-unpinned",
+            "iox-event-pinned",
+            "iox-spin-unpinned",
+            "iox-spin-pinned"
+        ]
+    );
+    for v in r["variants"].as_array().unwrap() {
+        let name = v["name"].as_str().unwrap();
+        let plans = v["loss"]["plans"].as_u64().unwrap();
+        // 2 s at 500 Hz: 1000 ticks, give or take the edges of the window.
+        assert!((950..=1010).contains(&plans), "{name}: {plans} plans");
+        assert_eq!(
+            v["loss"]["bench_gaps"], 0,
+            "{name}: the bench itself lost messages"
+        );
+        let hops = v["hops"].as_array().unwrap();
+        assert_eq!(hops.len(), 7, "{name}: {hops:?}");
+        // Every planned tick is measured on every hop it reached: the counts and the losses
+        // account for each other (to a tick or two at the edges of the window).
+        let loss = |k: &str| v["loss"][k].as_u64().unwrap() as i64;
+        let targeted = plans as i64 - loss("targets_missing");
+        let commanded = targeted - loss("commands_missing");
+        let expected = [
+            plans as i64,
+            targeted,
+            targeted,
+            commanded,
+            commanded,
+            commanded,
+            targeted,
+        ];
+        assert!(commanded > plans as i64 / 2, "{name}: {v}");
+        for (h, want) in hops.iter().zip(expected) {
+            let count = h["count"].as_u64().unwrap() as i64;
+            assert!(
+                (count - want).abs() <= 2,
+                "{name} {}: {count} measured, {want} expected: {v}",
+                h["hop"]
+            );
+            let q: Vec<f64> = ["p50_us", "p90_us", "p99_us", "p999_us", "max_us"]
+                .iter()
+                .map(|k| h[*k].as_f64().unwrap())
+                .collect();
+            assert!(
+                q.windows(2).all(|w| w[0] <= w[1]) && q[0] >= 0.0,
+                "{name} {}: {q:?}",
+                h["hop"]
+            );
+            let cdf = h["cdf"].as_array().unwrap();
+            assert!(
+                cdf.len() > 100 && cdf.last().unwrap()[1] == 1.0,
+                "{name}: cdf"
+            );
+        }
+        // Tick by tick the end-to-end time contains the driver's part, so its median does too.
+        let p50 = |hop: &str| {
+            hops.iter().find(|h| h["hop"] == hop).unwrap()["p50_us"]
+                .as_f64()
+                .unwrap()
+        };
+        assert!(
+            p50("plan -> command bytes on the port") >= p50("driver: targets in -> command bytes"),
+            "{name}"
+        );
+    }
+    assert!(stdout.contains("machine: "), "{stdout}");
+}
