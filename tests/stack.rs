@@ -72,6 +72,7 @@ fn case1_runs_to_completion() {
         c["attachments"],
         serde_json::json!(["stack.toml", "scenario.toml"])
     );
+    figures_show_what_they_claim(&log_path, &plans, &dir.join("figures"));
     // log info agrees, and log echo prints the topic.
     let out = pipesnake(&["log", "info", "--json", log_path.to_str().unwrap()]);
     let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -286,6 +287,86 @@ fn killed_planner_resumes_where_it_was() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(text.contains("(1 planner restarts followed)"), "{text}");
+}
+
+/// `pipesnake plot` draws every figure as SVG and PNG, and the mode figure has one band per
+/// module whose colours change where the logged plans change mode.
+fn figures_show_what_they_claim(log: &std::path::Path, plans: &[Plan], out: &std::path::Path) {
+    let o = pipesnake(&[
+        "plot",
+        log.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for name in ["modes", "omega_add", "joints", "tracking", "shape"] {
+        let png = out.join(format!("{name}.png"));
+        let decoder = png::Decoder::new(std::fs::File::open(&png).unwrap());
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert!(
+            info.width >= 1000 && info.height >= 300,
+            "{name}: {}x{}",
+            info.width,
+            info.height
+        );
+        let colours: std::collections::HashSet<&[u8]> =
+            buf[..info.buffer_size()].chunks(3).collect();
+        assert!(colours.len() > 10, "{name}.png is (nearly) blank");
+        assert!(std::fs::read_to_string(out.join(format!("{name}.svg")))
+            .unwrap()
+            .contains("<svg"));
+    }
+    // The band rectangles of modes.svg: (y, x, width, colour), legend swatches excluded.
+    let svg = std::fs::read_to_string(out.join("modes.svg")).unwrap();
+    let colour_of = |mode: u8| ["#D62728", "#FF9D00", "#1F77B4", "#2CA02C"][mode as usize];
+    let attr = |r: &str, k: &str| -> String {
+        let at = r.find(&format!(" {k}=\"")).unwrap() + k.len() + 3;
+        r[at..].split('"').next().unwrap().to_string()
+    };
+    let mut rows: std::collections::BTreeMap<i64, Vec<(f64, f64, String)>> = Default::default();
+    for r in svg.split("<rect").skip(1) {
+        let fill = attr(r, "fill");
+        if !(0..4).any(|m| colour_of(m) == fill) || attr(r, "height").parse::<f64>().unwrap() < 20.0
+        {
+            continue;
+        }
+        let (y, x, w) = (attr(r, "y"), attr(r, "x"), attr(r, "width"));
+        rows.entry(y.parse().unwrap()).or_default().push((
+            x.parse().unwrap(),
+            w.parse().unwrap(),
+            fill,
+        ));
+    }
+    let m = plans[0].modules as usize;
+    assert_eq!(rows.len(), m, "one band per module: {rows:?}");
+    let t_end = plans.last().unwrap().header.tick as f64 * plans[0].dt_s;
+    for (k, bands) in rows.values_mut().enumerate() {
+        bands.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let x0 = bands[0].0;
+        let x1 = bands.last().map(|b| b.0 + b.1).unwrap();
+        // The logged mode changes of module k (top band: module 1).
+        let mut changes = vec![];
+        for w in plans.windows(2) {
+            if w[0].mode[k] != w[1].mode[k] {
+                changes.push((w[1].header.tick as f64 * w[1].dt_s, w[1].mode[k]));
+            }
+        }
+        let sequence: Vec<&str> = bands.iter().map(|b| b.2.as_str()).collect();
+        let mut expected = vec![colour_of(plans[0].mode[k])];
+        expected.extend(changes.iter().map(|c| colour_of(c.1)));
+        assert_eq!(sequence, expected, "module {}: band colours", k + 1);
+        for (band, (t, _)) in bands.iter().skip(1).zip(&changes) {
+            let t_drawn = (band.0 - x0) / (x1 - x0) * t_end;
+            let px = (x1 - x0) / t_end;
+            assert!(
+                (t_drawn - t).abs() * px <= 1.5,
+                "module {}: change at {t} s drawn at {t_drawn} s",
+                k + 1
+            );
+        }
+    }
 }
 
 fn pipesnake(args: &[&str]) -> std::process::Output {

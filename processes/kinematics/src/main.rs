@@ -69,9 +69,10 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
                 while !plans.has_samples()? && !signals::terminating() {
                     std::hint::spin_loop();
                 }
-                plans.clear_events()?;
             }
         }
+        // Woken with a plan pending (or by the timeout): the end of the IPC hop.
+        let received = monotonic_ns();
         if let Some(c) = curves.latest()? {
             if kin.curve_version() != Some(c.version) {
                 match kin.set_curve(&c) {
@@ -85,7 +86,6 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
         }
         let mut pending = None;
         plans.drain(|p| pending = Some(*p))?;
-        let received = monotonic_ns();
         if let Some(plan) = pending {
             match kin.targets(&plan) {
                 Ok(mut t) => {
@@ -101,6 +101,10 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
                     }
                 }
             }
+        }
+        if k.wait == WaitMode::Spin {
+            // The notifications nobody waits for, consumed off the hot path (a system call).
+            plans.clear_events()?;
         }
         let now = monotonic_ns();
         notifier.watchdog(now);

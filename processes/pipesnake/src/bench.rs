@@ -464,9 +464,7 @@ fn uds(
         .context("starting the uds kinematics stage")?;
     let (mut tx, _) = listener.accept()?;
     let mut rx = tx.try_clone()?;
-    if pin {
-        realtime::apply(Some(0), 0, false);
-    }
+    set_affinity(if pin { Some(0) } else { None });
     let mut planner = Planner::new(config, loaded, None)?;
     write_frame(&mut tx, &Frame::Curve(Box::new(planner.curve_message())))?;
     // tick → (plan stamp, operator stamp), written by the planner thread, read by the receiver.
@@ -481,9 +479,6 @@ fn uds(
     let receiver = {
         let (ring, ready, config) = (ring.clone(), ready.clone(), config.clone());
         std::thread::spawn(move || -> Result<(Recorder, Loss, BTreeSet<u64>)> {
-            if pin {
-                realtime::apply(Some(0), 0, false);
-            }
             let mut driver = local_driver(&config)?;
             let (mut rec, mut loss, mut ticks) =
                 (Recorder::new(), Loss::default(), BTreeSet::new());
@@ -540,6 +535,7 @@ fn uds(
         Err(_) => bail!("uds receiver panicked"),
     };
     let _ = std::fs::remove_file(&sock);
+    set_affinity(None);
     rec.hist.extend(lateness.hist);
     loss.plans = planned.len() as u64;
     loss.targets_missing = planned.iter().filter(|t| !ticks.contains(t)).count() as u64;
@@ -564,6 +560,9 @@ fn iox(
     std::fs::create_dir_all(&dir)?;
     let link = dir.join("ttyDXL");
     let _ = std::fs::remove_file(&link);
+    // Pinned: this process and the emulator it starts (a stand-in for the servos) stay off the
+    // hot core too, as every other process of the stack does.
+    set_affinity(if pin { Some(0) } else { None });
     let mut emulator = std::process::Command::new(std::env::current_exe()?)
         .args(["dxl", "emulate", "--link"])
         .arg(&link)
@@ -678,6 +677,7 @@ fn iox(
     loss.bench_gaps = plans.gaps + targets.gaps + servos.gaps;
     sup.stop_all();
     drop(guard);
+    set_affinity(None);
     if let Some(f) = failure {
         bail!(
             "{name}: {f} (process output in {})",
@@ -702,6 +702,21 @@ fn iox(
         hops: rec.stats(),
         loss,
     })
+}
+
+/// Pins the calling thread (and what it spawns from now on) to `cpu`, or lets it run anywhere.
+fn set_affinity(cpu: Option<usize>) {
+    // SAFETY: cpu_set_t is plain data; sched_setaffinity reads it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        let cpus = libc::sysconf(libc::_SC_NPROCESSORS_ONLN).max(1) as usize;
+        for c in 0..cpus {
+            if cpu.is_none_or(|p| p == c) {
+                libc::CPU_SET(c, &mut set);
+            }
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
 }
 
 struct KillOnDrop<'a>(&'a mut std::process::Child);

@@ -206,6 +206,11 @@ impl<T: Message> Pub<T> {
     /// Stamps (`seq`, `stamp_ns`; `tick` and `origin_stamp_ns` are the caller's), sends, notifies.
     /// Returns the stamp.
     pub fn send(&mut self, msg: &T) -> Result<u64> {
+        // Loan first, stamp last: the stamp is the moment the message goes into shared memory.
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| anyhow!("loan on {}: {e:?}", T::TOPIC.leaf()))?;
         let mut msg = *msg;
         self.seq += 1;
         let stamp = monotonic_ns();
@@ -216,10 +221,6 @@ impl<T: Message> Pub<T> {
             // A message that descends from no operator input is its own origin.
             h.origin_stamp_ns = stamp;
         }
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| anyhow!("loan on {}: {e:?}", T::TOPIC.leaf()))?;
         sample
             .write_payload(msg)
             .send()

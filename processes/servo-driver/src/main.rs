@@ -79,7 +79,6 @@ fn run(config: &StackConfig, servos: &[pipesnake_types::config::ServoSpec]) -> a
             while !targets.has_samples()? && monotonic_ns() < give_up && !signals::terminating() {
                 std::thread::yield_now();
             }
-            targets.clear_events()?;
         } else {
             targets.wait(period * 3 / 2)?;
         }
@@ -95,6 +94,10 @@ fn run(config: &StackConfig, servos: &[pipesnake_types::config::ServoSpec]) -> a
             st.targets_received_ns = last_ns;
         }
         states.send(&st)?;
+        if d.spin_wait {
+            // The notifications nobody waits for, consumed off the hot path (a system call).
+            targets.clear_events()?;
+        }
         notifier.watchdog(now);
         loops += 1;
         if loops % (config.rate_hz as u64).max(1) == 0 {
