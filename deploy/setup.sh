@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
-# Installs what pipesnake builds and is tested against, only when missing; safe to run again:
-# Debian packages (gilrs needs libudev and pkg-config; `pipesnake plot` draws its text with
-# DejaVu Sans) and Python's `mcap` (the official MCAP reader the end-to-end tests check logs with).
+# Installs what pipesnake needs, only when missing; safe to run again: Debian packages (gilrs
+# needs libudev and pkg-config; `pipesnake plot` draws its text with DejaVu Sans). With --test,
+# also what the test suite drives: Debian's Chromium (the view's browser test) and Python's
+# `mcap` (the official MCAP reader the end-to-end tests check logs with).
 set -euo pipefail
+packages=(libudev-dev pkg-config fonts-dejavu-core)
+[ "${1:-}" = "--test" ] && packages+=(chromium)
 need=()
-for pkg in libudev-dev pkg-config fonts-dejavu-core; do
+for pkg in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then
@@ -14,7 +17,7 @@ if [ ${#need[@]} -gt 0 ]; then
   $sudo apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${need[@]}"
 fi
-if ! python3 -c "import mcap" 2>/dev/null; then
+if [ "${1:-}" = "--test" ] && ! python3 -c "import mcap" 2>/dev/null; then
   echo "installing Python's mcap reader (for the tests)"
   python3 -m pip install --quiet --disable-pip-version-check mcap
 fi

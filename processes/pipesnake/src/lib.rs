@@ -13,3 +13,4 @@ pub mod plot;
 pub mod replay;
 pub mod run;
 pub mod supervisor;
+pub mod view;

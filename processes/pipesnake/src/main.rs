@@ -206,6 +206,21 @@ enum Command {
         #[arg(long)]
         font: Option<PathBuf>,
     },
+    /// The operator's interface: a page on 127.0.0.1 following the live stack or a log.
+    View {
+        /// Follow the running stack of this config.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Replay this log (.mcap) instead.
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// Playback speed of a log.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Port on 127.0.0.1 (0: any free port; the address is printed).
+        #[arg(long, default_value_t = 8080)]
+        port: u16,
+    },
     /// Benchmarks of the running stack.
     #[command(subcommand)]
     Bench(Bench),
@@ -304,6 +319,19 @@ fn main() {
             config,
             pin,
         }) => report(pipesnake::bench::uds_stage(&socket, &config, pin)),
+        Command::View {
+            config,
+            log,
+            speed,
+            port,
+        } => report(
+            pipesnake::view::source(config.as_deref(), log.as_deref(), speed).and_then(|src| {
+                pipesnake::view::serve(&src, port, |url| {
+                    println!("pipesnake view on {url}");
+                    let _ = std::io::Write::flush(&mut std::io::stdout());
+                })
+            }),
+        ),
         Command::Plot {
             input,
             out,
