@@ -50,7 +50,10 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
     let applied = realtime::apply(k.pin.then_some(k.cpu), k.realtime_priority, k.lock_memory);
     tracing::info!(?applied, wait = ?k.wait, "kinematics set up");
     let ipc = Ipc::new(&config.prefix, "kinematics")?;
-    let mut plans = ipc.subscriber::<Plan>(2)?;
+    // Deep enough to ride out a stall of the process (a VM's vCPU preempted for milliseconds):
+    // every plan gets its targets, in order, and the driver sends the newest.
+    const BACKLOG: usize = 16;
+    let mut plans = ipc.subscriber::<Plan>(BACKLOG)?;
     let mut curves = ipc.subscriber::<TargetCurve>(2)?;
     let mut targets = ipc.publisher::<JointTargets>()?;
     let mut health = ipc.publisher::<Health>()?;
@@ -84,10 +87,14 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
                 }
             }
         }
-        let mut pending = None;
-        plans.drain(|p| pending = Some(*p))?;
-        if let Some(plan) = pending {
-            match kin.targets(&plan) {
+        let mut pending = [Plan::default(); BACKLOG];
+        let mut count = 0;
+        plans.drain(|p| {
+            pending[count.min(BACKLOG - 1)] = *p;
+            count = (count + 1).min(BACKLOG);
+        })?;
+        for plan in &pending[..count] {
+            match kin.targets(plan) {
                 Ok(mut t) => {
                     t.plan_received_ns = received;
                     targets.send(&t)?;

@@ -60,7 +60,8 @@ fn run(config: &StackConfig, servos: &[pipesnake_types::config::ServoSpec]) -> a
     driver.set_spin(d.spin_wait);
     tracing::info!(servos = servos.len(), port = %d.port.display(), "bus configured; torque comes on with the first command");
     let ipc = Ipc::new(&config.prefix, "servo-driver")?;
-    let mut targets = ipc.subscriber::<JointTargets>(4)?;
+    // Only the newest targets are sent; the depth only lets the gap count see every message.
+    let mut targets = ipc.subscriber::<JointTargets>(16)?;
     let mut states = ipc.publisher::<ServoState>()?;
     let mut health = ipc.publisher::<Health>()?;
     let deadline_ns = (config.simulator.targets_deadline_s / config.time_scale * 1e9) as u64;
