@@ -647,21 +647,27 @@ fn iox(
         if failure.is_some() {
             break;
         }
-        plans.drain(|p| {
+        // Newest stage first: whatever servo state is taken here has its targets and plan
+        // published before, so they are taken below (now or earlier) — no tick falls between.
+        let (mut new_servos, mut new_targets, mut new_plans) = (vec![], vec![], vec![]);
+        servos.drain(|s| new_servos.push(*s))?;
+        targets.drain(|t| new_targets.push(*t))?;
+        plans.drain(|p| new_plans.push(*p))?;
+        for p in &new_plans {
             if p.deadline_ns >= warm_up && p.deadline_ns < end {
                 plan_at.insert(p.header.tick, p.header.stamp_ns);
                 planned.insert(p.header.tick);
                 rec.record(HOPS[0], p.deadline_ns, p.header.stamp_ns);
             }
-        })?;
-        targets.drain(|t| {
+        }
+        for t in &new_targets {
             if let Some(&p) = plan_at.get(&t.header.tick) {
                 targeted.insert(t.header.tick);
                 record_targets(&mut rec, p, t);
                 target_at.insert(t.header.tick, *t);
             }
-        })?;
-        servos.drain(|s| {
+        }
+        for s in &new_servos {
             if let (Some(t), Some(&p)) =
                 (target_at.get(&s.header.tick), plan_at.get(&s.header.tick))
             {
@@ -669,7 +675,7 @@ fn iox(
                     record_command(&mut rec, p, t, s);
                 }
             }
-        })?;
+        }
         health.drain(|h| {
             last_health.insert(h.process, *h);
         })?;

@@ -96,6 +96,47 @@ fn e<E: std::fmt::Display>(x: E) -> anyhow::Error {
     anyhow!("drawing: {x}")
 }
 
+/// Two time series, blue and red, in one chart: the shape of the ω_add and tracking figures.
+fn two_series<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    caption: &str,
+    y_desc: &str,
+    t_end: f64,
+    (lo, hi): (f64, f64),
+    series: [(&str, &[(f64, f64)]); 2],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let mut c = ChartBuilder::on(root)
+        .caption(caption, ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_end.max(1e-3), lo..hi)
+        .map_err(e)?;
+    c.configure_mesh()
+        .x_desc("time (s)")
+        .y_desc(y_desc)
+        .draw()
+        .map_err(e)?;
+    for ((label, points), colour) in series.into_iter().zip([BLUE, RED]) {
+        c.draw_series(LineSeries::new(
+            points.iter().copied(),
+            colour.stroke_width(2),
+        ))
+        .map_err(e)?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+    }
+    c.configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .draw()
+        .map_err(e)?;
+    Ok(())
+}
+
 /// A mode stretch of one module: (module, start s, end s, mode).
 pub type Band = (usize, f64, f64, Mode);
 
@@ -210,42 +251,20 @@ pub fn run_figures(log: &Path, out: &Path, font_path: Option<&Path>) -> Result<V
         .fold((0.0f64, 0.0f64), |(lo, hi), (_, a, w)| {
             (lo.min(*a).min(*w), hi.max(*a).max(*w))
         });
+    let integral_rad: Vec<(f64, f64)> = integral.iter().map(|(t, a, _)| (*t, *a)).collect();
+    let omega_rad_s: Vec<(f64, f64)> = integral.iter().map(|(t, _, w)| (*t, *w)).collect();
     files.extend(both!(out, "omega_add", (1000, 400), |root| {
-        let mut c = ChartBuilder::on(root)
-            .caption(
-                "Additional wheel speed ω_add and its time integral",
-                ("sans-serif", 22),
-            )
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..t_end.max(1e-3), (lo - 0.1)..(hi + 0.1))
-            .map_err(e)?;
-        c.configure_mesh()
-            .x_desc("time (s)")
-            .y_desc("rad/s, rad")
-            .draw()
-            .map_err(e)?;
-        c.draw_series(LineSeries::new(
-            integral.iter().map(|(t, a, _)| (*t, *a)),
-            BLUE.stroke_width(2),
-        ))
-        .map_err(e)?
-        .label("∫ω_add dt (rad)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-        c.draw_series(LineSeries::new(
-            integral.iter().map(|(t, _, w)| (*t, *w)),
-            RED,
-        ))
-        .map_err(e)?
-        .label("ω_add (rad/s)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
-        c.configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()
-            .map_err(e)?;
-        Ok(())
+        two_series(
+            root,
+            "Additional wheel speed ω_add and its time integral",
+            "rad/s, rad",
+            t_end,
+            (lo - 0.1, hi + 0.1),
+            [
+                ("∫ω_add dt (rad)", &integral_rad),
+                ("ω_add (rad/s)", &omega_rad_s),
+            ],
+        )
     }));
 
     // Joint-angle targets.
@@ -303,42 +322,23 @@ pub fn run_figures(log: &Path, out: &Path, font_path: Option<&Path>) -> Result<V
             .collect();
         let hi = series.iter().fold(1.0f64, |h, (_, a, b)| h.max(*a).max(*b));
         let lo = series.iter().fold(0.0f64, |l, (_, _, b)| l.min(*b));
+        let tracking_mm: Vec<(f64, f64)> = series.iter().map(|(t, a, _)| (*t, *a)).collect();
+        let penetration_mm: Vec<(f64, f64)> = series.iter().map(|(t, _, b)| (*t, *b)).collect();
         files.extend(both!(out, "tracking", (1000, 400), |root| {
-            let mut c = ChartBuilder::on(root)
-                .caption(
-                    "Tracking error of normal-mode joints and worst wheel penetration",
-                    ("sans-serif", 20),
-                )
-                .margin(10)
-                .x_label_area_size(40)
-                .y_label_area_size(60)
-                .build_cartesian_2d(0.0..t_end.max(1e-3), (lo - 1.0)..(hi * 1.1))
-                .map_err(e)?;
-            c.configure_mesh()
-                .x_desc("time (s)")
-                .y_desc("mm")
-                .draw()
-                .map_err(e)?;
-            c.draw_series(LineSeries::new(
-                series.iter().map(|(t, a, _)| (*t, *a)),
-                BLUE,
-            ))
-            .map_err(e)?
-            .label("tracking error (mm)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
-            c.draw_series(LineSeries::new(
-                series.iter().map(|(t, _, b)| (*t, *b)),
-                RED,
-            ))
-            .map_err(e)?
-            .label("worst penetration (mm; negative: clearance)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
-            c.configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.8))
-                .draw()
-                .map_err(e)?;
-            Ok(())
+            two_series(
+                root,
+                "Tracking error of normal-mode joints and worst wheel penetration",
+                "mm",
+                t_end,
+                (lo - 1.0, hi * 1.1),
+                [
+                    ("tracking error (mm)", &tracking_mm),
+                    (
+                        "worst penetration (mm; negative: clearance)",
+                        &penetration_mm,
+                    ),
+                ],
+            )
         }));
 
         // The robot's shape at six instants: side (x–z) and top (x–y) views, axles coloured by
