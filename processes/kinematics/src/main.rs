@@ -62,6 +62,7 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
     notifier.ready("waiting for plans");
     let (mut loops, mut faults, mut last_health) = (0u64, 0u64, 0u64);
     let mut warned = None::<Skip>;
+    let mut pending = [Plan::default(); BACKLOG];
     while !signals::terminating() {
         match k.wait {
             WaitMode::Event => {
@@ -87,7 +88,6 @@ fn run(config: &StackConfig) -> anyhow::Result<()> {
                 }
             }
         }
-        let mut pending = [Plan::default(); BACKLOG];
         let mut count = 0;
         plans.drain(|p| {
             pending[count.min(BACKLOG - 1)] = *p;
