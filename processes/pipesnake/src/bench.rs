@@ -65,6 +65,12 @@ pub struct Options {
     pub scenario: PathBuf,
     /// Working directory (configs, sockets, process output).
     pub work_dir: PathBuf,
+    /// A real Dynamixel bus instead of the emulator (the servos move as the scenario commands).
+    pub port: Option<PathBuf>,
+    /// Baud rate of `port`.
+    pub baud: Option<u32>,
+    /// Dynamixel protocol of `port`, 1 or 2.
+    pub protocol: Option<u8>,
 }
 
 /// One hop's distribution, µs.
@@ -198,6 +204,18 @@ pub fn latency(opts: &Options) -> Result<Report> {
     let loaded = Scenario::load(&scenario_path, &config.robot).map_err(|e| anyhow!("{e}"))?;
     config.scenario = Some(scenario_path);
     config.input.source = InputSource::Script;
+    if let Some(b) = opts.baud {
+        config.driver.baud = b;
+    }
+    if let Some(p) = opts.protocol {
+        config.driver.protocol = p;
+    }
+    if let Some(p) = &opts.port {
+        config.driver.port = p.clone();
+    }
+    config
+        .validate(Path::new("--port/--baud/--protocol"))
+        .map_err(|e| anyhow!("{e}"))?;
     let all = |v: &[String], t: &str| v.is_empty() || v.iter().any(|x| x == t);
     let waits = if opts.waits.is_empty() {
         vec![WaitMode::Event, WaitMode::Spin]
@@ -263,20 +281,34 @@ pub fn machine() -> String {
 }
 
 /// An emulated robot's worth of MX-64s on a pty in this process, and a started driver on it.
-fn local_driver(config: &StackConfig) -> Result<Driver<Box<dyn serialport::SerialPort>>> {
+/// A started driver: on the configured port with `real_bus`, else on an emulator's pty served
+/// by this process.
+fn local_driver(
+    config: &StackConfig,
+    real_bus: bool,
+) -> Result<Driver<Box<dyn serialport::SerialPort>>> {
     let servos = config
         .driver
         .resolved(Path::new("defaults"), config.robot.units())
         .map_err(|e| anyhow!("{e}"))?;
-    let ids: Vec<u8> = servos.iter().map(|s| s.id).collect();
-    let emu = Arc::new(Mutex::new(Emulator::new(Protocol::V1, &ids)));
-    let dev = pty::serve(emu, None).context("starting the emulator's pty")?;
+    let protocol = if config.driver.protocol == 1 {
+        Protocol::V1
+    } else {
+        Protocol::V2
+    };
+    let dev = if real_bus {
+        config.driver.port.clone()
+    } else {
+        let ids: Vec<u8> = servos.iter().map(|s| s.id).collect();
+        let emu = Arc::new(Mutex::new(Emulator::new(protocol, &ids)));
+        pty::serve(emu, None).context("starting the emulator's pty")?
+    };
     let port = serialport::new(dev.to_string_lossy(), config.driver.baud)
         .timeout(Duration::from_millis(5))
         .open()
         .with_context(|| format!("opening {}", dev.display()))?;
     let mut driver = Driver::new(
-        Bus::new(port, Protocol::V1, config.driver.baud),
+        Bus::new(port, protocol, config.driver.baud),
         &servos,
         config.robot.units(),
         config.simulator.joint_speed_limit_rad_s,
@@ -321,7 +353,7 @@ fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Resu
     let mut kin = Kinematics::new(config.robot);
     kin.set_curve(&planner.curve_message())
         .map_err(|e| anyhow!("curve: {e}"))?;
-    let mut driver = local_driver(config)?;
+    let mut driver = local_driver(config, opts.port.is_some())?;
     let mut script = Script(loaded.scenario.operator.clone());
     let mut rec = Recorder::new();
     let mut loss = Loss::default();
@@ -448,6 +480,7 @@ fn uds(
     pin: bool,
 ) -> Result<Variant> {
     let name = format!("uds-{}", if pin { "pinned" } else { "unpinned" });
+    let real_bus = opts.port.is_some();
     let sock = opts.work_dir.join(format!("{name}.sock"));
     let _ = std::fs::remove_file(&sock);
     let cfg_path = opts.work_dir.join(format!("{name}.toml"));
@@ -479,7 +512,7 @@ fn uds(
     let receiver = {
         let (ring, ready, config) = (ring.clone(), ready.clone(), config.clone());
         std::thread::spawn(move || -> Result<(Recorder, Loss, BTreeSet<u64>)> {
-            let mut driver = local_driver(&config)?;
+            let mut driver = local_driver(&config, real_bus)?;
             let (mut rec, mut loss, mut ticks) =
                 (Recorder::new(), Loss::default(), BTreeSet::new());
             let mut buf = vec![];
@@ -563,15 +596,22 @@ fn iox(
     // Pinned: this process and the emulator it starts (a stand-in for the servos) stay off the
     // hot core too, as every other process of the stack does.
     set_affinity(if pin { Some(0) } else { None });
-    let mut emulator = std::process::Command::new(std::env::current_exe()?)
-        .args(["dxl", "emulate", "--link"])
-        .arg(&link)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .context("starting the emulator")?;
-    let guard = KillOnDrop(&mut emulator);
+    let mut emulator = match &opts.port {
+        Some(_) => None,
+        None => Some(
+            std::process::Command::new(std::env::current_exe()?)
+                .args(["dxl", "emulate", "--protocol"])
+                .arg(base.driver.protocol.to_string())
+                .arg("--link")
+                .arg(&link)
+                .stdout(std::process::Stdio::null())
+                .spawn()
+                .context("starting the emulator")?,
+        ),
+    };
+    let guard = emulator.as_mut().map(KillOnDrop);
     let t0 = Instant::now();
-    while !link.exists() {
+    while guard.is_some() && !link.exists() {
         if t0.elapsed() > Duration::from_secs(10) {
             bail!("the emulator did not create {} within 10 s", link.display());
         }
@@ -579,7 +619,9 @@ fn iox(
     }
     let mut config = base.clone();
     config.prefix = format!("bench{}{}", std::process::id(), name.replace('-', ""));
-    config.driver.port = link.clone();
+    if opts.port.is_none() {
+        config.driver.port = link.clone();
+    }
     config.kinematics.wait = wait;
     config.driver.spin_wait = wait == WaitMode::Spin;
     config.kinematics.pin = pin;

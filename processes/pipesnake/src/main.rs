@@ -76,6 +76,18 @@ enum Bench {
         /// Working directory for configs, sockets and process output.
         #[arg(long, default_value = "target/bench-latency")]
         work_dir: PathBuf,
+        /// A real Dynamixel bus instead of the emulator (needs --live-servos).
+        #[arg(long)]
+        port: Option<PathBuf>,
+        /// Baud rate of the bus.
+        #[arg(long)]
+        baud: Option<u32>,
+        /// Dynamixel protocol, 1 or 2.
+        #[arg(long)]
+        protocol: Option<u8>,
+        /// With --port: the servos will move as the scenario commands (robot on a stand!).
+        #[arg(long)]
+        live_servos: bool,
     },
     /// The kinematics stage of the Unix-socket variant (started by `bench latency`).
     #[command(hide = true)]
@@ -291,7 +303,15 @@ fn main() {
             scenario,
             json,
             work_dir,
+            port,
+            baud,
+            protocol,
+            live_servos,
         }) => {
+            if port.is_some() && !live_servos {
+                eprintln!("error: --port drives real servos through the scenario: put the robot on a stand and add --live-servos");
+                std::process::exit(EXIT_CONFIG);
+            }
             let opts = pipesnake::bench::Options {
                 duration_s: duration,
                 rate_hz: rate,
@@ -304,6 +324,9 @@ fn main() {
                 transports: transport,
                 scenario,
                 work_dir,
+                port,
+                baud,
+                protocol,
             };
             report(pipesnake::bench::latency(&opts).and_then(|r| {
                 pipesnake::bench::print(&r);

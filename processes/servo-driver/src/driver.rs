@@ -93,6 +93,22 @@ fn name(role: Role) -> String {
     }
 }
 
+/// A configuration read or write, tried three times: a reply lost or late once (a busy machine,
+/// a noisy bus) is counted by the bus, not a failed start-up. Register writes are idempotent.
+fn retry<P: Port, T>(
+    bus: &mut Bus<P>,
+    mut f: impl FnMut(&mut Bus<P>) -> Result<T, Fault>,
+) -> Result<T, Fault> {
+    let mut last = f(bus);
+    for _ in 1..3 {
+        if last.is_ok() {
+            break;
+        }
+        last = f(bus);
+    }
+    last
+}
+
 impl<P: Port> Driver<P> {
     /// A driver for `servos` (id, role, sign, zero offset) of a robot of `units` units.
     pub fn new(
@@ -170,7 +186,7 @@ impl<P: Port> Driver<P> {
                 servo: sname.clone(),
                 fault: format!("{f:?}"),
             };
-            let m = self.bus.read(id, 0, 2).map_err(cfg)?;
+            let m = retry(&mut self.bus, |b| b.read(id, 0, 2)).map_err(cfg)?;
             let model = u16::from_le_bytes([m.params[0], m.params[1]]);
             let want = if protocol == Protocol::V1 {
                 table::MODEL_MX64_V1
@@ -185,40 +201,49 @@ impl<P: Port> Driver<P> {
             }
             match protocol {
                 Protocol::V1 => {
-                    self.bus
-                        .write(id, table::v1::TORQUE_ENABLE as u16, &[0])
-                        .map_err(cfg)?;
-                    self.bus
-                        .write(id, table::v1::RETURN_DELAY as u16, &[0])
-                        .map_err(cfg)?;
+                    retry(&mut self.bus, |b| {
+                        b.write(id, table::v1::TORQUE_ENABLE as u16, &[0])
+                    })
+                    .map_err(cfg)?;
+                    retry(&mut self.bus, |b| {
+                        b.write(id, table::v1::RETURN_DELAY as u16, &[0])
+                    })
+                    .map_err(cfg)?;
                     // Full torque: the robot braces with it (eq. 13 assumes the stall torque).
-                    self.bus
-                        .write(id, table::v1::TORQUE_LIMIT as u16, &1023u16.to_le_bytes())
-                        .map_err(cfg)?;
+                    retry(&mut self.bus, |b| {
+                        b.write(id, table::v1::TORQUE_LIMIT as u16, &1023u16.to_le_bytes())
+                    })
+                    .map_err(cfg)?;
                     let ccw: u16 = if wheel { 0 } else { 4095 };
                     let limits = [0u16.to_le_bytes(), ccw.to_le_bytes()].concat();
-                    self.bus
-                        .write(id, table::v1::CW_ANGLE_LIMIT as u16, &limits)
-                        .map_err(cfg)?;
+                    retry(&mut self.bus, |b| {
+                        b.write(id, table::v1::CW_ANGLE_LIMIT as u16, &limits)
+                    })
+                    .map_err(cfg)?;
                 }
                 Protocol::V2 => {
-                    self.bus
-                        .write(id, table::v2::TORQUE_ENABLE, &[0])
-                        .map_err(cfg)?;
-                    self.bus
-                        .write(id, table::v2::RETURN_DELAY, &[0])
-                        .map_err(cfg)?;
+                    retry(&mut self.bus, |b| {
+                        b.write(id, table::v2::TORQUE_ENABLE, &[0])
+                    })
+                    .map_err(cfg)?;
+                    retry(&mut self.bus, |b| {
+                        b.write(id, table::v2::RETURN_DELAY, &[0])
+                    })
+                    .map_err(cfg)?;
                     // Full output: the robot braces with it (eq. 13 assumes the stall torque).
-                    self.bus
-                        .write(id, table::v2::GOAL_PWM, &table::v2::PWM_FULL.to_le_bytes())
-                        .map_err(cfg)?;
-                    self.bus
-                        .write(id, table::v2::OPERATING_MODE, &[if wheel { 1 } else { 3 }])
-                        .map_err(cfg)?;
+                    retry(&mut self.bus, |b| {
+                        b.write(id, table::v2::GOAL_PWM, &table::v2::PWM_FULL.to_le_bytes())
+                    })
+                    .map_err(cfg)?;
+                    retry(&mut self.bus, |b| {
+                        b.write(id, table::v2::OPERATING_MODE, &[if wheel { 1 } else { 3 }])
+                    })
+                    .map_err(cfg)?;
                     // 5 × 20 ms: the servos stop if no packet reaches them for 100 ms.
-                    self.bus
-                        .write(id, table::v2::BUS_WATCHDOG, &[5])
-                        .map_err(cfg)?;
+                    retry(&mut self.bus, |b| {
+                        b.write(id, table::v2::BUS_WATCHDOG, &[5])
+                    })
+                    .map_err(cfg)?;
                 }
             }
         }
