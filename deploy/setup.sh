@@ -19,5 +19,7 @@ if [ ${#need[@]} -gt 0 ]; then
 fi
 if [ "${1:-}" = "--test" ] && ! python3 -c "import mcap" 2>/dev/null; then
   echo "installing Python's mcap reader (for the tests)"
-  python3 -m pip install --quiet --disable-pip-version-check mcap
+  # A Debian-managed python3 refuses plain pip installs (PEP 668); the reader is test-only.
+  python3 -m pip install --quiet --disable-pip-version-check mcap ||
+    python3 -m pip install --quiet --disable-pip-version-check --break-system-packages mcap
 fi
