@@ -157,11 +157,13 @@ fn case1_runs_to_completion() {
     let (mut records, _) = pipesnake_logger::read(&log_path).unwrap();
     for r in &mut records {
         if let pipesnake_logger::Record::Message { topic, msg, .. } = r {
-            let tick = msg["header"]["tick"].as_u64().unwrap_or(0);
+            let mut v: serde_json::Value = serde_json::from_str(msg.get()).unwrap();
+            let tick = v["header"]["tick"].as_u64().unwrap_or(0);
             if changed.is_none() && topic == "joint_targets" && tick >= 5000 {
                 changed = Some(tick);
-                let x = msg["pitch_rad"][3].as_f64().unwrap();
-                msg["pitch_rad"][3] = serde_json::json!(x + 1e-12);
+                let x = v["pitch_rad"][3].as_f64().unwrap();
+                v["pitch_rad"][3] = serde_json::json!(x + 1e-12);
+                *msg = serde_json::value::RawValue::from_string(v.to_string()).unwrap();
             }
         }
     }

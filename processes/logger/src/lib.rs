@@ -17,13 +17,15 @@
 
 #![warn(missing_docs)]
 
+use pipesnake_types::messages::Header;
 use serde::{Deserialize, Serialize};
+use serde_json::value::RawValue;
 use std::collections::{BTreeMap, HashMap};
 use std::io::{Seek, Write};
 use std::path::Path;
 
 /// A log's contents, in the order written.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub enum Record {
     /// The run's metadata.
     Meta {
@@ -40,14 +42,59 @@ pub enum Record {
         topic: String,
         /// When the logger received it, CLOCK_MONOTONIC ns.
         log_ns: u64,
-        /// The message (JSON of the fixed-layout payload).
-        msg: serde_json::Value,
+        /// The message: the JSON of the fixed-layout payload, kept as text (a parsed
+        /// `serde_json::Value` costs seven times the memory; [`messages`] and [`header_of`]
+        /// decode it).
+        msg: Box<RawValue>,
     },
     /// The end of a clean stop.
     Summary {
         /// (topic, messages, gaps, publisher restarts).
         topics: Vec<(String, u64, u64, u64)>,
     },
+}
+
+impl PartialEq for Record {
+    fn eq(&self, other: &Record) -> bool {
+        match (self, other) {
+            (
+                Record::Message { topic, log_ns, msg },
+                Record::Message {
+                    topic: t,
+                    log_ns: l,
+                    msg: m,
+                },
+            ) => topic == t && log_ns == l && msg.get() == m.get(),
+            (
+                Record::Meta {
+                    prefix,
+                    config,
+                    scenario,
+                },
+                Record::Meta {
+                    prefix: p,
+                    config: c,
+                    scenario: s,
+                },
+            ) => prefix == p && config == c && scenario == s,
+            (Record::Summary { topics }, Record::Summary { topics: t }) => topics == t,
+            _ => false,
+        }
+    }
+}
+
+/// The header of a logged message (every payload starts with one), and the `process` field
+/// where there is one (health: one sequence per process).
+pub fn header_of(msg: &RawValue) -> Option<(Header, Option<u8>)> {
+    #[derive(Deserialize)]
+    struct Peek {
+        header: Header,
+        #[serde(default)]
+        process: Option<u8>,
+    }
+    serde_json::from_str::<Peek>(msg.get())
+        .ok()
+        .map(|p| (p.header, p.process))
 }
 
 /// A logging error.
@@ -192,7 +239,7 @@ pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
                     ));
                     break;
                 };
-                match serde_json::from_slice(&data) {
+                match serde_json::from_slice::<Box<RawValue>>(&data) {
                     Ok(msg) => out.push(Record::Message {
                         topic: topic.clone(),
                         log_ns: header.log_time,
@@ -290,8 +337,8 @@ pub fn write(path: &Path, records: &[Record]) -> anyhow::Result<()> {
                         w.channel(topic, &format!("pipesnake/{topic}"), &serde_json::json!({}))?
                     }
                 };
-                let stamp = msg["header"]["stamp_ns"].as_u64().unwrap_or(0);
-                w.message(ch, *log_ns, stamp, &serde_json::to_vec(msg)?)?;
+                let stamp = header_of(msg).map(|h| h.0.stamp_ns).unwrap_or(0);
+                w.message(ch, *log_ns, stamp, msg.get().as_bytes())?;
             }
             Record::Summary { topics } => summary.clone_from(topics),
             Record::Meta { .. } => {}
@@ -307,7 +354,7 @@ pub fn messages<T: serde::de::DeserializeOwned>(records: &[Record], topic: &str)
         .iter()
         .filter_map(|r| match r {
             Record::Message { topic: t, msg, .. } if t == topic => {
-                serde_json::from_value(msg.clone()).ok()
+                serde_json::from_str(msg.get()).ok()
             }
             _ => None,
         })

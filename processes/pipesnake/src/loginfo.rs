@@ -71,8 +71,9 @@ pub fn info(path: &Path) -> Result<Info> {
                 a.first = a.first.min(*log_ns);
                 a.last = a.last.max(*log_ns);
                 // Health comes from every process, each with its own sequence.
-                let source = msg["process"].as_u64().unwrap_or(0);
-                let seq = msg["header"]["seq"].as_u64().unwrap_or(0);
+                let (header, process) = pipesnake_logger::header_of(msg).unwrap_or_default();
+                let source = process.unwrap_or(0) as u64;
+                let seq = header.seq;
                 let last = a.seq.entry(source).or_insert(0);
                 if seq <= *last {
                     a.restarts += 1;
@@ -145,7 +146,7 @@ pub fn echo(path: &Path, topic: &str, limit: Option<usize>) -> Result<()> {
         if let Record::Message { topic: t, msg, .. } = r {
             known.insert(t.as_str());
             if t == topic && limit.is_none_or(|l| n < l) {
-                serde_json::to_writer(&mut out, msg)?;
+                out.write_all(msg.get().as_bytes())?;
                 out.write_all(b"\n")?;
                 n += 1;
             }

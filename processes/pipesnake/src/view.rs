@@ -242,16 +242,16 @@ fn follow_log(records: Vec<Record>, speed: f64, latest: Arc<Mutex<Latest>>) -> R
             std::thread::sleep(wait);
         }
         let mut l = latest.lock().map_err(|_| anyhow!("view state poisoned"))?;
-        let value = msg.clone();
+        let value = msg.get();
         match topic.as_str() {
             "plan" => {
-                if let Ok(p) = serde_json::from_value::<Plan>(value) {
+                if let Ok(p) = serde_json::from_str::<Plan>(value) {
                     l.take_plan(&p)
                 }
             }
-            "joint_targets" => l.targets = serde_json::from_value(value).ok().or(l.targets),
-            "servo_state" => l.servo = serde_json::from_value(value).ok().or(l.servo),
-            "ground_truth" => l.truth = serde_json::from_value(value).ok().or(l.truth),
+            "joint_targets" => l.targets = serde_json::from_str(value).ok().or(l.targets),
+            "servo_state" => l.servo = serde_json::from_str(value).ok().or(l.servo),
+            "ground_truth" => l.truth = serde_json::from_str(value).ok().or(l.truth),
             _ => {}
         }
     }
