@@ -58,19 +58,7 @@ fn geometry_gives_l_min_and_refuses_a_pipe_it_cannot_brace_in() {
 #[test]
 fn dxl_scan_and_set_against_the_emulator() {
     let dir = pipesnake_e2e::temp_dir("dxl");
-    let link = dir.join("ttyDXL");
-    let mut emu = Command::new(bin_dir().join("pipesnake"))
-        .args(["dxl", "emulate", "--protocol", "2", "--link"])
-        .arg(&link)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    for _ in 0..200 {
-        if link.exists() {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
+    let (mut emu, link) = pipesnake_e2e::start_emulator(2, &dir);
     let scan = || {
         let out = Command::new(bin_dir().join("pipesnake"))
             .args([

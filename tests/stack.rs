@@ -601,19 +601,7 @@ fn case1_twice_gives_bit_identical_joint_targets() {
 #[test]
 fn case1_through_the_servo_driver_against_the_bus_emulator() {
     let dir = temp_dir("serial");
-    let link = dir.join("ttyDXL");
-    let mut emu = std::process::Command::new(bin_dir().join("pipesnake"))
-        .args(["dxl", "emulate", "--protocol", "1", "--link"])
-        .arg(&link)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    for _ in 0..200 {
-        if link.exists() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    let (mut emu, link) = start_emulator(1, &dir);
     let logs = dir.join("logs");
     let child = std::process::Command::new(bin_dir().join("pipesnake"))
         .args([

@@ -140,3 +140,28 @@ pub fn kill(pid: i32, signal: i32) {
     // SAFETY: sending a signal to a process of this test.
     assert_eq!(unsafe { libc::kill(pid, signal) }, 0);
 }
+
+/// Starts `pipesnake dxl emulate` for `protocol` with its pty linked at `<dir>/ttyDXL`; returns
+/// it once the link exists (or panics after 2 s).
+pub fn start_emulator(protocol: u8, dir: &Path) -> (Child, PathBuf) {
+    let link = dir.join("ttyDXL");
+    let emu = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args([
+            "dxl",
+            "emulate",
+            "--protocol",
+            &protocol.to_string(),
+            "--link",
+        ])
+        .arg(&link)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    for _ in 0..200 {
+        if link.exists() {
+            return (emu, link);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    panic!("the emulator did not create {} within 2 s", link.display());
+}
