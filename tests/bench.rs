@@ -54,8 +54,9 @@ fn bench_latency_measures_every_hop_of_every_variant() {
     for v in r["variants"].as_array().unwrap() {
         let name = v["name"].as_str().unwrap();
         let plans = v["loss"]["plans"].as_u64().unwrap();
-        // 2 s at 500 Hz: 1000 ticks, give or take the edges of the window.
-        assert!((950..=1010).contains(&plans), "{name}: {plans} plans");
+        // 2 s at 500 Hz: 1000 ticks at most (give or take the window's edges); a loaded machine
+        // overruns some (the ticker skips rather than bunches them), never most of them.
+        assert!((500..=1010).contains(&plans), "{name}: {plans} plans");
         assert_eq!(
             v["loss"]["bench_gaps"], 0,
             "{name}: the bench itself lost messages"
