@@ -117,13 +117,13 @@ fn case1_runs_to_completion() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no topic `nonsense`; the log has: "));
     // Every hop has a latency from the stamps (figures are reported, not asserted as goals).
     let json = dir.join("latency.json");
-    let out = std::process::Command::new(bin_dir().join("pipesnake"))
-        .args(["log", "latency"])
-        .arg(&log_path)
-        .arg("--json")
-        .arg(&json)
-        .output()
-        .unwrap();
+    let out = pipesnake(&[
+        "log",
+        "latency",
+        log_path.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
     assert!(
         out.status.success(),
         "{}",
@@ -137,11 +137,7 @@ fn case1_runs_to_completion() {
         assert!(row["p50_us"].as_f64().unwrap() >= 0.0, "{row}");
     }
     // Replay recomputes every joint target bit for bit.
-    let out = std::process::Command::new(bin_dir().join("pipesnake"))
-        .args(["replay", "--verify"])
-        .arg(&log_path)
-        .output()
-        .unwrap();
+    let out = pipesnake(&["replay", "--verify", log_path.to_str().unwrap()]);
     assert!(
         out.status.success(),
         "{}",
@@ -169,11 +165,7 @@ fn case1_runs_to_completion() {
     }
     let tick = changed.expect("no joint targets beyond tick 5000");
     pipesnake_logger::write(&tampered, &records).unwrap();
-    let out = std::process::Command::new(bin_dir().join("pipesnake"))
-        .args(["replay", "--verify"])
-        .arg(&tampered)
-        .output()
-        .unwrap();
+    let out = pipesnake(&["replay", "--verify", tampered.to_str().unwrap()]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
