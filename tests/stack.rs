@@ -3,7 +3,7 @@
 //! they run in parallel), and drives the paper's scenarios to completion on the simulator.
 
 use pipesnake_e2e::*;
-use pipesnake_logger::{messages, Record};
+use pipesnake_log::{messages, Record};
 use pipesnake_types::messages::{GroundTruth, JointTargets, Plan, ServoState};
 use std::time::Duration;
 
@@ -26,9 +26,9 @@ fn every_topic_without_gaps(records: &[Record]) {
     let Some(Record::Summary { topics }) = records.last() else {
         panic!("the log has no summary record")
     };
-    for (topic, n, gaps, _restarts) in topics {
-        assert!(*n > 0, "no {topic} messages logged");
-        assert_eq!(*gaps, 0, "{topic}: {gaps} messages lost");
+    for t in topics {
+        assert!(t.messages > 0, "no {} messages logged", t.topic);
+        assert_eq!(t.gaps, 0, "{}: {} messages lost", t.topic, t.gaps);
     }
     assert_eq!(topics.len(), 7);
 }
@@ -58,7 +58,8 @@ fn case1_runs_to_completion() {
     let Some(Record::Summary { topics }) = records.last() else {
         panic!()
     };
-    for (topic, n, _, _) in topics {
+    for t in topics {
+        let (topic, n) = (&t.topic, &t.messages);
         assert_eq!(c["topics"][topic].as_u64(), Some(*n), "{topic}: {c}");
         assert_eq!(
             c["summary_counts"][topic].as_u64(),
@@ -81,9 +82,9 @@ fn case1_runs_to_completion() {
         assert_eq!(t["gaps"], 0, "{t}");
         let n = topics
             .iter()
-            .find(|x| x.0 == t["topic"].as_str().unwrap())
+            .find(|x| x.topic == t["topic"].as_str().unwrap())
             .unwrap()
-            .1;
+            .messages;
         assert_eq!(t["messages"].as_u64(), Some(n), "{t}");
     }
     let plan_rate = info["topics"]
@@ -150,9 +151,9 @@ fn case1_runs_to_completion() {
     // A tampered log is caught at its tick and field.
     let tampered = dir.join("tampered.mcap");
     let mut changed = None;
-    let (mut records, _) = pipesnake_logger::read(&log_path).unwrap();
+    let (mut records, _) = pipesnake_log::read(&log_path).unwrap();
     for r in &mut records {
-        if let pipesnake_logger::Record::Message { topic, msg, .. } = r {
+        if let pipesnake_log::Record::Message { topic, msg, .. } = r {
             let mut v: serde_json::Value = serde_json::from_str(msg.get()).unwrap();
             let tick = v["header"]["tick"].as_u64().unwrap_or(0);
             if changed.is_none() && topic == "joint_targets" && tick >= 5000 {
@@ -164,7 +165,7 @@ fn case1_runs_to_completion() {
         }
     }
     let tick = changed.expect("no joint targets beyond tick 5000");
-    pipesnake_logger::write(&tampered, &records).unwrap();
+    pipesnake_log::write(&tampered, &records).unwrap();
     let out = pipesnake(&["replay", "--verify", tampered.to_str().unwrap()]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
@@ -399,7 +400,7 @@ fn killed_logger_leaves_a_readable_file_and_its_successor_a_new_one() {
     let s = assert_finished(&out, &dir);
     let first = std::path::PathBuf::from(s["log"].as_str().unwrap());
     // Our reader: everything up to the last synced chunk, the tear named.
-    let (records, torn) = pipesnake_logger::read(&first).unwrap();
+    let (records, torn) = pipesnake_log::read(&first).unwrap();
     assert!(torn.is_some(), "the killed logger's file has no end");
     let plans: Vec<Plan> = messages(&records, "plan");
     assert!(plans.len() > 100, "{} plans survived", plans.len());
@@ -415,7 +416,7 @@ fn killed_logger_leaves_a_readable_file_and_its_successor_a_new_one() {
     );
     // The restarted logger wrote <prefix>.1.mcap, complete, and left the first file alone.
     let second = first.with_extension("1.mcap");
-    let (records, torn) = pipesnake_logger::read(&second).unwrap();
+    let (records, torn) = pipesnake_log::read(&second).unwrap();
     assert_eq!(torn, None);
     assert!(matches!(records.last(), Some(Record::Summary { .. })));
     let later: Vec<Plan> = messages(&records, "plan");

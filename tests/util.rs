@@ -74,10 +74,10 @@ pub fn summary(log_dir: &Path) -> serde_json::Value {
 }
 
 /// The run's log records.
-pub fn log(log_dir: &Path) -> Vec<pipesnake_logger::Record> {
+pub fn log(log_dir: &Path) -> Vec<pipesnake_log::Record> {
     let s = summary(log_dir);
     let path = PathBuf::from(s["log"].as_str().unwrap());
-    let (records, torn) = pipesnake_logger::read(&path).unwrap();
+    let (records, torn) = pipesnake_log::read(&path).unwrap();
     assert!(torn.is_none(), "{torn:?}");
     records
 }

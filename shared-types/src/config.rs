@@ -46,46 +46,141 @@ impl ConfigError {
             problem: problem.into(),
         }
     }
+}
 
-    /// From a control-core validation error (which names its own field).
-    pub fn from_control(file: &Path, e: &pipesnake_control::Error) -> Self {
-        match e {
-            pipesnake_control::Error::InvalidParameter {
-                field,
-                value,
-                expected,
-            } => ConfigError::new(
-                file,
-                field.clone(),
-                format!("{value} is invalid: expected {expected}"),
-            ),
-            other => ConfigError::new(file, "", other.to_string()),
-        }
+/// Largest config or scenario file read, bytes: a path to something that is not a config file
+/// (a device, a log) is refused instead of read until memory runs out.
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+
+/// Reads `path` as UTF-8 text: a regular file of at most [`MAX_FILE_BYTES`] bytes.
+pub fn read_text(path: &Path) -> Result<String, ConfigError> {
+    let meta = std::fs::metadata(path)
+        .map_err(|e| ConfigError::new(path, "", format!("cannot read the file: {e}")))?;
+    if !meta.is_file() {
+        return Err(ConfigError::new(path, "", "not a regular file"));
     }
+    if meta.len() > MAX_FILE_BYTES {
+        return Err(ConfigError::new(
+            path,
+            "",
+            format!("{} bytes: larger than the {MAX_FILE_BYTES} bytes a config may have", meta.len()),
+        ));
+    }
+    std::fs::read_to_string(path)
+        .map_err(|e| ConfigError::new(path, "", format!("cannot read the file: {e}")))
 }
 
 /// Reads and parses a TOML file into `T`, mapping every failure to a [`ConfigError`].
 pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| ConfigError::new(path, "", format!("cannot read the file: {e}")))?;
-    toml::from_str(&text).map_err(|e| {
-        // toml names the key in its message and gives the position; keep both.
-        let msg = e.message().to_string();
-        let field = msg
+    parse_toml(&read_text(path)?, path)
+}
+
+/// Parses TOML `text` into `T`; `origin` names where the text came from in errors. The field is
+/// the full dotted path of the value at fault (`planner.transition_rate_m_s`,
+/// `driver.servos[3].role`), an unknown key's included.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, origin: &Path) -> Result<T, ConfigError> {
+    serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.inner();
+        let msg = inner.message().to_string();
+        // A missing key is reported at the table that holds it: add the key (an unknown key is
+        // already the last element of the path).
+        let key = msg
             .split('`')
             .nth(1)
-            .filter(|_| msg.contains("field") || msg.contains("missing"))
-            .unwrap_or("")
-            .to_string();
-        let position = e
+            .filter(|_| msg.starts_with("unknown field") || msg.starts_with("missing field"));
+        let field = match (path.as_str(), key) {
+            (".", Some(k)) | ("", Some(k)) => k.to_string(),
+            (".", None) => String::new(),
+            (p, Some(k)) if !p.ends_with(k) => format!("{p}.{k}"),
+            (p, _) => p.to_string(),
+        };
+        let position = inner
             .span()
             .map(|s| {
                 let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
                 format!(" (line {line})")
             })
             .unwrap_or_default();
-        ConfigError::new(path, field, format!("{msg}{position}"))
+        ConfigError::new(origin, field, format!("{msg}{position}"))
     })
+}
+
+/// A field's problem before the file is known; [`FieldError::in_file`] makes it a [`ConfigError`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldError {
+    /// The field (full dotted path).
+    pub field: String,
+    /// What is wrong.
+    pub problem: String,
+}
+
+impl FieldError {
+    /// `field` is wrong: `problem`.
+    pub fn new(field: impl Into<String>, problem: impl Into<String>) -> Self {
+        FieldError {
+            field: field.into(),
+            problem: problem.into(),
+        }
+    }
+
+    /// The error in `file`.
+    pub fn in_file(self, file: &Path) -> ConfigError {
+        ConfigError {
+            file: file.to_path_buf(),
+            field: self.field,
+            problem: self.problem,
+        }
+    }
+}
+
+impl fmt::Display for FieldError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.field.is_empty() {
+            f.write_str(&self.problem)
+        } else {
+            write!(f, "field `{}`: {}", self.field, self.problem)
+        }
+    }
+}
+
+impl std::error::Error for FieldError {}
+
+impl From<pipesnake_control::Error> for FieldError {
+    fn from(e: pipesnake_control::Error) -> Self {
+        match e {
+            pipesnake_control::Error::InvalidParameter {
+                field,
+                value,
+                expected,
+            } => FieldError::new(field, format!("{value} is invalid: expected {expected}")),
+            other => FieldError::new("", other.to_string()),
+        }
+    }
+}
+
+/// `at.name`, or `name` at the top level.
+pub fn join(at: &str, name: &str) -> String {
+    if at.is_empty() {
+        name.to_string()
+    } else {
+        format!("{at}.{name}")
+    }
+}
+
+/// Checks that `v` (the field `at.name`) is finite and in `lo..=hi` (`lo` excluded when
+/// `lo_open`), with the range in the message.
+pub fn in_range(at: &str, name: &str, v: f64, lo: f64, lo_open: bool, hi: f64) -> Result<(), FieldError> {
+    let ok = v.is_finite() && (if lo_open { v > lo } else { v >= lo }) && v <= hi;
+    if ok {
+        Ok(())
+    } else {
+        let open = if lo_open { "(" } else { "[" };
+        Err(FieldError::new(
+            join(at, name),
+            format!("{v} is invalid: expected a value in {open}{lo}, {hi}]"),
+        ))
+    }
 }
 
 /// How the kinematics process waits for plans.
@@ -122,10 +217,6 @@ pub struct GamepadConfig {
     pub enable_button: String,
     /// Emergency stop button.
     pub estop_button: String,
-    /// Buttons that step the curve selection down / up.
-    pub curve_prev_button: String,
-    /// See `curve_prev_button`.
-    pub curve_next_button: String,
     /// Head speed at full deflection, m/s.
     pub max_head_speed_m_s: f64,
     /// ω_add at full deflection, rad/s.
@@ -141,8 +232,6 @@ impl Default for GamepadConfig {
             omega_axis: "RightStickY".into(),
             enable_button: "LeftTrigger".into(),
             estop_button: "East".into(),
-            curve_prev_button: "DPadLeft".into(),
-            curve_next_button: "DPadRight".into(),
             max_head_speed_m_s: 0.05,
             max_omega_add_rad_s: 1.0,
             deadzone: 0.08,
@@ -172,6 +261,30 @@ impl Default for InputConfig {
     }
 }
 
+impl InputConfig {
+    /// Checks the section `at`.
+    pub fn validate(&self, at: &str) -> Result<(), FieldError> {
+        in_range(at, "rate_hz", self.rate_hz, 1.0, false, 10_000.0)?;
+        self.gamepad.validate(&join(at, "gamepad"))
+    }
+}
+
+impl GamepadConfig {
+    /// Checks the section `at` (the names themselves are checked by the input process, which
+    /// knows gilrs's names).
+    pub fn validate(&self, at: &str) -> Result<(), FieldError> {
+        in_range(at, "max_head_speed_m_s", self.max_head_speed_m_s, 0.0, true, 10.0)?;
+        in_range(at, "max_omega_add_rad_s", self.max_omega_add_rad_s, 0.0, true, 100.0)?;
+        if !(0.0..1.0).contains(&self.deadzone) {
+            return Err(FieldError::new(
+                join(at, "deadzone"),
+                format!("{} is invalid: expected 0 <= deadzone < 1", self.deadzone),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Planner settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -195,6 +308,15 @@ impl Default for PlannerConfig {
             operator_deadline_s: 0.25,
             state_file: None,
         }
+    }
+}
+
+impl PlannerConfig {
+    /// Checks the section `at`.
+    pub fn validate(&self, at: &str) -> Result<(), FieldError> {
+        in_range(at, "transition_rate_m_s", self.transition_rate_m_s, 0.0, true, 1.0)?;
+        in_range(at, "max_head_speed_m_s", self.max_head_speed_m_s, 0.0, true, 1.0)?;
+        in_range(at, "operator_deadline_s", self.operator_deadline_s, 0.0, true, 10.0)
     }
 }
 
@@ -226,25 +348,78 @@ impl Default for KinematicsConfig {
     }
 }
 
-/// Simulator settings (also the safe-state deadline shared with the driver).
+impl KinematicsConfig {
+    /// Checks the section `at`.
+    pub fn validate(&self, at: &str) -> Result<(), FieldError> {
+        if !(0..=99).contains(&self.realtime_priority) {
+            return Err(FieldError::new(
+                join(at, "realtime_priority"),
+                format!("{} is invalid: expected 0..=99", self.realtime_priority),
+            ));
+        }
+        if self.cpu >= 1024 {
+            return Err(FieldError::new(join(at, "cpu"), format!("{} is invalid: expected a CPU number below 1024", self.cpu)));
+        }
+        Ok(())
+    }
+}
+
+/// The servo contract's settings, the same for every backend (kinematic simulator, Dynamixel
+/// driver, physics plant): when the safe state comes in and how fast joints may move.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServoContractConfig {
+    /// Joint targets older than this put the servos in the safe state (joints held with torque
+    /// on, wheels stopped), s of simulated time.
+    pub targets_deadline_s: f64,
+    /// Joint goals move toward their targets no faster than this, rad/s (MX-64: 78 rpm
+    /// no-load at 14.8 V ≈ 8.17 rad/s); nothing jumps when torque comes on or targets resume.
+    pub joint_speed_limit_rad_s: f64,
+}
+
+impl Default for ServoContractConfig {
+    fn default() -> Self {
+        ServoContractConfig {
+            targets_deadline_s: 0.2,
+            joint_speed_limit_rad_s: 78.0 * std::f64::consts::TAU / 60.0,
+        }
+    }
+}
+
+impl ServoContractConfig {
+    /// Checks the section `at`.
+    pub fn validate(&self, at: &str) -> Result<(), FieldError> {
+        in_range(at, "targets_deadline_s", self.targets_deadline_s, 0.0, true, 10.0)?;
+        in_range(at, "joint_speed_limit_rad_s", self.joint_speed_limit_rad_s, 0.0, true, 100.0)
+    }
+}
+
+/// Kinematic simulator settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimulatorConfig {
     /// Servo resolution, ticks per turn (MX-64: 4096).
     pub ticks_per_turn: u32,
-    /// Servo speed limit, rad/s (MX-64: 78 rpm no-load at 14.8 V).
-    pub joint_speed_limit_rad_s: f64,
-    /// Joint targets older than this put the servos in the safe state, s.
-    pub targets_deadline_s: f64,
 }
 
 impl Default for SimulatorConfig {
     fn default() -> Self {
         SimulatorConfig {
             ticks_per_turn: 4096,
-            joint_speed_limit_rad_s: 78.0 * std::f64::consts::TAU / 60.0,
-            targets_deadline_s: 0.2,
         }
+    }
+}
+
+impl SimulatorConfig {
+    /// Checks the section `at`.
+    pub fn validate(&self, at: &str) -> Result<(), FieldError> {
+        if !(16..=1 << 20).contains(&self.ticks_per_turn) {
+            return Err(FieldError::new(
+                join(at, "ticks_per_turn"),
+                format!("{} is invalid: expected 16..=1048576", self.ticks_per_turn),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -262,13 +437,16 @@ pub struct ServoConfig {
     /// Joint angle at the servo's centre position (2048), rad.
     #[serde(default)]
     pub zero_offset_rad: f64,
-    /// Mechanical limits of this joint, rad (goals are clamped to them, and counted); for a
-    /// wheel, the speed limit |ω| in rad/s as `max_rad`.
+    /// Mechanical limits of this joint, rad (goals are clamped to them, and counted). Joints
+    /// only: both or neither.
     #[serde(default)]
     pub min_rad: Option<f64>,
     /// See `min_rad`.
     #[serde(default)]
     pub max_rad: Option<f64>,
+    /// Speed limit |ω| of this wheel, rad/s (goals are clamped to ±it, and counted). Wheels only.
+    #[serde(default)]
+    pub max_speed_rad_s: Option<f64>,
 }
 
 fn one() -> f64 {
@@ -318,8 +496,35 @@ pub struct ServoSpec {
     pub sign: f64,
     /// Joint angle at the servo's centre, rad.
     pub zero_offset_rad: f64,
-    /// Goal limits (rad for joints, rad/s for wheels as ±max).
-    pub limits: Option<(f64, f64)>,
+    /// Goal limits.
+    pub limits: Option<Limits>,
+}
+
+/// A servo's goal limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Limits {
+    /// A joint's angle range, rad.
+    Angle {
+        /// Lower limit, rad.
+        min_rad: f64,
+        /// Upper limit, rad.
+        max_rad: f64,
+    },
+    /// A wheel's speed limit |ω|, rad/s.
+    Speed {
+        /// The limit, rad/s.
+        max_speed_rad_s: f64,
+    },
+}
+
+impl Limits {
+    /// The goal range: (lo, hi) in rad for joints, rad/s for wheels.
+    pub fn range(&self) -> (f64, f64) {
+        match *self {
+            Limits::Angle { min_rad, max_rad } => (min_rad, max_rad),
+            Limits::Speed { max_speed_rad_s } => (-max_speed_rad_s, max_speed_rad_s),
+        }
+    }
 }
 
 /// A servo's role on the robot.
@@ -333,44 +538,67 @@ pub enum Role {
     Wheel(usize),
 }
 
+impl Role {
+    /// True for a wheel.
+    pub fn is_wheel(self) -> bool {
+        matches!(self, Role::Wheel(_))
+    }
+}
+
+impl fmt::Display for Role {
+    /// The name users see: `yaw 3`, `pitch 1`, `wheel 7` (1-based, as in the config).
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Role::Yaw(i) => write!(f, "yaw {}", i + 1),
+            Role::Pitch(i) => write!(f, "pitch {}", i + 1),
+            Role::Wheel(i) => write!(f, "wheel {}", i + 1),
+        }
+    }
+}
+
+/// The default servo map for a robot of `units` units (see [`DriverConfig::servos`]).
+pub fn default_servo_map(units: usize) -> Vec<ServoConfig> {
+    let n = units as u8;
+    let servo = |id: u8, role: String| ServoConfig {
+        id,
+        role,
+        sign: 1.0,
+        zero_offset_rad: 0.0,
+        min_rad: None,
+        max_rad: None,
+        max_speed_rad_s: None,
+    };
+    let mut v: Vec<ServoConfig> = (1..=n).map(|i| servo(i, format!("yaw {i}"))).collect();
+    v.extend((1..n).map(|i| servo(n + i, format!("pitch {i}"))));
+    v.extend((2..=n).map(|i| servo(2 * n - 2 + i, format!("wheel {i}"))));
+    v
+}
+
 impl DriverConfig {
+    /// Checks the section `at` against a robot of `units` units and resolves the servo map.
+    pub fn validate(&self, at: &str, units: usize) -> Result<Vec<ServoSpec>, FieldError> {
+        if !matches!(self.protocol, 1 | 2) {
+            return Err(FieldError::new(
+                join(at, "protocol"),
+                format!("{} is invalid: expected 1 or 2", self.protocol),
+            ));
+        }
+        let max_baud = if self.protocol == 1 { 3_000_000 } else { 4_500_000 };
+        if self.baud < 9600 || self.baud > max_baud {
+            return Err(FieldError::new(
+                join(at, "baud"),
+                format!("{} is invalid: expected 9600..={max_baud}", self.baud),
+            ));
+        }
+        in_range(at, "stale_after_s", self.stale_after_s, 0.0, true, 10.0)?;
+        self.resolved(at, units)
+    }
+
     /// The servo map with roles resolved, checked against a robot of `units` units: every
     /// joint and driven wheel exactly once, ids unique and below 253.
-    pub fn resolved(&self, file: &Path, units: usize) -> Result<Vec<ServoSpec>, ConfigError> {
-        let list: Vec<ServoConfig> = if self.servos.is_empty() {
-            let n = units as u8;
-            let mut v = vec![];
-            for i in 1..=n {
-                v.push(ServoConfig {
-                    id: i,
-                    role: format!("yaw {i}"),
-                    sign: 1.0,
-                    zero_offset_rad: 0.0,
-                    min_rad: None,
-                    max_rad: None,
-                });
-            }
-            for i in 1..n {
-                v.push(ServoConfig {
-                    id: n + i,
-                    role: format!("pitch {i}"),
-                    sign: 1.0,
-                    zero_offset_rad: 0.0,
-                    min_rad: None,
-                    max_rad: None,
-                });
-            }
-            for i in 2..=n {
-                v.push(ServoConfig {
-                    id: 2 * n - 2 + i,
-                    role: format!("wheel {i}"),
-                    sign: 1.0,
-                    zero_offset_rad: 0.0,
-                    min_rad: None,
-                    max_rad: None,
-                });
-            }
-            v
+    pub fn resolved(&self, at: &str, units: usize) -> Result<Vec<ServoSpec>, FieldError> {
+        let list = if self.servos.is_empty() {
+            default_servo_map(units)
         } else {
             self.servos.clone()
         };
@@ -378,66 +606,67 @@ impl DriverConfig {
         let mut seen_ids = std::collections::HashSet::new();
         let mut seen_roles = std::collections::HashSet::new();
         for (k, s) in list.iter().enumerate() {
-            let field = |f: &str| format!("driver.servos[{k}].{f}");
+            let field = |f: &str| join(at, &format!("servos[{k}].{f}"));
             let mut parts = s.role.split_whitespace();
             let (kind, idx) = (
                 parts.next().unwrap_or(""),
                 parts.next().and_then(|i| i.parse::<usize>().ok()),
             );
-            let role = match (kind, idx) {
-                ("yaw", Some(i)) if (1..=units).contains(&i) => Role::Yaw(i - 1),
-                ("pitch", Some(i)) if (1..units).contains(&i) => Role::Pitch(i - 1),
-                ("wheel", Some(i)) if (2..=units).contains(&i) => Role::Wheel(i - 1),
+            let role = match (kind, idx, parts.next()) {
+                ("yaw", Some(i), None) if (1..=units).contains(&i) => Role::Yaw(i - 1),
+                ("pitch", Some(i), None) if (1..units).contains(&i) => Role::Pitch(i - 1),
+                ("wheel", Some(i), None) if (2..=units).contains(&i) => Role::Wheel(i - 1),
                 _ => {
-                    return Err(ConfigError::new(file, field("role"), format!("{:?} is invalid: expected \"yaw 1..{units}\", \"pitch 1..{}\" or \"wheel 2..{units}\"", s.role, units - 1)))
+                    return Err(FieldError::new(field("role"), format!("{:?} is invalid: expected \"yaw 1..{units}\", \"pitch 1..{}\" or \"wheel 2..{units}\"", s.role, units - 1)))
                 }
             };
             if s.id >= 253 || !seen_ids.insert(s.id) {
-                return Err(ConfigError::new(
-                    file,
+                return Err(FieldError::new(
                     field("id"),
                     format!("{} is invalid: ids must be unique and below 253", s.id),
                 ));
             }
             if !seen_roles.insert(role) {
-                return Err(ConfigError::new(
-                    file,
-                    field("role"),
-                    format!("{:?} appears twice", s.role),
-                ));
+                return Err(FieldError::new(field("role"), format!("{:?} appears twice", s.role)));
             }
             if s.sign != 1.0 && s.sign != -1.0 {
-                return Err(ConfigError::new(
-                    file,
+                return Err(FieldError::new(
                     field("sign"),
                     format!("{} is invalid: expected 1 or -1", s.sign),
                 ));
             }
-            if !s.zero_offset_rad.is_finite() {
-                return Err(ConfigError::new(
-                    file,
+            if !(s.zero_offset_rad.is_finite() && s.zero_offset_rad.abs() <= std::f64::consts::PI) {
+                return Err(FieldError::new(
                     field("zero_offset_rad"),
-                    "expected a finite angle",
+                    format!("{} is invalid: expected an angle in [-π, π]", s.zero_offset_rad),
                 ));
             }
-            let limits = match (s.min_rad, s.max_rad) {
-                (None, None) => None,
-                (lo, Some(hi)) if matches!(role, Role::Wheel(_)) && lo.is_none() && hi > 0.0 => {
-                    Some((-hi, hi))
+            let limits = match (role.is_wheel(), s.min_rad, s.max_rad, s.max_speed_rad_s) {
+                (_, None, None, None) => None,
+                (true, None, None, Some(w)) if w.is_finite() && w > 0.0 => {
+                    Some(Limits::Speed { max_speed_rad_s: w })
                 }
-                (Some(lo), Some(hi))
-                    if lo.is_finite()
-                        && hi.is_finite()
-                        && lo < hi
-                        && !matches!(role, Role::Wheel(_)) =>
-                {
-                    Some((lo, hi))
+                (true, _, _, _) => {
+                    return Err(FieldError::new(
+                        field(if s.max_speed_rad_s.is_some() { "max_speed_rad_s" } else { "max_rad" }),
+                        "a wheel takes only max_speed_rad_s, a finite speed > 0 (min_rad/max_rad are joint angles)",
+                    ))
                 }
-                _ => return Err(ConfigError::new(
-                    file,
-                    field("max_rad"),
-                    "joints need both min_rad < max_rad; wheels only max_rad > 0 (a speed limit)",
-                )),
+                (false, Some(lo), Some(hi), None) if lo.is_finite() && hi.is_finite() && lo < hi => {
+                    Some(Limits::Angle { min_rad: lo, max_rad: hi })
+                }
+                (false, _, _, Some(_)) => {
+                    return Err(FieldError::new(
+                        field("max_speed_rad_s"),
+                        "a joint takes min_rad and max_rad (max_speed_rad_s is for wheels)",
+                    ))
+                }
+                (false, _, _, None) => {
+                    return Err(FieldError::new(
+                        field(if s.min_rad.is_none() { "min_rad" } else { "max_rad" }),
+                        "a joint needs both min_rad < max_rad, finite",
+                    ))
+                }
             };
             out.push(ServoSpec {
                 id: s.id,
@@ -449,7 +678,7 @@ impl DriverConfig {
         }
         let expected = units + (units - 1) + (units - 1);
         if out.len() != expected {
-            return Err(ConfigError::new(file, "driver.servos", format!("{} servos listed; a robot of {units} units has {expected} (every joint and driven wheel once)", out.len())));
+            return Err(FieldError::new(join(at, "servos"), format!("{} servos listed; a robot of {units} units has {expected} (every joint and driven wheel once)", out.len())));
         }
         Ok(out)
     }
@@ -474,6 +703,13 @@ impl Default for LoggerConfig {
     }
 }
 
+impl LoggerConfig {
+    /// Checks the section `at`.
+    pub fn validate(&self, at: &str) -> Result<(), FieldError> {
+        in_range(at, "sync_interval_s", self.sync_interval_s, 0.0, true, 3600.0)
+    }
+}
+
 /// The whole stack's configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -494,7 +730,9 @@ pub struct StackConfig {
     pub planner: PlannerConfig,
     /// Kinematics.
     pub kinematics: KinematicsConfig,
-    /// Simulator.
+    /// The servo contract, for every backend.
+    pub servo: ServoContractConfig,
+    /// The kinematic simulator.
     pub simulator: SimulatorConfig,
     /// Logger.
     pub logger: LoggerConfig,
@@ -513,6 +751,7 @@ impl Default for StackConfig {
             input: InputConfig::default(),
             planner: PlannerConfig::default(),
             kinematics: KinematicsConfig::default(),
+            servo: ServoContractConfig::default(),
             simulator: SimulatorConfig::default(),
             logger: LoggerConfig::default(),
             driver: DriverConfig::default(),
@@ -520,24 +759,18 @@ impl Default for StackConfig {
     }
 }
 
-fn positive(file: &Path, field: &str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::new(
-            file,
-            field,
-            format!("{v} is invalid: expected a finite value > 0"),
-        ))
-    }
-}
-
 impl StackConfig {
-    /// Reads and validates `path`. A relative `scenario` or `logger.dir` is taken relative to the
-    /// config file's directory.
+    /// Reads and validates `path`. A relative `scenario`, `logger.dir` or `planner.state_file`
+    /// is taken relative to the config file's directory.
     pub fn load(path: &Path) -> Result<StackConfig, ConfigError> {
-        let mut c: StackConfig = read_toml(path)?;
         let base = path.parent().unwrap_or(Path::new("."));
+        Self::parse(&read_text(path)?, path, base)
+    }
+
+    /// Parses and validates config `text`; `origin` names it in errors, relative paths in it are
+    /// taken relative to `base`.
+    pub fn parse(text: &str, origin: &Path, base: &Path) -> Result<StackConfig, ConfigError> {
+        let mut c: StackConfig = parse_toml(text, origin)?;
         if let Some(s) = &c.scenario {
             if s.is_relative() {
                 c.scenario = Some(base.join(s));
@@ -551,105 +784,31 @@ impl StackConfig {
                 c.planner.state_file = Some(base.join(p));
             }
         }
-        c.validate(path)?;
+        c.validate().map_err(|e| e.in_file(origin))?;
         Ok(c)
     }
 
-    /// Checks every field; `file` is named in the error.
-    pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
-        validate_prefix(&self.prefix).map_err(|p| ConfigError::new(file, "prefix", p))?;
-        positive(file, "rate_hz", self.rate_hz)?;
-        if self.rate_hz > 10_000.0 {
-            return Err(ConfigError::new(file, "rate_hz", "at most 10000 Hz"));
-        }
-        positive(file, "time_scale", self.time_scale)?;
-        self.robot
-            .validate("robot")
-            .map_err(|e| ConfigError::from_control(file, &e))?;
-        positive(file, "input.rate_hz", self.input.rate_hz)?;
-        let g = &self.input.gamepad;
-        positive(
-            file,
-            "input.gamepad.max_head_speed_m_s",
-            g.max_head_speed_m_s,
-        )?;
-        positive(
-            file,
-            "input.gamepad.max_omega_add_rad_s",
-            g.max_omega_add_rad_s,
-        )?;
-        if !(0.0..1.0).contains(&g.deadzone) {
-            return Err(ConfigError::new(
-                file,
-                "input.gamepad.deadzone",
-                format!("{} is invalid: expected 0 <= deadzone < 1", g.deadzone),
-            ));
-        }
-        positive(
-            file,
-            "planner.transition_rate_m_s",
-            self.planner.transition_rate_m_s,
-        )?;
-        positive(
-            file,
-            "planner.max_head_speed_m_s",
-            self.planner.max_head_speed_m_s,
-        )?;
-        positive(
-            file,
-            "planner.operator_deadline_s",
-            self.planner.operator_deadline_s,
-        )?;
-        positive(
-            file,
-            "simulator.joint_speed_limit_rad_s",
-            self.simulator.joint_speed_limit_rad_s,
-        )?;
-        positive(
-            file,
-            "simulator.targets_deadline_s",
-            self.simulator.targets_deadline_s,
-        )?;
-        if self.simulator.ticks_per_turn < 16 {
-            return Err(ConfigError::new(
-                file,
-                "simulator.ticks_per_turn",
-                "at least 16",
-            ));
-        }
-        positive(file, "logger.sync_interval_s", self.logger.sync_interval_s)?;
-        if !matches!(self.driver.protocol, 1 | 2) {
-            return Err(ConfigError::new(
-                file,
-                "driver.protocol",
-                format!("{} is invalid: expected 1 or 2", self.driver.protocol),
-            ));
-        }
-        let max_baud = if self.driver.protocol == 1 {
-            3_000_000
-        } else {
-            4_500_000
-        };
-        if self.driver.baud < 9600 || self.driver.baud > max_baud {
-            return Err(ConfigError::new(
-                file,
-                "driver.baud",
-                format!(
-                    "{} is invalid: expected 9600..={max_baud}",
-                    self.driver.baud
-                ),
-            ));
-        }
-        positive(file, "driver.stale_after_s", self.driver.stale_after_s)?;
-        self.driver.resolved(file, self.robot.units())?;
-        if !(0..=99).contains(&self.kinematics.realtime_priority) {
-            return Err(ConfigError::new(
-                file,
-                "kinematics.realtime_priority",
-                "expected 0..=99",
-            ));
-        }
+    /// Checks every section, each by its own `validate`.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        validate_prefix(&self.prefix).map_err(|p| FieldError::new("prefix", p))?;
+        in_range("", "rate_hz", self.rate_hz, 1.0, false, 10_000.0)?;
+        // 1000× real time is far beyond what the simulator can keep up with; below 0.01 a
+        // second of robot time takes minutes.
+        in_range("", "time_scale", self.time_scale, 0.01, false, 1000.0)?;
+        self.robot.validate("robot")?;
+        self.input.validate("input")?;
+        self.planner.validate("planner")?;
+        self.kinematics.validate("kinematics")?;
+        self.servo.validate("servo")?;
+        self.simulator.validate("simulator")?;
+        self.logger.validate("logger")?;
+        self.driver.validate("driver", self.robot.units())?;
         Ok(())
+    }
+
+    /// The servo map of `[driver]`, resolved (already checked by [`StackConfig::validate`]).
+    pub fn servo_map(&self) -> Result<Vec<ServoSpec>, FieldError> {
+        self.driver.resolved("driver", self.robot.units())
     }
 
     /// Control period in simulated time, s.
@@ -660,6 +819,11 @@ impl StackConfig {
     /// Control period in wall-clock time, ns.
     pub fn wall_period_ns(&self) -> u64 {
         (1e9 / (self.rate_hz * self.time_scale)) as u64
+    }
+
+    /// A span of simulated time `s` as wall-clock time, ns.
+    pub fn wall_ns(&self, s: f64) -> u64 {
+        (s / self.time_scale * 1e9) as u64
     }
 }
 
@@ -683,7 +847,7 @@ mod tests {
             "prefix = \"x\"\nrate_hz = 100\n[planner]\ntransition_rat = 1.0\n",
         );
         let e = StackConfig::load(&p).unwrap_err();
-        assert_eq!(e.field, "transition_rat", "{e}");
+        assert_eq!(e.field, "planner.transition_rat", "{e}");
         assert!(e.to_string().contains("a.toml"));
         let p = write("b.toml", "rate_hz = -5.0\n");
         let e = StackConfig::load(&p).unwrap_err();
@@ -702,6 +866,57 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("cannot read"));
+    }
+
+    #[test]
+    fn errors_name_the_full_dotted_path_from_text() {
+        let parse = |t: &str| StackConfig::parse(t, Path::new("inline.toml"), Path::new("."));
+        let e = parse("[driver]\n[[driver.servos]]\nid = \"one\"\nrole = \"yaw 1\"\n").unwrap_err();
+        assert_eq!(e.field, "driver.servos[0].id", "{e}");
+        assert!(e.to_string().contains("line 3"), "{e}");
+        let e = parse("[input.gamepad]\ndeadzone = 2.0\n").unwrap_err();
+        assert_eq!(e.field, "input.gamepad.deadzone", "{e}");
+        let e = parse("[servo]\ntargets_deadline_s = 1e300\n").unwrap_err();
+        assert_eq!(e.field, "servo.targets_deadline_s", "{e}");
+        let e = parse("time_scale = 1e-30\n").unwrap_err();
+        assert_eq!(e.field, "time_scale", "{e}");
+        let e = parse("rate_hz = 1e-300\n").unwrap_err();
+        assert_eq!(e.field, "rate_hz", "{e}");
+        // The kinematic simulator's section no longer holds the contract's settings.
+        let e = parse("[simulator]\ntargets_deadline_s = 0.2\n").unwrap_err();
+        assert_eq!(e.field, "simulator.targets_deadline_s", "{e}");
+    }
+
+    #[test]
+    fn wheel_limits_are_speeds_and_joint_limits_angles() {
+        let mut d = DriverConfig {
+            servos: default_servo_map(11),
+            ..Default::default()
+        };
+        let wheel = d.servos.iter().position(|s| s.role == "wheel 2").unwrap();
+        d.servos[wheel].max_speed_rad_s = Some(4.0);
+        d.servos[0].min_rad = Some(-1.0);
+        d.servos[0].max_rad = Some(1.0);
+        let specs = d.validate("driver", 11).unwrap();
+        assert_eq!(specs[0].limits, Some(Limits::Angle { min_rad: -1.0, max_rad: 1.0 }));
+        assert_eq!(specs[wheel].limits.unwrap().range(), (-4.0, 4.0));
+        assert_eq!(specs[wheel].role.to_string(), "wheel 2");
+        d.servos[wheel].max_rad = Some(4.0);
+        d.servos[wheel].max_speed_rad_s = None;
+        let e = d.validate("driver", 11).unwrap_err();
+        assert_eq!(e.field, format!("driver.servos[{wheel}].max_rad"));
+        d.servos[wheel].max_rad = None;
+        d.servos[0].max_speed_rad_s = Some(2.0);
+        assert_eq!(d.validate("driver", 11).unwrap_err().field, "driver.servos[0].max_speed_rad_s");
+    }
+
+    #[test]
+    fn a_path_that_is_not_a_regular_file_is_refused() {
+        let e = StackConfig::load(Path::new("/dev/zero")).unwrap_err();
+        assert!(e.problem.contains("not a regular file"), "{e}");
+        let big = write("big.toml", &"# padding\n".repeat(200_000));
+        let e = StackConfig::load(&big).unwrap_err();
+        assert!(e.problem.contains("larger than"), "{e}");
     }
 
     #[test]

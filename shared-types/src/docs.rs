@@ -91,7 +91,7 @@ pub fn topics_markdown() -> String {
          with an event service of the same name, a `#[repr(C)]` payload of fixed size, and one\n\
          MCAP channel of the same name in a log (JSON messages, this schema as `jsonschema`).\n\
          Units are SI and in the names; times are CLOCK_MONOTONIC ns; frames and sign conventions\n\
-         are those written at the top of `processes/control/src/lib.rs`.\n\n",
+         are those written at the top of `crates/control/src/lib.rs`.\n\n",
     );
     let mut defs = serde_json::Map::new();
     for (topic, name, size, s) in topics() {

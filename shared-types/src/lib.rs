@@ -8,6 +8,7 @@
 
 #![warn(missing_docs)]
 
+pub mod codes;
 pub mod config;
 pub mod docs;
 pub mod messages;

@@ -6,6 +6,7 @@
 //! messages), the control tick it belongs to, its own stamp and the stamp of the operator input
 //! it descends from, so latency can be traced end to end.
 
+pub use crate::codes::{Backend, HoldReason, InvalidCode, ProcessKind, ProcessState, Source};
 use iceoryx2::prelude::ZeroCopySend;
 use pipesnake_control::curve::{Curve, Pose, Segment};
 use pipesnake_control::joints;
@@ -36,7 +37,7 @@ pub struct Header {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/OperatorCommand/v1")]
+#[type_name("pipesnake/OperatorCommand/v2")]
 pub struct OperatorCommand {
     /// Header; `origin_stamp_ns` equals `stamp_ns` here.
     pub header: Header,
@@ -48,12 +49,19 @@ pub struct OperatorCommand {
     pub enable: u8,
     /// 1 while the emergency stop is pressed (latched by the planner until released).
     pub estop: u8,
-    /// 0: gamepad, 1: scripted operator.
+    /// Where the command came from ([`Source`]: 0 gamepad, 1 scripted operator).
     pub source: u8,
     /// 1 when the gamepad is connected (always 1 for the script).
     pub connected: u8,
-    /// Index of the pre-designed curve/fitting the operator selected.
-    pub curve_select: u32,
+    /// Padding.
+    pub reserved: [u8; 4],
+}
+
+impl OperatorCommand {
+    /// Where the command came from.
+    pub fn source(&self) -> Result<Source, InvalidCode> {
+        Source::try_from(self.source)
+    }
 }
 
 /// The planner's output for one control tick (Section 5.2).
@@ -91,7 +99,7 @@ pub struct Plan {
     pub regions_passed: u32,
     /// Regions on the route.
     pub regions_total: u32,
-    /// Which end of the transitioning module stays put (0 front, 1 rear).
+    /// Which end of the transitioning module stays put (`Anchor as u8`: 0 front, 1 rear).
     pub anchor: u8,
     /// 1 while the emergency stop is latched.
     pub estop: u8,
@@ -99,8 +107,9 @@ pub struct Plan {
     pub finished: u8,
     /// 1 while the operator input is fresh (a heartbeat within the deadline).
     pub operator_fresh: u8,
-    /// Why this tick held the robot still: 0 moving, 1 no fresh operator command, 2 dead-man
-    /// released, 3 emergency stop latched, 4 servos in their safe state (or silent).
+    /// Why this tick held the robot still ([`HoldReason`]: 0 moving, 1 no fresh operator
+    /// command, 2 dead-man released, 3 emergency stop latched, 4 servos in their safe state or
+    /// silent).
     pub hold: u8,
     /// 1 when the servos reported fresh, non-safe state at this tick (the planner's input).
     pub robot_ready: u8,
@@ -115,6 +124,11 @@ pub struct Plan {
 }
 
 impl Plan {
+    /// Why this tick held the robot still.
+    pub fn hold(&self) -> Result<HoldReason, InvalidCode> {
+        HoldReason::try_from(self.hold)
+    }
+
     /// The scheduler's state carried by this message.
     pub fn to_control(&self) -> Result<scheduler::Plan, String> {
         let modules = self.modules as usize;
@@ -138,10 +152,10 @@ impl Plan {
             length_m: self.length_m,
             length_rate_m_s: self.length_rate_m_s,
             region: self.region,
-            anchor: if self.anchor == 1 {
-                Anchor::Rear
-            } else {
-                Anchor::Front
+            anchor: match self.anchor {
+                0 => Anchor::Front,
+                1 => Anchor::Rear,
+                a => return Err(format!("plan.anchor = {a}: expected 0 (front) or 1 (rear)")),
             },
             omega_add_rad_s: self.omega_add_rad_s,
             transitions: self.transitions,
@@ -314,22 +328,30 @@ impl JointTargets {
     }
 }
 
-/// One servo's reading.
+/// One servo's reading. Every backend of the servo contract (`pipesnake-servo`) fills these
+/// fields with the same meaning, and its conformance suite checks it.
 #[derive(
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
 pub struct ServoReading {
-    /// Present position (joint angle in the crate convention), rad; wheels: accumulated, rad.
+    /// Present position, rad. Joints: the joint angle in the crate convention. Wheels: the
+    /// wheel's angle accumulated since the backend started (unwrapped across turns), positive
+    /// in the direction a positive `JointTargets::wheel_rad_s` turns it.
     pub position_rad: f64,
-    /// Present speed, rad/s.
+    /// Present speed, rad/s, measured (joints and wheels), same sign as `position_rad`.
     pub speed_rad_s: f64,
-    /// Present load as a fraction of the torque limit, signed, −1..1.
+    /// Present load as a signed fraction of the servo's stall torque (MX-64: 7.3 N·m at
+    /// 14.8 V), −1..1, positive when the servo pushes toward positive angles. The kinematic
+    /// backend has no forces and reports 0.
     pub load: f64,
-    /// Age of the reading, ns (time since the servo last answered).
+    /// Age of this reading, ns: time since the servo last gave a valid reading (0 when it was
+    /// read in this cycle).
     pub age_ns: u64,
     /// Faults counted since start (timeouts, corrupt replies, error bits).
     pub faults: u32,
+    /// Goals clamped to this servo's limits since start (angle range; wheel speed).
+    pub clamped: u32,
     /// Dynamixel error bits of the last status packet.
     pub error_bits: u8,
     /// 1 when the servo has not answered within the staleness limit.
@@ -338,6 +360,8 @@ pub struct ServoReading {
     pub torque_on: u8,
     /// 1 when the servo is configured on this robot.
     pub present: u8,
+    /// Padding.
+    pub reserved: [u8; 4],
 }
 
 /// Servo state: every joint and wheel servo, servo-driver | simulator → planner, logger.
@@ -345,7 +369,7 @@ pub struct ServoReading {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/ServoState/v2")]
+#[type_name("pipesnake/ServoState/v3")]
 pub struct ServoState {
     /// Header; `tick` is the tick of the joint targets last applied.
     pub header: Header,
@@ -359,7 +383,8 @@ pub struct ServoState {
     pub units: u32,
     /// 1 while the safe state is held (joints held with torque on, wheels stopped).
     pub safe_state: u8,
-    /// 0: simulator, 1: Dynamixel bus.
+    /// Which backend of the servo contract ([`Backend`]: 0 kinematic simulator, 1 Dynamixel
+    /// bus, 2 physics plant).
     pub backend: u8,
     /// Padding.
     pub reserved: [u8; 2],
@@ -368,6 +393,13 @@ pub struct ServoState {
     /// When the command built from them was handed to the serial port (the driver) or applied
     /// (the simulator), CLOCK_MONOTONIC ns (0: no command this cycle).
     pub command_written_ns: u64,
+}
+
+impl ServoState {
+    /// Which backend produced it.
+    pub fn backend(&self) -> Result<Backend, InvalidCode> {
+        Backend::try_from(self.backend)
+    }
 }
 
 /// What the simulator knows and a real robot does not: where the body is in the pipe.
@@ -405,7 +437,7 @@ pub struct GroundTruth {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/Health/v2")]
+#[type_name("pipesnake/Health/v3")]
 pub struct Health {
     /// Header.
     pub header: Header,
@@ -415,36 +447,28 @@ pub struct Health {
     pub faults: u64,
     /// Process id.
     pub pid: u32,
-    /// Which process (see [`ProcessKind`]).
+    /// Which process ([`ProcessKind`]).
     pub process: u8,
-    /// 0 starting, 1 running, 2 degraded, 3 stopping.
+    /// Its state ([`ProcessState`]: 0 starting, 1 running, 2 degraded, 3 stopping).
     pub state: u8,
     /// Padding.
     pub reserved: [u8; 2],
-    /// Last error, UTF-8, zero-padded.
-    pub last_error: [u8; 32],
     /// Messages this process missed on its inputs, from sequence numbers.
     pub input_gaps: u64,
     /// Messages this process received on its main input.
     pub input_received: u64,
 }
 
-/// The processes of the stack.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum ProcessKind {
-    /// Operator input.
-    Input = 0,
-    /// Planner.
-    Planner = 1,
-    /// Kinematics.
-    Kinematics = 2,
-    /// Servo driver.
-    ServoDriver = 3,
-    /// Simulator.
-    Simulator = 4,
-    /// Logger.
-    Logger = 5,
+impl Health {
+    /// Which process sent it.
+    pub fn process(&self) -> Result<ProcessKind, InvalidCode> {
+        ProcessKind::try_from(self.process)
+    }
+
+    /// The process's state.
+    pub fn state(&self) -> Result<ProcessState, InvalidCode> {
+        ProcessState::try_from(self.state)
+    }
 }
 
 // Layout contract: a change here must bump the version in the type name.
@@ -453,10 +477,10 @@ const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 56);
 const _: () = assert!(core::mem::size_of::<Plan>() == 256);
 const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1304);
 const _: () = assert!(core::mem::size_of::<JointTargets>() == 472);
-const _: () = assert!(core::mem::size_of::<ServoReading>() == 40);
-const _: () = assert!(core::mem::size_of::<ServoState>() == 2096);
+const _: () = assert!(core::mem::size_of::<ServoReading>() == 48);
+const _: () = assert!(core::mem::size_of::<ServoState>() == 2504);
 const _: () = assert!(core::mem::size_of::<GroundTruth>() == 760);
-const _: () = assert!(core::mem::size_of::<Health>() == 104);
+const _: () = assert!(core::mem::size_of::<Health>() == 72);
 const _: () = assert!(core::mem::align_of::<ServoState>() == 8);
 
 #[cfg(test)]

@@ -2,7 +2,7 @@
 //! paper's gamepad inputs as a timeline) for headless runs. `deploy/scenarios/` holds the
 //! paper's cases 1–6.
 
-use crate::config::{read_toml, ConfigError};
+use crate::config::{parse_toml, read_text, ConfigError, FieldError};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::{DesignedRoute, Route};
 use serde::{Deserialize, Serialize};
@@ -109,62 +109,62 @@ pub struct LoadedScenario {
 impl Scenario {
     /// Reads, validates and designs `path` for `default_robot` (unless the scenario has its own).
     pub fn load(path: &Path, default_robot: &RobotParams) -> Result<LoadedScenario, ConfigError> {
-        let s: Scenario = read_toml(path)?;
+        Self::parse(&read_text(path)?, path, default_robot)
+    }
+
+    /// Parses, validates and designs scenario `text`; `origin` names it in errors.
+    pub fn parse(
+        text: &str,
+        origin: &Path,
+        default_robot: &RobotParams,
+    ) -> Result<LoadedScenario, ConfigError> {
+        let s: Scenario = parse_toml(text, origin)?;
+        s.design(default_robot).map_err(|e| e.in_file(origin))
+    }
+
+    /// Checks every field and designs the route for `default_robot` (unless the scenario has its
+    /// own robot).
+    pub fn design(self, default_robot: &RobotParams) -> Result<LoadedScenario, FieldError> {
+        let s = self;
         let robot = s.robot.unwrap_or(*default_robot);
-        robot
-            .validate("robot")
-            .map_err(|e| ConfigError::from_control(path, &e))?;
-        let designed = s
-            .route
-            .design(&robot)
-            .map_err(|e| ConfigError::from_control(path, &e))?;
+        robot.validate("robot")?;
+        let designed = s.route.design(&robot)?;
         if s.operator.steps.is_empty() {
-            return Err(ConfigError::new(
-                path,
-                "operator.steps",
-                "at least one step",
-            ));
+            return Err(FieldError::new("operator.steps", "at least one step"));
         }
         let mut last = f64::NEG_INFINITY;
         for (k, st) in s.operator.steps.iter().enumerate() {
+            let field = |f: &str| format!("operator.steps[{k}].{f}");
             if !(st.at_s.is_finite() && st.at_s >= 0.0 && st.at_s >= last) {
-                return Err(ConfigError::new(
-                    path,
-                    format!("operator.steps[{k}].at_s"),
-                    format!(
-                        "{} is invalid: expected times >= 0 in increasing order",
-                        st.at_s
-                    ),
+                return Err(FieldError::new(
+                    field("at_s"),
+                    format!("{} is invalid: expected times >= 0 in increasing order", st.at_s),
                 ));
             }
             last = st.at_s;
-            if !st.head_speed_m_s.is_finite() {
-                return Err(ConfigError::new(
-                    path,
-                    format!("operator.steps[{k}].head_speed_m_s"),
-                    "expected a finite speed",
+            if !(st.head_speed_m_s.is_finite() && st.head_speed_m_s.abs() <= 1.0) {
+                return Err(FieldError::new(
+                    field("head_speed_m_s"),
+                    format!("{} is invalid: expected a speed in [-1, 1] m/s", st.head_speed_m_s),
                 ));
             }
-            if !st.omega_add_rad_s.is_finite() {
-                return Err(ConfigError::new(
-                    path,
-                    format!("operator.steps[{k}].omega_add_rad_s"),
-                    "expected a finite speed",
+            if !(st.omega_add_rad_s.is_finite() && st.omega_add_rad_s.abs() <= 100.0) {
+                return Err(FieldError::new(
+                    field("omega_add_rad_s"),
+                    format!("{} is invalid: expected a speed in [-100, 100] rad/s", st.omega_add_rad_s),
                 ));
             }
         }
-        if !(s.time_limit_s.is_finite() && s.time_limit_s > 0.0) {
-            return Err(ConfigError::new(
-                path,
+        if !(s.time_limit_s.is_finite() && s.time_limit_s > 0.0 && s.time_limit_s <= 86_400.0) {
+            return Err(FieldError::new(
                 "time_limit_s",
-                "expected a time > 0",
+                format!("{} is invalid: expected a time in (0, 86400] s", s.time_limit_s),
             ));
         }
         let l = robot.link_length_m;
         let tail = s.start.head_s_m - 2.0 * l - robot.modules as f64 * designed.anti_slip.l_min_m;
         if !(s.start.head_s_m.is_finite() && s.start.head_s_m <= designed.end_s_m && tail >= 0.0) {
-            return Err(ConfigError::new(
-                path,
+            return Err(FieldError::new(
                 "start.head_s_m",
                 format!(
                     "{} is invalid: the whole robot must be on the route (head <= {:.3} m, tail >= 0 needs head >= {:.3} m)",
@@ -185,6 +185,36 @@ impl Scenario {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const CASE: &str = r#"
+name = "t"
+[route]
+inner_diameter_m = 0.203
+fittings = [{ type = "straight", length_m = 3.0 }]
+[start]
+head_s_m = 2.0
+[[operator.steps]]
+at_s = 0.0
+head_speed_m_s = 0.05
+"#;
+
+    #[test]
+    fn a_scenario_parses_from_a_string_and_its_errors_name_the_full_path() {
+        let r = RobotParams::default();
+        let o = Path::new("inline.toml");
+        let s = Scenario::parse(CASE, o, &r).unwrap();
+        assert_eq!(s.scenario.name, "t");
+        let bad = CASE.replace("head_speed_m_s = 0.05", "head_speed_m_s = 0.05\nenabel = true");
+        let e = Scenario::parse(&bad, o, &r).unwrap_err();
+        assert_eq!(e.field, "operator.steps[0].enabel", "{e}");
+        assert!(e.to_string().starts_with("inline.toml: field `operator.steps[0].enabel`"), "{e}");
+        let bad = CASE.replace("head_speed_m_s = 0.05", "head_speed_m_s = 1e300");
+        assert_eq!(Scenario::parse(&bad, o, &r).unwrap_err().field, "operator.steps[0].head_speed_m_s");
+        let bad = CASE.replace("inner_diameter_m = 0.203", "inner_diameter_m = \"wide\"");
+        let e = Scenario::parse(&bad, o, &r).unwrap_err();
+        assert_eq!(e.field, "route.inner_diameter_m", "{e}");
+        assert!(e.problem.contains("line 4"), "{e}");
+    }
 
     #[test]
     fn timeline_holds_the_last_step() {

@@ -6,7 +6,10 @@
 
 #![warn(missing_docs)]
 
-use pipesnake_types::config::GamepadConfig;
+pub mod process;
+
+use pipesnake_types::codes::Source;
+use pipesnake_types::config::{FieldError, GamepadConfig};
 use pipesnake_types::messages::OperatorCommand;
 use pipesnake_types::scenario::OperatorScript;
 
@@ -23,29 +26,26 @@ pub struct Sample {
     pub estop: bool,
     /// The device is there (always true for the script).
     pub connected: bool,
-    /// Selected pre-designed curve.
-    pub curve_select: u32,
 }
 
 /// A source of operator input: a gamepad, a script, a test double.
 pub trait OperatorSource {
     /// Reads the source at scenario time `t_s` (simulated seconds since the start).
     fn sample(&mut self, t_s: f64) -> Sample;
-    /// 0: gamepad, 1: script (the `source` field of the command).
-    fn kind(&self) -> u8;
+    /// Which kind of source (the `source` field of the command).
+    fn kind(&self) -> Source;
 }
 
 /// The message for a sample: zero motion unless enabled and connected.
-pub fn to_command(s: &Sample, source: u8) -> OperatorCommand {
+pub fn to_command(s: &Sample, source: Source) -> OperatorCommand {
     let moving = s.enable && s.connected && !s.estop;
     OperatorCommand {
         head_speed_m_s: if moving { s.head_speed_m_s } else { 0.0 },
         omega_add_rad_s: if moving { s.omega_add_rad_s } else { 0.0 },
         enable: s.enable as u8,
         estop: s.estop as u8,
-        source,
+        source: source as u8,
         connected: s.connected as u8,
-        curve_select: s.curve_select,
         ..Default::default()
     }
 }
@@ -62,11 +62,10 @@ impl OperatorSource for Script {
             enable: st.enable,
             estop: st.estop,
             connected: true,
-            curve_select: 0,
         }
     }
-    fn kind(&self) -> u8 {
-        1
+    fn kind(&self) -> Source {
+        Source::Script
     }
 }
 
@@ -77,8 +76,6 @@ pub struct Mapping {
     omega: gilrs::Axis,
     enable: gilrs::Button,
     estop: gilrs::Button,
-    prev: gilrs::Button,
-    next: gilrs::Button,
     max_head_speed_m_s: f64,
     max_omega_add_rad_s: f64,
     deadzone: f64,
@@ -127,20 +124,18 @@ fn button(name: &str) -> Option<gilrs::Button> {
 
 impl Mapping {
     /// Resolves the names of `cfg`; the error names the field (`input.gamepad.<name>`).
-    pub fn new(cfg: &GamepadConfig) -> Result<Mapping, (String, String)> {
+    pub fn new(cfg: &GamepadConfig) -> Result<Mapping, FieldError> {
         let ax = |field: &str, v: &str| {
-            axis(v).ok_or_else(|| (format!("input.gamepad.{field}"), format!("{v:?} is not a gilrs axis (LeftStickX, LeftStickY, LeftZ, RightStickX, RightStickY, RightZ, DPadX, DPadY)")))
+            axis(v).ok_or_else(|| FieldError::new(format!("input.gamepad.{field}"), format!("{v:?} is not a gilrs axis (LeftStickX, LeftStickY, LeftZ, RightStickX, RightStickY, RightZ, DPadX, DPadY)")))
         };
         let bt = |field: &str, v: &str| {
-            button(v).ok_or_else(|| (format!("input.gamepad.{field}"), format!("{v:?} is not a gilrs button (South, East, North, West, LeftTrigger, LeftTrigger2, RightTrigger, RightTrigger2, Select, Start, Mode, LeftThumb, RightThumb, DPadUp, DPadDown, DPadLeft, DPadRight, C, Z)")))
+            button(v).ok_or_else(|| FieldError::new(format!("input.gamepad.{field}"), format!("{v:?} is not a gilrs button (South, East, North, West, LeftTrigger, LeftTrigger2, RightTrigger, RightTrigger2, Select, Start, Mode, LeftThumb, RightThumb, DPadUp, DPadDown, DPadLeft, DPadRight, C, Z)")))
         };
         Ok(Mapping {
             head: ax("head_axis", &cfg.head_axis)?,
             omega: ax("omega_axis", &cfg.omega_axis)?,
             enable: bt("enable_button", &cfg.enable_button)?,
             estop: bt("estop_button", &cfg.estop_button)?,
-            prev: bt("curve_prev_button", &cfg.curve_prev_button)?,
-            next: bt("curve_next_button", &cfg.curve_next_button)?,
             max_head_speed_m_s: cfg.max_head_speed_m_s,
             max_omega_add_rad_s: cfg.max_omega_add_rad_s,
             deadzone: cfg.deadzone,
@@ -165,7 +160,6 @@ pub struct Gamepad {
     gilrs: Option<gilrs::Gilrs>,
     mapping: Mapping,
     active: Option<gilrs::GamepadId>,
-    curve_select: u32,
     /// True while no gamepad is connected.
     pub waiting: bool,
 }
@@ -188,7 +182,6 @@ impl Gamepad {
             gilrs,
             mapping,
             active: None,
-            curve_select: 0,
             waiting: true,
         }
     }
@@ -204,13 +197,6 @@ impl OperatorSource for Gamepad {
                 gilrs::EventType::Disconnected if Some(ev.id) == self.active => {
                     tracing::warn!("gamepad disconnected: zero command until one is back");
                     self.active = None;
-                }
-                gilrs::EventType::ButtonPressed(b, _) if Some(ev.id) == self.active => {
-                    if b == self.mapping.next {
-                        self.curve_select = self.curve_select.saturating_add(1);
-                    } else if b == self.mapping.prev {
-                        self.curve_select = self.curve_select.saturating_sub(1);
-                    }
                 }
                 _ => {}
             }
@@ -238,11 +224,10 @@ impl OperatorSource for Gamepad {
             enable: gp.is_pressed(self.mapping.enable),
             estop: gp.is_pressed(self.mapping.estop),
             connected: true,
-            curve_select: self.curve_select,
         }
     }
-    fn kind(&self) -> u8 {
-        0
+    fn kind(&self) -> Source {
+        Source::Gamepad
     }
 }
 
@@ -258,20 +243,19 @@ mod tests {
             enable: true,
             estop: false,
             connected: true,
-            curve_select: 0,
         };
-        assert_eq!(to_command(&s, 0).head_speed_m_s, 0.05);
-        let off = to_command(&Sample { enable: false, ..s }, 0);
+        assert_eq!(to_command(&s, Source::Gamepad).head_speed_m_s, 0.05);
+        let off = to_command(&Sample { enable: false, ..s }, Source::Gamepad);
         assert_eq!((off.head_speed_m_s, off.omega_add_rad_s), (0.0, 0.0));
         let lost = to_command(
             &Sample {
                 connected: false,
                 ..s
             },
-            0,
+            Source::Gamepad,
         );
         assert_eq!((lost.head_speed_m_s, lost.connected), (0.0, 0));
-        let stop = to_command(&Sample { estop: true, ..s }, 0);
+        let stop = to_command(&Sample { estop: true, ..s }, Source::Gamepad);
         assert_eq!((stop.head_speed_m_s, stop.estop), (0.0, 1));
     }
 
@@ -284,8 +268,8 @@ mod tests {
         assert!(m.shape(0.081) > 0.0 && m.shape(0.081) < 0.01);
         assert!(m.shape(-0.5) < 0.0);
         cfg.enable_button = "Trigger".into();
-        let (field, problem) = Mapping::new(&cfg).unwrap_err();
-        assert_eq!(field, "input.gamepad.enable_button");
-        assert!(problem.contains("Trigger"));
+        let e = Mapping::new(&cfg).unwrap_err();
+        assert_eq!(e.field, "input.gamepad.enable_button");
+        assert!(e.problem.contains("Trigger"));
     }
 }

@@ -5,6 +5,8 @@
 
 #![warn(missing_docs)]
 
+pub mod process;
+
 use pipesnake_control::curve::Curve;
 use pipesnake_control::joints::joint_targets;
 use pipesnake_control::robot::RobotParams;

@@ -23,7 +23,9 @@ use pipesnake_input::{to_command, OperatorSource, Script};
 use pipesnake_kinematics::Kinematics;
 use pipesnake_planner::Planner;
 use pipesnake_runtime::{clock::Ticker, realtime, signals, Ipc};
-use pipesnake_servo_driver::{bus::Bus, driver::Driver, emulator::Emulator, pty, table::Protocol};
+use pipesnake_dynamixel::{bus::Bus, emulator::Emulator, pty, table::Protocol};
+use pipesnake_servo::{Command, Limited, ServoBackend, ServoLimits};
+use pipesnake_servo_driver::driver::Driver;
 use pipesnake_types::config::{InputSource, StackConfig, WaitMode};
 use pipesnake_types::messages::{Health, JointTargets, Plan, ServoState, TargetCurve};
 use pipesnake_types::monotonic_ns;
@@ -214,8 +216,8 @@ pub fn latency(opts: &Options) -> Result<Report> {
         config.driver.port = p.clone();
     }
     config
-        .validate(Path::new("--port/--baud/--protocol"))
-        .map_err(|e| anyhow!("{e}"))?;
+        .validate()
+        .map_err(|e| anyhow!("--port/--baud/--protocol: {e}"))?;
     let all = |v: &[String], t: &str| v.is_empty() || v.iter().any(|x| x == t);
     let waits = if opts.waits.is_empty() {
         vec![WaitMode::Event, WaitMode::Spin]
@@ -286,11 +288,8 @@ pub fn machine() -> String {
 fn local_driver(
     config: &StackConfig,
     real_bus: bool,
-) -> Result<Driver<Box<dyn serialport::SerialPort>>> {
-    let servos = config
-        .driver
-        .resolved(Path::new("defaults"), config.robot.units())
-        .map_err(|e| anyhow!("{e}"))?;
+) -> Result<Limited<Driver<Box<dyn serialport::SerialPort>>>> {
+    let servos = config.servo_map().map_err(|e| anyhow!("{e}"))?;
     let protocol = if config.driver.protocol == 1 {
         Protocol::V1
     } else {
@@ -307,15 +306,18 @@ fn local_driver(
         .timeout(Duration::from_millis(5))
         .open()
         .with_context(|| format!("opening {}", dev.display()))?;
-    let mut driver = Driver::new(
+    let driver = Driver::new(
         Bus::new(port, protocol, config.driver.baud),
         &servos,
         config.robot.units(),
-        config.simulator.joint_speed_limit_rad_s,
         Duration::from_secs_f64(config.driver.stale_after_s),
     );
+    // The same limits the servo-driver process wraps its driver in.
+    let limits = ServoLimits::for_robot(&config.robot, config.servo.joint_speed_limit_rad_s)
+        .with_servos(&servos);
+    let mut driver = Limited::new(driver, config.robot.units(), limits);
     driver
-        .startup()
+        .start()
         .map_err(|e| anyhow!("driver start-up: {e}"))?;
     Ok(driver)
 }
@@ -377,7 +379,7 @@ fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Resu
         t.plan_received_ns = received;
         t.header.origin_stamp_ns = op.header.stamp_ns;
         t.header.stamp_ns = monotonic_ns();
-        let st = driver.cycle(Some(&t), t.header.stamp_ns, config.dt_s());
+        let st = driver.cycle(Command::Track(&t), t.header.stamp_ns, config.dt_s());
         ready = st.safe_state == 0;
         if measuring {
             rec.record(HOPS[0], deadline, plan.header.stamp_ns);
@@ -518,7 +520,7 @@ fn uds(
             let mut buf = vec![];
             while let Frame::Targets(t) = read_frame(&mut rx, &mut buf)? {
                 let received = monotonic_ns();
-                let mut st = driver.cycle(Some(&t), received, config.dt_s());
+                let mut st = driver.cycle(Command::Track(&t), received, config.dt_s());
                 st.targets_received_ns = received;
                 ready.store(st.safe_state == 0, Ordering::Relaxed);
                 let slot = &ring[t.header.tick as usize % RING];

@@ -3,8 +3,8 @@
 //! return delay. New MX-64s all answer as id 1 at 57600 bps: connect them one at a time.
 
 use anyhow::{anyhow, bail, Result};
-use pipesnake_servo_driver::bus::Bus;
-use pipesnake_servo_driver::table::{self, Protocol};
+use pipesnake_dynamixel::bus::Bus;
+use pipesnake_dynamixel::table::{self, Protocol};
 use std::path::Path;
 use std::time::Duration;
 

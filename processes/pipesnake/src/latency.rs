@@ -4,7 +4,7 @@
 //! planner's tick jitter. Percentiles are exact (sorted samples), in microseconds.
 
 use anyhow::{anyhow, Result};
-use pipesnake_logger::{messages, read};
+use pipesnake_log::{messages, read};
 use pipesnake_types::messages::{JointTargets, Plan, ServoState};
 use serde::Serialize;
 use std::collections::HashMap;

@@ -3,7 +3,7 @@
 //! too) — and one topic's messages as JSON lines, for `jq` and the like.
 
 use anyhow::{anyhow, bail, Result};
-use pipesnake_logger::{read, Record};
+use pipesnake_log::{read, Record};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -71,7 +71,7 @@ pub fn info(path: &Path) -> Result<Info> {
                 a.first = a.first.min(*log_ns);
                 a.last = a.last.max(*log_ns);
                 // Health comes from every process, each with its own sequence.
-                let (header, process) = pipesnake_logger::header_of(msg).unwrap_or_default();
+                let (header, process) = pipesnake_log::header_of(msg).unwrap_or_default();
                 let source = process.unwrap_or(0) as u64;
                 let seq = header.seq;
                 let last = a.seq.entry(source).or_insert(0);

@@ -5,7 +5,11 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use pipesnake::run::{print_summary, Driver, RunError, RunOptions};
 use pipesnake::supervisor::{load_units, Event, Supervisor};
-use pipesnake_runtime::{signals, EXIT_CONFIG, EXIT_FAILURE};
+use pipesnake_runtime::signals;
+
+/// The exit-code policy of every pipesnake binary (`pipesnake_runtime`): 2 bad input, 1 failure.
+const EXIT_CONFIG: i32 = pipesnake_runtime::EXIT_CONFIG as i32;
+const EXIT_FAILURE: i32 = pipesnake_runtime::EXIT_FAILURE as i32;
 use pipesnake_types::config::{StackConfig, WaitMode};
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -240,8 +244,9 @@ enum Command {
     Replay {
         /// The log (.mcap).
         log: PathBuf,
-        /// Check every plan and joint target (the only mode so far).
-        #[arg(long)]
+        /// Re-plan and re-compute every plan and joint target and compare them bit for bit
+        /// (required: verifying is what `replay` does; there is no playback mode).
+        #[arg(long, required = true)]
         verify: bool,
     },
     /// Supervise the stack from its unit files where systemd is not running.
@@ -542,11 +547,11 @@ fn launch(config: PathBuf, units: Option<PathBuf>, driver: Driver) -> i32 {
 }
 
 /// Parses `ID:drop=N,corrupt=N,error=BITS,delay_us=N`.
-fn parse_fault(spec: &str) -> Result<(u8, pipesnake_servo_driver::emulator::Faults), String> {
+fn parse_fault(spec: &str) -> Result<(u8, pipesnake_dynamixel::emulator::Faults), String> {
     let bad = || format!("--fault {spec:?}: expected ID:drop=N,corrupt=N,error=BITS,delay_us=N");
     let (id, rest) = spec.split_once(':').ok_or_else(bad)?;
     let id: u8 = id.parse().map_err(|_| bad())?;
-    let mut f = pipesnake_servo_driver::emulator::Faults::default();
+    let mut f = pipesnake_dynamixel::emulator::Faults::default();
     for kv in rest.split(',') {
         let (k, v) = kv.split_once('=').ok_or_else(bad)?;
         let num = |v: &str| -> Result<u32, String> {
@@ -573,7 +578,7 @@ fn emulate(
     wire_baud: Option<u32>,
     faults: &[String],
 ) -> i32 {
-    use pipesnake_servo_driver::{emulator::Emulator, table::Protocol};
+    use pipesnake_dynamixel::{emulator::Emulator, table::Protocol};
     let mut parsed = vec![];
     for f in faults {
         match parse_fault(f) {
@@ -600,7 +605,7 @@ fn emulate(
     }
     let ids: Vec<u8> = match cfg
         .driver
-        .resolved(std::path::Path::new("defaults"), cfg.robot.units())
+        .resolved("driver", cfg.robot.units())
     {
         Ok(s) => s.iter().map(|s| s.id).collect(),
         Err(e) => {
@@ -620,7 +625,7 @@ fn emulate(
         }
     }
     let emu = std::sync::Arc::new(std::sync::Mutex::new(emulator));
-    match pipesnake_servo_driver::pty::serve(emu, Some(link)) {
+    match pipesnake_dynamixel::pty::serve(emu, Some(link)) {
         Ok(dev) => println!(
             "{} MX-64s (protocol {:?}) on {} -> {}",
             ids.len(),

@@ -8,7 +8,7 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use pipesnake_control::scheduler::Mode;
-use pipesnake_logger::{messages, read};
+use pipesnake_log::{messages, read};
 use pipesnake_types::messages::{GroundTruth, JointTargets, Plan};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};

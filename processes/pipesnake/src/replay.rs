@@ -7,7 +7,7 @@
 
 use anyhow::{anyhow, bail, Result};
 use pipesnake_kinematics::Kinematics;
-use pipesnake_logger::{messages, read, Record};
+use pipesnake_log::{messages, read, Record};
 use pipesnake_planner::Planner;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{JointTargets, OperatorCommand, Plan, TargetCurve};

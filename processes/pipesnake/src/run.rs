@@ -100,6 +100,15 @@ impl From<anyhow::Error> for RunError {
     }
 }
 
+impl From<pipesnake_runtime::Error> for RunError {
+    fn from(e: pipesnake_runtime::Error) -> Self {
+        match e {
+            pipesnake_runtime::Error::Config(m) => RunError::Config(m),
+            other => RunError::Failed(other.into()),
+        }
+    }
+}
+
 fn modes_string(p: &Plan) -> String {
     p.mode[..p.modules as usize]
         .iter()
@@ -149,8 +158,8 @@ pub fn prepare(
             config.driver.protocol = p;
         }
         config
-            .validate(Path::new("--driver options"))
-            .map_err(|e| RunError::Config(e.to_string()))?;
+            .validate()
+            .map_err(|e| RunError::Config(format!("--driver options: {e}")))?;
     }
     if let Some(ts) = opts.time_scale {
         if !(ts.is_finite() && ts > 0.0 && ts <= 50.0) {

@@ -480,7 +480,7 @@ impl Supervisor {
                         continue;
                     }
                     let failed = code != Some(0);
-                    if code == Some(pipesnake_runtime::EXIT_CONFIG) {
+                    if code == Some(pipesnake_runtime::EXIT_CONFIG as i32) {
                         events.push(Event::Failed {
                             unit: r.unit.name.clone(),
                             reason: "configuration error (exit 2): not restarted".into(),

@@ -9,7 +9,7 @@
 use anyhow::{anyhow, bail, Context, Result};
 use pipesnake_control::fk::place_on_curve;
 use pipesnake_control::scheduler::Mode;
-use pipesnake_logger::{read, Record};
+use pipesnake_log::{read, Record};
 use pipesnake_runtime::{signals, Ipc};
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{GroundTruth, JointTargets, Plan, ServoReading, ServoState};

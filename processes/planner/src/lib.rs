@@ -6,7 +6,9 @@
 
 #![warn(missing_docs)]
 
-use anyhow::{bail, Context, Result};
+pub mod process;
+
+use pipesnake_runtime::Error;
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
 use pipesnake_control::scheduler::{self, Mode, Operator, SchedulerParams};
@@ -16,36 +18,7 @@ use pipesnake_types::scenario::LoadedScenario;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Why the planner is holding the robot still this tick (0 when it is not); `Plan::hold`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum Hold {
-    /// Moving (or at least allowed to).
-    None = 0,
-    /// No fresh operator command.
-    OperatorStale = 1,
-    /// The dead-man button is released.
-    NotEnabled = 2,
-    /// The emergency stop is latched.
-    EStop = 3,
-    /// The servos hold their safe state (or report nothing): advancing would make targets jump.
-    RobotSafe = 4,
-}
-
-impl Hold {
-    /// The hold of a `Plan::hold` byte.
-    pub fn from_u8(v: u8) -> Option<Hold> {
-        [
-            Hold::None,
-            Hold::OperatorStale,
-            Hold::NotEnabled,
-            Hold::EStop,
-            Hold::RobotSafe,
-        ]
-        .get(v as usize)
-        .copied()
-    }
-}
+pub use pipesnake_types::codes::HoldReason as Hold;
 
 /// The planner: scheduler state plus the rules around it.
 pub struct Planner {
@@ -74,7 +47,7 @@ impl Planner {
         config: &StackConfig,
         scenario: &LoadedScenario,
         resume: Option<scheduler::Plan>,
-    ) -> Result<Planner> {
+    ) -> Result<Planner, Error> {
         let designed = scenario.designed.clone();
         let robot = scenario.robot;
         let params = SchedulerParams::for_route(
@@ -86,11 +59,10 @@ impl Planner {
         let plan = match resume {
             Some(p) => {
                 if p.modules != robot.modules {
-                    bail!(
+                    return Err(Error::Failed(format!(
                         "the saved plan has {} modules, the robot {}",
-                        p.modules,
-                        robot.modules
-                    );
+                        p.modules, robot.modules
+                    )));
                 }
                 p
             }
@@ -98,7 +70,8 @@ impl Planner {
                 &params,
                 &designed.regions,
                 scenario.scenario.start.head_s_m,
-            )?,
+            )
+            .map_err(Error::config)?,
         };
         Ok(Planner {
             robot,
@@ -189,17 +162,18 @@ impl Planner {
     }
 
     /// Writes the resumable state (atomically: write then rename).
-    pub fn save(&self, path: &Path, msg: &Plan) -> Result<()> {
+    pub fn save(&self, path: &Path, msg: &Plan) -> Result<(), Error> {
         let state = SavedState {
             route_end_s_m: self.designed.end_s_m,
             segments: self.designed.curve.segments().len(),
             plan: *msg,
         };
         let tmp = path.with_extension("tmp");
-        std::fs::write(&tmp, serde_json::to_vec(&state)?)
-            .with_context(|| format!("writing {}", tmp.display()))?;
-        std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
-        Ok(())
+        let bytes = serde_json::to_vec(&state).map_err(Error::failed)?;
+        std::fs::write(&tmp, bytes)
+            .map_err(|e| Error::Failed(format!("writing {}: {e}", tmp.display())))?;
+        std::fs::rename(&tmp, path)
+            .map_err(|e| Error::Failed(format!("renaming to {}: {e}", path.display())))
     }
 }
 

@@ -4,10 +4,11 @@
 //! is the bytes on the wire at 10 bits a byte, with return delay 0 and no turnaround gap.
 //! Goal: achieved rate ≥ 95 % of the bus-limited rate.
 
-use pipesnake_servo_driver::bus::Bus;
+use pipesnake_dynamixel::bus::Bus;
+use pipesnake_servo::{Command, ServoBackend};
 use pipesnake_servo_driver::driver::Driver;
-use pipesnake_servo_driver::emulator::Emulator;
-use pipesnake_servo_driver::table::Protocol;
+use pipesnake_dynamixel::emulator::Emulator;
+use pipesnake_dynamixel::table::Protocol;
 use pipesnake_types::config::DriverConfig;
 use pipesnake_types::messages::JointTargets;
 use std::sync::{Arc, Mutex};
@@ -15,7 +16,7 @@ use std::time::{Duration, Instant};
 
 fn main() {
     let servos = DriverConfig::default()
-        .resolved(std::path::Path::new("bench"), 11)
+        .resolved("driver", 11)
         .unwrap();
     let ids: Vec<u8> = servos.iter().map(|s| s.id).collect();
     println!(
@@ -31,14 +32,14 @@ fn main() {
         ] {
             let emu = Arc::new(Mutex::new(Emulator::new(protocol, &ids)));
             emu.lock().unwrap().wire_baud = Some(baud);
-            let path = pipesnake_servo_driver::pty::serve(emu, None).unwrap();
+            let path = pipesnake_dynamixel::pty::serve(emu, None).unwrap();
             let port = serialport::new(path.to_string_lossy(), baud)
                 .timeout(Duration::from_millis(5))
                 .open()
                 .unwrap();
             let mut bus = Bus::new(port, protocol, baud);
             bus.margin_us = 2_000;
-            let mut d = Driver::new(bus, &servos, 11, 8.0, Duration::from_millis(100));
+            let mut d = Driver::new(bus, &servos, 11, Duration::from_millis(100));
             d.startup().unwrap();
             d.set_spin(spin);
             let mut t = JointTargets {
@@ -47,12 +48,12 @@ fn main() {
             };
             t.wheel_rad_s[1..11].fill(1.0);
             for _ in 0..50 {
-                d.cycle(Some(&t), pipesnake_types::monotonic_ns(), 0.01);
+                d.cycle(Command::Track(&t), pipesnake_types::monotonic_ns(), 0.01);
             }
             let n = 1000;
             let t0 = Instant::now();
             for _ in 0..n {
-                d.cycle(Some(&t), pipesnake_types::monotonic_ns(), 0.01);
+                d.cycle(Command::Track(&t), pipesnake_types::monotonic_ns(), 0.01);
             }
             let achieved_us = t0.elapsed().as_secs_f64() * 1e6 / n as f64;
             // Bytes on the wire per cycle.

@@ -2,7 +2,9 @@
 //! returning, against the write(2) of the same bytes on a pty alone. Runs the emulator on a pty
 //! in this process. `cargo run --release -p pipesnake-servo-driver --example cycle_cost`
 
-use pipesnake_servo_driver::{bus::Bus, driver::Driver, emulator::Emulator, pty, table::Protocol};
+use pipesnake_dynamixel::{bus::Bus, emulator::Emulator, pty, table::Protocol};
+use pipesnake_servo::{Command, ServoBackend};
+use pipesnake_servo_driver::driver::Driver;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::JointTargets;
 use pipesnake_types::monotonic_ns;
@@ -25,7 +27,7 @@ fn main() -> anyhow::Result<()> {
     let config = StackConfig::default();
     let servos = config
         .driver
-        .resolved(std::path::Path::new("defaults"), config.robot.units())?;
+        .resolved("driver", config.robot.units())?;
     let ids: Vec<u8> = servos.iter().map(|s| s.id).collect();
     let dev = pty::serve(
         Arc::new(Mutex::new(Emulator::new(Protocol::V1, &ids))),
@@ -40,7 +42,6 @@ fn main() -> anyhow::Result<()> {
         Bus::new(open()?, Protocol::V1, 1_000_000),
         &servos,
         config.robot.units(),
-        config.simulator.joint_speed_limit_rad_s,
         Duration::from_millis(100),
     );
     driver.startup().map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -53,7 +54,7 @@ fn main() -> anyhow::Result<()> {
         t.header.tick = k;
         t.yaw_rad[0] = (k as f64 * 1e-3).sin() * 0.1;
         let t0 = monotonic_ns();
-        let st = driver.cycle(Some(&t), t0, 0.001);
+        let st = driver.cycle(Command::Track(&t), t0, 0.001);
         cycle.push(monotonic_ns() - t0);
         if st.command_written_ns != 0 {
             to_write.push(st.command_written_ns - t0);

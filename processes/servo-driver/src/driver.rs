@@ -1,22 +1,30 @@
-//! The servo-driver's logic: start-up of the bus and one bus cycle per control tick.
+//! The Dynamixel backend of the servo contract (`pipesnake-servo`): start-up of the bus and one
+//! bus cycle per control tick.
 //!
 //! * Start-up pings every configured id and names the missing ones, checks model numbers, sets
 //!   the return delay to 0, configures joint or wheel mode (1.0: angle limits 0/4095 or 0/0;
-//!   2.0: operating mode 3 or 1) and, on 2.0, the bus watchdog so servos stop if the driver dies.
-//!   Torque goes on only with the first valid command, from the present positions.
+//!   2.0: operating mode 3 or 1) and, on 2.0, the bus watchdog so servos stop if the driver dies,
+//!   then reads every servo's present position. Torque is not switched off on 1.0 (its EEPROM
+//!   takes writes with torque on); on 2.0 only for a servo whose mode or return delay must change.
+//! * The first cycle sets every goal to the present position and switches torque on: the robot
+//!   is never limp, and nothing jumps.
 //! * A cycle is one SYNC_WRITE (1.0: goal position and moving speed, addresses 30–33, in one
 //!   packet; 2.0: one BULK_WRITE of goal position or goal velocity) and one BULK_READ (1.0) or
-//!   SYNC_READ (2.0) of present position, speed and load.
-//! * Joint goals are rate-limited from the present positions (a decorator on the targets), so no
-//!   servo jumps when torque comes on or targets resume.
-//! * Safe state (no fresh targets, or a hold): joints held where they are, torque on, wheels 0.
-//! * Every fault — timeout, corrupt reply, error bits — is counted per servo, and a servo that
-//!   stops answering is marked stale with its age while the others keep working.
+//!   SYNC_READ (2.0) of present position, speed and load, sent in one write.
+//! * Safe state (a hold): joints held at their last goal, torque on, wheels 0. Limits and rate
+//!   limits are the decorator's (`pipesnake_servo::Limited`), not this code's.
+//! * Readings follow the contract: wheel angles accumulate across turns (unwrapped from the
+//!   encoder's ticks), load is a fraction of the stall torque, a reading's age is the time since
+//!   that servo last answered. Every fault — timeout, corrupt reply, error bits — is counted per
+//!   servo, and a servo that stops answering is marked stale with its age while the others keep
+//!   working.
 
-use crate::bus::{Bus, Fault, Port};
-use crate::table::{self, Calibration, Protocol};
+use pipesnake_dynamixel::bus::{Bus, Fault, Port};
+use pipesnake_dynamixel::table::{self, Calibration, Protocol};
+use pipesnake_servo::{BackendError, Command, ErrorKind, ServoBackend};
+use pipesnake_types::codes::Backend;
 use pipesnake_types::config::{Role, ServoSpec};
-use pipesnake_types::messages::{JointTargets, ServoReading, ServoState};
+use pipesnake_types::messages::{ServoReading, ServoState};
 use std::time::Duration;
 
 /// One configured servo.
@@ -28,14 +36,14 @@ pub struct Servo {
     pub role: Role,
     /// Calibration.
     pub cal: Calibration,
-    /// Name for logs, e.g. `pitch 3`.
+    /// Name for logs, e.g. `pitch 3 (id 14)`.
     pub name: String,
-    /// Goal limits (rad; for wheels rad/s).
-    pub limits: Option<(f64, f64)>,
-    /// Goals clamped to `limits` so far.
-    pub clamped: u64,
     reading: ServoReading,
     present_rad: Option<f64>,
+    /// A wheel's last raw position, ticks (to unwrap its accumulated angle).
+    last_ticks: Option<i64>,
+    /// A wheel's angle accumulated since start, rad.
+    wheel_angle_rad: f64,
     goal_rad: f64,
     last_answer_ns: u64,
 }
@@ -75,22 +83,24 @@ impl std::fmt::Display for StartupError {
 
 impl std::error::Error for StartupError {}
 
+impl From<StartupError> for BackendError {
+    fn from(e: StartupError) -> Self {
+        let kind = match e {
+            StartupError::Missing(_) => ErrorKind::Missing,
+            StartupError::WrongModel { .. } => ErrorKind::Mismatch,
+            StartupError::Configure { .. } => ErrorKind::Link,
+        };
+        BackendError::new(kind, e.to_string())
+    }
+}
+
 /// The driver.
 pub struct Driver<P: Port> {
     bus: Bus<P>,
     servos: Vec<Servo>,
     units: usize,
     torque_on: bool,
-    max_speed_rad_s: f64,
     stale_after_ns: u64,
-}
-
-fn name(role: Role) -> String {
-    match role {
-        Role::Yaw(i) => format!("yaw {}", i + 1),
-        Role::Pitch(i) => format!("pitch {}", i + 1),
-        Role::Wheel(i) => format!("wheel {}", i + 1),
-    }
 }
 
 /// A configuration read or write, tried three times: a reply lost or late once (a busy machine,
@@ -110,14 +120,9 @@ fn retry<P: Port, T>(
 }
 
 impl<P: Port> Driver<P> {
-    /// A driver for `servos` (id, role, sign, zero offset) of a robot of `units` units.
-    pub fn new(
-        bus: Bus<P>,
-        servos: &[ServoSpec],
-        units: usize,
-        max_speed_rad_s: f64,
-        stale_after: Duration,
-    ) -> Self {
+    /// A driver for `servos` (id, role, sign, zero offset) of a robot of `units` units; a servo
+    /// silent for `stale_after` is stale.
+    pub fn new(bus: Bus<P>, servos: &[ServoSpec], units: usize, stale_after: Duration) -> Self {
         let servos = servos
             .iter()
             .map(|spec| Servo {
@@ -127,14 +132,14 @@ impl<P: Port> Driver<P> {
                     sign: spec.sign,
                     zero_offset_rad: spec.zero_offset_rad,
                 },
-                limits: spec.limits,
-                clamped: 0,
-                name: format!("{} (id {})", name(spec.role), spec.id),
+                name: format!("{} (id {})", spec.role, spec.id),
                 reading: ServoReading {
                     present: 1,
                     ..Default::default()
                 },
                 present_rad: None,
+                last_ticks: None,
+                wheel_angle_rad: 0.0,
                 goal_rad: 0.0,
                 last_answer_ns: 0,
             })
@@ -144,7 +149,6 @@ impl<P: Port> Driver<P> {
             servos,
             units,
             torque_on: false,
-            max_speed_rad_s,
             stale_after_ns: stale_after.as_nanos() as u64,
         }
     }
@@ -155,15 +159,15 @@ impl<P: Port> Driver<P> {
     }
 
     /// The bus's counters.
-    pub fn stats(&self) -> &crate::bus::Stats {
+    pub fn stats(&self) -> &pipesnake_dynamixel::bus::Stats {
         &self.bus.stats
     }
 
     fn is_wheel(s: &Servo) -> bool {
-        matches!(s.role, Role::Wheel(_))
+        s.role.is_wheel()
     }
 
-    /// Pings, checks and configures every servo (torque stays off).
+    /// Pings, checks and configures every servo, then reads where each is.
     pub fn startup(&mut self) -> Result<(), StartupError> {
         let mut missing = vec![];
         for s in &self.servos {
@@ -202,10 +206,6 @@ impl<P: Port> Driver<P> {
             match protocol {
                 Protocol::V1 => {
                     retry(&mut self.bus, |b| {
-                        b.write(id, table::v1::TORQUE_ENABLE as u16, &[0])
-                    })
-                    .map_err(cfg)?;
-                    retry(&mut self.bus, |b| {
                         b.write(id, table::v1::RETURN_DELAY as u16, &[0])
                     })
                     .map_err(cfg)?;
@@ -222,21 +222,27 @@ impl<P: Port> Driver<P> {
                     .map_err(cfg)?;
                 }
                 Protocol::V2 => {
-                    retry(&mut self.bus, |b| {
-                        b.write(id, table::v2::TORQUE_ENABLE, &[0])
-                    })
-                    .map_err(cfg)?;
-                    retry(&mut self.bus, |b| {
-                        b.write(id, table::v2::RETURN_DELAY, &[0])
-                    })
-                    .map_err(cfg)?;
+                    // Return delay and operating mode are EEPROM, locked while torque is on:
+                    // torque goes off only for a servo where one of them must change.
+                    let mode = if wheel { 1 } else { 3 };
+                    let delay = retry(&mut self.bus, |b| b.read(id, table::v2::RETURN_DELAY, 1))
+                        .map_err(cfg)?;
+                    let op = retry(&mut self.bus, |b| b.read(id, table::v2::OPERATING_MODE, 1))
+                        .map_err(cfg)?;
+                    if delay.params.first() != Some(&0) || op.params.first() != Some(&mode) {
+                        tracing::info!(servo = %sname, "torque off to set return delay and operating mode");
+                        retry(&mut self.bus, |b| b.write(id, table::v2::TORQUE_ENABLE, &[0]))
+                            .map_err(cfg)?;
+                        retry(&mut self.bus, |b| b.write(id, table::v2::RETURN_DELAY, &[0]))
+                            .map_err(cfg)?;
+                        retry(&mut self.bus, |b| {
+                            b.write(id, table::v2::OPERATING_MODE, &[mode])
+                        })
+                        .map_err(cfg)?;
+                    }
                     // Full output: the robot braces with it (eq. 13 assumes the stall torque).
                     retry(&mut self.bus, |b| {
                         b.write(id, table::v2::GOAL_PWM, &table::v2::PWM_FULL.to_le_bytes())
-                    })
-                    .map_err(cfg)?;
-                    retry(&mut self.bus, |b| {
-                        b.write(id, table::v2::OPERATING_MODE, &[if wheel { 1 } else { 3 }])
                     })
                     .map_err(cfg)?;
                     // 5 × 20 ms: the servos stop if no packet reaches them for 100 ms.
@@ -246,6 +252,17 @@ impl<P: Port> Driver<P> {
                     .map_err(cfg)?;
                 }
             }
+        }
+        // Where every servo is: the first cycle's goals.
+        self.read_back(&[], pipesnake_types::monotonic_ns());
+        let unread: Vec<String> = self
+            .servos
+            .iter()
+            .filter(|s| s.last_answer_ns == 0)
+            .map(|s| s.name.clone())
+            .collect();
+        if !unread.is_empty() {
+            return Err(StartupError::Missing(unread));
         }
         Ok(())
     }
@@ -263,18 +280,15 @@ impl<P: Port> Driver<P> {
         }
     }
 
-    /// One bus cycle at `now_ns` for `dt_s` of control period. `targets` is the newest joint
-    /// targets if fresh; `None` (or a hold) is the safe state.
-    pub fn cycle(&mut self, targets: Option<&JointTargets>, now_ns: u64, dt_s: f64) -> ServoState {
-        let safe = targets.is_none_or(|t| t.hold != 0 || t.units as usize != self.units);
-        if !safe
-            && !self.torque_on
+    /// One bus cycle at `now_ns` (the contract's [`ServoBackend::cycle`]).
+    fn bus_cycle(&mut self, command: Command<'_>, now_ns: u64) -> ServoState {
+        if !self.torque_on
             && self
                 .servos
                 .iter()
                 .all(|s| s.present_rad.is_some() || Self::is_wheel(s))
         {
-            // First valid command: goals start at the present positions.
+            // Torque on from the present positions, whatever the command: never limp.
             for s in &mut self.servos {
                 s.goal_rad = s.present_rad.unwrap_or(0.0);
             }
@@ -283,31 +297,14 @@ impl<P: Port> Driver<P> {
             self.torque(true);
         }
         if self.torque_on {
-            let max_step = self.max_speed_rad_s * dt_s;
             for s in &mut self.servos {
-                let target = match (s.role, targets.filter(|_| !safe)) {
-                    (Role::Yaw(i), Some(t)) => t.yaw_rad[i],
-                    (Role::Pitch(i), Some(t)) => t.pitch_rad[i],
-                    (Role::Wheel(i), Some(t)) => t.wheel_rad_s[i],
+                s.goal_rad = match (s.role, command) {
+                    (Role::Yaw(i), Command::Track(t)) => t.yaw_rad[i],
+                    (Role::Pitch(i), Command::Track(t)) => t.pitch_rad[i],
+                    (Role::Wheel(i), Command::Track(t)) => t.wheel_rad_s[i],
                     // Safe state: hold where the joint is (its last goal), stop the wheel.
-                    (Role::Wheel(_), None) => 0.0,
-                    (_, None) => s.goal_rad,
-                };
-                let target = match s.limits {
-                    Some((lo, hi)) if target < lo || target > hi => {
-                        if s.clamped == 0 {
-                            tracing::warn!(servo = %s.name, target, lo, hi, "goal beyond the servo's limits: clamped");
-                        }
-                        s.clamped += 1;
-                        s.reading.faults += 1;
-                        target.clamp(lo, hi)
-                    }
-                    _ => target,
-                };
-                s.goal_rad = if Self::is_wheel(s) {
-                    target
-                } else {
-                    s.goal_rad + (target - s.goal_rad).clamp(-max_step, max_step)
+                    (Role::Wheel(_), Command::Hold(_)) => 0.0,
+                    (_, Command::Hold(_)) => s.goal_rad,
                 };
             }
         }
@@ -319,11 +316,11 @@ impl<P: Port> Driver<P> {
         self.read_back(&goals, now_ns);
         let mut st = ServoState {
             units: self.units as u32,
-            safe_state: safe as u8,
-            backend: 1,
+            safe_state: matches!(command, Command::Hold(_)) as u8,
+            backend: Backend::Dynamixel as u8,
             ..Default::default()
         };
-        if let Some(t) = targets {
+        if let Command::Track(t) = command {
             st.header.tick = t.header.tick;
             st.header.origin_stamp_ns = t.header.origin_stamp_ns;
         }
@@ -368,7 +365,7 @@ impl<P: Port> Driver<P> {
                     .collect();
                 let items: Vec<(u8, &[u8])> =
                     data.iter().map(|(i, b)| (*i, b.as_slice())).collect();
-                crate::protocol::v1::sync_write(table::v1::GOAL_POSITION, 4, &items)
+                pipesnake_dynamixel::protocol::v1::sync_write(table::v1::GOAL_POSITION, 4, &items)
             }
             Protocol::V2 => {
                 let data: Vec<(u8, u16, [u8; 4])> = self
@@ -394,7 +391,7 @@ impl<P: Port> Driver<P> {
                     .iter()
                     .map(|(i, a, b)| (*i, *a, b.as_slice()))
                     .collect();
-                crate::protocol::v2::bulk_write(&items)
+                pipesnake_dynamixel::protocol::v2::bulk_write(&items)
             }
         }
     }
@@ -420,12 +417,16 @@ impl<P: Port> Driver<P> {
                             let pos = u16::from_le_bytes([p[0], p[1]]) as i64;
                             let spd = s.cal.v1_speed_rad_s(u16::from_le_bytes([p[2], p[3]]));
                             let raw = u16::from_le_bytes([p[4], p[5]]);
-                            let load = (raw & 0x3FF) as f64 / 1023.0
+                            // Bit 10 set: load in the clockwise (negative raw) direction.
+                            let load = s.cal.sign * (raw & 0x3FF) as f64 / table::V1_LOAD_FULL
                                 * if raw & 0x400 != 0 { -1.0 } else { 1.0 };
                             (pos, spd, load)
                         }
                         Protocol::V2 if p.len() >= 10 => {
-                            let cur = i16::from_le_bytes([p[0], p[1]]) as f64 / 2047.0;
+                            let cur = s.cal.sign
+                                * i16::from_le_bytes([p[0], p[1]]) as f64
+                                * table::V2_CURRENT_A
+                                / table::STALL_CURRENT_A;
                             let vel = s
                                 .cal
                                 .v2_speed_rad_s(i32::from_le_bytes([p[2], p[3], p[4], p[5]]));
@@ -437,9 +438,21 @@ impl<P: Port> Driver<P> {
                             continue;
                         }
                     };
-                    s.reading.position_rad = s.cal.angle_rad(ticks);
+                    s.reading.position_rad = if Self::is_wheel(s) {
+                        // Accumulate across turns: between two readings a wheel turns far less
+                        // than half a turn (8.2 rad/s at most: 0.08 rad in 10 ms).
+                        let step = match s.last_ticks {
+                            Some(last) => (ticks - last + 2048).rem_euclid(4096) - 2048,
+                            None => 0,
+                        };
+                        s.last_ticks = Some(ticks);
+                        s.wheel_angle_rad += s.cal.sign * step as f64 * table::RAD_PER_TICK;
+                        s.wheel_angle_rad
+                    } else {
+                        s.cal.angle_rad(ticks)
+                    };
                     s.reading.speed_rad_s = speed;
-                    s.reading.load = load;
+                    s.reading.load = load.clamp(-1.0, 1.0);
                     s.reading.error_bits = status.error;
                     if status.error != 0 {
                         s.reading.faults += 1;
@@ -456,5 +469,23 @@ impl<P: Port> Driver<P> {
                 }
             }
         }
+    }
+}
+
+impl<P: Port> ServoBackend for Driver<P> {
+    fn backend(&self) -> Backend {
+        Backend::Dynamixel
+    }
+
+    fn start(&mut self) -> Result<(), BackendError> {
+        self.startup().map_err(BackendError::from)
+    }
+
+    fn cycle(&mut self, command: Command<'_>, now_ns: u64, _dt_s: f64) -> ServoState {
+        self.bus_cycle(command, now_ns)
+    }
+
+    fn faults(&self) -> u64 {
+        self.bus.stats.timeouts + self.bus.stats.corrupt
     }
 }

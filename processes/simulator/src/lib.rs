@@ -1,12 +1,14 @@
-//! The simulator's kinematic model, the drop-in for the servo-driver: the same subscriptions
-//! (joint targets) and publications (servo state), plus the ground truth only a simulator has.
+//! The kinematic simulator: the fast backend of the servo contract (`pipesnake-servo`), the
+//! drop-in for the servo-driver, plus the ground truth only a simulator has.
 //!
-//! * Servos are MX-64-like: positions move toward their targets no faster than the speed limit
-//!   and read back quantised to the resolution (4096 ticks a turn); wheels turn at the commanded
-//!   speed (limited); torque is always on.
-//! * Joint targets older than the deadline, or a hold request, put the servos in the **safe
-//!   state**: joints held where they are with torque on, wheels stopped. A robot braced in a
-//!   vertical pipe therefore stays where it is.
+//! * Servos are ideal position servos: each joint is where its (already rate-limited, see
+//!   `pipesnake_servo::Limited`) goal says, read back quantised to the resolution (4096 ticks a
+//!   turn); wheels turn at the commanded speed; torque is always on; there are no forces, so
+//!   `load` is 0.
+//! * The safe state (a hold): joints held where they are with torque on, wheels stopped. A robot
+//!   braced in a vertical pipe therefore stays where it is.
+//! * A servo can be silenced ([`Sim::silence`]): its reading freezes, ages and goes stale, and
+//!   the silence is counted as a fault each cycle — what a dead servo looks like on a bus.
 //! * The body is placed in the pipe from the present joint angles and the wheel odometry: the
 //!   head's arc advances with the rolling of the braced modules' end wheels (ω r, which includes
 //!   ω_add — with no slip in this model ω_add makes the body run ahead of the plan), and the body
@@ -16,24 +18,39 @@
 
 #![warn(missing_docs)]
 
+pub mod process;
+
 use pipesnake_control::fk::place_on_curve;
 use pipesnake_control::joints::joint_targets;
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
 use pipesnake_control::scheduler::{self, Mode};
 use pipesnake_control::MAX_UNITS;
-use pipesnake_types::config::SimulatorConfig;
-use pipesnake_types::messages::{GroundTruth, JointTargets, Plan, ServoReading, ServoState};
+use pipesnake_servo::{BackendError, Command, ServoBackend};
+use pipesnake_types::codes::Backend;
+use pipesnake_types::config::{Role, SimulatorConfig};
+use pipesnake_types::messages::{GroundTruth, Plan, ServoReading, ServoState};
+
+/// A silenced servo: when it last answered, and what it said then.
+#[derive(Debug, Clone, Copy)]
+struct Silent {
+    since_ns: u64,
+    reading: ServoReading,
+}
 
 /// The simulated robot.
 pub struct Sim {
     robot: RobotParams,
     designed: DesignedRoute,
     config: SimulatorConfig,
+    stale_after_ns: u64,
     yaw_rad: [f64; MAX_UNITS],
     pitch_rad: [f64; MAX_UNITS],
     wheel_angle_rad: [f64; MAX_UNITS],
     wheel_speed_rad_s: [f64; MAX_UNITS],
+    /// Silenced servos (yaw, pitch, wheel by index).
+    silent: [[Option<Silent>; MAX_UNITS]; 3],
+    faults: [[u32; MAX_UNITS]; 3],
     head_s_m: Option<f64>,
     /// Worst penetration so far, m.
     pub worst_penetration_m: f64,
@@ -43,70 +60,116 @@ pub struct Sim {
     pub worst_slip_m_s: f64,
     /// Ticks spent in the safe state.
     pub safe_ticks: u64,
+    /// The newest plan observed.
+    plan: Option<Plan>,
     /// The plan the body was last placed with; held while the servos hold.
     placed_with: Option<Plan>,
+    truth: Option<GroundTruth>,
 }
 
 impl Sim {
-    /// A robot standing braced at the start of `designed` in the shape of `start`.
+    /// A robot standing braced at the start of `designed` in the shape of `start`; a silenced
+    /// servo goes stale after `stale_after_ns`.
     pub fn new(
         robot: RobotParams,
         designed: DesignedRoute,
         config: SimulatorConfig,
         start: &scheduler::Plan,
+        stale_after_ns: u64,
     ) -> Self {
         let jt = joint_targets(&designed.curve, start, &robot);
         Sim {
             robot,
             designed,
             config,
+            stale_after_ns,
             yaw_rad: jt.yaw_rad,
             pitch_rad: jt.pitch_rad,
             wheel_angle_rad: [0.0; MAX_UNITS],
             wheel_speed_rad_s: [0.0; MAX_UNITS],
+            silent: [[None; MAX_UNITS]; 3],
+            faults: [[0; MAX_UNITS]; 3],
             head_s_m: None,
             worst_penetration_m: f64::NEG_INFINITY,
             worst_tracking_m: 0.0,
             worst_slip_m_s: 0.0,
             safe_ticks: 0,
+            plan: None,
             placed_with: None,
+            truth: None,
         }
+    }
+
+    /// Resolution of a position reading, rad.
+    pub fn resolution_rad(&self) -> f64 {
+        std::f64::consts::TAU / self.config.ticks_per_turn as f64
     }
 
     fn quantise(&self, angle_rad: f64) -> f64 {
-        let step = std::f64::consts::TAU / self.config.ticks_per_turn as f64;
+        let step = self.resolution_rad();
         (angle_rad / step).round() * step
     }
 
-    /// Advances the model by `dt_s`. `targets` is the newest joint targets if still fresh (within
-    /// the deadline), `plan` the newest plan (for the arcs of the simplified model).
-    pub fn step(
-        &mut self,
-        dt_s: f64,
-        targets: Option<&JointTargets>,
-        plan: Option<&Plan>,
-    ) -> (ServoState, GroundTruth) {
-        let n = self.robot.units();
-        let safe = targets.is_none_or(|t| t.hold != 0 || t.units as usize != n);
-        let max_step = self.config.joint_speed_limit_rad_s * dt_s;
-        if safe {
-            self.safe_ticks += 1;
-            self.wheel_speed_rad_s = [0.0; MAX_UNITS];
-        } else if let Some(t) = targets {
-            for u in 0..n {
-                self.yaw_rad[u] += (t.yaw_rad[u] - self.yaw_rad[u]).clamp(-max_step, max_step);
-                if u + 1 < n {
-                    self.pitch_rad[u] +=
-                        (t.pitch_rad[u] - self.pitch_rad[u]).clamp(-max_step, max_step);
+    /// Makes the servo in `role` stop answering from the next cycle on (None: answering again).
+    pub fn silence(&mut self, role: Role, silent: bool, now_ns: u64) {
+        let (k, i) = match role {
+            Role::Yaw(i) => (0, i),
+            Role::Pitch(i) => (1, i),
+            Role::Wheel(i) => (2, i),
+        };
+        self.silent[k][i] = silent.then_some(Silent {
+            since_ns: now_ns,
+            reading: ServoReading::default(),
+        });
+    }
+
+    /// The reading of servo `(k, i)` at `now_ns`: fresh, or frozen and ageing when silenced.
+    fn read(&mut self, k: usize, i: usize, fresh: ServoReading, now_ns: u64) -> ServoReading {
+        match &mut self.silent[k][i] {
+            None => ServoReading {
+                faults: self.faults[k][i],
+                ..fresh
+            },
+            Some(s) => {
+                if s.reading.present == 0 {
+                    // The first silent cycle: its last answer is the one before.
+                    s.reading = fresh;
+                    s.since_ns = now_ns;
                 }
-                let limit = self.robot.wheel_speed_limit_rad_s;
-                self.wheel_speed_rad_s[u] = if u == 0 {
-                    0.0
-                } else {
-                    t.wheel_rad_s[u].clamp(-limit, limit)
-                };
+                self.faults[k][i] += 1;
+                let age_ns = now_ns.saturating_sub(s.since_ns);
+                ServoReading {
+                    age_ns,
+                    stale: (age_ns > self.stale_after_ns) as u8,
+                    faults: self.faults[k][i],
+                    ..s.reading
+                }
             }
         }
+    }
+
+    /// Advances the model by `dt_s` with `command`.
+    pub fn step(&mut self, command: Command<'_>, now_ns: u64, dt_s: f64) -> ServoState {
+        let n = self.robot.units();
+        let before_yaw = self.yaw_rad;
+        let before_pitch = self.pitch_rad;
+        let safe = match command {
+            Command::Track(t) => {
+                for u in 0..n {
+                    self.yaw_rad[u] = t.yaw_rad[u];
+                    if u + 1 < n {
+                        self.pitch_rad[u] = t.pitch_rad[u];
+                    }
+                    self.wheel_speed_rad_s[u] = if u == 0 { 0.0 } else { t.wheel_rad_s[u] };
+                }
+                false
+            }
+            Command::Hold(_) => {
+                self.safe_ticks += 1;
+                self.wheel_speed_rad_s = [0.0; MAX_UNITS];
+                true
+            }
+        };
         for u in 0..n {
             self.wheel_angle_rad[u] += self.wheel_speed_rad_s[u] * dt_s;
         }
@@ -114,30 +177,40 @@ impl Sim {
         let mut servo = ServoState {
             units: n as u32,
             safe_state: safe as u8,
-            backend: 0,
+            backend: Backend::Kinematic as u8,
+            command_written_ns: now_ns,
             ..Default::default()
         };
-        if let Some(t) = targets {
+        if let Command::Track(t) = command {
             servo.header.tick = t.header.tick;
             servo.header.origin_stamp_ns = t.header.origin_stamp_ns;
         }
+        let reading = |position_rad: f64, speed_rad_s: f64| ServoReading {
+            position_rad,
+            speed_rad_s,
+            torque_on: 1,
+            present: 1,
+            ..Default::default()
+        };
         for u in 0..n {
-            let reading = |position_rad: f64, speed_rad_s: f64| ServoReading {
-                position_rad,
-                speed_rad_s,
-                torque_on: 1,
-                present: 1,
-                ..Default::default()
-            };
-            servo.yaw[u] = reading(self.quantise(self.yaw_rad[u]), 0.0);
+            let fresh = reading(
+                self.quantise(self.yaw_rad[u]),
+                (self.yaw_rad[u] - before_yaw[u]) / dt_s,
+            );
+            servo.yaw[u] = self.read(0, u, fresh, now_ns);
             if u + 1 < n {
-                servo.pitch[u] = reading(self.quantise(self.pitch_rad[u]), 0.0);
+                let fresh = reading(
+                    self.quantise(self.pitch_rad[u]),
+                    (self.pitch_rad[u] - before_pitch[u]) / dt_s,
+                );
+                servo.pitch[u] = self.read(1, u, fresh, now_ns);
             }
             if u > 0 {
-                servo.wheel[u] = reading(
+                let fresh = reading(
                     self.quantise(self.wheel_angle_rad[u]),
                     self.wheel_speed_rad_s[u],
                 );
+                servo.wheel[u] = self.read(2, u, fresh, now_ns);
             }
         }
 
@@ -150,17 +223,18 @@ impl Sim {
         // While the servos hold, the body stays where the last applied plan put it, whatever the
         // planner publishes meanwhile.
         let placing = if safe {
-            self.placed_with.or(plan.copied())
+            self.placed_with.or(self.plan)
         } else {
-            plan.copied()
+            self.plan
         };
         if let Some(plan_msg) = placing {
             if let Ok(p) = plan_msg.to_control() {
                 self.ground_truth(&p, safe, dt_s, &mut truth);
                 self.placed_with = Some(plan_msg);
+                self.truth = Some(truth);
             }
         }
-        (servo, truth)
+        servo
     }
 
     fn ground_truth(
@@ -252,11 +326,39 @@ impl Sim {
     }
 }
 
+impl ServoBackend for Sim {
+    fn backend(&self) -> Backend {
+        Backend::Kinematic
+    }
+
+    fn start(&mut self) -> Result<(), BackendError> {
+        Ok(())
+    }
+
+    fn cycle(&mut self, command: Command<'_>, now_ns: u64, dt_s: f64) -> ServoState {
+        self.step(command, now_ns, dt_s)
+    }
+
+    fn observe_plan(&mut self, plan: &Plan) {
+        self.plan = Some(*plan);
+    }
+
+    fn ground_truth(&self) -> Option<GroundTruth> {
+        self.truth
+    }
+
+    fn faults(&self) -> u64 {
+        self.faults.iter().flatten().map(|&f| f as u64).sum()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use pipesnake_control::route::Route;
     use pipesnake_control::scheduler::{Operator, SchedulerParams};
+    use pipesnake_servo::HoldCause;
+    use pipesnake_types::messages::JointTargets;
 
     fn setup() -> (RobotParams, DesignedRoute, SchedulerParams, scheduler::Plan) {
         let robot = RobotParams::default();
@@ -280,18 +382,20 @@ mod tests {
     }
 
     #[test]
-    fn follows_targets_and_its_odometry_tracks_the_plan() {
+    fn its_odometry_tracks_the_plan_through_the_elbow() {
         let (robot, d, p, mut plan) = setup();
-        let mut sim = Sim::new(robot, d.clone(), SimulatorConfig::default(), &plan);
+        let mut sim = Sim::new(robot, d.clone(), SimulatorConfig::default(), &plan, 1 << 40);
         let op = Operator {
             head_speed_m_s: 0.05,
             omega_add_rad_s: 0.0,
         };
-        for _ in 0..3000 {
+        for k in 0..3000 {
             plan = scheduler::step(&plan, &op, &d.regions, &p);
             let (t, pm) = msgs(&d, &robot, &plan);
-            let (servo, truth) = sim.step(0.01, Some(&t), Some(&pm));
+            sim.observe_plan(&pm);
+            let servo = sim.cycle(Command::Track(&t), k * 10_000_000, 0.01);
             assert_eq!(servo.safe_state, 0);
+            let truth = sim.ground_truth().unwrap();
             assert!(
                 (truth.head_s_m - plan.head_s_m).abs() < 1e-6,
                 "{} vs {}",
@@ -299,38 +403,39 @@ mod tests {
                 plan.head_s_m
             );
         }
+        assert!(plan.transitions >= 3, "modules went through the elbow: {} transitions", plan.transitions);
         assert!(
             sim.worst_penetration_m < 0.02,
             "{}",
             sim.worst_penetration_m
         );
-        assert!(sim.worst_slip_m_s < 1e-9, "{}", sim.worst_slip_m_s);
     }
 
     #[test]
-    fn stale_targets_hold_the_safe_state_and_the_robot_stays_put() {
+    fn held_servos_keep_the_body_where_it_was() {
         let (robot, d, p, mut plan) = setup();
-        let mut sim = Sim::new(robot, d.clone(), SimulatorConfig::default(), &plan);
+        let mut sim = Sim::new(robot, d.clone(), SimulatorConfig::default(), &plan, 1 << 40);
         let op = Operator {
             head_speed_m_s: 0.05,
             omega_add_rad_s: 0.0,
         };
-        for _ in 0..200 {
+        for k in 0..200 {
             plan = scheduler::step(&plan, &op, &d.regions, &p);
             let (t, pm) = msgs(&d, &robot, &plan);
-            sim.step(0.01, Some(&t), Some(&pm));
+            sim.observe_plan(&pm);
+            sim.cycle(Command::Track(&t), k * 10_000_000, 0.01);
         }
-        let (_, pm) = msgs(&d, &robot, &plan);
-        let (held, truth0) = sim.step(0.01, None, Some(&pm));
-        for _ in 0..500 {
-            let (servo, truth) = sim.step(0.01, None, Some(&pm));
-            assert_eq!(servo.safe_state, 1);
-            for u in 0..11 {
-                assert_eq!(servo.yaw[u].position_rad, held.yaw[u].position_rad);
-                assert_eq!(servo.yaw[u].torque_on, 1, "torque stays on");
-                assert_eq!(servo.wheel[u].speed_rad_s, 0.0, "wheels stopped");
-            }
-            assert_eq!(truth.head_s_m, truth0.head_s_m, "does not slide");
+        sim.cycle(Command::Hold(HoldCause::Stale), 2_000_000_000, 0.01);
+        let held = sim.ground_truth().unwrap();
+        // The planner goes on publishing; the held body must not follow it.
+        for k in 0..300 {
+            plan = scheduler::step(&plan, &op, &d.regions, &p);
+            let (_, pm) = msgs(&d, &robot, &plan);
+            sim.observe_plan(&pm);
+            sim.cycle(Command::Hold(HoldCause::Stale), 2_000_000_000 + k * 10_000_000, 0.01);
+            let truth = sim.ground_truth().unwrap();
+            assert_eq!(truth.head_s_m, held.head_s_m, "does not slide");
+            assert_eq!(truth.head_m, held.head_m, "does not move");
         }
     }
 }

@@ -4,7 +4,7 @@
 //! settings (from [`qos`]), so they can start in any order: services are opened or created,
 //! never assumed.
 
-use anyhow::{anyhow, Context, Result};
+use crate::Error;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -17,6 +17,18 @@ use pipesnake_types::names::Topic;
 use std::fmt::Debug;
 use std::time::Duration;
 
+type Result<T> = std::result::Result<T, Error>;
+
+fn ipc_err(what: String) -> Error {
+    Error::Ipc(what)
+}
+
+macro_rules! anyhow {
+    ($($t:tt)*) => {
+        ipc_err(format!($($t)*))
+    };
+}
+
 /// A payload that travels on one topic.
 pub trait Message: Copy + Default + Debug + ZeroCopySend + 'static {
     /// Its topic.
@@ -26,7 +38,7 @@ pub trait Message: Copy + Default + Debug + ZeroCopySend + 'static {
     /// Its header, mutably.
     fn header_mut(&mut self) -> &mut Header;
     /// Which of several publishers sent it (sequence numbers count per source); 0 by default.
-    fn source(&self) -> usize {
+    fn publisher_index(&self) -> usize {
         0
     }
     /// Its versioned type name (`pipesnake/Plan/v2`), as iceoryx2 matches services by it.
@@ -65,33 +77,57 @@ impl Message for m::Health {
     fn header_mut(&mut self) -> &mut Header {
         &mut self.header
     }
-    fn source(&self) -> usize {
+    fn publisher_index(&self) -> usize {
         self.process as usize
     }
 }
 
-/// Quality of service of a topic: (history kept for late subscribers, subscriber buffer limit).
-pub fn qos(topic: Topic) -> (usize, usize) {
+/// Quality of service of a topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Qos {
+    /// Messages kept for a late or restarted subscriber.
+    pub history: usize,
+    /// Largest receive buffer a subscriber may ask for.
+    pub max_buffer: usize,
+}
+
+/// The quality of service of `topic`.
+pub fn qos(topic: Topic) -> Qos {
     match topic {
         // The last command, plan, curve, targets and servo state are delivered to a late or
         // restarted subscriber at once: a restarted planner resumes from its last plan.
         Topic::Operator | Topic::Plan | Topic::Curve | Topic::JointTargets | Topic::ServoState => {
-            (1, 1024)
+            Qos {
+                history: 1,
+                max_buffer: 1024,
+            }
         }
-        Topic::GroundTruth | Topic::Health => (0, 1024),
+        Topic::GroundTruth | Topic::Health => Qos {
+            history: 0,
+            max_buffer: 1024,
+        },
     }
 }
 
-/// A process's connection to the stack: one iceoryx2 node under the stack's prefix.
-pub struct Ipc {
-    node: Node<ipc::Service>,
+/// A process's connection to the stack: one iceoryx2 node under the stack's prefix. `S` is the
+/// iceoryx2 service type: `ipc::Service` between processes (the default), `local::Service` for
+/// a process's logic tested inside one test process.
+pub struct Ipc<S: Service = ipc::Service> {
+    node: Node<S>,
     prefix: String,
 }
 
-impl Ipc {
-    /// Creates the node `name` under `prefix` (also iceoryx2's file prefix, so stacks with
-    /// different prefixes share nothing).
+impl Ipc<ipc::Service> {
+    /// The inter-process node `name` under `prefix` (see [`Ipc::create`]).
     pub fn new(prefix: &str, name: &str) -> Result<Ipc> {
+        Ipc::create(prefix, name)
+    }
+}
+
+impl<S: Service> Ipc<S> {
+    /// Creates the node `name` under `prefix` (also iceoryx2's file prefix, so stacks with
+    /// different prefixes share nothing) for the service type `S`.
+    pub fn create(prefix: &str, name: &str) -> Result<Ipc<S>> {
         let mut config = Config::default();
         config.global.prefix = FileName::new(format!("ps_{prefix}_").as_bytes())
             .map_err(|e| anyhow!("prefix {prefix:?} is not a valid file name prefix: {e:?}"))?;
@@ -99,7 +135,7 @@ impl Ipc {
             .name(&NodeName::new(name).map_err(|e| anyhow!("node name {name:?}: {e:?}"))?)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
+            .create::<S>()
             .map_err(|e| anyhow!("cannot create the iceoryx2 node {name:?}: {e:?}"))?;
         Ok(Ipc {
             node,
@@ -114,9 +150,11 @@ impl Ipc {
 
     fn pubsub<T: Message>(
         &self,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>>
-    {
-        let (history, buffer) = qos(T::TOPIC);
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, T, ()>> {
+        let Qos {
+            history,
+            max_buffer: buffer,
+        } = qos(T::TOPIC);
         self.node
             .service_builder(&self.service_name(T::TOPIC)?)
             .publish_subscribe::<T>()
@@ -124,7 +162,8 @@ impl Ipc {
             .subscriber_max_buffer_size(buffer)
             .subscriber_max_borrowed_samples(2)
             .enable_safe_overflow(true)
-            .max_publishers(4)
+            // Every process publishes its health: the stack has six, a tool or a test may add one.
+            .max_publishers(8)
             .max_subscribers(16)
             .max_nodes(32)
             .open_or_create()
@@ -134,7 +173,7 @@ impl Ipc {
     fn event(
         &self,
         topic: Topic,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>> {
         self.node
             .service_builder(&self.service_name(topic)?)
             .event()
@@ -146,7 +185,7 @@ impl Ipc {
     }
 
     /// A publisher of `T`.
-    pub fn publisher<T: Message>(&self) -> Result<Pub<T>> {
+    pub fn publisher<T: Message>(&self) -> Result<Pub<T, S>> {
         let publisher = self
             .pubsub::<T>()?
             .publisher_builder()
@@ -165,7 +204,7 @@ impl Ipc {
     }
 
     /// A subscriber of `T` with a receive buffer of `buffer` samples.
-    pub fn subscriber<T: Message>(&self, buffer: usize) -> Result<Sub<T>> {
+    pub fn subscriber<T: Message>(&self, buffer: usize) -> Result<Sub<T, S>> {
         let subscriber = self
             .pubsub::<T>()?
             .subscriber_builder()
@@ -196,13 +235,13 @@ impl Ipc {
 const SOURCES: usize = 8;
 
 /// Publishes `T` and wakes its subscribers.
-pub struct Pub<T: Message> {
-    publisher: Publisher<ipc::Service, T, ()>,
-    notifier: Notifier<ipc::Service>,
+pub struct Pub<T: Message, S: Service = ipc::Service> {
+    publisher: Publisher<S, T, ()>,
+    notifier: Notifier<S>,
     seq: u64,
 }
 
-impl<T: Message> Pub<T> {
+impl<T: Message, S: Service> Pub<T, S> {
     /// Stamps (`seq`, `stamp_ns`; `tick` and `origin_stamp_ns` are the caller's), sends, notifies.
     /// Returns the stamp.
     pub fn send(&mut self, msg: &T) -> Result<u64> {
@@ -245,9 +284,9 @@ impl<T: Message> Pub<T> {
 }
 
 /// Receives `T`, counting sequence gaps (lost messages) and publisher restarts.
-pub struct Sub<T: Message> {
-    subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+pub struct Sub<T: Message, S: Service = ipc::Service> {
+    subscriber: Subscriber<S, T, ()>,
+    listener: Listener<S>,
     last_seq: [u64; SOURCES],
     /// Messages missed, from sequence numbers.
     pub gaps: u64,
@@ -257,10 +296,10 @@ pub struct Sub<T: Message> {
     pub received: u64,
 }
 
-impl<T: Message> Sub<T> {
+impl<T: Message, S: Service> Sub<T, S> {
     fn account(&mut self, msg: &T) {
         let h = msg.header();
-        let last = &mut self.last_seq[msg.source() % SOURCES];
+        let last = &mut self.last_seq[msg.publisher_index() % SOURCES];
         self.received += 1;
         if h.seq <= *last {
             self.restarts += 1;
@@ -315,6 +354,8 @@ impl<T: Message> Sub<T> {
 
     /// True if a message is pending.
     pub fn has_samples(&self) -> Result<bool> {
-        self.subscriber.has_samples().context("has_samples")
+        self.subscriber
+            .has_samples()
+            .map_err(|e| anyhow!("has_samples on {}: {e:?}", T::TOPIC.leaf()))
     }
 }

@@ -109,6 +109,12 @@ pub mod v2 {
 pub const V1_SPEED_RAD_S: f64 = 0.114 * TAU / 60.0;
 /// rad/s per protocol 2.0 velocity unit.
 pub const V2_VELOCITY_RAD_S: f64 = 0.229 * TAU / 60.0;
+/// Protocol 2.0 present current unit, A (MX-64(2.0): 3.36 mA).
+pub const V2_CURRENT_A: f64 = 0.00336;
+/// MX-64 stall current at 14.8 V, A: the current of the stall torque (7.3 N·m).
+pub const STALL_CURRENT_A: f64 = 5.2;
+/// Protocol 1.0 present load: 1023 is 100 % of the maximum (stall) torque, bit 10 the direction.
+pub const V1_LOAD_FULL: f64 = 1023.0;
 /// rad per position tick.
 pub const RAD_PER_TICK: f64 = TAU / 4096.0;
 

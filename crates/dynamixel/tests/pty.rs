@@ -1,13 +1,13 @@
 //! The bus against the emulator through a real pty, both protocols, with injected faults.
 
-use pipesnake_servo_driver::bus::{Bus, Fault};
-use pipesnake_servo_driver::emulator::{Emulator, Faults};
-use pipesnake_servo_driver::table::{self, Calibration, Protocol};
+use pipesnake_dynamixel::bus::{Bus, Fault};
+use pipesnake_dynamixel::emulator::{Emulator, Faults};
+use pipesnake_dynamixel::table::{self, Calibration, Protocol};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 fn emulate(emu: Arc<Mutex<Emulator>>) -> String {
-    pipesnake_servo_driver::pty::serve(emu, None)
+    pipesnake_dynamixel::pty::serve(emu, None)
         .unwrap()
         .display()
         .to_string()

@@ -1,0 +1,411 @@
+//! One conformance suite for every servo backend (iceoryx2's conformance tests are the model):
+//! the same assertions on start-up, torque on without a jump, the safe state on stale targets,
+//! limits, fault reporting, and the meaning and units of every field, run against the
+//! kinematic simulator, the Dynamixel driver over an in-memory port and over a pty, and — when it
+//! lands — the physics plant. A backend's test file names a [`Rig`] and invokes
+//! [`conformance_tests!`](crate::conformance_tests).
+//!
+//! Time is the suite's: cycles are `DT_S` apart on a synthetic clock, and the rig lets the same
+//! time pass in its plant ([`Rig::advance`]), so the assertions are counts and tolerances, never
+//! wall-clock bounds.
+
+use crate::{Command, HoldCause, Limiter, ServoBackend, ServoLimits};
+use pipesnake_types::codes::Backend;
+use pipesnake_types::config::Role;
+use pipesnake_types::messages::{JointTargets, ServoReading, ServoState};
+
+/// Control period of the suite's cycles, s.
+pub const DT_S: f64 = 0.01;
+
+/// A backend under test with the means to let time pass in its plant and to inject a fault.
+pub trait Rig {
+    /// The backend.
+    type Backend: ServoBackend;
+    /// The backend (not yet started).
+    fn backend(&mut self) -> &mut Self::Backend;
+    /// Units of the robot it drives.
+    fn units(&self) -> usize;
+    /// What the backend reports in `ServoState::backend`.
+    fn expected_backend(&self) -> Backend;
+    /// The limits the process would wrap it in.
+    fn limits(&self) -> ServoLimits;
+    /// Resolution of a position reading, rad.
+    fn resolution_rad(&self) -> f64;
+    /// After this long without an answer a servo is stale, s.
+    fn stale_after_s(&self) -> f64;
+    /// Lets `dt_s` of plant time pass between two cycles.
+    fn advance(&mut self, dt_s: f64);
+    /// Makes the servo in `role` stop answering.
+    fn silence(&mut self, role: Role);
+}
+
+/// The suite's clock and the limits around the rig's backend, cycle by cycle.
+struct Run<'r, R: Rig> {
+    rig: &'r mut R,
+    limiter: Limiter,
+    now_ns: u64,
+}
+
+impl<'r, R: Rig> Run<'r, R> {
+    fn start(rig: &'r mut R) -> Self {
+        let units = rig.units();
+        let limits = rig.limits();
+        rig.backend().start().expect("the backend starts");
+        Run {
+            rig,
+            limiter: Limiter::new(units, limits),
+            now_ns: 1_000_000_000,
+        }
+    }
+
+    fn cycle(&mut self, command: Command<'_>) -> ServoState {
+        self.now_ns += (DT_S * 1e9) as u64;
+        let (rig, now_ns) = (&mut *self.rig, self.now_ns);
+        let st = self
+            .limiter
+            .cycle(command, DT_S, |c| rig.backend().cycle(c, now_ns, DT_S));
+        self.rig.advance(DT_S);
+        st
+    }
+
+    fn hold(&mut self) -> ServoState {
+        self.cycle(Command::Hold(HoldCause::Stale))
+    }
+}
+
+fn units_of(st: &ServoState) -> usize {
+    st.units as usize
+}
+
+/// Every configured reading of a state, with its role.
+fn readings(st: &ServoState) -> Vec<(Role, ServoReading)> {
+    let n = units_of(st);
+    let mut v = vec![];
+    for u in 0..n {
+        v.push((Role::Yaw(u), st.yaw[u]));
+        if u + 1 < n {
+            v.push((Role::Pitch(u), st.pitch[u]));
+        }
+        if u > 0 {
+            v.push((Role::Wheel(u), st.wheel[u]));
+        }
+    }
+    v
+}
+
+fn targets_at(st: &ServoState, tick: u64) -> JointTargets {
+    let mut t = JointTargets {
+        units: st.units,
+        ..Default::default()
+    };
+    t.header.tick = tick;
+    for u in 0..units_of(st) {
+        t.yaw_rad[u] = st.yaw[u].position_rad;
+        t.pitch_rad[u] = st.pitch[u].position_rad;
+    }
+    t
+}
+
+/// Start-up: every servo answers, torque is on from the first cycle (never limp), the safe state
+/// holds still, the backend and robot are the rig's.
+pub fn starts_and_holds_with_torque_on(mut rig: impl Rig) {
+    let n = rig.units();
+    let (res, backend) = (rig.resolution_rad(), rig.expected_backend());
+    let mut run = Run::start(&mut rig);
+    let first = run.hold();
+    assert_eq!(units_of(&first), n, "units");
+    assert_eq!(first.backend(), Ok(backend), "backend code");
+    assert_eq!(first.safe_state, 1, "holding is the safe state");
+    for _ in 0..20 {
+        let st = run.hold();
+        for ((role, r), (_, r0)) in readings(&st).into_iter().zip(readings(&first)) {
+            assert_eq!(r.present, 1, "{role} present");
+            assert_eq!(r.torque_on, 1, "{role}: torque on while holding (never limp)");
+            assert_eq!(r.stale, 0, "{role} answers");
+            assert_eq!(r.faults, 0, "{role} has no faults");
+            if role.is_wheel() {
+                assert!(r.speed_rad_s.abs() <= 1e-9, "{role} stopped: {}", r.speed_rad_s);
+            } else {
+                assert!(
+                    (r.position_rad - r0.position_rad).abs() <= res,
+                    "{role} holds still: {} then {}",
+                    r0.position_rad,
+                    r.position_rad
+                );
+            }
+        }
+    }
+}
+
+/// Tracking: from the present posture to targets 0.4 rad away, no joint moves faster than the
+/// speed limit in any cycle, every joint moves toward its target and reaches it.
+pub fn tracks_without_a_jump(mut rig: impl Rig) {
+    let n = rig.units();
+    let res = rig.resolution_rad();
+    let step = rig.limits().joint_speed_rad_s * DT_S;
+    let mut run = Run::start(&mut rig);
+    let start = run.hold();
+    let mut t = targets_at(&start, 1);
+    for u in 0..n {
+        t.yaw_rad[u] += if u % 2 == 0 { 0.4 } else { -0.4 };
+        if u + 1 < n {
+            t.pitch_rad[u] += 0.4;
+        }
+    }
+    let mut last = start;
+    for k in 0..100 {
+        t.header.tick = 2 + k;
+        let st = run.cycle(Command::Track(&t));
+        assert_eq!(st.safe_state, 0, "tracking is not the safe state");
+        assert_eq!(st.header.tick, t.header.tick, "state names the targets' tick");
+        for ((role, r), (_, r0)) in readings(&st).into_iter().zip(readings(&last)) {
+            if role.is_wheel() {
+                continue;
+            }
+            let moved = r.position_rad - r0.position_rad;
+            assert!(
+                moved.abs() <= step + 2.0 * res + 1e-9,
+                "{role} jumped {moved} rad in one cycle (limit {step})"
+            );
+            assert_eq!(r.torque_on, 1, "{role} torque on");
+        }
+        last = st;
+    }
+    for u in 0..n {
+        assert!(
+            (last.yaw[u].position_rad - t.yaw_rad[u]).abs() <= 2.0 * res,
+            "yaw {} reached {} of {}",
+            u + 1,
+            last.yaw[u].position_rad,
+            t.yaw_rad[u]
+        );
+        if u + 1 < n {
+            assert!(
+                (last.pitch[u].position_rad - t.pitch_rad[u]).abs() <= 2.0 * res,
+                "pitch {} reached {} of {}",
+                u + 1,
+                last.pitch[u].position_rad,
+                t.pitch_rad[u]
+            );
+        }
+    }
+}
+
+/// The safe state on stale targets: joints stay where they were, wheels stop, torque stays on.
+pub fn stale_targets_hold_joints_and_stop_wheels(mut rig: impl Rig) {
+    let n = rig.units();
+    let res = rig.resolution_rad();
+    let mut run = Run::start(&mut rig);
+    let start = run.hold();
+    let mut t = targets_at(&start, 1);
+    for u in 1..n {
+        t.wheel_rad_s[u] = 2.0;
+    }
+    for u in 0..n {
+        t.yaw_rad[u] += 0.2;
+    }
+    for k in 0..30 {
+        t.header.tick = 2 + k;
+        run.cycle(Command::Track(&t));
+    }
+    // One cycle for the stop to reach the servos, then nothing moves.
+    let first = run.hold();
+    assert_eq!(first.safe_state, 1);
+    let settled = run.hold();
+    for _ in 0..30 {
+        let st = run.hold();
+        assert_eq!(st.safe_state, 1);
+        for ((role, r), (_, r0)) in readings(&st).into_iter().zip(readings(&settled)) {
+            assert_eq!(r.torque_on, 1, "{role}: torque stays on in the safe state");
+            assert!(
+                (r.position_rad - r0.position_rad).abs() <= res,
+                "{role} moved in the safe state: {} then {}",
+                r0.position_rad,
+                r.position_rad
+            );
+            if role.is_wheel() {
+                assert!(r.speed_rad_s.abs() <= 1e-9, "{role} stopped: {}", r.speed_rad_s);
+            }
+        }
+    }
+}
+
+/// Limits: a joint target beyond its range and a wheel speed beyond its limit are clamped and
+/// counted for exactly those servos.
+pub fn limits_clamp_and_are_counted(mut rig: impl Rig) {
+    let n = rig.units();
+    let limits = rig.limits();
+    let res = rig.resolution_rad();
+    let mut run = Run::start(&mut rig);
+    let start = run.hold();
+    let mut t = targets_at(&start, 1);
+    let hi = limits.yaw_rad[2].1;
+    t.yaw_rad[2] = hi + 0.5;
+    let w = limits.wheel_rad_s[4];
+    t.wheel_rad_s[4] = -(w + 3.0);
+    let mut st = start;
+    for k in 0..400 {
+        t.header.tick = 2 + k;
+        st = run.cycle(Command::Track(&t));
+        assert!(st.yaw[2].position_rad <= hi + res, "yaw 3 beyond its limit");
+    }
+    assert!(
+        (st.yaw[2].position_rad - hi).abs() <= 2.0 * res,
+        "yaw 3 at its limit"
+    );
+    assert!(
+        (st.wheel[4].speed_rad_s + w).abs() <= 0.02 * w,
+        "wheel 5 at −{w} rad/s: {}",
+        st.wheel[4].speed_rad_s
+    );
+    for (role, r) in readings(&st) {
+        let expect = matches!(role, Role::Yaw(2) | Role::Wheel(4));
+        assert_eq!(r.clamped > 0, expect, "{role}: clamped {}", r.clamped);
+    }
+    let _ = n;
+}
+
+/// Meanings and units: a wheel's angle accumulates across turns at its speed in rad/s, a joint
+/// ramp reports its speed, fresh readings are of age 0, load is a fraction.
+pub fn fields_mean_what_the_contract_says(mut rig: impl Rig) {
+    let n = rig.units();
+    let res = rig.resolution_rad();
+    let mut run = Run::start(&mut rig);
+    let start = run.hold();
+    let mut t = targets_at(&start, 1);
+    let omega = 3.0;
+    for u in 1..n {
+        t.wheel_rad_s[u] = if u % 2 == 0 { omega } else { -omega };
+    }
+    // One joint ramps at 1 rad/s.
+    let rate = 1.0;
+    let cycles = 300;
+    let mut mid = None;
+    let mut st = start;
+    for k in 0..cycles {
+        t.header.tick = 2 + k as u64;
+        t.pitch_rad[1] = start.pitch[1].position_rad + rate * DT_S * (k as f64 + 1.0).min(80.0);
+        st = run.cycle(Command::Track(&t));
+        if k == 40 {
+            mid = Some(st);
+        }
+        for (role, r) in readings(&st) {
+            assert_eq!(r.age_ns, 0, "{role}: a reading taken this cycle has age 0");
+            assert!(r.load.is_finite() && r.load.abs() <= 1.0, "{role} load {}", r.load);
+            assert!(r.position_rad.is_finite() && r.speed_rad_s.is_finite(), "{role}");
+        }
+    }
+    let mid = mid.expect("cycle 40");
+    assert!(
+        (mid.pitch[1].speed_rad_s - rate).abs() <= 0.15 * rate,
+        "pitch 2 ramping at {rate} rad/s reports {}",
+        mid.pitch[1].speed_rad_s
+    );
+    for u in 1..n {
+        let w = if u % 2 == 0 { omega } else { -omega };
+        let turned = st.wheel[u].position_rad - start.wheel[u].position_rad;
+        // The wheels turn from the first tracking cycle on, one cycle later on a bus.
+        let expect = w * DT_S * cycles as f64;
+        assert!(
+            (turned - expect).abs() <= 0.03 * expect.abs() + res,
+            "wheel {} turned {turned} rad in {} s at {w} rad/s (expected {expect}: accumulated, not wrapped)",
+            u + 1,
+            DT_S * cycles as f64
+        );
+        assert!(
+            (st.wheel[u].speed_rad_s - w).abs() <= 0.02 * omega,
+            "wheel {} speed {} of {w}",
+            u + 1,
+            st.wheel[u].speed_rad_s
+        );
+    }
+}
+
+/// Fault reporting: a servo that stops answering is stale once its staleness limit has passed,
+/// with a growing age and counted faults; every other servo keeps working.
+pub fn a_silent_servo_is_stale_with_its_age(mut rig: impl Rig) {
+    let stale_cycles = (rig.stale_after_s() / DT_S).ceil() as usize + 2;
+    let mut run = Run::start(&mut rig);
+    run.hold();
+    run.rig.silence(Role::Pitch(2));
+    let mut last_age = 0;
+    let mut st = run.hold();
+    for _ in 0..stale_cycles {
+        st = run.hold();
+        assert!(st.pitch[2].age_ns >= last_age, "age grows");
+        last_age = st.pitch[2].age_ns;
+    }
+    let silent = st.pitch[2];
+    assert_eq!(silent.stale, 1, "pitch 3 stale after {stale_cycles} silent cycles");
+    assert!(
+        silent.age_ns as f64 >= run.rig.stale_after_s() * 1e9,
+        "age {} ns",
+        silent.age_ns
+    );
+    assert!(silent.faults > 0, "the silence is counted");
+    for (role, r) in readings(&st) {
+        if role != Role::Pitch(2) {
+            assert_eq!((r.stale, r.faults, r.age_ns), (0, 0, 0), "{role} unaffected");
+        }
+    }
+}
+
+/// Stopping leaves the safe state: wheels stopped, joints held with torque on.
+pub fn stop_leaves_the_safe_state(mut rig: impl Rig) {
+    let n = rig.units();
+    let mut run = Run::start(&mut rig);
+    let start = run.hold();
+    let mut t = targets_at(&start, 1);
+    for u in 1..n {
+        t.wheel_rad_s[u] = 2.0;
+    }
+    for k in 0..20 {
+        t.header.tick = 2 + k;
+        run.cycle(Command::Track(&t));
+    }
+    let now = run.now_ns;
+    run.rig.backend().stop(now, DT_S).expect("stop");
+    run.rig.advance(DT_S);
+    let st = run.hold();
+    for (role, r) in readings(&st) {
+        assert_eq!(r.torque_on, 1, "{role}: torque on after stop");
+        if role.is_wheel() {
+            assert!(r.speed_rad_s.abs() <= 1e-9, "{role} stopped after stop");
+        }
+    }
+}
+
+/// Instantiates every assertion of the suite as a `#[test]` for the rig `$make` builds.
+#[macro_export]
+macro_rules! conformance_tests {
+    ($make:expr) => {
+        #[test]
+        fn starts_and_holds_with_torque_on() {
+            $crate::conformance::starts_and_holds_with_torque_on($make)
+        }
+        #[test]
+        fn tracks_without_a_jump() {
+            $crate::conformance::tracks_without_a_jump($make)
+        }
+        #[test]
+        fn stale_targets_hold_joints_and_stop_wheels() {
+            $crate::conformance::stale_targets_hold_joints_and_stop_wheels($make)
+        }
+        #[test]
+        fn limits_clamp_and_are_counted() {
+            $crate::conformance::limits_clamp_and_are_counted($make)
+        }
+        #[test]
+        fn fields_mean_what_the_contract_says() {
+            $crate::conformance::fields_mean_what_the_contract_says($make)
+        }
+        #[test]
+        fn a_silent_servo_is_stale_with_its_age() {
+            $crate::conformance::a_silent_servo_is_stale_with_its_age($make)
+        }
+        #[test]
+        fn stop_leaves_the_safe_state() {
+            $crate::conformance::stop_leaves_the_safe_state($make)
+        }
+    };
+}

@@ -1,0 +1,168 @@
+//! The servo process's loop, the same for every backend: the simulator and the servo-driver
+//! processes are this loop around their backend, so the contract's process side — subscribe
+//! joint targets (and the plan, for a plant), apply the safe-state rule, cycle, publish servo
+//! state (and ground truth) — is written once and no other process can tell them apart.
+
+use crate::{Command, Deadline, HoldCause, Limited, ServoBackend, ServoLimits};
+use iceoryx2::service::Service;
+use pipesnake_runtime::clock::Ticker;
+use pipesnake_runtime::{Context, Error, Pub, Sub, Vitals};
+use pipesnake_types::codes::ProcessState;
+use pipesnake_types::messages::{GroundTruth, JointTargets, Plan, ServoState};
+use pipesnake_types::monotonic_ns;
+use std::time::Duration;
+
+/// When a cycle runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pacing {
+    /// On its own fixed-rate clock (a plant integrates at a steady step).
+    Ticker,
+    /// The moment joint targets arrive (woken by their event, or polling with `spin`); without
+    /// targets for 1.5 periods a cycle anyway, so the servos keep being read and the safe state
+    /// comes in at the deadline.
+    OnTargets {
+        /// Poll (yielding) instead of blocking on the event.
+        spin: bool,
+    },
+}
+
+/// The loop around a backend `B`.
+pub struct ServoLoop<B: ServoBackend, S: Service> {
+    backend: Limited<B>,
+    pacing: Pacing,
+    deadline: Deadline,
+    ticker: Ticker,
+    period: Duration,
+    dt_s: f64,
+    targets: Sub<JointTargets, S>,
+    plans: Sub<Plan, S>,
+    states: Pub<ServoState, S>,
+    truth: Pub<GroundTruth, S>,
+    last: Option<(JointTargets, u64)>,
+    last_state: ServoState,
+}
+
+impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
+    /// Starts `backend` (its errors are the process's failure) within the robot's and the
+    /// servos' `limits`, and opens the contract's topics.
+    pub fn new(
+        ctx: &Context<S>,
+        mut backend: B,
+        limits: ServoLimits,
+        pacing: Pacing,
+    ) -> Result<Self, Error> {
+        let c = &ctx.config;
+        backend.start().map_err(Error::failed)?;
+        let units = c.robot.units();
+        Ok(ServoLoop {
+            backend: Limited::new(backend, units, limits),
+            pacing,
+            deadline: Deadline {
+                deadline_ns: c.wall_ns(c.servo.targets_deadline_s),
+                units,
+            },
+            ticker: Ticker::new(c.wall_period_ns()),
+            period: Duration::from_nanos(c.wall_period_ns()),
+            dt_s: c.dt_s(),
+            // Only the newest targets are applied; the depth lets the gap count see every one.
+            targets: ctx.ipc.subscriber::<JointTargets>(16)?,
+            plans: ctx.ipc.subscriber::<Plan>(4)?,
+            states: ctx.ipc.publisher::<ServoState>()?,
+            truth: ctx.ipc.publisher::<GroundTruth>()?,
+            last: None,
+            last_state: ServoState::default(),
+        })
+    }
+
+    /// The backend (inside its limits).
+    pub fn backend(&self) -> &B {
+        self.backend.inner()
+    }
+
+    /// The newest servo state published.
+    pub fn last_state(&self) -> &ServoState {
+        &self.last_state
+    }
+
+    /// Waits as the pacing says, then runs one cycle and publishes its state.
+    pub fn step(&mut self) -> Result<(), Error> {
+        match self.pacing {
+            Pacing::Ticker => {
+                self.ticker.wait();
+            }
+            Pacing::OnTargets { spin: false } => {
+                self.targets.wait(self.period * 3 / 2)?;
+            }
+            Pacing::OnTargets { spin: true } => {
+                let give_up = monotonic_ns() + self.period.as_nanos() as u64 * 3 / 2;
+                // Poll, yielding between polls, so that it can share a core.
+                while !self.targets.has_samples()?
+                    && monotonic_ns() < give_up
+                    && !pipesnake_runtime::signals::terminating()
+                {
+                    std::thread::yield_now();
+                }
+            }
+        }
+        let now = monotonic_ns();
+        if let Some(t) = self.targets.latest()? {
+            self.last = Some((t, now));
+        }
+        if let Some(p) = self.plans.latest()? {
+            self.backend.observe_plan(&p);
+        }
+        let (targets, received) = match &self.last {
+            Some((t, at)) => (Some(t), *at),
+            None => (None, 0),
+        };
+        let command = self.deadline.command(targets, received, now);
+        let mut st = self.backend.cycle(command, now, self.dt_s);
+        if let Command::Track(_) = command {
+            st.targets_received_ns = received;
+        }
+        self.states.send(&st)?;
+        if let Some(truth) = self.backend.ground_truth() {
+            self.truth.send(&truth)?;
+        }
+        if matches!(self.pacing, Pacing::OnTargets { spin: true }) {
+            // The notifications nobody waits for, consumed off the hot path (a system call).
+            self.targets.clear_events()?;
+        }
+        self.last_state = st;
+        Ok(())
+    }
+
+    /// Its vitals: degraded while any servo is stale.
+    pub fn vitals(&self) -> Vitals {
+        let st = &self.last_state;
+        let n = st.units as usize;
+        let stale = (0..n).any(|u| {
+            st.yaw[u].stale != 0
+                || (u + 1 < n && st.pitch[u].stale != 0)
+                || (u > 0 && st.wheel[u].stale != 0)
+        });
+        Vitals {
+            state: if stale {
+                ProcessState::Degraded
+            } else {
+                ProcessState::Running
+            },
+            faults: self.backend.faults(),
+            input_gaps: self.targets.gaps,
+            input_received: self.targets.received,
+            tick: st.header.tick,
+        }
+    }
+
+    /// Leaves the safe state and publishes it.
+    pub fn stop(&mut self) -> Result<(), Error> {
+        let now = monotonic_ns();
+        self.backend.stop(now, self.dt_s).map_err(Error::failed)?;
+        let st = self
+            .backend
+            .cycle(Command::Hold(HoldCause::Stopping), now, self.dt_s);
+        self.states.send(&st)?;
+        self.last_state = st;
+        Ok(())
+    }
+}
