@@ -63,7 +63,10 @@ pub fn read_text(path: &Path) -> Result<String, ConfigError> {
         return Err(ConfigError::new(
             path,
             "",
-            format!("{} bytes: larger than the {MAX_FILE_BYTES} bytes a config may have", meta.len()),
+            format!(
+                "{} bytes: larger than the {MAX_FILE_BYTES} bytes a config may have",
+                meta.len()
+            ),
         ));
     }
     std::fs::read_to_string(path)
@@ -78,7 +81,10 @@ pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Confi
 /// Parses TOML `text` into `T`; `origin` names where the text came from in errors. The field is
 /// the full dotted path of the value at fault (`planner.transition_rate_m_s`,
 /// `driver.servos[3].role`), an unknown key's included.
-pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, origin: &Path) -> Result<T, ConfigError> {
+pub fn parse_toml<T: serde::de::DeserializeOwned>(
+    text: &str,
+    origin: &Path,
+) -> Result<T, ConfigError> {
     serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.inner();
@@ -170,7 +176,14 @@ pub fn join(at: &str, name: &str) -> String {
 
 /// Checks that `v` (the field `at.name`) is finite and in `lo..=hi` (`lo` excluded when
 /// `lo_open`), with the range in the message.
-pub fn in_range(at: &str, name: &str, v: f64, lo: f64, lo_open: bool, hi: f64) -> Result<(), FieldError> {
+pub fn in_range(
+    at: &str,
+    name: &str,
+    v: f64,
+    lo: f64,
+    lo_open: bool,
+    hi: f64,
+) -> Result<(), FieldError> {
     let ok = v.is_finite() && (if lo_open { v > lo } else { v >= lo }) && v <= hi;
     if ok {
         Ok(())
@@ -273,8 +286,22 @@ impl GamepadConfig {
     /// Checks the section `at` (the names themselves are checked by the input process, which
     /// knows gilrs's names).
     pub fn validate(&self, at: &str) -> Result<(), FieldError> {
-        in_range(at, "max_head_speed_m_s", self.max_head_speed_m_s, 0.0, true, 10.0)?;
-        in_range(at, "max_omega_add_rad_s", self.max_omega_add_rad_s, 0.0, true, 100.0)?;
+        in_range(
+            at,
+            "max_head_speed_m_s",
+            self.max_head_speed_m_s,
+            0.0,
+            true,
+            10.0,
+        )?;
+        in_range(
+            at,
+            "max_omega_add_rad_s",
+            self.max_omega_add_rad_s,
+            0.0,
+            true,
+            100.0,
+        )?;
         if !(0.0..1.0).contains(&self.deadzone) {
             return Err(FieldError::new(
                 join(at, "deadzone"),
@@ -314,9 +341,30 @@ impl Default for PlannerConfig {
 impl PlannerConfig {
     /// Checks the section `at`.
     pub fn validate(&self, at: &str) -> Result<(), FieldError> {
-        in_range(at, "transition_rate_m_s", self.transition_rate_m_s, 0.0, true, 1.0)?;
-        in_range(at, "max_head_speed_m_s", self.max_head_speed_m_s, 0.0, true, 1.0)?;
-        in_range(at, "operator_deadline_s", self.operator_deadline_s, 0.0, true, 10.0)
+        in_range(
+            at,
+            "transition_rate_m_s",
+            self.transition_rate_m_s,
+            0.0,
+            true,
+            1.0,
+        )?;
+        in_range(
+            at,
+            "max_head_speed_m_s",
+            self.max_head_speed_m_s,
+            0.0,
+            true,
+            1.0,
+        )?;
+        in_range(
+            at,
+            "operator_deadline_s",
+            self.operator_deadline_s,
+            0.0,
+            true,
+            10.0,
+        )
     }
 }
 
@@ -358,7 +406,10 @@ impl KinematicsConfig {
             ));
         }
         if self.cpu >= 1024 {
-            return Err(FieldError::new(join(at, "cpu"), format!("{} is invalid: expected a CPU number below 1024", self.cpu)));
+            return Err(FieldError::new(
+                join(at, "cpu"),
+                format!("{} is invalid: expected a CPU number below 1024", self.cpu),
+            ));
         }
         Ok(())
     }
@@ -389,8 +440,22 @@ impl Default for ServoContractConfig {
 impl ServoContractConfig {
     /// Checks the section `at`.
     pub fn validate(&self, at: &str) -> Result<(), FieldError> {
-        in_range(at, "targets_deadline_s", self.targets_deadline_s, 0.0, true, 10.0)?;
-        in_range(at, "joint_speed_limit_rad_s", self.joint_speed_limit_rad_s, 0.0, true, 100.0)
+        in_range(
+            at,
+            "targets_deadline_s",
+            self.targets_deadline_s,
+            0.0,
+            true,
+            10.0,
+        )?;
+        in_range(
+            at,
+            "joint_speed_limit_rad_s",
+            self.joint_speed_limit_rad_s,
+            0.0,
+            true,
+            100.0,
+        )
     }
 }
 
@@ -583,7 +648,11 @@ impl DriverConfig {
                 format!("{} is invalid: expected 1 or 2", self.protocol),
             ));
         }
-        let max_baud = if self.protocol == 1 { 3_000_000 } else { 4_500_000 };
+        let max_baud = if self.protocol == 1 {
+            3_000_000
+        } else {
+            4_500_000
+        };
         if self.baud < 9600 || self.baud > max_baud {
             return Err(FieldError::new(
                 join(at, "baud"),
@@ -627,7 +696,10 @@ impl DriverConfig {
                 ));
             }
             if !seen_roles.insert(role) {
-                return Err(FieldError::new(field("role"), format!("{:?} appears twice", s.role)));
+                return Err(FieldError::new(
+                    field("role"),
+                    format!("{:?} appears twice", s.role),
+                ));
             }
             if s.sign != 1.0 && s.sign != -1.0 {
                 return Err(FieldError::new(
@@ -638,7 +710,10 @@ impl DriverConfig {
             if !(s.zero_offset_rad.is_finite() && s.zero_offset_rad.abs() <= std::f64::consts::PI) {
                 return Err(FieldError::new(
                     field("zero_offset_rad"),
-                    format!("{} is invalid: expected an angle in [-π, π]", s.zero_offset_rad),
+                    format!(
+                        "{} is invalid: expected an angle in [-π, π]",
+                        s.zero_offset_rad
+                    ),
                 ));
             }
             let limits = match (role.is_wheel(), s.min_rad, s.max_rad, s.max_speed_rad_s) {
@@ -706,7 +781,14 @@ impl Default for LoggerConfig {
 impl LoggerConfig {
     /// Checks the section `at`.
     pub fn validate(&self, at: &str) -> Result<(), FieldError> {
-        in_range(at, "sync_interval_s", self.sync_interval_s, 0.0, true, 3600.0)
+        in_range(
+            at,
+            "sync_interval_s",
+            self.sync_interval_s,
+            0.0,
+            true,
+            3600.0,
+        )
     }
 }
 
@@ -898,7 +980,13 @@ mod tests {
         d.servos[0].min_rad = Some(-1.0);
         d.servos[0].max_rad = Some(1.0);
         let specs = d.validate("driver", 11).unwrap();
-        assert_eq!(specs[0].limits, Some(Limits::Angle { min_rad: -1.0, max_rad: 1.0 }));
+        assert_eq!(
+            specs[0].limits,
+            Some(Limits::Angle {
+                min_rad: -1.0,
+                max_rad: 1.0
+            })
+        );
         assert_eq!(specs[wheel].limits.unwrap().range(), (-4.0, 4.0));
         assert_eq!(specs[wheel].role.to_string(), "wheel 2");
         d.servos[wheel].max_rad = Some(4.0);
@@ -907,7 +995,10 @@ mod tests {
         assert_eq!(e.field, format!("driver.servos[{wheel}].max_rad"));
         d.servos[wheel].max_rad = None;
         d.servos[0].max_speed_rad_s = Some(2.0);
-        assert_eq!(d.validate("driver", 11).unwrap_err().field, "driver.servos[0].max_speed_rad_s");
+        assert_eq!(
+            d.validate("driver", 11).unwrap_err().field,
+            "driver.servos[0].max_speed_rad_s"
+        );
     }
 
     #[test]

@@ -138,27 +138,39 @@ impl Scenario {
             if !(st.at_s.is_finite() && st.at_s >= 0.0 && st.at_s >= last) {
                 return Err(FieldError::new(
                     field("at_s"),
-                    format!("{} is invalid: expected times >= 0 in increasing order", st.at_s),
+                    format!(
+                        "{} is invalid: expected times >= 0 in increasing order",
+                        st.at_s
+                    ),
                 ));
             }
             last = st.at_s;
             if !(st.head_speed_m_s.is_finite() && st.head_speed_m_s.abs() <= 1.0) {
                 return Err(FieldError::new(
                     field("head_speed_m_s"),
-                    format!("{} is invalid: expected a speed in [-1, 1] m/s", st.head_speed_m_s),
+                    format!(
+                        "{} is invalid: expected a speed in [-1, 1] m/s",
+                        st.head_speed_m_s
+                    ),
                 ));
             }
             if !(st.omega_add_rad_s.is_finite() && st.omega_add_rad_s.abs() <= 100.0) {
                 return Err(FieldError::new(
                     field("omega_add_rad_s"),
-                    format!("{} is invalid: expected a speed in [-100, 100] rad/s", st.omega_add_rad_s),
+                    format!(
+                        "{} is invalid: expected a speed in [-100, 100] rad/s",
+                        st.omega_add_rad_s
+                    ),
                 ));
             }
         }
         if !(s.time_limit_s.is_finite() && s.time_limit_s > 0.0 && s.time_limit_s <= 86_400.0) {
             return Err(FieldError::new(
                 "time_limit_s",
-                format!("{} is invalid: expected a time in (0, 86400] s", s.time_limit_s),
+                format!(
+                    "{} is invalid: expected a time in (0, 86400] s",
+                    s.time_limit_s
+                ),
             ));
         }
         let l = robot.link_length_m;
@@ -204,12 +216,22 @@ head_speed_m_s = 0.05
         let o = Path::new("inline.toml");
         let s = Scenario::parse(CASE, o, &r).unwrap();
         assert_eq!(s.scenario.name, "t");
-        let bad = CASE.replace("head_speed_m_s = 0.05", "head_speed_m_s = 0.05\nenabel = true");
+        let bad = CASE.replace(
+            "head_speed_m_s = 0.05",
+            "head_speed_m_s = 0.05\nenabel = true",
+        );
         let e = Scenario::parse(&bad, o, &r).unwrap_err();
         assert_eq!(e.field, "operator.steps[0].enabel", "{e}");
-        assert!(e.to_string().starts_with("inline.toml: field `operator.steps[0].enabel`"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("inline.toml: field `operator.steps[0].enabel`"),
+            "{e}"
+        );
         let bad = CASE.replace("head_speed_m_s = 0.05", "head_speed_m_s = 1e300");
-        assert_eq!(Scenario::parse(&bad, o, &r).unwrap_err().field, "operator.steps[0].head_speed_m_s");
+        assert_eq!(
+            Scenario::parse(&bad, o, &r).unwrap_err().field,
+            "operator.steps[0].head_speed_m_s"
+        );
         let bad = CASE.replace("inner_diameter_m = 0.203", "inner_diameter_m = \"wide\"");
         let e = Scenario::parse(&bad, o, &r).unwrap_err();
         assert_eq!(e.field, "route.inner_diameter_m", "{e}");

@@ -120,11 +120,18 @@ pub fn starts_and_holds_with_torque_on(mut rig: impl Rig) {
         let st = run.hold();
         for ((role, r), (_, r0)) in readings(&st).into_iter().zip(readings(&first)) {
             assert_eq!(r.present, 1, "{role} present");
-            assert_eq!(r.torque_on, 1, "{role}: torque on while holding (never limp)");
+            assert_eq!(
+                r.torque_on, 1,
+                "{role}: torque on while holding (never limp)"
+            );
             assert_eq!(r.stale, 0, "{role} answers");
             assert_eq!(r.faults, 0, "{role} has no faults");
             if role.is_wheel() {
-                assert!(r.speed_rad_s.abs() <= 1e-9, "{role} stopped: {}", r.speed_rad_s);
+                assert!(
+                    r.speed_rad_s.abs() <= 1e-9,
+                    "{role} stopped: {}",
+                    r.speed_rad_s
+                );
             } else {
                 assert!(
                     (r.position_rad - r0.position_rad).abs() <= res,
@@ -157,7 +164,10 @@ pub fn tracks_without_a_jump(mut rig: impl Rig) {
         t.header.tick = 2 + k;
         let st = run.cycle(Command::Track(&t));
         assert_eq!(st.safe_state, 0, "tracking is not the safe state");
-        assert_eq!(st.header.tick, t.header.tick, "state names the targets' tick");
+        assert_eq!(
+            st.header.tick, t.header.tick,
+            "state names the targets' tick"
+        );
         for ((role, r), (_, r0)) in readings(&st).into_iter().zip(readings(&last)) {
             if role.is_wheel() {
                 continue;
@@ -224,7 +234,11 @@ pub fn stale_targets_hold_joints_and_stop_wheels(mut rig: impl Rig) {
                 r.position_rad
             );
             if role.is_wheel() {
-                assert!(r.speed_rad_s.abs() <= 1e-9, "{role} stopped: {}", r.speed_rad_s);
+                assert!(
+                    r.speed_rad_s.abs() <= 1e-9,
+                    "{role} stopped: {}",
+                    r.speed_rad_s
+                );
             }
         }
     }
@@ -291,8 +305,15 @@ pub fn fields_mean_what_the_contract_says(mut rig: impl Rig) {
         }
         for (role, r) in readings(&st) {
             assert_eq!(r.age_ns, 0, "{role}: a reading taken this cycle has age 0");
-            assert!(r.load.is_finite() && r.load.abs() <= 1.0, "{role} load {}", r.load);
-            assert!(r.position_rad.is_finite() && r.speed_rad_s.is_finite(), "{role}");
+            assert!(
+                r.load.is_finite() && r.load.abs() <= 1.0,
+                "{role} load {}",
+                r.load
+            );
+            assert!(
+                r.position_rad.is_finite() && r.speed_rad_s.is_finite(),
+                "{role}"
+            );
         }
     }
     let mid = mid.expect("cycle 40");
@@ -336,7 +357,10 @@ pub fn a_silent_servo_is_stale_with_its_age(mut rig: impl Rig) {
         last_age = st.pitch[2].age_ns;
     }
     let silent = st.pitch[2];
-    assert_eq!(silent.stale, 1, "pitch 3 stale after {stale_cycles} silent cycles");
+    assert_eq!(
+        silent.stale, 1,
+        "pitch 3 stale after {stale_cycles} silent cycles"
+    );
     assert!(
         silent.age_ns as f64 >= run.rig.stale_after_s() * 1e9,
         "age {} ns",
@@ -345,7 +369,11 @@ pub fn a_silent_servo_is_stale_with_its_age(mut rig: impl Rig) {
     assert!(silent.faults > 0, "the silence is counted");
     for (role, r) in readings(&st) {
         if role != Role::Pitch(2) {
-            assert_eq!((r.stale, r.faults, r.age_ns), (0, 0, 0), "{role} unaffected");
+            assert_eq!(
+                (r.stale, r.faults, r.age_ns),
+                (0, 0, 0),
+                "{role} unaffected"
+            );
         }
     }
 }

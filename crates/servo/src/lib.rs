@@ -25,8 +25,8 @@
 #![warn(missing_docs)]
 
 pub mod conformance;
-pub mod serve;
 mod limits;
+pub mod serve;
 
 pub use limits::{Limited, Limiter, ServoLimits};
 
@@ -208,10 +208,19 @@ mod tests {
         };
         assert_eq!(d.command(None, 0, 0), Command::Hold(HoldCause::NoTargets));
         assert_eq!(d.command(Some(&t), 5, 1005), Command::Track(&t));
-        assert_eq!(d.command(Some(&t), 5, 1006), Command::Hold(HoldCause::Stale));
+        assert_eq!(
+            d.command(Some(&t), 5, 1006),
+            Command::Hold(HoldCause::Stale)
+        );
         t.hold = 1;
-        assert_eq!(d.command(Some(&t), 5, 6), Command::Hold(HoldCause::Requested));
+        assert_eq!(
+            d.command(Some(&t), 5, 6),
+            Command::Hold(HoldCause::Requested)
+        );
         t.units = 9;
-        assert_eq!(d.command(Some(&t), 5, 6), Command::Hold(HoldCause::WrongRobot));
+        assert_eq!(
+            d.command(Some(&t), 5, 6),
+            Command::Hold(HoldCause::WrongRobot)
+        );
     }
 }

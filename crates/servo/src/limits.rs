@@ -139,9 +139,12 @@ impl Limiter {
             v.clamp(lo, hi)
         };
         for u in 0..n {
-            let y = clamp(t.yaw_rad[u], self.limits.yaw_rad[u], &mut self.clamped_yaw[u], &|| {
-                Role::Yaw(u).to_string()
-            });
+            let y = clamp(
+                t.yaw_rad[u],
+                self.limits.yaw_rad[u],
+                &mut self.clamped_yaw[u],
+                &|| Role::Yaw(u).to_string(),
+            );
             let y = if y.is_nan() { from.yaw_rad[u] } else { y };
             out.yaw_rad[u] = from.yaw_rad[u] + (y - from.yaw_rad[u]).clamp(-max_step, max_step);
             if u + 1 < n {
@@ -157,9 +160,12 @@ impl Limiter {
             }
             if u > 0 {
                 let w = self.limits.wheel_rad_s[u];
-                let v = clamp(t.wheel_rad_s[u], (-w, w), &mut self.clamped_wheel[u], &|| {
-                    Role::Wheel(u).to_string()
-                });
+                let v = clamp(
+                    t.wheel_rad_s[u],
+                    (-w, w),
+                    &mut self.clamped_wheel[u],
+                    &|| Role::Wheel(u).to_string(),
+                );
                 out.wheel_rad_s[u] = if v.is_nan() { 0.0 } else { v };
             } else {
                 // Axle 1 has no motor.

@@ -603,10 +603,7 @@ fn emulate(
         eprintln!("error: {e}");
         return EXIT_CONFIG;
     }
-    let ids: Vec<u8> = match cfg
-        .driver
-        .resolved("driver", cfg.robot.units())
-    {
+    let ids: Vec<u8> = match cfg.driver.resolved("driver", cfg.robot.units()) {
         Ok(s) => s.iter().map(|s| s.id).collect(),
         Err(e) => {
             eprintln!("error: {e}");

@@ -8,10 +8,10 @@
 
 pub mod process;
 
-use pipesnake_runtime::Error;
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
 use pipesnake_control::scheduler::{self, Mode, Operator, SchedulerParams};
+use pipesnake_runtime::Error;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{OperatorCommand, Plan, TargetCurve};
 use pipesnake_types::scenario::LoadedScenario;

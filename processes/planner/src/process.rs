@@ -54,7 +54,11 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             .as_ref()
             .and_then(|p| load_state(p, &scenario.designed));
         if let Some(p) = &resume {
-            tracing::info!(tick = p.tick, head_s_m = p.head_s_m, "resuming from the saved plan");
+            tracing::info!(
+                tick = p.tick,
+                head_s_m = p.head_s_m,
+                "resuming from the saved plan"
+            );
         }
         let planner = Planner::new(c, &scenario, resume)?;
         let mut curves = ctx.ipc.publisher::<TargetCurve>()?;
@@ -90,7 +94,11 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             self.last_servo = Some((s, now));
         }
         let fresh = |at: u64| now.saturating_sub(at) <= self.deadline_ns;
-        let op = self.last_op.as_ref().filter(|(_, at)| fresh(*at)).map(|(c, _)| c);
+        let op = self
+            .last_op
+            .as_ref()
+            .filter(|(_, at)| fresh(*at))
+            .map(|(c, _)| c);
         let robot_ready = self
             .last_servo
             .as_ref()

@@ -46,7 +46,8 @@ fn planner_and_kinematics_step_in_one_process_from_recorded_inputs() {
     let pctx = ctx(&c, "planner");
     let kctx = ctx(&c, "kinematics");
     let mut planner = PlannerProcess::<local::Service>::new(&pctx, NoArgs {}).unwrap();
-    let mut kin = KinematicsProcess::<local::Service>::new(&kctx, KinematicsArgs::default()).unwrap();
+    let mut kin =
+        KinematicsProcess::<local::Service>::new(&kctx, KinematicsArgs::default()).unwrap();
     let ready = ServoState {
         units: 11,
         ..Default::default()
@@ -85,10 +86,19 @@ fn planner_and_kinematics_step_in_one_process_from_recorded_inputs() {
         assert_eq!(*t, expect, "tick {}", p.header.tick);
     }
     let held: Vec<_> = plans.iter().map(|p| p.hold().unwrap()).collect();
-    assert!(held[..30].iter().all(|h| *h == HoldReason::None), "{held:?}");
-    assert!(held[30..40].iter().all(|h| *h == HoldReason::NotEnabled), "{held:?}");
+    assert!(
+        held[..30].iter().all(|h| *h == HoldReason::None),
+        "{held:?}"
+    );
+    assert!(
+        held[30..40].iter().all(|h| *h == HoldReason::NotEnabled),
+        "{held:?}"
+    );
     assert_eq!(plans[35].head_rate_m_s, 0.0, "released dead-man: no motion");
-    assert!(plans[59].head_s_m > plans[29].head_s_m, "moving again after release");
+    assert!(
+        plans[59].head_s_m > plans[29].head_s_m,
+        "moving again after release"
+    );
     assert_eq!(planner.last_plan().header.tick, plans[59].header.tick);
 }
 

@@ -5,19 +5,17 @@
 //! Goal: achieved rate ≥ 95 % of the bus-limited rate.
 
 use pipesnake_dynamixel::bus::Bus;
-use pipesnake_servo::{Command, ServoBackend};
-use pipesnake_servo_driver::driver::Driver;
 use pipesnake_dynamixel::emulator::Emulator;
 use pipesnake_dynamixel::table::Protocol;
+use pipesnake_servo::{Command, ServoBackend};
+use pipesnake_servo_driver::driver::Driver;
 use pipesnake_types::config::DriverConfig;
 use pipesnake_types::messages::JointTargets;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 fn main() {
-    let servos = DriverConfig::default()
-        .resolved("driver", 11)
-        .unwrap();
+    let servos = DriverConfig::default().resolved("driver", 11).unwrap();
     let ids: Vec<u8> = servos.iter().map(|s| s.id).collect();
     println!(
         "{:<10} {:>9} {:>6} {:>14} {:>14} {:>10}",

@@ -25,9 +25,7 @@ fn pct(mut v: Vec<u64>, name: &str) {
 
 fn main() -> anyhow::Result<()> {
     let config = StackConfig::default();
-    let servos = config
-        .driver
-        .resolved("driver", config.robot.units())?;
+    let servos = config.driver.resolved("driver", config.robot.units())?;
     let ids: Vec<u8> = servos.iter().map(|s| s.id).collect();
     let dev = pty::serve(
         Arc::new(Mutex::new(Emulator::new(Protocol::V1, &ids))),

@@ -231,10 +231,14 @@ impl<P: Port> Driver<P> {
                         .map_err(cfg)?;
                     if delay.params.first() != Some(&0) || op.params.first() != Some(&mode) {
                         tracing::info!(servo = %sname, "torque off to set return delay and operating mode");
-                        retry(&mut self.bus, |b| b.write(id, table::v2::TORQUE_ENABLE, &[0]))
-                            .map_err(cfg)?;
-                        retry(&mut self.bus, |b| b.write(id, table::v2::RETURN_DELAY, &[0]))
-                            .map_err(cfg)?;
+                        retry(&mut self.bus, |b| {
+                            b.write(id, table::v2::TORQUE_ENABLE, &[0])
+                        })
+                        .map_err(cfg)?;
+                        retry(&mut self.bus, |b| {
+                            b.write(id, table::v2::RETURN_DELAY, &[0])
+                        })
+                        .map_err(cfg)?;
                         retry(&mut self.bus, |b| {
                             b.write(id, table::v2::OPERATING_MODE, &[mode])
                         })

@@ -28,18 +28,24 @@ impl<S: Service> Process<S> for ServoDriver<S> {
     fn new(ctx: &Context<S>, _: Self::Args) -> Result<Self, Error> {
         let c = &ctx.config;
         let d = &c.driver;
-        let servos = c.servo_map().map_err(|e| Error::config(e.in_file(&ctx.config_path)))?;
+        let servos = c
+            .servo_map()
+            .map_err(|e| Error::config(e.in_file(&ctx.config_path)))?;
         let port = serialport::new(d.port.to_string_lossy(), d.baud)
             .timeout(Duration::from_millis(5))
             .open()
             .map_err(|e| Error::failed(format!("opening {}: {e}", d.port.display())))?;
-        let protocol = if d.protocol == 1 { Protocol::V1 } else { Protocol::V2 };
+        let protocol = if d.protocol == 1 {
+            Protocol::V1
+        } else {
+            Protocol::V2
+        };
         let mut bus = Bus::new(port, protocol, d.baud);
         bus.spin = d.spin_wait;
         let stale = Duration::from_secs_f64(d.stale_after_s / c.time_scale);
         let driver = driver::Driver::new(bus, &servos, c.robot.units(), stale);
-        let limits = ServoLimits::for_robot(&c.robot, c.servo.joint_speed_limit_rad_s)
-            .with_servos(&servos);
+        let limits =
+            ServoLimits::for_robot(&c.robot, c.servo.joint_speed_limit_rad_s).with_servos(&servos);
         let pacing = Pacing::OnTargets { spin: d.spin_wait };
         Ok(ServoDriver {
             servo: ServoLoop::new(ctx, driver, limits, pacing)?,

@@ -22,7 +22,10 @@ fn specs() -> Vec<ServoSpec> {
 
 fn limits() -> ServoLimits {
     let c = StackConfig::default();
-    ServoLimits::for_robot(&c.robot, ServoContractConfig::default().joint_speed_limit_rad_s)
+    ServoLimits::for_robot(
+        &c.robot,
+        ServoContractConfig::default().joint_speed_limit_rad_s,
+    )
 }
 
 fn id_of(role: Role) -> u8 {
@@ -135,7 +138,13 @@ impl Rig for PtyRig {
         self.next = Some(next);
     }
     fn silence(&mut self, role: Role) {
-        self.emu.lock().unwrap().servos.get_mut(&id_of(role)).unwrap().faults = Faults {
+        self.emu
+            .lock()
+            .unwrap()
+            .servos
+            .get_mut(&id_of(role))
+            .unwrap()
+            .faults = Faults {
             drop_every: 1,
             ..Default::default()
         };

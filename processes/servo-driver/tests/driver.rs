@@ -2,11 +2,11 @@
 //! positions, one cycle per tick, faults by servo name, stale servos, the safe state.
 
 use pipesnake_dynamixel::bus::Bus;
-use pipesnake_servo_driver::driver::{Driver, StartupError};
 use pipesnake_dynamixel::emulator::{Emulator, Faults};
 use pipesnake_dynamixel::table::Protocol;
-use pipesnake_types::config::DriverConfig;
 use pipesnake_servo::{Command, HoldCause, ServoBackend};
+use pipesnake_servo_driver::driver::{Driver, StartupError};
+use pipesnake_types::config::DriverConfig;
 use pipesnake_types::messages::JointTargets;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;

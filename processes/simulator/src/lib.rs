@@ -403,7 +403,11 @@ mod tests {
                 plan.head_s_m
             );
         }
-        assert!(plan.transitions >= 3, "modules went through the elbow: {} transitions", plan.transitions);
+        assert!(
+            plan.transitions >= 3,
+            "modules went through the elbow: {} transitions",
+            plan.transitions
+        );
         assert!(
             sim.worst_penetration_m < 0.02,
             "{}",
@@ -432,7 +436,11 @@ mod tests {
             plan = scheduler::step(&plan, &op, &d.regions, &p);
             let (_, pm) = msgs(&d, &robot, &plan);
             sim.observe_plan(&pm);
-            sim.cycle(Command::Hold(HoldCause::Stale), 2_000_000_000 + k * 10_000_000, 0.01);
+            sim.cycle(
+                Command::Hold(HoldCause::Stale),
+                2_000_000_000 + k * 10_000_000,
+                0.01,
+            );
             let truth = sim.ground_truth().unwrap();
             assert_eq!(truth.head_s_m, held.head_s_m, "does not slide");
             assert_eq!(truth.head_m, held.head_m, "does not move");
