@@ -12,7 +12,12 @@ for b in pipesnake pipesnake-input pipesnake-planner pipesnake-kinematics pipesn
 done
 [ -e /etc/pipesnake/stack.toml ] || install -m 0644 deploy/stack.toml /etc/pipesnake/stack.toml
 install -m 0644 deploy/scenarios/*.toml /etc/pipesnake/scenarios/
-printf 'PIPESNAKE_BIN=%s/bin\nPIPESNAKE_CONFIG=/etc/pipesnake/stack.toml\n' "$prefix" > /etc/pipesnake/env
-install -m 0644 deploy/systemd/*.service deploy/systemd/pipesnake.target /etc/systemd/system/
+printf 'PIPESNAKE_CONFIG=/etc/pipesnake/stack.toml\n' > /etc/pipesnake/env
+# The units name their programs by absolute path (systemd expands no variables there); another
+# prefix is written into the installed copies.
+for u in deploy/systemd/*.service deploy/systemd/pipesnake.target; do
+  sed "s|^ExecStart=/usr/local/bin/|ExecStart=$prefix/bin/|" "$u" > "/etc/systemd/system/$(basename "$u")"
+  chmod 0644 "/etc/systemd/system/$(basename "$u")"
+done
 command -v systemctl >/dev/null && systemctl daemon-reload || true
 echo "installed; start with: systemctl enable --now pipesnake.target"

@@ -17,6 +17,8 @@
 
 #![warn(missing_docs)]
 
+pub mod latency;
+
 use pipesnake_types::messages::Header;
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;

@@ -5,15 +5,22 @@
 use anyhow::{anyhow, bail, Result};
 use pipesnake_dynamixel::bus::Bus;
 use pipesnake_dynamixel::table::{self, Protocol};
+use pipesnake_runtime::signals;
+use pipesnake_types::config::StackConfig;
 use std::path::Path;
 use std::time::Duration;
 
+/// The protocol of a `--protocol` flag.
+fn protocol_of(protocol: u8) -> Result<Protocol, String> {
+    match protocol {
+        1 => Ok(Protocol::V1),
+        2 => Ok(Protocol::V2),
+        other => Err(format!("--protocol {other}: expected 1 or 2")),
+    }
+}
+
 fn open(port: &Path, baud: u32, protocol: u8) -> Result<Bus<Box<dyn serialport::SerialPort>>> {
-    let p = match protocol {
-        1 => Protocol::V1,
-        2 => Protocol::V2,
-        other => bail!("protocol {other}: expected 1 or 2"),
-    };
+    let p = protocol_of(protocol).map_err(|e| anyhow!(e))?;
     let sp = serialport::new(port.to_string_lossy(), baud)
         .timeout(Duration::from_millis(5))
         .open()
@@ -90,5 +97,83 @@ pub fn set(
             .map_err(|f| anyhow!("id: {f:?}"))?;
         println!("id {id} -> {n}");
     }
+    Ok(())
+}
+
+/// Parses `ID:drop=N,corrupt=N,error=BITS,delay_us=N`.
+fn parse_fault(spec: &str) -> Result<(u8, pipesnake_dynamixel::emulator::Faults), String> {
+    let bad = || format!("--fault {spec:?}: expected ID:drop=N,corrupt=N,error=BITS,delay_us=N");
+    let (id, rest) = spec.split_once(':').ok_or_else(bad)?;
+    let id: u8 = id.parse().map_err(|_| bad())?;
+    let mut f = pipesnake_dynamixel::emulator::Faults::default();
+    for kv in rest.split(',') {
+        let (k, v) = kv.split_once('=').ok_or_else(bad)?;
+        let num = |v: &str| -> Result<u32, String> {
+            match v.strip_prefix("0x") {
+                Some(h) => u32::from_str_radix(h, 16).map_err(|_| bad()),
+                None => v.parse().map_err(|_| bad()),
+            }
+        };
+        match k {
+            "drop" => f.drop_every = num(v)?,
+            "corrupt" => f.corrupt_every = num(v)?,
+            "error" => f.error_bits = num(v)? as u8,
+            "delay_us" => f.delay_us = num(v)?,
+            _ => return Err(bad()),
+        }
+    }
+    Ok((id, f))
+}
+
+/// `pipesnake dxl emulate`: a robot's worth of MX-64s on a pty linked at `link`, with `faults`
+/// (`ID:drop=N,...`) injected, until interrupted.
+pub fn emulate(
+    link: &Path,
+    protocol: u8,
+    modules: usize,
+    wire_baud: Option<u32>,
+    faults: &[String],
+) -> crate::failure::Result {
+    use crate::failure::Failure;
+    use pipesnake_dynamixel::emulator::Emulator;
+    let parsed = faults
+        .iter()
+        .map(|f| parse_fault(f))
+        .collect::<Result<Vec<_>, String>>()
+        .map_err(Failure::input)?;
+    let protocol = protocol_of(protocol).map_err(Failure::input)?;
+    let mut cfg = StackConfig::default();
+    cfg.robot.modules = modules;
+    cfg.robot.validate("--modules").map_err(Failure::input)?;
+    let ids: Vec<u8> = cfg
+        .driver
+        .resolved("driver", cfg.robot.units())
+        .map_err(Failure::input)?
+        .iter()
+        .map(|s| s.id)
+        .collect();
+    let mut emulator = Emulator::new(protocol, &ids);
+    emulator.wire_baud = wire_baud;
+    for (id, f) in parsed {
+        let servo = emulator
+            .servos
+            .get_mut(&id)
+            .ok_or_else(|| Failure::input(format!("--fault: no servo {id} on this robot")))?;
+        servo.faults = f;
+    }
+    let emu = std::sync::Arc::new(std::sync::Mutex::new(emulator));
+    let dev = pipesnake_dynamixel::pty::serve(emu, Some(link))
+        .map_err(|e| anyhow!("{}: {e}", link.display()))?;
+    println!(
+        "{} MX-64s (protocol {:?}) on {} -> {}",
+        ids.len(),
+        protocol,
+        link.display(),
+        dev.display()
+    );
+    while !signals::terminating() {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let _ = std::fs::remove_file(link);
     Ok(())
 }

@@ -430,10 +430,10 @@ pub fn bench_figures(report: &Path, out: &Path, font_path: Option<&Path>) -> Res
     font(font_path)?;
     let text =
         std::fs::read_to_string(report).with_context(|| format!("reading {}", report.display()))?;
-    let r: crate::bench::Report = serde_json::from_str(&text)
+    let r: pipesnake_bench::Report = serde_json::from_str(&text)
         .map_err(|err| anyhow!("{}: not a bench latency report: {err}", report.display()))?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let hops = crate::bench::HOPS;
+    let hops = pipesnake_bench::HOPS;
     Ok(both!(out, "latency", (1400, 1200), |root| {
         let areas = root.split_evenly((4, 2));
         for (area, hop) in areas.iter().zip(hops) {

@@ -4,16 +4,17 @@
 //! and the ground truth, and ends when the head has reached the route's end with every fitting
 //! passed — or with the reason it did not.
 
-use crate::supervisor::{load_units, Event, Supervisor};
-use anyhow::{anyhow, Context, Result};
+use crate::failure::Failure;
+use anyhow::anyhow;
 use pipesnake_control::scheduler::Mode;
 use pipesnake_runtime::{signals, Ipc};
+use pipesnake_supervisor::{load_units, sibling_bin_dir, Event, Supervisor};
 use pipesnake_types::config::{InputSource, StackConfig};
 use pipesnake_types::messages::{GroundTruth, Plan};
 use pipesnake_types::scenario::Scenario;
 use serde::Serialize;
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// Which process talks to the servos.
@@ -85,30 +86,6 @@ pub struct Summary {
     pub config: PathBuf,
 }
 
-/// A run that could not start because of its inputs (exit 2), or failed (exit 1).
-#[derive(Debug)]
-pub enum RunError {
-    /// Bad scenario, config or options: nothing was started.
-    Config(String),
-    /// Something failed while running.
-    Failed(anyhow::Error),
-}
-
-impl From<anyhow::Error> for RunError {
-    fn from(e: anyhow::Error) -> Self {
-        RunError::Failed(e)
-    }
-}
-
-impl From<pipesnake_runtime::Error> for RunError {
-    fn from(e: pipesnake_runtime::Error) -> Self {
-        match e {
-            pipesnake_runtime::Error::Config(m) => RunError::Config(m),
-            other => RunError::Failed(other.into()),
-        }
-    }
-}
-
 fn modes_string(p: &Plan) -> String {
     p.mode[..p.modules as usize]
         .iter()
@@ -132,23 +109,23 @@ pub fn prepare(
         PathBuf,
         pipesnake_types::scenario::LoadedScenario,
     ),
-    RunError,
+    Failure,
 > {
     let mut config = match &opts.config {
-        Some(p) => StackConfig::load(p).map_err(|e| RunError::Config(e.to_string()))?,
+        Some(p) => StackConfig::load(p).map_err(|e| Failure::input(e.to_string()))?,
         None => StackConfig::default(),
     };
     let scenario_path = std::fs::canonicalize(&opts.scenario).map_err(|e| {
-        RunError::Config(format!(
+        Failure::input(format!(
             "{}: cannot read the scenario: {e}",
             opts.scenario.display()
         ))
     })?;
-    let loaded = Scenario::load(&scenario_path, &config.robot)
-        .map_err(|e| RunError::Config(e.to_string()))?;
+    let loaded =
+        Scenario::load(&scenario_path, &config.robot).map_err(|e| Failure::input(e.to_string()))?;
     if opts.driver == Driver::Serial {
         let Some(port) = &opts.port else {
-            return Err(RunError::Config("--driver serial needs --port PATH (a serial device or `pipesnake dxl emulate`'s link)".into()));
+            return Err(Failure::input("--driver serial needs --port PATH (a serial device or `pipesnake dxl emulate`'s link)"));
         };
         config.driver.port = port.clone();
         if let Some(b) = opts.baud {
@@ -159,11 +136,11 @@ pub fn prepare(
         }
         config
             .validate()
-            .map_err(|e| RunError::Config(format!("--driver options: {e}")))?;
+            .map_err(|e| Failure::input(format!("--driver options: {e}")))?;
     }
     if let Some(ts) = opts.time_scale {
         if !(ts.is_finite() && ts > 0.0 && ts <= 50.0) {
-            return Err(RunError::Config(format!(
+            return Err(Failure::input(format!(
                 "--time-scale {ts}: expected a factor in (0, 50]"
             )));
         }
@@ -178,12 +155,12 @@ pub fn prepare(
         .clone()
         .unwrap_or_else(|| PathBuf::from("logs").join(format!("{}-{stamp}", loaded.scenario.name)));
     std::fs::create_dir_all(&log_dir).map_err(|e| {
-        RunError::Config(format!(
+        Failure::input(format!(
             "{}: cannot create the log directory: {e}",
             log_dir.display()
         ))
     })?;
-    let log_dir = std::fs::canonicalize(&log_dir).map_err(|e| RunError::Config(e.to_string()))?;
+    let log_dir = std::fs::canonicalize(&log_dir).map_err(|e| Failure::input(e.to_string()))?;
     config.prefix = format!("run{}x{}", std::process::id(), stamp % 100_000);
     config.scenario = Some(scenario_path);
     config.input.source = InputSource::Script;
@@ -192,23 +169,16 @@ pub fn prepare(
     let _ = std::fs::remove_file(log_dir.join("planner.state"));
     let config_path = log_dir.join("stack.toml");
     let text = toml::to_string(&config)
-        .map_err(|e| RunError::Failed(anyhow!("serialising the run's config: {e}")))?;
+        .map_err(|e| Failure::Failed(anyhow!("serialising the run's config: {e}")))?;
     std::fs::write(&config_path, text)
-        .map_err(|e| RunError::Config(format!("{}: {e}", config_path.display())))?;
+        .map_err(|e| Failure::input(format!("{}: {e}", config_path.display())))?;
     Ok((config, config_path, log_dir, loaded))
 }
 
-/// The directory of the pipesnake binaries (the one this executable is in).
-pub fn bin_dir() -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating the pipesnake executable")?;
-    Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
-}
-
 /// Runs a scenario to its end.
-pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
+pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     let (config, config_path, log_dir, loaded) = prepare(opts)?;
-    let units: Vec<_> = load_units(opts.units.as_deref())
-        .map_err(|e| RunError::Config(format!("{e:#}")))?
+    let units: Vec<_> = load_units(opts.units.as_deref())?
         .into_iter()
         .filter(|u| {
             u.name
@@ -218,16 +188,11 @@ pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
                 }
         })
         .collect();
-    let env: HashMap<String, String> = [
-        (
-            "PIPESNAKE_BIN".to_string(),
-            bin_dir()?.display().to_string(),
-        ),
-        (
-            "PIPESNAKE_CONFIG".to_string(),
-            config_path.display().to_string(),
-        ),
-    ]
+    let bin_dir = sibling_bin_dir()?;
+    let env: HashMap<String, String> = [(
+        "PIPESNAKE_CONFIG".to_string(),
+        config_path.display().to_string(),
+    )]
     .into();
     let ipc = Ipc::new(&config.prefix, "run")?;
     let mut plans = ipc.subscriber::<Plan>(64)?;
@@ -242,7 +207,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, RunError> {
             log.display()
         );
     }
-    let mut sup = Supervisor::start(&units, env, &log_dir.join("run"))?;
+    let mut sup = Supervisor::start(&units, env, Some(&bin_dir), &log_dir.join("run"))?;
     let mut last = None::<Plan>;
     let mut s = Summary {
         scenario: loaded.scenario.name.clone(),

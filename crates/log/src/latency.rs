@@ -3,8 +3,7 @@
 //! servo state (the simulator or driver applying them), operator input → joint targets, and the
 //! planner's tick jitter. Percentiles are exact (sorted samples), in microseconds.
 
-use anyhow::{anyhow, Result};
-use pipesnake_log::{messages, read};
+use crate::{messages, read};
 use pipesnake_types::messages::{JointTargets, Plan, ServoState};
 use serde::Serialize;
 use std::collections::HashMap;
@@ -50,8 +49,9 @@ fn stats(name: &str, mut ns: Vec<i64>) -> Stats {
 }
 
 /// Computes every hop of the log at `path`.
-pub fn analyse(path: &Path) -> Result<Vec<Stats>> {
-    let (records, torn) = read(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+pub fn analyse(path: &Path) -> std::io::Result<Vec<Stats>> {
+    let (records, torn) = read(path)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
     if let Some(t) = torn {
         tracing::warn!("{t}");
     }

@@ -15,17 +15,18 @@
 //! driver polls on CPU 0 yielding between polls, so the planner and input still get it). Latencies come from the stamps the messages carry (CLOCK_MONOTONIC,
 //! shared by all processes) into HDR histograms; losses from sequence numbers and ticks.
 
-use crate::run::bin_dir;
-use crate::supervisor::{load_units, Supervisor};
-use anyhow::{anyhow, bail, Context, Result};
+#![warn(missing_docs)]
+
 use hdrhistogram::Histogram;
 use pipesnake_dynamixel::{bus::Bus, emulator::Emulator, pty, table::Protocol};
 use pipesnake_input::{to_command, OperatorSource, Script};
 use pipesnake_kinematics::Kinematics;
 use pipesnake_planner::Planner;
+use pipesnake_runtime::Error;
 use pipesnake_runtime::{clock::Ticker, realtime, signals, Ipc};
 use pipesnake_servo::{Command, Limited, ServoBackend, ServoLimits};
 use pipesnake_servo_driver::driver::Driver;
+use pipesnake_supervisor::{load_units, sibling_bin_dir, Supervisor};
 use pipesnake_types::config::{InputSource, StackConfig, WaitMode};
 use pipesnake_types::messages::{Health, JointTargets, Plan, ServoState, TargetCurve};
 use pipesnake_types::monotonic_ns;
@@ -38,6 +39,20 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// Errors name what failed; bad options and inputs are [`Error::Config`] (exit code 2).
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// A failure with what was being done in front of its cause.
+trait Ctx<T> {
+    fn ctx(self, what: impl std::fmt::Display) -> Result<T>;
+}
+
+impl<T, E: std::fmt::Display> Ctx<T> for std::result::Result<T, E> {
+    fn ctx(self, what: impl std::fmt::Display) -> Result<T> {
+        self.map_err(|e| Error::failed(format!("{what}: {e}")))
+    }
+}
 
 /// Hop names, in table order.
 pub const HOPS: [&str; 7] = [
@@ -188,22 +203,29 @@ impl Recorder {
 /// Runs every selected variant.
 pub fn latency(opts: &Options) -> Result<Report> {
     if !(opts.rate_hz.is_finite() && opts.rate_hz >= 1.0 && opts.rate_hz <= 5000.0) {
-        bail!("--rate {}: expected 1 to 5000 Hz", opts.rate_hz);
+        return Err(Error::config(format!(
+            "--rate {}: expected 1 to 5000 Hz",
+            opts.rate_hz
+        )));
     }
     if !(opts.duration_s.is_finite() && opts.duration_s > 0.0) {
-        bail!(
+        return Err(Error::config(format!(
             "--duration {}: expected a positive number of seconds",
             opts.duration_s
-        );
+        )));
     }
     std::fs::create_dir_all(&opts.work_dir)
-        .with_context(|| format!("creating {}", opts.work_dir.display()))?;
+        .map_err(|e| Error::failed(format!("creating {}: {e}", opts.work_dir.display())))?;
     let mut config = StackConfig::default();
     config.rate_hz = opts.rate_hz;
     config.time_scale = 1.0;
-    let scenario_path = std::fs::canonicalize(&opts.scenario)
-        .map_err(|e| anyhow!("{}: cannot read the scenario: {e}", opts.scenario.display()))?;
-    let loaded = Scenario::load(&scenario_path, &config.robot).map_err(|e| anyhow!("{e}"))?;
+    let scenario_path = std::fs::canonicalize(&opts.scenario).map_err(|e| {
+        Error::config(format!(
+            "{}: cannot read the scenario: {e}",
+            opts.scenario.display()
+        ))
+    })?;
+    let loaded = Scenario::load(&scenario_path, &config.robot).map_err(|e| Error::config(e))?;
     config.scenario = Some(scenario_path);
     config.input.source = InputSource::Script;
     if let Some(b) = opts.baud {
@@ -217,7 +239,7 @@ pub fn latency(opts: &Options) -> Result<Report> {
     }
     config
         .validate()
-        .map_err(|e| anyhow!("--port/--baud/--protocol: {e}"))?;
+        .map_err(|e| Error::config(format!("--port/--baud/--protocol: {e}")))?;
     let all = |v: &[String], t: &str| v.is_empty() || v.iter().any(|x| x == t);
     let waits = if opts.waits.is_empty() {
         vec![WaitMode::Event, WaitMode::Spin]
@@ -253,7 +275,7 @@ pub fn latency(opts: &Options) -> Result<Report> {
                 out.push(iox(opts, &config, &name, w, p)?);
             }
             if signals::terminating() {
-                bail!("interrupted");
+                return Err(Error::failed(format!("interrupted")));
             }
         }
     }
@@ -289,7 +311,7 @@ fn local_driver(
     config: &StackConfig,
     real_bus: bool,
 ) -> Result<Limited<Driver<Box<dyn serialport::SerialPort>>>> {
-    let servos = config.servo_map().map_err(|e| anyhow!("{e}"))?;
+    let servos = config.servo_map().map_err(|e| Error::failed(e))?;
     let protocol = if config.driver.protocol == 1 {
         Protocol::V1
     } else {
@@ -300,12 +322,13 @@ fn local_driver(
     } else {
         let ids: Vec<u8> = servos.iter().map(|s| s.id).collect();
         let emu = Arc::new(Mutex::new(Emulator::new(protocol, &ids)));
-        pty::serve(emu, None).context("starting the emulator's pty")?
+        pty::serve(emu, None)
+            .map_err(|e| Error::failed(format!("starting the emulator's pty: {e}")))?
     };
     let port = serialport::new(dev.to_string_lossy(), config.driver.baud)
         .timeout(Duration::from_millis(5))
         .open()
-        .with_context(|| format!("opening {}", dev.display()))?;
+        .map_err(|e| Error::failed(format!("opening {}: {e}", dev.display())))?;
     let driver = Driver::new(
         Bus::new(port, protocol, config.driver.baud),
         &servos,
@@ -318,7 +341,7 @@ fn local_driver(
     let mut driver = Limited::new(driver, config.robot.units(), limits);
     driver
         .start()
-        .map_err(|e| anyhow!("driver start-up: {e}"))?;
+        .map_err(|e| Error::failed(format!("driver start-up: {e}")))?;
     Ok(driver)
 }
 
@@ -354,7 +377,7 @@ fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Resu
     let mut planner = Planner::new(config, loaded, None)?;
     let mut kin = Kinematics::new(config.robot);
     kin.set_curve(&planner.curve_message())
-        .map_err(|e| anyhow!("curve: {e}"))?;
+        .map_err(|e| Error::failed(format!("curve: {e}")))?;
     let mut driver = local_driver(config, opts.port.is_some())?;
     let mut script = Script(loaded.scenario.operator.clone());
     let mut rec = Recorder::new();
@@ -418,30 +441,32 @@ enum Frame {
 }
 
 fn write_frame(s: &mut UnixStream, f: &Frame) -> Result<()> {
-    let body = serde_json::to_vec(f)?;
+    let body = serde_json::to_vec(f).ctx("encoding a bench frame")?;
     let mut buf = Vec::with_capacity(body.len() + 4);
     buf.extend_from_slice(&(body.len() as u32).to_le_bytes());
     buf.extend_from_slice(&body);
-    s.write_all(&buf)?;
+    s.write_all(&buf).ctx("writing a bench frame")?;
     Ok(())
 }
 
 fn read_frame(s: &mut UnixStream, buf: &mut Vec<u8>) -> Result<Frame> {
     let mut len = [0u8; 4];
-    s.read_exact(&mut len)?;
+    s.read_exact(&mut len).ctx("reading a bench frame")?;
     let n = u32::from_le_bytes(len) as usize;
     if n > 1 << 20 {
-        bail!("frame of {n} bytes: not a pipesnake bench peer");
+        return Err(Error::failed(format!(
+            "frame of {n} bytes: not a pipesnake bench peer"
+        )));
     }
     buf.resize(n, 0);
-    s.read_exact(buf)?;
-    Ok(serde_json::from_slice(buf)?)
+    s.read_exact(buf).ctx("reading a bench frame")?;
+    serde_json::from_slice(buf).ctx("decoding a bench frame")
 }
 
 /// The kinematics stage of the Unix-socket pipeline (`pipesnake bench uds-stage`): reads plans,
 /// writes targets stamped after computing them, as the kinematics process does.
 pub fn uds_stage(socket: &Path, config: &Path, pin: bool) -> Result<()> {
-    let config = StackConfig::load(config).map_err(|e| anyhow!("{e}"))?;
+    let config = StackConfig::load(config).map_err(|e| Error::config(e))?;
     if pin {
         realtime::apply(
             Some(config.kinematics.cpu),
@@ -449,13 +474,15 @@ pub fn uds_stage(socket: &Path, config: &Path, pin: bool) -> Result<()> {
             true,
         );
     }
-    let mut s =
-        UnixStream::connect(socket).with_context(|| format!("connecting {}", socket.display()))?;
+    let mut s = UnixStream::connect(socket)
+        .map_err(|e| Error::failed(format!("connecting {}: {e}", socket.display())))?;
     let mut kin = Kinematics::new(config.robot);
     let mut buf = vec![];
     loop {
         match read_frame(&mut s, &mut buf)? {
-            Frame::Curve(c) => kin.set_curve(&c).map_err(|e| anyhow!("curve: {e}"))?,
+            Frame::Curve(c) => kin
+                .set_curve(&c)
+                .map_err(|e| Error::failed(format!("curve: {e}")))?,
             Frame::Plan(p) => {
                 let received = monotonic_ns();
                 if let Ok(mut t) = kin.targets(&p) {
@@ -486,19 +513,20 @@ fn uds(
     let sock = opts.work_dir.join(format!("{name}.sock"));
     let _ = std::fs::remove_file(&sock);
     let cfg_path = opts.work_dir.join(format!("{name}.toml"));
-    std::fs::write(&cfg_path, toml::to_string(config)?)?;
-    let listener =
-        UnixListener::bind(&sock).with_context(|| format!("binding {}", sock.display()))?;
-    let mut child = std::process::Command::new(std::env::current_exe()?)
+    let text = toml::to_string(config).ctx("encoding the bench config")?;
+    std::fs::write(&cfg_path, text).ctx(cfg_path.display())?;
+    let listener = UnixListener::bind(&sock)
+        .map_err(|e| Error::failed(format!("binding {}: {e}", sock.display())))?;
+    let mut child = std::process::Command::new(std::env::current_exe().ctx("locating pipesnake")?)
         .args(["bench", "uds-stage", "--socket"])
         .arg(&sock)
         .arg("--config")
         .arg(&cfg_path)
         .args(if pin { vec!["--pin"] } else { vec![] })
         .spawn()
-        .context("starting the uds kinematics stage")?;
-    let (mut tx, _) = listener.accept()?;
-    let mut rx = tx.try_clone()?;
+        .map_err(|e| Error::failed(format!("starting the uds kinematics stage: {e}")))?;
+    let (mut tx, _) = listener.accept().ctx("accepting the uds stage")?;
+    let mut rx = tx.try_clone().ctx("the uds stage socket")?;
     set_affinity(if pin { Some(0) } else { None });
     let mut planner = Planner::new(config, loaded, None)?;
     write_frame(&mut tx, &Frame::Curve(Box::new(planner.curve_message())))?;
@@ -566,8 +594,8 @@ fn uds(
     // The stage closes its end after Stop; the receiver's read then fails: that is its end.
     let (mut rec, mut loss, ticks) = match receiver.join() {
         Ok(Ok(r)) => r,
-        Ok(Err(e)) => bail!("uds receiver: {e:#}"),
-        Err(_) => bail!("uds receiver panicked"),
+        Ok(Err(e)) => return Err(Error::failed(format!("uds receiver: {e:#}"))),
+        Err(_) => return Err(Error::failed(format!("uds receiver panicked"))),
     };
     let _ = std::fs::remove_file(&sock);
     set_affinity(None);
@@ -592,7 +620,7 @@ fn iox(
     pin: bool,
 ) -> Result<Variant> {
     let dir = opts.work_dir.join(name);
-    std::fs::create_dir_all(&dir)?;
+    std::fs::create_dir_all(&dir).ctx(dir.display())?;
     let link = dir.join("ttyDXL");
     let _ = std::fs::remove_file(&link);
     // Pinned: this process and the emulator it starts (a stand-in for the servos) stay off the
@@ -601,21 +629,24 @@ fn iox(
     let mut emulator = match &opts.port {
         Some(_) => None,
         None => Some(
-            std::process::Command::new(std::env::current_exe()?)
+            std::process::Command::new(std::env::current_exe().ctx("locating pipesnake")?)
                 .args(["dxl", "emulate", "--protocol"])
                 .arg(base.driver.protocol.to_string())
                 .arg("--link")
                 .arg(&link)
                 .stdout(std::process::Stdio::null())
                 .spawn()
-                .context("starting the emulator")?,
+                .map_err(|e| Error::failed(format!("starting the emulator: {e}")))?,
         ),
     };
     let guard = emulator.as_mut().map(KillOnDrop);
     let t0 = Instant::now();
     while guard.is_some() && !link.exists() {
         if t0.elapsed() > Duration::from_secs(10) {
-            bail!("the emulator did not create {} within 10 s", link.display());
+            return Err(Error::failed(format!(
+                "the emulator did not create {} within 10 s",
+                link.display()
+            )));
         }
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -639,7 +670,8 @@ fn iox(
     // measures the pipeline rather than the age of a 50 Hz gamepad sample.
     config.input.rate_hz = config.rate_hz;
     let cfg_path = dir.join("stack.toml");
-    std::fs::write(&cfg_path, toml::to_string(&config)?)?;
+    let text = toml::to_string(&config).ctx("encoding the bench config")?;
+    std::fs::write(&cfg_path, text).ctx(cfg_path.display())?;
     let mut units: Vec<_> = load_units(None)?
         .into_iter()
         .filter(|u| {
@@ -656,22 +688,19 @@ fn iox(
     }
     let env: HashMap<String, String> = [
         (
-            "PIPESNAKE_BIN".to_string(),
-            bin_dir()?.display().to_string(),
-        ),
-        (
             "PIPESNAKE_CONFIG".to_string(),
             cfg_path.display().to_string(),
         ),
         ("RUST_LOG".to_string(), "warn".to_string()),
     ]
     .into();
+    let bin_dir = sibling_bin_dir()?;
     let ipc = Ipc::new(&config.prefix, "bench")?;
     let mut plans = ipc.subscriber::<Plan>(1024)?;
     let mut targets = ipc.subscriber::<JointTargets>(1024)?;
     let mut servos = ipc.subscriber::<ServoState>(1024)?;
     let mut health = ipc.subscriber::<Health>(64)?;
-    let mut sup = Supervisor::start(&units, env, &dir.join("processes"))?;
+    let mut sup = Supervisor::start(&units, env, Some(&bin_dir), &dir.join("processes"))?;
     let (warm_up, end) = deadlines(opts);
     let mut rec = Recorder::new();
     let mut loss = Loss::default();
@@ -684,7 +713,7 @@ fn iox(
     while monotonic_ns() < end + 100_000_000 && !signals::terminating() {
         std::thread::sleep(Duration::from_millis(5));
         for ev in sup.poll() {
-            if let crate::supervisor::Event::Failed { unit, reason } = ev {
+            if let pipesnake_supervisor::Event::Failed { unit, reason } = ev {
                 failure = Some(format!("{unit} failed: {reason}"));
             }
         }
@@ -729,10 +758,10 @@ fn iox(
     drop(guard);
     set_affinity(None);
     if let Some(f) = failure {
-        bail!(
+        return Err(Error::failed(format!(
             "{name}: {f} (process output in {})",
             dir.join("processes").display()
-        );
+        )));
     }
     loss.plans = planned.len() as u64;
     loss.targets_missing = planned.iter().filter(|t| !targeted.contains(t)).count() as u64;
@@ -740,10 +769,10 @@ fn iox(
     loss.kinematics_input_gaps = last_health.get(&2).map(|h| h.input_gaps).unwrap_or(0);
     loss.driver_input_gaps = last_health.get(&3).map(|h| h.input_gaps).unwrap_or(0);
     if loss.plans == 0 {
-        bail!(
+        return Err(Error::failed(format!(
             "{name}: no plans were published (process output in {})",
             dir.join("processes").display()
-        );
+        )));
     }
     Ok(Variant {
         name: name.into(),

@@ -6,10 +6,10 @@
 //! paper's fit; each module's mode; the head's position; ω_add and its time integral; and the
 //! servos in fault, by name. The page polls `/state` (JSON) ten times a second.
 
-use anyhow::{anyhow, bail, Context, Result};
 use pipesnake_control::fk::place_on_curve;
 use pipesnake_control::scheduler::Mode;
 use pipesnake_log::{read, Record};
+use pipesnake_runtime::Error;
 use pipesnake_runtime::{signals, Ipc};
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{GroundTruth, JointTargets, Plan, ServoReading, ServoState};
@@ -20,6 +20,9 @@ use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// Errors name what failed; bad options and inputs are [`Error::Config`] (exit code 2).
+pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 /// Where the view's data comes from.
 #[derive(Debug, Clone)]
@@ -212,7 +215,9 @@ fn follow_live(prefix: String, latest: Arc<Mutex<Latest>>) -> Result<()> {
     let mut truths = ipc.subscriber::<GroundTruth>(64)?;
     while !signals::terminating() {
         std::thread::sleep(Duration::from_millis(20));
-        let mut l = latest.lock().map_err(|_| anyhow!("view state poisoned"))?;
+        let mut l = latest
+            .lock()
+            .map_err(|_| Error::failed("view state poisoned"))?;
         plans.drain(|p| l.take_plan(p))?;
         targets.drain(|t| l.targets = Some(*t))?;
         servos.drain(|s| l.servo = Some(*s))?;
@@ -227,7 +232,7 @@ fn follow_log(records: Vec<Record>, speed: f64, latest: Arc<Mutex<Latest>>) -> R
         _ => None,
     });
     let Some(first) = first else {
-        bail!("the log has no messages")
+        return Err(Error::failed(format!("the log has no messages")));
     };
     let start = Instant::now();
     for r in &records {
@@ -241,7 +246,9 @@ fn follow_log(records: Vec<Record>, speed: f64, latest: Arc<Mutex<Latest>>) -> R
         if let Some(wait) = due.checked_sub(start.elapsed()) {
             std::thread::sleep(wait);
         }
-        let mut l = latest.lock().map_err(|_| anyhow!("view state poisoned"))?;
+        let mut l = latest
+            .lock()
+            .map_err(|_| Error::failed("view state poisoned"))?;
         let value = msg.get();
         match topic.as_str() {
             "plan" => {
@@ -257,7 +264,7 @@ fn follow_log(records: Vec<Record>, speed: f64, latest: Arc<Mutex<Latest>>) -> R
     }
     latest
         .lock()
-        .map_err(|_| anyhow!("view state poisoned"))?
+        .map_err(|_| Error::failed("view state poisoned"))?
         .ended = true;
     Ok(())
 }
@@ -278,21 +285,24 @@ fn respond(mut stream: TcpStream, status: &str, kind: &str, body: &[u8]) -> std:
 pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()> {
     let (scenario, label, records) = match source {
         Source::Live(config) => {
-            let cfg = StackConfig::load(config).map_err(|e| anyhow!("{e}"))?;
+            let cfg = StackConfig::load(config).map_err(|e| Error::config(e))?;
             let Some(path) = cfg.scenario.clone() else {
-                bail!(
+                return Err(Error::config(format!(
                     "{}: field `scenario`: the view needs the route the stack follows",
                     config.display()
-                )
+                )));
             };
-            let s = Scenario::load(&path, &cfg.robot).map_err(|e| anyhow!("{e}"))?;
+            let s = Scenario::load(&path, &cfg.robot).map_err(|e| Error::config(e))?;
             (s, format!("live: stack {}", cfg.prefix), Err(cfg.prefix))
         }
         Source::Log { path, speed } => {
             if !(speed.is_finite() && *speed > 0.0) {
-                bail!("--speed {speed}: expected a positive factor");
+                return Err(Error::config(format!(
+                    "--speed {speed}: expected a positive factor"
+                )));
             }
-            let (records, torn) = read(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+            let (records, torn) =
+                read(path).map_err(|e| Error::config(format!("{}: {e}", path.display())))?;
             if let Some(t) = torn {
                 eprintln!("warning: {t}");
             }
@@ -300,25 +310,26 @@ pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()>
                 config, scenario, ..
             }) = records.iter().find(|r| matches!(r, Record::Meta { .. }))
             else {
-                bail!(
+                return Err(Error::config(format!(
                     "{}: no run metadata (config and scenario) in the log",
                     path.display()
-                )
+                )));
             };
-            let cfg: StackConfig = toml::from_str(config)
-                .map_err(|e| anyhow!("{}: the logged config: {e}", path.display()))?;
-            let tmp =
-                std::env::temp_dir().join(format!("pipesnake-view-{}.toml", std::process::id()));
-            std::fs::write(&tmp, scenario)?;
-            let s = Scenario::load(&tmp, &cfg.robot);
-            let _ = std::fs::remove_file(&tmp);
-            let s = s.map_err(|e| anyhow!("{}: the logged scenario: {e}", path.display()))?;
+            let origin = path.join("stack.toml");
+            let cfg = StackConfig::parse(config, &origin, Path::new(".")).map_err(|e| {
+                Error::config(format!("{}: the logged config: {e}", path.display()))
+            })?;
+            let s = Scenario::parse(scenario, &path.join("scenario.toml"), &cfg.robot).map_err(
+                |e| Error::config(format!("{}: the logged scenario: {e}", path.display())),
+            )?;
             (s, format!("log: {}", path.display()), Ok((records, *speed)))
         }
     };
     let listener = TcpListener::bind(("127.0.0.1", port))
-        .with_context(|| format!("binding 127.0.0.1:{port}"))?;
-    listener.set_nonblocking(true)?;
+        .map_err(|e| Error::failed(format!("binding 127.0.0.1:{port}: {e}")))?;
+    listener
+        .set_nonblocking(true)
+        .map_err(|e| Error::failed(format!("binding 127.0.0.1:{port}: {e}")))?;
     let latest = Arc::new(Mutex::new(Latest::default()));
     let feeder = {
         let latest = latest.clone();
@@ -327,14 +338,18 @@ pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()>
             Ok((records, speed)) => follow_log(records, speed, latest),
         })
     };
-    let route = serde_json::to_vec(&route_json(&scenario))?;
-    ready(&format!("http://{}/", listener.local_addr()?));
+    let route = serde_json::to_vec(&route_json(&scenario))
+        .map_err(|e| Error::failed(format!("encoding the route: {e}")))?;
+    let addr = listener
+        .local_addr()
+        .map_err(|e| Error::failed(format!("binding 127.0.0.1:{port}: {e}")))?;
+    ready(&format!("http://{addr}/"));
     let mut feeder = Some(feeder);
     while !signals::terminating() {
         if feeder.as_ref().is_some_and(|f| f.is_finished()) {
             match feeder.take().map(|f| f.join()) {
                 Some(Ok(Err(e))) => return Err(e),
-                Some(Err(_)) => bail!("the view's feeder panicked"),
+                Some(Err(_)) => return Err(Error::failed(format!("the view's feeder panicked"))),
                 // A log played to its end: keep serving its last state.
                 _ => {}
             }
@@ -358,10 +373,19 @@ fn serve_one(
             std::thread::sleep(Duration::from_millis(10));
             return Ok(());
         }
-        Err(e) => return Err(e.into()),
+        Err(e) => {
+            // A connection that failed before it was accepted is that client's problem.
+            tracing::debug!("view: accept: {e}");
+            return Ok(());
+        }
     };
-    stream.set_nonblocking(false)?;
-    stream.set_read_timeout(Some(Duration::from_secs(2)))?;
+    if stream.set_nonblocking(false).is_err()
+        || stream
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .is_err()
+    {
+        return Ok(());
+    }
     let mut line = String::new();
     if BufReader::new(&stream).read_line(&mut line).is_err() {
         return Ok(());
@@ -376,8 +400,11 @@ fn serve_one(
         "/route" => respond(stream, "200 OK", "application/json", route),
         "/state" => {
             let body = {
-                let l = latest.lock().map_err(|_| anyhow!("view state poisoned"))?;
-                serde_json::to_vec(&state(&l, scenario, label))?
+                let l = latest
+                    .lock()
+                    .map_err(|_| Error::failed("view state poisoned"))?;
+                serde_json::to_vec(&state(&l, scenario, label))
+                    .map_err(|e| Error::failed(format!("encoding /state: {e}")))?
             };
             respond(stream, "200 OK", "application/json", &body)
         }
@@ -394,8 +421,10 @@ pub fn source(config: Option<&Path>, log: Option<&Path>, speed: f64) -> Result<S
             path: l.to_path_buf(),
             speed,
         }),
-        _ => bail!(
+        _ => {
+            return Err(Error::config(format!(
             "give either --config STACK.toml (follow the live stack) or --log LOG (replay a run)"
-        ),
+        )))
+        }
     }
 }

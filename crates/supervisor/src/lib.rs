@@ -9,14 +9,129 @@
 //! Understood directives: Description, After, Conflicts ([Unit]); Type, ExecStart, Environment,
 //! Restart, RestartSec, WatchdogSec, TimeoutStartSec, TimeoutStopSec, CPUAffinity ([Service]).
 //! `EnvironmentFile=` is systemd's business; here the supervisor provides the variables.
+//!
+//! `ExecStart=` names its program by an absolute path, as systemd requires (the installed
+//! location, `/usr/local/bin/…`). Run from a build tree, the supervisor is given the directory
+//! the binaries really are in ([`Supervisor::start`]'s `bin_dir`) and runs the program of that
+//! name from there; everything after the program is expanded the same way systemd does.
 
-use anyhow::{anyhow, bail, Context, Result};
+#![warn(missing_docs)]
+
 use std::collections::HashMap;
+use std::fmt;
 use std::os::unix::net::UnixDatagram;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
+
+/// What kind of thing went wrong, for callers that map errors to exit codes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// A unit file is malformed or uses a variable nobody set: bad input, nothing started.
+    Unit,
+    /// Reading unit files or setting up the runtime directory failed.
+    Io,
+    /// A unit's program could not be started, exited while starting or never became ready.
+    Start,
+}
+
+/// A supervisor error: what, and where (the unit file and line, or the path).
+#[derive(Debug)]
+pub enum Error {
+    /// A unit file is malformed (`line` is 1-based, when the fault is on one line).
+    Unit {
+        /// The unit file's name.
+        unit: String,
+        /// The line, if the fault is on one.
+        line: Option<usize>,
+        /// What is wrong.
+        message: String,
+    },
+    /// An I/O operation on `path` failed.
+    Io {
+        /// What was being done, e.g. `binding /run/x.notify`.
+        what: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A unit could not be brought up.
+    Start {
+        /// The unit.
+        unit: String,
+        /// Why.
+        message: String,
+    },
+}
+
+impl Error {
+    /// The error's kind.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            Error::Unit { .. } => ErrorKind::Unit,
+            Error::Io { .. } => ErrorKind::Io,
+            Error::Start { .. } => ErrorKind::Start,
+        }
+    }
+
+    fn unit(unit: &str, line: Option<usize>, message: impl Into<String>) -> Error {
+        Error::Unit {
+            unit: unit.to_string(),
+            line,
+            message: message.into(),
+        }
+    }
+
+    fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> Error {
+        let what = what.into();
+        move |source| Error::Io { what, source }
+    }
+
+    fn start(unit: &str, message: impl Into<String>) -> Error {
+        Error::Start {
+            unit: unit.to_string(),
+            message: message.into(),
+        }
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Unit {
+                unit,
+                line: Some(l),
+                message,
+            } => write!(f, "{unit}: line {l}: {message}"),
+            Error::Unit {
+                unit,
+                line: None,
+                message,
+            } => write!(f, "{unit}: {message}"),
+            Error::Io { what, source } => write!(f, "{what}: {source}"),
+            Error::Start { unit, message } => write!(f, "{unit}: {message}"),
+        }
+    }
+}
+
+impl std::error::Error for Error {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Error::Io { source, .. } => Some(source),
+            _ => None,
+        }
+    }
+}
+
+/// The supervisor's result type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// The directory of the running executable: where `cargo build` (or `install.sh`) put the
+/// stack's binaries beside `pipesnake`.
+pub fn sibling_bin_dir() -> Result<PathBuf> {
+    let exe = std::env::current_exe().map_err(Error::io("locating the running executable"))?;
+    Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
+}
 
 /// A parsed unit file.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,10 +214,14 @@ impl Unit {
                 continue;
             }
             let Some((key, value)) = line.split_once('=') else {
-                bail!("{name}: line {}: expected key=value, found {line:?}", k + 1);
+                return Err(Error::unit(
+                    name,
+                    Some(k + 1),
+                    format!("expected key=value, found {line:?}"),
+                ));
             };
             let (key, value) = (key.trim(), value.trim());
-            let bad = |what: &str| anyhow!("{name}: line {}: {key}={value}: {what}", k + 1);
+            let bad = |what: &str| Error::unit(name, Some(k + 1), format!("{key}={value}: {what}"));
             match (section.as_str(), key) {
                 ("Unit", "Description") => u.description = value.to_string(),
                 ("Unit", "After") => u.after.extend(value.split_whitespace().map(String::from)),
@@ -144,7 +263,17 @@ impl Unit {
             }
         }
         if u.exec_start.is_empty() {
-            bail!("{name}: no ExecStart=");
+            return Err(Error::unit(name, None, "no ExecStart="));
+        }
+        if !u.exec_start.starts_with('/') {
+            return Err(Error::unit(
+                name,
+                None,
+                format!(
+                    "ExecStart={}: the program must be an absolute path (systemd does not expand variables there)",
+                    u.exec_start
+                ),
+            ));
         }
         Ok(u)
     }
@@ -161,7 +290,13 @@ impl Unit {
                         .find(|(k, _)| k == var)
                         .map(|(_, v)| v.clone())
                 })
-                .ok_or_else(|| anyhow!("{}: ExecStart uses ${var}, which is not set", self.name))
+                .ok_or_else(|| {
+                    Error::unit(
+                        &self.name,
+                        None,
+                        format!("ExecStart uses ${var}, which is not set"),
+                    )
+                })
         };
         let mut out = String::new();
         let mut rest = self.exec_start.as_str();
@@ -171,7 +306,7 @@ impl Unit {
             let (var, after) = if let Some(r) = rest.strip_prefix('{') {
                 let end = r
                     .find('}')
-                    .ok_or_else(|| anyhow!("{}: unterminated ${{ in ExecStart", self.name))?;
+                    .ok_or_else(|| Error::unit(&self.name, None, "unterminated ${ in ExecStart"))?;
                 (&r[..end], &r[end + 1..])
             } else {
                 let end = rest
@@ -225,16 +360,19 @@ pub fn load_units(dir: Option<&Path>) -> Result<Vec<Unit>> {
             .collect(),
         Some(d) => {
             let mut units = vec![];
-            for entry in std::fs::read_dir(d).with_context(|| format!("reading {}", d.display()))? {
-                let p = entry?.path();
-                if p.extension().is_some_and(|e| e == "service") {
-                    let text = std::fs::read_to_string(&p)?;
-                    units.push(Unit::parse(
-                        &p.file_name().unwrap().to_string_lossy(),
-                        &text,
-                    )?);
+            let reading = || format!("reading {}", d.display());
+            for entry in std::fs::read_dir(d).map_err(Error::io(reading()))? {
+                let p = entry.map_err(Error::io(reading()))?.path();
+                let Some(name) = p.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+                    continue;
+                };
+                if name.ends_with(".service") {
+                    let text = std::fs::read_to_string(&p)
+                        .map_err(Error::io(format!("reading {}", p.display())))?;
+                    units.push(Unit::parse(&name, &text)?);
                 }
             }
+            units.sort_by(|a, b| a.name.cmp(&b.name));
             Ok(units)
         }
     }
@@ -251,7 +389,11 @@ pub fn start_order(units: &[Unit]) -> Result<Vec<Unit>> {
             .iter()
             .position(|u| u.after.iter().all(|a| !names.contains(a)))
         else {
-            bail!("the units' After= form a cycle: {names:?}");
+            return Err(Error::unit(
+                &names.join(" "),
+                None,
+                "the units' After= form a cycle",
+            ));
         };
         out.push(left.remove(i));
     }
@@ -307,22 +449,47 @@ struct Running {
 pub struct Supervisor {
     running: Vec<Running>,
     env: HashMap<String, String>,
+    bin_dir: Option<PathBuf>,
     runtime_dir: PathBuf,
     stopping: bool,
     /// Restarts performed, per unit.
     pub restarts: HashMap<String, u32>,
 }
 
-fn spawn(unit: &Unit, env: &HashMap<String, String>, socket_path: &Path) -> Result<Child> {
-    let argv = unit.argv(env)?;
-    let program = PathBuf::from(&argv[0]);
+/// Where a unit's program really is: `bin_dir/<its file name>` when the stack runs from a
+/// build tree, else the unit's own absolute path.
+fn program_of(unit: &Unit, argv0: &str, bin_dir: Option<&Path>) -> Result<PathBuf> {
+    let installed = PathBuf::from(argv0);
+    let program = match bin_dir {
+        None => installed,
+        Some(dir) => dir.join(installed.file_name().ok_or_else(|| {
+            Error::unit(
+                &unit.name,
+                None,
+                format!("ExecStart={argv0}: no program name"),
+            )
+        })?),
+    };
     if !program.exists() {
-        bail!(
-            "{}: {} does not exist (build it with `cargo build --release --workspace`)",
-            unit.name,
-            program.display()
-        );
+        return Err(Error::start(
+            &unit.name,
+            format!(
+                "{} does not exist (build it with `cargo build --release --workspace`)",
+                program.display()
+            ),
+        ));
     }
+    Ok(program)
+}
+
+fn spawn(
+    unit: &Unit,
+    env: &HashMap<String, String>,
+    bin_dir: Option<&Path>,
+    socket_path: &Path,
+) -> Result<Child> {
+    let argv = unit.argv(env)?;
+    let program = program_of(unit, &argv[0], bin_dir)?;
     let mut cmd = Command::new(&program);
     cmd.args(&argv[1..]);
     for (k, v) in &unit.environment {
@@ -359,21 +526,25 @@ fn spawn(unit: &Unit, env: &HashMap<String, String>, socket_path: &Path) -> Resu
         });
     }
     cmd.spawn()
-        .with_context(|| format!("starting {}", program.display()))
+        .map_err(Error::io(format!("starting {}", program.display())))
 }
 
 impl Supervisor {
     /// Starts `units` in order, each notify unit waited for until ready. `env` provides the
-    /// variables of `ExecStart=`; `runtime_dir` holds the notification sockets.
+    /// variables of `ExecStart=`; `bin_dir`, when given, is where the programs are (see the
+    /// module's comment); `runtime_dir` holds the notification sockets.
     pub fn start(
         units: &[Unit],
         env: HashMap<String, String>,
+        bin_dir: Option<&Path>,
         runtime_dir: &Path,
     ) -> Result<Supervisor> {
-        std::fs::create_dir_all(runtime_dir)?;
+        std::fs::create_dir_all(runtime_dir)
+            .map_err(Error::io(format!("creating {}", runtime_dir.display())))?;
         let mut s = Supervisor {
             running: vec![],
             env,
+            bin_dir: bin_dir.map(Path::to_path_buf),
             runtime_dir: runtime_dir.to_path_buf(),
             stopping: false,
             restarts: HashMap::new(),
@@ -382,9 +553,11 @@ impl Supervisor {
             let socket_path = s.runtime_dir.join(format!("{}.notify", unit.name));
             let _ = std::fs::remove_file(&socket_path);
             let socket = UnixDatagram::bind(&socket_path)
-                .with_context(|| format!("binding {}", socket_path.display()))?;
-            socket.set_nonblocking(true)?;
-            let child = match spawn(&unit, &s.env, &socket_path) {
+                .map_err(Error::io(format!("binding {}", socket_path.display())))?;
+            socket
+                .set_nonblocking(true)
+                .map_err(Error::io(format!("binding {}", socket_path.display())))?;
+            let child = match spawn(&unit, &s.env, s.bin_dir.as_deref(), &socket_path) {
                 Ok(c) => c,
                 Err(e) => {
                     s.stop_all();
@@ -414,14 +587,20 @@ impl Supervisor {
                         if let Event::Exited { unit, .. } | Event::Failed { unit, .. } = &ev {
                             if *unit == name {
                                 s.stop_all();
-                                bail!("{name} exited while starting: {ev:?}");
+                                return Err(Error::start(
+                                    &name,
+                                    format!("exited while starting: {ev:?}"),
+                                ));
                             }
                         }
                     }
                     if Instant::now() > deadline {
                         let name = s.running[idx].unit.name.clone();
                         s.stop_all();
-                        bail!("{name} did not report READY=1 within its TimeoutStartSec");
+                        return Err(Error::start(
+                            &name,
+                            "did not report READY=1 within its TimeoutStartSec",
+                        ));
                     }
                     std::thread::sleep(Duration::from_millis(5));
                 }
@@ -516,7 +695,7 @@ impl Supervisor {
             if let Some(at) = r.restart_at {
                 if now >= at && !self.stopping {
                     r.restart_at = None;
-                    match spawn(&r.unit, &self.env, &r.socket_path) {
+                    match spawn(&r.unit, &self.env, self.bin_dir.as_deref(), &r.socket_path) {
                         Ok(child) => {
                             let pid = child.id();
                             r.child = Some(child);
@@ -531,7 +710,7 @@ impl Supervisor {
                         }
                         Err(e) => events.push(Event::Failed {
                             unit: r.unit.name.clone(),
-                            reason: format!("{e:#}"),
+                            reason: e.to_string(),
                         }),
                     }
                 }
@@ -597,14 +776,16 @@ mod tests {
         assert!(k.notify && k.restart_on_failure);
         assert_eq!(k.watchdog, Some(Duration::from_secs(2)));
         assert_eq!(k.restart_sec, Duration::from_millis(200));
-        let env: HashMap<String, String> = [
-            ("PIPESNAKE_BIN".to_string(), "/opt/b".to_string()),
-            ("PIPESNAKE_CONFIG".to_string(), "/c.toml".to_string()),
-        ]
-        .into();
+        let env: HashMap<String, String> =
+            [("PIPESNAKE_CONFIG".to_string(), "/c.toml".to_string())].into();
         assert_eq!(
             k.argv(&env).unwrap(),
-            vec!["/opt/b/pipesnake-kinematics", "--config", "/c.toml"]
+            vec!["/usr/local/bin/pipesnake-kinematics", "--config", "/c.toml"]
+        );
+        let unset = k.argv(&HashMap::new()).unwrap();
+        assert_eq!(
+            unset[2], "/etc/pipesnake/stack.toml",
+            "the unit's own Environment="
         );
         let sim = units
             .iter()
@@ -626,9 +807,52 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("x.service: line 3"), "{e}");
+        assert_eq!(e.kind(), ErrorKind::Unit);
         assert!(Unit::parse("y.service", "[Service]\nType=notify\n")
             .unwrap_err()
             .to_string()
             .contains("no ExecStart"));
+        let rel = Unit::parse("z.service", "[Service]\nExecStart=${BIN}/x\n").unwrap_err();
+        assert!(rel.to_string().contains("absolute path"), "{rel}");
+        let unset = Unit::parse("w.service", "[Service]\nExecStart=/bin/x --c ${NOPE}\n")
+            .unwrap()
+            .argv(&HashMap::new())
+            .unwrap_err();
+        assert_eq!(
+            unset.to_string(),
+            "w.service: ExecStart uses $NOPE, which is not set"
+        );
+    }
+
+    #[test]
+    fn programs_run_from_the_given_bin_dir() {
+        let u = Unit::parse(
+            "p.service",
+            "[Service]\nExecStart=/usr/local/bin/sh -c true\n",
+        )
+        .unwrap();
+        assert_eq!(
+            program_of(&u, "/usr/local/bin/sh", Some(Path::new("/bin"))).unwrap(),
+            PathBuf::from("/bin/sh")
+        );
+        let missing =
+            program_of(&u, "/usr/local/bin/sh", Some(Path::new("/nonexistent"))).unwrap_err();
+        assert_eq!(missing.kind(), ErrorKind::Start);
+        assert!(
+            missing
+                .to_string()
+                .contains("/nonexistent/sh does not exist"),
+            "{missing}"
+        );
+    }
+}
+
+/// A unit file that is wrong is bad input (exit code 2); anything else is a failure.
+impl From<Error> for pipesnake_runtime::Error {
+    fn from(e: Error) -> Self {
+        match e.kind() {
+            ErrorKind::Unit => pipesnake_runtime::Error::config(e),
+            ErrorKind::Io | ErrorKind::Start => pipesnake_runtime::Error::failed(e),
+        }
     }
 }

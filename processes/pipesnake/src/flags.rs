@@ -1,0 +1,259 @@
+//! The command line: every subcommand and flag of `pipesnake`, with its help text. Nothing here
+//! does anything; `main.rs` hands each parsed command to the library call that does it.
+
+use crate::run::Driver;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+/// Control stack for an articulated wheeled robot in pipes (Sawabe et al. 2019).
+#[derive(Parser)]
+#[command(version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Log {
+    /// Topics, message counts, rates, duration and gaps of a log.
+    Info {
+        /// The log (.mcap).
+        log: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print one topic's messages as JSON lines.
+    Echo {
+        /// The log (.mcap).
+        log: PathBuf,
+        /// Topic (operator, plan, curve, joint_targets, servo_state, ground_truth, health).
+        topic: String,
+        /// At most this many messages.
+        #[arg(long)]
+        limit: Option<usize>,
+    },
+    /// Per-hop and end-to-end latency from the stamps in a log.
+    Latency {
+        /// The log (.mcap).
+        log: PathBuf,
+        /// Also write the figures as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+pub enum Bench {
+    /// Latency per hop and end to end: in one process, over Unix sockets, over iceoryx2.
+    Latency {
+        /// Seconds measured per variant (after a 1 s warm-up).
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// Control rate, Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        rate: f64,
+        /// Only this wait mode for the iceoryx2 variants (default: both).
+        #[arg(long, value_parser = ["event", "spin"])]
+        wait: Option<String>,
+        /// Only pinned or only unpinned (default: both).
+        #[arg(long, value_parser = ["pinned", "unpinned"])]
+        pinning: Option<String>,
+        /// Only these transports: inproc, uds, iox (repeatable; default: all).
+        #[arg(long, value_parser = ["inproc", "uds", "iox"])]
+        transport: Vec<String>,
+        /// The scenario whose route and operator script drive the planner.
+        #[arg(long, default_value = "deploy/scenarios/case1.toml")]
+        scenario: PathBuf,
+        /// Write the report as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Working directory for configs, sockets and process output.
+        #[arg(long, default_value = "target/bench-latency")]
+        work_dir: PathBuf,
+        /// A real Dynamixel bus instead of the emulator (needs --live-servos).
+        #[arg(long)]
+        port: Option<PathBuf>,
+        /// Baud rate of the bus.
+        #[arg(long)]
+        baud: Option<u32>,
+        /// Dynamixel protocol, 1 or 2.
+        #[arg(long)]
+        protocol: Option<u8>,
+        /// With --port: the servos will move as the scenario commands (robot on a stand!).
+        #[arg(long)]
+        live_servos: bool,
+    },
+    /// The kinematics stage of the Unix-socket variant (started by `bench latency`).
+    #[command(hide = true)]
+    UdsStage {
+        #[arg(long)]
+        socket: PathBuf,
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long)]
+        pin: bool,
+    },
+}
+
+#[derive(Subcommand)]
+pub enum Dxl {
+    /// Find the servos on a bus: every id at every baud rate and protocol asked for.
+    Scan {
+        /// Serial port.
+        #[arg(long)]
+        port: PathBuf,
+        /// Baud rates to try.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "57600,1000000,2000000,3000000"
+        )]
+        baud: Vec<u32>,
+        /// Protocols to try.
+        #[arg(long, value_delimiter = ',', default_value = "1,2")]
+        protocol: Vec<u8>,
+        /// Highest id to ping.
+        #[arg(long, default_value_t = 252)]
+        max_id: u8,
+    },
+    /// Change one servo's id, baud rate or return delay (torque must be off).
+    Set {
+        /// Serial port.
+        #[arg(long)]
+        port: PathBuf,
+        /// Current baud rate.
+        #[arg(long, default_value_t = 57600)]
+        baud: u32,
+        /// Protocol.
+        #[arg(long, default_value_t = 1)]
+        protocol: u8,
+        /// The servo's current id.
+        #[arg(long)]
+        id: u8,
+        /// New id.
+        #[arg(long)]
+        new_id: Option<u8>,
+        /// New baud rate register value (1.0: bps = 2 000 000 / (value + 1); 1 = 1 Mbps).
+        #[arg(long)]
+        baud_register: Option<u8>,
+        /// New return delay register value (2 µs units on 1.0; 0 for the bus-limited rate).
+        #[arg(long)]
+        return_delay: Option<u8>,
+    },
+    /// Emulate a robot's worth of MX-64s on a pty linked at PATH.
+    Emulate {
+        /// Where to put the symlink to the pty (the driver's --port).
+        #[arg(long)]
+        link: PathBuf,
+        /// Protocol, 1 or 2.
+        #[arg(long, default_value_t = 1)]
+        protocol: u8,
+        /// Modules of the robot (ids follow the driver's default map).
+        #[arg(long, default_value_t = 5)]
+        modules: usize,
+        /// Emulate the wire at this baud rate (replies take their real time).
+        #[arg(long)]
+        wire_baud: Option<u32>,
+        /// Inject faults: ID:drop=N,corrupt=N,error=BITS,delay_us=N (repeatable).
+        #[arg(long)]
+        fault: Vec<String>,
+    },
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Run a scenario on the simulator, end to end.
+    Run {
+        /// Scenario file (deploy/scenarios/*.toml).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Directory for the log and the run's config (default logs/<scenario>-<time>).
+        #[arg(long)]
+        log_dir: Option<PathBuf>,
+        /// Base stack config (default: built-in defaults).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Simulated seconds per wall-clock second.
+        #[arg(long)]
+        time_scale: Option<f64>,
+        /// Unit files to launch from (default: the shipped deploy/systemd units).
+        #[arg(long)]
+        units: Option<PathBuf>,
+        /// Simulator or the Dynamixel driver.
+        #[arg(long, value_enum, default_value = "sim")]
+        driver: Driver,
+        /// Serial port of the Dynamixel bus (with --driver serial).
+        #[arg(long)]
+        port: Option<PathBuf>,
+        /// Baud rate (with --driver serial).
+        #[arg(long)]
+        baud: Option<u32>,
+        /// Dynamixel protocol, 1 or 2 (with --driver serial).
+        #[arg(long)]
+        protocol: Option<u8>,
+    },
+    /// Dynamixel tools.
+    #[command(subcommand)]
+    Dxl(Dxl),
+    /// Recorded runs.
+    #[command(subcommand)]
+    Log(Log),
+    /// Figures (SVG and PNG) of a run's log, or of a `bench latency --json` report.
+    Plot {
+        /// The log (.mcap), or with --bench the report (.json).
+        input: PathBuf,
+        /// Where the figures go.
+        #[arg(long, default_value = "figures")]
+        out: PathBuf,
+        /// The input is a `bench latency` report: draw the latency distributions.
+        #[arg(long)]
+        bench: bool,
+        /// TrueType font for the text (default: DejaVu Sans from fonts-dejavu-core).
+        #[arg(long)]
+        font: Option<PathBuf>,
+    },
+    /// The operator's interface: a page on 127.0.0.1 following the live stack or a log.
+    View {
+        /// Follow the running stack of this config.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Replay this log (.mcap) instead.
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// Playback speed of a log.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Port on 127.0.0.1 (0: any free port; the address is printed).
+        #[arg(long, default_value_t = 8080)]
+        port: u16,
+    },
+    /// Benchmarks of the running stack.
+    #[command(subcommand)]
+    Bench(Bench),
+    /// Recompute a run's joint targets from its log and compare them bit for bit.
+    Replay {
+        /// The log (.mcap).
+        log: PathBuf,
+        /// Re-plan and re-compute every plan and joint target and compare them bit for bit
+        /// (required: verifying is what `replay` does; there is no playback mode).
+        #[arg(long, required = true)]
+        verify: bool,
+    },
+    /// Supervise the stack from its unit files where systemd is not running.
+    Launch {
+        /// Stack config.
+        #[arg(long)]
+        config: PathBuf,
+        /// Unit files (default: the shipped deploy/systemd units).
+        #[arg(long)]
+        units: Option<PathBuf>,
+        /// Simulator or the Dynamixel driver.
+        #[arg(long, value_enum, default_value = "sim")]
+        driver: Driver,
+    },
+    /// Static forces (eqs. 9–14) and anti-slip geometry.
+    #[command(subcommand)]
+    Analyze(crate::analyze::Analyze),
+}

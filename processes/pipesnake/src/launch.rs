@@ -1,0 +1,59 @@
+//! `pipesnake launch`: the stack of one config, supervised from its unit files where systemd is
+//! not running, until Ctrl-C or a unit fails for good.
+
+use crate::failure::{Failure, Result};
+use crate::run::Driver;
+use anyhow::anyhow;
+use pipesnake_runtime::signals;
+use pipesnake_supervisor::{load_units, sibling_bin_dir, Event, Supervisor};
+use pipesnake_types::config::StackConfig;
+use pipesnake_types::scenario::Scenario;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// The unit that `driver` leaves out (the simulator and the servo-driver conflict).
+pub fn skipped_unit(driver: Driver) -> &'static str {
+    match driver {
+        Driver::Sim => "pipesnake-servo-driver.service",
+        Driver::Serial => "pipesnake-simulator.service",
+    }
+}
+
+/// Supervises the stack of `config` until interrupted; a unit that fails for good fails it.
+pub fn launch(config: &Path, units: Option<&Path>, driver: Driver) -> Result {
+    let cfg = StackConfig::load(config).map_err(Failure::input)?;
+    if let Some(s) = &cfg.scenario {
+        Scenario::load(s, &cfg.robot).map_err(Failure::input)?;
+    }
+    let units: Vec<_> = load_units(units)?
+        .into_iter()
+        .filter(|u| u.name != skipped_unit(driver))
+        .collect();
+    let config_abs = std::fs::canonicalize(config).unwrap_or_else(|_| PathBuf::from(config));
+    let env: HashMap<String, String> = [(
+        "PIPESNAKE_CONFIG".to_string(),
+        config_abs.display().to_string(),
+    )]
+    .into();
+    let runtime = std::env::temp_dir().join(format!("pipesnake-launch-{}", cfg.prefix));
+    let mut sup = Supervisor::start(&units, env, Some(&sibling_bin_dir()?), &runtime)?;
+    println!(
+        "pipesnake stack up (prefix {}); Ctrl-C stops it",
+        cfg.prefix
+    );
+    let mut failed = None;
+    while !signals::terminating() && failed.is_none() {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        for ev in sup.poll() {
+            match ev {
+                Event::Failed { unit, reason } => failed = Some(format!("{unit} failed: {reason}")),
+                other => tracing::info!("{other:?}"),
+            }
+        }
+    }
+    sup.stop_all();
+    match failed {
+        Some(f) => Err(Failure::Failed(anyhow!(f))),
+        None => Ok(()),
+    }
+}
