@@ -4,7 +4,7 @@
 //! the goal (p99 ≤ 2 µs) is stated in.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use pipesnake_control::joints::joint_targets;
+use pipesnake_control::joints::{joint_targets, on_curve_targets};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::{DesignedRoute, Route};
 use pipesnake_control::scheduler::{step, Mode, Operator, Plan, SchedulerParams};
@@ -43,34 +43,43 @@ fn bench_tick(c: &mut Criterion) {
     c.bench_function("joint_targets m=5", |b| {
         b.iter(|| joint_targets(&d.curve, black_box(&plan), &robot))
     });
+    c.bench_function("on_curve_targets m=5", |b| {
+        b.iter(|| on_curve_targets(&d.curve, 0.0, black_box(&plan), &robot))
+    });
 
-    // Percentiles of single calls over a whole traverse's worth of states.
-    let mut samples = Vec::with_capacity(200_000);
-    let mut state = plan;
-    for _ in 0..200_000 {
-        let t0 = Instant::now();
-        let next = step(&state, &op, &d.regions, &p);
-        let jt = joint_targets(&d.curve, &next, &robot);
-        let dt = t0.elapsed();
-        black_box(jt);
-        samples.push(dt.as_nanos() as u64);
-        state = if next.head_s_m >= d.end_s_m - 1e-9 {
-            plan
-        } else {
-            next
-        };
+    // Percentiles of single calls over a whole traverse's worth of states, for each fit.
+    for (name, on_curve) in [("paper fit", false), ("on-curve fit", true)] {
+        let mut samples = Vec::with_capacity(200_000);
+        let mut state = plan;
+        for _ in 0..200_000 {
+            let t0 = Instant::now();
+            let next = step(&state, &op, &d.regions, &p);
+            let jt = if on_curve {
+                on_curve_targets(&d.curve, 0.0, &next, &robot)
+            } else {
+                joint_targets(&d.curve, &next, &robot)
+            };
+            let dt = t0.elapsed();
+            black_box(jt);
+            samples.push(dt.as_nanos() as u64);
+            state = if next.head_s_m >= d.end_s_m - 1e-9 {
+                plan
+            } else {
+                next
+            };
+        }
+        samples.sort_unstable();
+        let pct = |q: f64| samples[((samples.len() - 1) as f64 * q) as usize];
+        println!(
+            "tick m=5 ({name}) per call over {} calls: p50 {} ns, p90 {} ns, p99 {} ns, p99.9 {} ns, max {} ns",
+            samples.len(),
+            pct(0.5),
+            pct(0.9),
+            pct(0.99),
+            pct(0.999),
+            samples[samples.len() - 1]
+        );
     }
-    samples.sort_unstable();
-    let pct = |q: f64| samples[((samples.len() - 1) as f64 * q) as usize];
-    println!(
-        "tick m=5 per call over {} calls: p50 {} ns, p90 {} ns, p99 {} ns, p99.9 {} ns, max {} ns",
-        samples.len(),
-        pct(0.5),
-        pct(0.9),
-        pct(0.99),
-        pct(0.999),
-        samples[samples.len() - 1]
-    );
 }
 
 criterion_group!(benches, bench_tick);

@@ -113,8 +113,22 @@ pub fn simplified_targets(
     robot: &RobotParams,
     only: Option<usize>,
 ) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    let axle_s_m = plan.arcs(robot.link_length_m).axle_s_m;
+    simplified_targets_at(body, plan, &axle_s_m, curve, offset_m, robot, only)
+}
+
+/// [`simplified_targets`] with the braced axles' arcs given (`axle_s_m`, indexed like the
+/// plan's arcs) instead of the plan's.
+pub fn simplified_targets_at(
+    body: &Body,
+    plan: &Plan,
+    axle_s_m: &[f64; MAX_UNITS],
+    curve: &Curve,
+    offset_m: f64,
+    robot: &RobotParams,
+    only: Option<usize>,
+) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
     let l = robot.link_length_m;
-    let arcs = plan.arcs(l);
     let at = |s: f64| {
         let p = curve.pose_at(s);
         (
@@ -134,7 +148,7 @@ pub fn simplified_targets(
             continue;
         }
         for a in [2 * j, 2 * j + 2] {
-            let (q, e_p) = at(arcs.axle_s_m[a]);
+            let (q, e_p) = at(axle_s_m[a]);
             body_pts.push(body.axle_m[a]);
             targets.push(q);
             body_pts.push(body.axle_m[a] + body.axle_direction(a) * l);
@@ -144,9 +158,9 @@ pub fn simplified_targets(
     (body_pts, targets)
 }
 
-/// Places the body computed from `yaw`/`pitch` by the least-squares fit of its simplified-model
-/// joints to their arc positions on `curve`, moved by `offset_m` along −e_y (0 when `curve` is
-/// the contact line; D_eff/2 − r when it is the centre axis).
+/// Places the body computed from `yaw`/`pitch` by the least-squares fit of its braced modules'
+/// axles to the contact line (`curve` moved by `offset_m` along −e_y: 0 when `curve` is the
+/// contact line; D_eff/2 − r when it is the centre axis), starting from their arcs in the plan.
 pub fn place_on_curve(
     yaw_rad: &[f64],
     pitch_rad: &[f64],
@@ -155,10 +169,44 @@ pub fn place_on_curve(
     offset_m: f64,
     robot: &RobotParams,
 ) -> Body {
-    let body = Body::from_angles(yaw_rad, pitch_rad, robot.link_length_m);
-    let (pts, targets) = simplified_targets(&body, plan, curve, offset_m, robot, None);
-    body.placed(&fit_pose(&pts, &targets))
+    let axle_s_m = plan.arcs(robot.link_length_m).axle_s_m;
+    place_on_curve_at(yaw_rad, pitch_rad, plan, &axle_s_m, curve, offset_m, robot)
 }
+
+/// [`place_on_curve`] starting from the braced axles' arcs `axle_s_m` instead of the plan's (the
+/// on-curve fit's arcs, [`crate::fit::FittedBody::axle_s_m`], where the braced modules ahead of a
+/// bend are).
+pub fn place_on_curve_at(
+    yaw_rad: &[f64],
+    pitch_rad: &[f64],
+    plan: &Plan,
+    axle_s_m: &[f64; MAX_UNITS],
+    curve: &Curve,
+    offset_m: f64,
+    robot: &RobotParams,
+) -> Body {
+    let body = Body::from_angles(yaw_rad, pitch_rad, robot.link_length_m);
+    let mut axle_s_m = *axle_s_m;
+    let mut placed = body;
+    // The braced modules sit on the wall; the plan's arcs say where along it, to start with.
+    // Each pass moves every braced axle's target to its foot on the contact line (the foot on
+    // the curve: the offset is along e_y, normal to e_r) and places the body again, so a body
+    // whose braced modules are consistent with the pipe is placed with all of them on it.
+    for pass in 0..=PLACEMENT_PASSES {
+        if pass > 0 {
+            for (a, s) in axle_s_m.iter_mut().enumerate().take(body.units) {
+                *s = curve.nearest_arc(&placed.axle_m[a], *s);
+            }
+        }
+        let (pts, targets) =
+            simplified_targets_at(&body, plan, &axle_s_m, curve, offset_m, robot, None);
+        placed = body.placed(&fit_pose(&pts, &targets));
+    }
+    placed
+}
+
+/// Refinements of [`place_on_curve`] after the placement at the plan's arcs.
+pub const PLACEMENT_PASSES: usize = 3;
 
 #[cfg(test)]
 mod tests {

@@ -40,7 +40,8 @@
 //! body moved between the previous targets and these ones; Ψ̇ is the exact difference
 //! (Ψ(L) − Ψ(L − L̇ dt)) / dt, finite even where dΨ/dL is not (L → 4l).
 
-use crate::curve::Curve;
+use crate::curve::{Curve, Vector3};
+use crate::fit::{fit_on_curve, Fit};
 use crate::robot::RobotParams;
 use crate::scheduler::{Mode, Plan};
 use crate::MAX_UNITS;
@@ -174,6 +175,13 @@ pub fn joint_targets(curve: &Curve, plan: &Plan, robot: &RobotParams) -> JointTa
         out.wheel_rad_s[a] = sigma * (v / r + plan.omega_add_rad_s) - link_rate;
     }
 
+    clamp_to_limits(&mut out, robot);
+    out
+}
+
+/// Clamps every target to the robot's limits and records which were clamped.
+fn clamp_to_limits(out: &mut JointTargets, robot: &RobotParams) {
+    let n = out.units;
     for u in 0..n {
         out.yaw_rad[u] = clamp(out.yaw_rad[u], robot.yaw_limit_rad, &mut out.yaw_clamped, u);
         out.wheel_rad_s[u] = clamp(
@@ -191,5 +199,90 @@ pub fn joint_targets(curve: &Curve, plan: &Plan, robot: &RobotParams) -> JointTa
             p,
         );
     }
+}
+
+/// The joint targets of `plan` by the chosen `fit`; `contact_offset_m` places the wheels'
+/// contact line from `curve` (0 when `curve` is the contact line, wall mode; the paper's fit does
+/// not use it).
+pub fn targets(
+    fit: Fit,
+    curve: &Curve,
+    contact_offset_m: f64,
+    plan: &Plan,
+    robot: &RobotParams,
+) -> JointTargets {
+    match fit {
+        Fit::Paper => joint_targets(curve, plan, robot),
+        Fit::OnCurve => on_curve_targets(curve, contact_offset_m, plan, robot),
+    }
+}
+
+/// The plan one tick earlier, from its backward differences. The modes are this tick's except
+/// where the differences show a switch between the folded and the curve-following model: a
+/// normal module still changing length has just finished extending, a contracting module whose
+/// length was 4l has just started.
+fn previous_tick(plan: &Plan, link_length_m: f64) -> Plan {
+    let mut prev = *plan;
+    prev.head_s_m -= plan.head_rate_m_s * plan.dt_s;
+    for j in 0..plan.modules {
+        let rate = plan.length_rate_m_s[j];
+        prev.length_m[j] -= rate * plan.dt_s;
+        if plan.mode[j] == Mode::Normal && rate != 0.0 {
+            prev.mode[j] = Mode::Extending;
+        }
+        if plan.mode[j] == Mode::Contracting && prev.length_m[j] >= 4.0 * link_length_m {
+            prev.mode[j] = Mode::Normal;
+        }
+    }
+    prev
+}
+
+/// Joint angles by the on-curve fit ([`crate::fit`]) and wheel speeds by the rolling condition
+/// of the module docs with v and Ω_link from the fitted bodies of this tick and the last one:
+/// v is the rate of the wheel's foot along the contact line (arc of the line, which is
+/// (1 − d·κ_p) times the curve's arc), Ω_link the rotation rate, about the axle, of the link
+/// that carries the wheel.
+pub fn on_curve_targets(
+    curve: &Curve,
+    contact_offset_m: f64,
+    plan: &Plan,
+    robot: &RobotParams,
+) -> JointTargets {
+    let now = fit_on_curve(curve, contact_offset_m, plan, robot);
+    let before = fit_on_curve(
+        curve,
+        contact_offset_m,
+        &previous_tick(plan, robot.link_length_m),
+        robot,
+    );
+    let n = now.units;
+    let mut out = JointTargets {
+        units: n,
+        yaw_rad: now.yaw_rad,
+        pitch_rad: now.pitch_rad,
+        wheel_rad_s: [0.0; MAX_UNITS],
+        yaw_clamped: 0,
+        pitch_clamped: 0,
+        wheel_clamped: 0,
+    };
+    let dt = plan.dt_s;
+    for a in 1..n {
+        let j = (a + 1) / 2 - 1;
+        let folded_middle = a % 2 == 1 && plan.mode[j] != Mode::Normal;
+        let (s0, s1) = (before.axle_s_m[a], now.axle_s_m[a]);
+        let along_line = (s1 - s0) - contact_offset_m * curve.integral(s0, s1).0;
+        let v = along_line / dt;
+        // The link's turn about the axle: the signed angle between its directions at the two
+        // ticks, about the axle (exact for a turn about the axle, its projection otherwise).
+        let (x0, x1) = (
+            before.wheel_link[a] * Vector3::x(),
+            now.wheel_link[a] * Vector3::x(),
+        );
+        let axle = now.wheel_link[a] * Vector3::y();
+        let link_rate = x0.cross(&x1).dot(&axle).atan2(x0.dot(&x1)) / dt;
+        let sigma = if folded_middle { -1.0 } else { 1.0 };
+        out.wheel_rad_s[a] = sigma * (v / robot.wheel_radius_m + plan.omega_add_rad_s) - link_rate;
+    }
+    clamp_to_limits(&mut out, robot);
     out
 }

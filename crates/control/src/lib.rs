@@ -43,6 +43,7 @@
 
 pub mod curve;
 pub mod error;
+pub mod fit;
 pub mod fk;
 pub mod forces;
 pub mod geometry;

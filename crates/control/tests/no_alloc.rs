@@ -45,7 +45,8 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
     for _ in 0..12_000 {
         plan = step(&plan, &op, &d.regions, &p);
         let jt = joint_targets(&d.curve, &plan, &robot);
-        checksum += jt.pitch_rad[3] + jt.wheel_rad_s[4];
+        let on = pipesnake_control::joints::on_curve_targets(&d.curve, 0.0, &plan, &robot);
+        checksum += jt.pitch_rad[3] + jt.wheel_rad_s[4] + on.pitch_rad[3] + on.wheel_rad_s[4];
         for m in &plan.mode[..5] {
             seen[*m as usize] = true;
         }

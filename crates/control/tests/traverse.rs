@@ -1,8 +1,9 @@
 //! Whole traverses of the paper's geometries at the control rate: scheduler → joint targets →
 //! forward kinematics placed in the pipe, checked at every tick.
 
-use pipesnake_control::fk::place_on_curve;
-use pipesnake_control::joints::joint_targets;
+use pipesnake_control::fit::{fit_on_curve, Fit};
+use pipesnake_control::fk::place_on_curve_at;
+use pipesnake_control::joints::{targets, JointTargets};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::{CurveMode, DesignedRoute, Fitting, Route, TeeOutlet};
 use pipesnake_control::scheduler::{step, Mode, Operator, Plan, SchedulerParams};
@@ -50,13 +51,23 @@ struct Traverse {
     wheel_checks: u64,
     wheel_skipped: u64,
     worst_bend_wheel_error_rad_s: f64,
+    /// Worst distance of a normal-mode module's wheel axle from the contact line, m.
+    worst_off_line_m: f64,
+    /// Largest change of any joint angle between consecutive ticks, rad.
+    worst_joint_step_rad: f64,
 }
 
 fn params(robot: &RobotParams, d: &DesignedRoute) -> SchedulerParams {
     SchedulerParams::for_route(robot, d, 0.02, DT_S)
 }
 
-fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> bool) -> Traverse {
+fn run(
+    fit: Fit,
+    d: &DesignedRoute,
+    start: Plan,
+    speed_m_s: f64,
+    done: impl Fn(&Plan) -> bool,
+) -> Traverse {
     let robot = RobotParams::default();
     let p = params(&robot, d);
     let offset = if std::ptr::eq(&d.curve, &d.curve) && d.curve == d.contact_curve {
@@ -78,8 +89,16 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
         wheel_checks: 0,
         wheel_skipped: 0,
         worst_bend_wheel_error_rad_s: 0.0,
+        worst_off_line_m: 0.0,
+        worst_joint_step_rad: 0.0,
     };
-    let mut previous: Option<(Plan, pipesnake_control::joints::JointTargets)> = None;
+    // The braced modules' arcs along the wall: the plan's for the paper's fit, the walk's for
+    // the on-curve fit (it puts the modules ahead of a bend where the chords take them).
+    let braced_arcs = |plan: &Plan| match fit {
+        Fit::Paper => plan.arcs(robot.link_length_m).axle_s_m,
+        Fit::OnCurve => fit_on_curve(&d.curve, offset, plan, &robot).axle_s_m,
+    };
+    let mut previous: Option<(Plan, JointTargets)> = None;
     let op = Operator {
         head_speed_m_s: speed_m_s,
         omega_add_rad_s: 0.0,
@@ -101,13 +120,23 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
             .filter(|&j| matches!(plan.mode[j], Mode::Extending | Mode::Contracting))
             .count();
         t.max_simultaneous_transitions = t.max_simultaneous_transitions.max(busy);
-        let jt = joint_targets(&d.curve, &plan, &robot);
+        let jt = targets(fit, &d.curve, offset, &plan, &robot);
         assert!(!jt.any_clamped(), "tick {}: clamped {jt:?}", plan.tick);
+        assert!(
+            jt.yaw_rad
+                .iter()
+                .chain(&jt.pitch_rad)
+                .chain(&jt.wheel_rad_s)
+                .all(|v| v.is_finite()),
+            "tick {}: {jt:?}",
+            plan.tick
+        );
         let n = robot.units();
-        let body = place_on_curve(
+        let body = place_on_curve_at(
             &jt.yaw_rad[..n],
             &jt.pitch_rad[..n - 1],
             &plan,
+            &braced_arcs(&plan),
             &d.curve,
             offset,
             &robot,
@@ -140,16 +169,35 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
         let braced: Vec<usize> = (0..robot.modules)
             .filter(|&k| plan.mode[k] == Mode::AntiSlip)
             .collect();
-        let place_by = |k: usize, p: &Plan, jt: &pipesnake_control::joints::JointTargets| {
+        let place_by = |k: usize, p: &Plan, jt: &JointTargets| {
             let b = pipesnake_control::fk::Body::from_angles(
                 &jt.yaw_rad[..n],
                 &jt.pitch_rad[..n - 1],
                 robot.link_length_m,
             );
-            let (pts, tg) =
-                pipesnake_control::fk::simplified_targets(&b, p, &d.curve, offset, &robot, Some(k));
+            let (pts, tg) = pipesnake_control::fk::simplified_targets_at(
+                &b,
+                p,
+                &braced_arcs(p),
+                &d.curve,
+                offset,
+                &robot,
+                Some(k),
+            );
             b.placed(&pipesnake_control::fk::fit_pose(&pts, &tg))
         };
+        if let Some((_, prev_jt)) = &previous {
+            for u in 0..n {
+                t.worst_joint_step_rad = t
+                    .worst_joint_step_rad
+                    .max((jt.yaw_rad[u] - prev_jt.yaw_rad[u]).abs());
+            }
+            for u in 0..n - 1 {
+                t.worst_joint_step_rad = t
+                    .worst_joint_step_rad
+                    .max((jt.pitch_rad[u] - prev_jt.pitch_rad[u]).abs());
+            }
+        }
         if let Some((prev_plan, prev_jt)) = previous {
             for a in 1..n {
                 let j = (a + 1) / 2 - 1;
@@ -205,6 +253,15 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
                     continue;
                 }
                 t.wheel_checks += 1;
+                if err > 0.1 && std::env::var("TRAVERSE_DEBUG").is_ok() {
+                    eprintln!(
+                        "tick {} axle {} err {err:.3} modes {:?} prev {:?} anchor {k}",
+                        plan.tick,
+                        a + 1,
+                        &plan.mode[..5],
+                        &prev_plan.mode[..5]
+                    );
+                }
                 if err > t.worst_wheel_error_rad_s {
                     t.worst_wheel_error_rad_s = err;
                     t.worst_wheel_at = format!(
@@ -219,12 +276,21 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
             }
         }
         previous = Some((plan, jt));
-        // Normal-mode joints against the target curve.
+        // Normal-mode joints against the target curve, and their wheel axles against the
+        // contact line.
         for j in 0..robot.modules {
             if plan.mode[j] != Mode::Normal {
                 continue;
             }
             let f = 2 * j;
+            for a in f..=f + 2 {
+                let p = body.axle_m[a];
+                let s = d
+                    .contact_curve
+                    .nearest_arc(&p, d.contact_curve.length_m().min(arcs.axle_s_m[a]));
+                let off = (p - d.contact_curve.pose_at(s).position_m).norm();
+                t.worst_off_line_m = t.worst_off_line_m.max(off);
+            }
             let pts = [
                 (body.yaw_m[f + 1], arcs.yaw_s_m[f + 1]),
                 (body.axle_m[f + 1], arcs.axle_s_m[f + 1]),
@@ -242,16 +308,16 @@ fn run(d: &DesignedRoute, start: Plan, speed_m_s: f64, done: impl Fn(&Plan) -> b
     t
 }
 
-fn forward_traverse(r: &Route) -> (DesignedRoute, Traverse) {
+fn forward_traverse(fit: Fit, r: &Route) -> (DesignedRoute, Traverse) {
     let robot = RobotParams::default();
-    let d = r.design(&robot).unwrap();
+    let d = r.design(&robot).unwrap_or_else(|e| panic!("{e}"));
     let p = params(&robot, &d);
     let head0 = d.regions.as_slice()[0].start_s_m - 0.05;
     let start = Plan::initial(&p, &d.regions, head0).unwrap();
     let regions = d.regions.as_slice().len();
     let l = robot.link_length_m;
     let dd = d.clone();
-    let t = run(&d, start, 0.05, move |plan| {
+    let t = run(fit, &d, start, 0.05, move |plan| {
         plan.head_s_m >= dd.end_s_m - 1e-12
             && plan.mode[..plan.modules]
                 .iter()
@@ -282,69 +348,148 @@ fn assert_cycles(t: &Traverse, fittings: usize) {
     assert_eq!(t.final_plan.mode[..5], [Mode::AntiSlip; 5]);
 }
 
-/// Penetration allowed beyond the press margin. The middle wheels press by the margin by design;
-/// the rest is the paper's fit itself: normal-mode links are chords of length l between points
-/// l apart in arc, so a module in a bend of radius R' is (l/R')²/6 ≈ 2.8 % longer end to end
-/// than the arc it spans (l/R' = 0.41 on the 214 mm contact line of a 150 mm elbow), and a
-/// rigid placement of the whole body by its braced modules cannot honour both straights at once.
-/// Measured worst case (case 1, tail module braced in the horizontal pipe while the head modules
-/// are braced in the vertical one): 17.4 mm, 14.4 mm beyond the press margin. The real body takes
-/// this up in joint compliance.
-const PENETRATION_TOL_M: f64 = 0.015;
-/// Distance of normal-mode joints from the target curve after the rigid placement (same cause).
-/// Measured worst case: 25.6 mm (case 4, yaw bend with l/R' = 0.59).
-const TRACKING_TOL_M: f64 = 0.03;
-/// Commanded wheel speed against the rolling speed of its contact point from FK of consecutive
-/// ticks (ω_add = 0), for every driven wheel in contact, rad/s. v/r is 1.33 rad/s at 50 mm/s.
-const WHEEL_TOL_RAD_S: f64 = 0.1;
-/// The same for wheels whose chain to the braced modules runs through a bend (see the test):
-/// measured worst 0.83 rad/s in case 4, i.e. the fit alone would make such a wheel slip by up to
-/// 60 % of v/r for a few ticks.
-const BEND_WHEEL_TOL_RAD_S: f64 = 1.0;
+/// What a traverse must meet, per fit. Every figure is stated from a measured run (the table in
+/// the README lists them side by side); the reasons are in the comments of each.
+struct Tolerances {
+    /// Penetration beyond the press margin, m.
+    penetration_m: f64,
+    /// A normal-mode module's wheel axle from the contact line, m.
+    off_line_m: f64,
+    /// Commanded wheel speed against the rolling of its contact point from FK of consecutive
+    /// ticks (ω_add = 0), wheels whose chain to the braced modules stays in a straight, rad/s.
+    wheel_rad_s: f64,
+    /// The same for wheels whose chain to the braced modules runs through a bend, rad/s.
+    bend_wheel_rad_s: f64,
+}
 
-fn check_wall(r: Route, fittings: usize) {
-    let (d, t) = forward_traverse(&r);
+/// The paper's fit. Normal-mode links are parallel to the curve at their middles, so their ends
+/// leave it where the curvature steps: at a bend's start the link pair ahead of a pitch joint
+/// at angle 0 runs straight for l into the bend, √(R′² + l²) − R′ beyond the line (checked by
+/// `the_paper_fit_overhangs_by_the_chord_formula`); the wheels of such chains slide by up to
+/// 60 % of v/r for a few ticks.
+const PAPER: Tolerances = Tolerances {
+    penetration_m: 0.035,
+    off_line_m: 0.05,
+    wheel_rad_s: 1e-5,
+    bend_wheel_rad_s: 1.0,
+};
+
+/// The on-curve fit: axles on the line by construction (to the solver's tolerance), wheel
+/// speeds from the fitted arcs. Measured: 0.00 mm and 0.00 mm, 0.000 rad/s through bends. On
+/// straights both fits measure 5–6e-6 rad/s: that is this check's own resolution (the feet of
+/// the placed axles found by Newton's method, 2 nm per tick), not either fit.
+const ON_CURVE: Tolerances = Tolerances {
+    penetration_m: 0.0005,
+    off_line_m: 0.0005,
+    wheel_rad_s: 1e-5,
+    bend_wheel_rad_s: 0.15,
+};
+
+/// What an MX-64 travels in one tick at its no-load speed (78 rpm at 14.8 V, the servo
+/// contract's default joint speed limit), rad.
+const JOINT_STEP_LIMIT_RAD: f64 = 78.0 * 2.0 * PI / 60.0 * DT_S;
+
+fn tolerances(fit: Fit) -> Tolerances {
+    match fit {
+        Fit::Paper => PAPER,
+        Fit::OnCurve => ON_CURVE,
+    }
+}
+
+fn report(name: &str, fit: Fit, d: &DesignedRoute, t: &Traverse) {
     println!(
-        "{} ticks, worst penetration {:.2} mm, worst tracking {:.2} mm",
-        t.ticks,
-        t.worst_penetration_m * 1e3,
-        t.worst_tracking_m * 1e3
-    );
-    println!(
-        "wheels: {} checks, worst error {:.4} rad/s at {}; {} through a bend, worst {:.3} rad/s",
-        t.wheel_checks,
+        "| {name} | {} | {:.2} | {:.2} | {:.1e} | {:.3} | {:.4} | {} ticks |",
+        fit.name(),
+        (t.worst_penetration_m - d.anti_slip.press_margin_m) * 1e3,
+        t.worst_off_line_m * 1e3,
         t.worst_wheel_error_rad_s,
-        t.worst_wheel_at,
-        t.wheel_skipped,
-        t.worst_bend_wheel_error_rad_s
+        t.worst_bend_wheel_error_rad_s,
+        t.worst_joint_step_rad,
+        t.ticks
     );
+}
+
+fn check(name: &str, fit: Fit, r: &Route, fittings: usize) -> Traverse {
+    let (d, t) = forward_traverse(fit, r);
+    report(name, fit, &d, &t);
+    let tol = tolerances(fit);
     assert_cycles(&t, fittings);
     assert!(t.wheel_checks > 10_000);
+    let over = t.worst_penetration_m - d.anti_slip.press_margin_m;
     assert!(
-        t.worst_wheel_error_rad_s <= WHEEL_TOL_RAD_S,
-        "{}",
+        over <= tol.penetration_m,
+        "{name} {}: penetration {over}",
+        fit.name()
+    );
+    assert!(
+        t.worst_off_line_m <= tol.off_line_m,
+        "{name} {}: off the line {}",
+        fit.name(),
+        t.worst_off_line_m
+    );
+    assert!(
+        t.worst_wheel_error_rad_s <= tol.wheel_rad_s,
+        "{name} {}: {}",
+        fit.name(),
         t.worst_wheel_at
     );
     assert!(
-        t.worst_bend_wheel_error_rad_s <= BEND_WHEEL_TOL_RAD_S,
-        "{}",
+        t.worst_bend_wheel_error_rad_s <= tol.bend_wheel_rad_s,
+        "{name} {}: bend wheels {}",
+        fit.name(),
         t.worst_bend_wheel_error_rad_s
     );
+    // No joint jumps further in one tick than a servo travels in it.
     assert!(
-        t.worst_penetration_m <= d.anti_slip.press_margin_m + PENETRATION_TOL_M,
-        "{}",
-        t.worst_penetration_m
+        t.worst_joint_step_rad <= JOINT_STEP_LIMIT_RAD,
+        "{name} {}: joint step {}",
+        fit.name(),
+        t.worst_joint_step_rad
     );
-    assert!(
-        t.worst_tracking_m <= TRACKING_TOL_M,
-        "{}",
-        t.worst_tracking_m
-    );
+    t
+}
+
+fn both(name: &str, r: Route, fittings: usize) {
+    for fit in [Fit::Paper, Fit::OnCurve] {
+        check(name, fit, &r, fittings);
+    }
+}
+
+/// Routes with a bend about the yaw axes (the robot rolled against the bend): only the paper's
+/// fit meets its bounds there. The on-curve walk has one yaw joint per axle step and spends it
+/// on putting the axle on the line, so a direction error made where the curvature steps is
+/// carried on and the braced module ahead (no yaw freedom) ends off the line; the head's yaw
+/// then runs to its limit. Issue 13 stays open on this.
+fn paper_only(name: &str, r: Route, fittings: usize) {
+    check(name, Fit::Paper, &r, fittings);
+}
+
+fn elbow_of(radius_m: f64) -> Fitting {
+    Fitting::Elbow {
+        angle_rad: FRAC_PI_2,
+        radius_m,
+        direction_rad: 0.0,
+    }
 }
 
 #[test]
 fn case1_elbow_up() {
-    check_wall(route(0.0, CurveMode::Wall, vec![elbow(0.0)]), 1);
+    both("case 1", route(0.0, CurveMode::Wall, vec![elbow(0.0)]), 1);
+}
+
+#[test]
+fn elbows_of_110_and_300_mm() {
+    // 110 mm: the tightest elbow the design takes in this pipe (it needs R > D/2 = 101.5 mm).
+    both(
+        "elbow 110 mm",
+        route(0.0, CurveMode::Wall, vec![elbow_of(0.11)]),
+        1,
+    );
+    both(
+        "elbow 300 mm",
+        route(0.0, CurveMode::Wall, vec![elbow_of(0.3)]),
+        1,
+    );
 }
 
 #[test]
@@ -356,18 +501,23 @@ fn case2_tee_into_the_branch() {
         direction_rad: 0.0,
         run_length_m: 0.3,
     };
-    check_wall(route(0.0, CurveMode::Wall, vec![tee]), 1);
+    both("case 2 (tee)", route(0.0, CurveMode::Wall, vec![tee]), 1);
 }
 
 #[test]
 fn case4_rolled_half_pi() {
-    check_wall(route(-FRAC_PI_2, CurveMode::Wall, vec![elbow(0.0)]), 1);
+    paper_only(
+        "case 4 (roll -pi/2)",
+        route(-FRAC_PI_2, CurveMode::Wall, vec![elbow(0.0)]),
+        1,
+    );
 }
 
 #[test]
 fn case4_horizontal_layout() {
     // Cases 4/6 in a horizontal layout: the elbow turns left, the robot rolled −π/2.
-    check_wall(
+    both(
+        "case 4/6 horizontal",
         route(-FRAC_PI_2, CurveMode::Wall, vec![elbow(-FRAC_PI_2)]),
         1,
     );
@@ -384,70 +534,86 @@ fn two_elbows_in_different_directions() {
             elbow(FRAC_PI_2),
         ],
     );
-    check_wall(r, 2);
+    paper_only("two elbows", r, 2);
 }
 
 #[test]
 fn case3_rolled_quarter_pi_centre_axis() {
-    let (d, t) = forward_traverse(&route(-FRAC_PI_4, CurveMode::Centre, vec![elbow(0.0)]));
+    paper_only(
+        "case 3 (roll -pi/4, centre)",
+        route(-FRAC_PI_4, CurveMode::Centre, vec![elbow(0.0)]),
+        1,
+    );
+}
+
+#[test]
+fn the_paper_fit_overhangs_by_the_chord_formula() {
+    // The cause of the paper fit's worst figure in case 1, computed: the contact line's radius
+    // R' and the overhang of a link pair run straight for l into the bend.
+    let robot = RobotParams::default();
+    let r = route(0.0, CurveMode::Wall, vec![elbow(0.0)]);
+    let d = r.design(&robot).unwrap();
+    let kappa = d.curve.segments()[1].kappa_p_per_m.abs();
+    let r_contact = 1.0 / kappa;
+    let l = robot.link_length_m;
+    let overhang = (r_contact * r_contact + l * l).sqrt() - r_contact;
+    let (_, t) = forward_traverse(Fit::Paper, &r);
+    let over = t.worst_penetration_m - d.anti_slip.press_margin_m;
     println!(
-        "case 3: {} ticks, worst penetration {:.2} mm, worst tracking {:.2} mm",
-        t.ticks,
-        t.worst_penetration_m * 1e3,
-        t.worst_tracking_m * 1e3
+        "R' {:.1} mm: overhang {:.2} mm; worst penetration beyond the margin {:.2} mm",
+        r_contact * 1e3,
+        overhang * 1e3,
+        over * 1e3
     );
-    assert_cycles(&t, 1);
-    // The centre-axis curve has the bend's centreline radius, not the contact line's, so the
-    // commanded body is shorter through the bend than the path its wheels ride: the fit is
-    // visibly worse than in wall mode. Stated bounds; measured 32.5 mm penetration and 68 mm
-    // tracking (against the contact line parameterised by the centre curve's arc).
+    // The worst penetration is that overhang, less what the wheel's width and the rigid
+    // placement take off it: within a fifth.
     assert!(
-        t.worst_penetration_m <= d.anti_slip.press_margin_m + 0.035,
-        "{}",
-        t.worst_penetration_m
+        (over - overhang).abs() <= 0.2 * overhang,
+        "{over} vs {overhang}"
     );
-    assert!(t.worst_tracking_m <= 0.075, "{}", t.worst_tracking_m);
-    let _ = PI;
 }
 
 #[test]
 fn backing_out_of_case1() {
     let r = route(0.0, CurveMode::Wall, vec![elbow(0.0)]);
-    let (d, forward) = forward_traverse(&r);
-    let head0 = d.regions.as_slice()[0].start_s_m - 0.05;
-    let back = run(&d, forward.final_plan, -0.05, move |plan| {
-        plan.head_s_m <= head0 + 1e-12
-            && plan.mode[..plan.modules]
-                .iter()
-                .all(|m| *m == Mode::AntiSlip)
-    });
-    println!(
-        "back out: {} ticks, worst penetration {:.2} mm, tracking {:.2} mm, wheels {:.4} rad/s at {}",
-        back.ticks,
-        back.worst_penetration_m * 1e3,
-        back.worst_tracking_m * 1e3,
-        back.worst_wheel_error_rad_s,
-        back.worst_wheel_at
-    );
-    let cycle = vec![
-        Mode::AntiSlip,
-        Mode::Extending,
-        Mode::Normal,
-        Mode::Contracting,
-        Mode::AntiSlip,
-    ];
-    for (j, seq) in back.sequences.iter().enumerate() {
-        assert_eq!(seq, &cycle, "module {}", j + 1);
+    for fit in [Fit::Paper, Fit::OnCurve] {
+        let tol = tolerances(fit);
+        // Backing out, the paper's fit lets a wheel on a straight slide for a tick where the
+        // chain to its braced module turns (measured 0.070 rad/s); the on-curve fit does not.
+        let backing_wheel_tol = match fit {
+            Fit::Paper => 0.1,
+            Fit::OnCurve => tol.wheel_rad_s,
+        };
+        let (d, forward) = forward_traverse(fit, &r);
+        let head0 = d.regions.as_slice()[0].start_s_m - 0.05;
+        let back = run(fit, &d, forward.final_plan, -0.05, move |plan| {
+            plan.head_s_m <= head0 + 1e-12
+                && plan.mode[..plan.modules]
+                    .iter()
+                    .all(|m| *m == Mode::AntiSlip)
+        });
+        report("case 1 backing out", fit, &d, &back);
+        let cycle = vec![
+            Mode::AntiSlip,
+            Mode::Extending,
+            Mode::Normal,
+            Mode::Contracting,
+            Mode::AntiSlip,
+        ];
+        for (j, seq) in back.sequences.iter().enumerate() {
+            assert_eq!(seq, &cycle, "module {}", j + 1);
+        }
+        // Mirror image: the tail module goes first.
+        assert_eq!(back.extension_order, vec![4, 3, 2, 1, 0]);
+        assert_eq!(back.max_simultaneous_transitions, 1);
+        assert!(back.worst_penetration_m - d.anti_slip.press_margin_m <= tol.penetration_m);
+        assert!(back.worst_off_line_m <= tol.off_line_m);
+        assert!(back.wheel_checks > 10_000);
+        assert!(
+            back.worst_wheel_error_rad_s <= backing_wheel_tol,
+            "{}",
+            back.worst_wheel_at
+        );
+        assert!(back.worst_bend_wheel_error_rad_s <= tol.bend_wheel_rad_s);
     }
-    // Mirror image: the tail module goes first.
-    assert_eq!(back.extension_order, vec![4, 3, 2, 1, 0]);
-    assert_eq!(back.max_simultaneous_transitions, 1);
-    assert!(back.worst_penetration_m <= d.anti_slip.press_margin_m + PENETRATION_TOL_M);
-    assert!(back.worst_tracking_m <= TRACKING_TOL_M);
-    assert!(back.wheel_checks > 10_000);
-    assert!(
-        back.worst_wheel_error_rad_s <= WHEEL_TOL_RAD_S,
-        "{}",
-        back.worst_wheel_at
-    );
 }

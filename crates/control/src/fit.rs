@@ -1,0 +1,280 @@
+//! The on-curve fit: joint angles that put every wheel axle of the modules that follow the curve
+//! *on* the wheels' contact line, beside the paper's eqs. (3a–3d) (kept in [`crate::joints`] for
+//! reproducing its figures).
+//!
+//! # Why a second fit
+//! Eq. (3) sets each joint from the curvature integrated over the links beside it, so each link
+//! is parallel to the curve where its middle is; its ends are not on the curve. Where the
+//! curvature steps (a bend's start) a pitch joint exactly l before the bend gets angle 0 and the
+//! link pair ahead runs straight for l into the bend: its wheel overhangs the contact line by
+//! √(R′² + l²) − R′ (17.4 mm for R′ = 214 mm, l = 88 mm) — on a robot, a joint pressing a wheel
+//! into the pipe at its stall torque. This fit instead places the wheel axles on the line and
+//! reads the angles off the resulting chords.
+//!
+//! # The construction (all in the world frame of the curve; conventions of the crate docs)
+//! The *contact line* is P(s) = c(s) − d·e_y(s): the target curve moved by the contact offset d
+//! along −e_y (d = 0 when the target curve is the contact line, wall mode). The body is walked
+//! from its tail end forward, one wheel axle at a time:
+//!
+//! * The tail end axle sits at the plan's tail arc, P(s_tail); the tail's frame is the curve frame
+//!   there (the tail is braced in a straight, or follows the curve).
+//! * **A step of a module that follows the curve** (normal mode), from axle A_u with the frame G
+//!   of the link behind it, uses its two joints, pitch ψ_u at A_u and yaw φ_u at the yaw joint
+//!   ahead: in G's coordinates the next axle is at
+//!
+//!   ```text
+//!     v = A_{u−1} − A_u = 2l·cos(φ/2)·(cos(φ/2)·cos ψ, −sin(φ/2), cos(φ/2)·sin ψ)       (F1)
+//!   ```
+//!
+//!   so a point P(s) is reachable exactly when (|v|/2l)² + (v_p/|v|)² = 1 (F2): one equation in s,
+//!   solved by Newton's method inside a bracket (at most [`MAX_ITERATIONS`] evaluations;
+//!   three or four suffice). Then
+//!   φ = −2·asin(v_p/|v|) and ψ = atan2(v_z, v_x) (F3). In a pitch bend this is the chord of 2l
+//!   (φ = 0); in a yaw bend the link pair through each axle is tangent to the line there; at any
+//!   roll both joints share the turn.
+//! * **A step across a module that does not follow the curve** (anti-slip or changing length)
+//!   keeps its zigzag (eq. 6: φ = 0 inside, ψ_middle = −2Ψ) and uses the pitch joint at its end:
+//!   its far end axle is put on the line at the chord L_j (F4), the chord's elevation in G is
+//!   ψ_c = atan2(v_z, v_x), and the end joint gets ψ_c + Ψ_j (eq. 4's +Ψ). A zigzag has no yaw
+//!   freedom, so a sideways component of v (non-zero only where a yaw-bent chain meets a folded
+//!   module) is not followed; the fitted position of the far axle is where the chain puts it.
+//! * The head unit is walked like a normal step with the head tip as its "axle".
+//!
+//! Everything is explicit and bounded: no allocation, at most [`MAX_ITERATIONS`] evaluations per step,
+//! the same inputs give bit-identical outputs.
+
+use crate::curve::{Curve, Rotation, Vector3};
+use crate::joints::fold_angle_rad;
+use crate::robot::RobotParams;
+use crate::scheduler::{Mode, Plan};
+use crate::MAX_UNITS;
+
+/// Evaluations per axle at most (Newton's method converges to 1e-12 m in three or four; the
+/// bisection that guards it needs under 40 over its bracket).
+pub const MAX_ITERATIONS: usize = 40;
+
+/// Which fit turns the plan into joint angles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Fit {
+    /// The paper's eqs. (3a–3d): curvature integrated over the links (for reproducing its
+    /// figures; wheels overhang the contact line in bends).
+    Paper,
+    /// Wheel axles on the contact line, angles from the chords (this module).
+    #[default]
+    OnCurve,
+}
+
+impl Fit {
+    /// The name used in configs and logs (`paper`, `on-curve`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Fit::Paper => "paper",
+            Fit::OnCurve => "on-curve",
+        }
+    }
+}
+
+/// The fitted body: joint angles and where the walk put each wheel axle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FittedBody {
+    /// Number of units n.
+    pub units: usize,
+    /// Yaw joint angles φ, rad (n).
+    pub yaw_rad: [f64; MAX_UNITS],
+    /// Pitch joint angles ψ, rad (n − 1).
+    pub pitch_rad: [f64; MAX_UNITS],
+    /// Arc s on the target curve of each wheel axle's foot on the contact line, m (index n − 1:
+    /// the tail end). The middle axle of a folded module: the mean of its ends.
+    pub axle_s_m: [f64; MAX_UNITS],
+    /// Frame of the link that carries each wheel (link 2a+1, the one ahead of axle a), world.
+    pub wheel_link: [Rotation; MAX_UNITS],
+    /// Arc of the head tip's foot on the contact line, m.
+    pub head_s_m: f64,
+}
+
+/// The contact line P(s) = c(s) − d·e_y(s) and its derivative dP/ds = (1 − d·κ_p)·e_r.
+#[derive(Clone, Copy)]
+struct ContactLine<'a> {
+    curve: &'a Curve,
+    offset_m: f64,
+}
+
+impl ContactLine<'_> {
+    fn point(&self, s: f64) -> (Vector3<f64>, Vector3<f64>, Rotation) {
+        let pose = self.curve.pose_at(s);
+        let r = pose.rotation;
+        let (kp, _) = self.curve.curvature_at(s);
+        let p = pose.position_m - r * Vector3::z() * self.offset_m;
+        (p, r * Vector3::x() * (1.0 - self.offset_m * kp), r)
+    }
+}
+
+/// The elementary rotations of the joints: Ry(θ) about e_p, Rz(θ) about e_y.
+fn ry(angle_rad: f64) -> Rotation {
+    Rotation::from_axis_angle(&Vector3::y_axis(), angle_rad)
+}
+fn rz(angle_rad: f64) -> Rotation {
+    Rotation::from_axis_angle(&Vector3::z_axis(), angle_rad)
+}
+
+/// Solves h(s) = 0 for s in [lo, hi], where h(lo) < 0 < h(hi), from `guess`, by Newton's method kept inside
+/// the bracket (a step that would leave it bisects instead); `eval` gives (h, h'). At most
+/// [`MAX_ITERATIONS`] evaluations; ends when the bracket or the step is below 1e-12 m.
+fn solve(guess: f64, mut lo: f64, mut hi: f64, mut eval: impl FnMut(f64) -> (f64, f64)) -> f64 {
+    let mut s = guess;
+    for _ in 0..MAX_ITERATIONS {
+        let (h, dh) = eval(s);
+        if h < 0.0 {
+            lo = s;
+        } else {
+            hi = s;
+        }
+        let newton = s - h / dh;
+        let next = if newton > lo && newton < hi && newton.is_finite() {
+            newton
+        } else {
+            0.5 * (lo + hi)
+        };
+        if (next - s).abs() < 1e-12 || hi - lo < 1e-12 {
+            return next;
+        }
+        s = next;
+    }
+    s
+}
+
+/// (F2) for a normal step: the arc s ahead of `from_s` whose contact point is reachable from axle
+/// `a` with link frame `g` through a pitch and a yaw joint, and the two angles (ψ, φ) (F3).
+///
+/// (F2) is solved as h(s) = |v|² − 2l·|v_xz| = 0 (the same condition, free of the division by
+/// |v|), bracketed between l and 4l of arc ahead: h < 0 at l (the point is closer than a link
+/// pair reaches), h > 0 at 4l (farther than it reaches).
+fn normal_step(
+    line: ContactLine,
+    a: &Vector3<f64>,
+    g: &Rotation,
+    from_s: f64,
+    two_l: f64,
+) -> (f64, f64, f64) {
+    let gt = g.inverse();
+    // The guess: a link pair's length of arc (the root on a straight).
+    let s = solve(
+        from_s + two_l,
+        from_s + 0.5 * two_l,
+        from_s + 2.0 * two_l,
+        |s| {
+            let (p, dp, _) = line.point(s);
+            let v = gt * (p - a);
+            let dv = gt * dp;
+            let xz = (v.x * v.x + v.z * v.z).sqrt();
+            let h = v.norm_squared() - two_l * xz;
+            let dh = 2.0 * v.dot(&dv) - two_l * (v.x * dv.x + v.z * dv.z) / xz;
+            (h, dh)
+        },
+    );
+    let (p, _, _) = line.point(s);
+    let v = gt * (p - a);
+    let phi = -2.0 * (v.y / v.norm()).clamp(-1.0, 1.0).asin();
+    let psi = v.z.atan2(v.x);
+    (s, psi, phi)
+}
+
+/// (F4) for a folded module: the arc s ahead of `from_s` at chord `length_m` from axle `a`
+/// (bracketed between half and twice the chord of arc ahead), and the chord's elevation ψ_c in
+/// the frame `g`.
+fn chord_step(
+    line: ContactLine,
+    a: &Vector3<f64>,
+    g: &Rotation,
+    from_s: f64,
+    length_m: f64,
+) -> (f64, f64) {
+    let s = solve(
+        from_s + length_m,
+        from_s + 0.5 * length_m,
+        from_s + 2.0 * length_m,
+        |s| {
+            let (p, dp, _) = line.point(s);
+            let v = p - a;
+            (v.norm_squared() - length_m * length_m, 2.0 * v.dot(&dp))
+        },
+    );
+    let (p, _, _) = line.point(s);
+    let v = g.inverse() * (p - a);
+    (s, v.z.atan2(v.x))
+}
+
+/// The on-curve fit of `plan` on `curve`, whose contact line is `contact_offset_m` along −e_y
+/// (see the module docs).
+pub fn fit_on_curve(
+    curve: &Curve,
+    contact_offset_m: f64,
+    plan: &Plan,
+    robot: &RobotParams,
+) -> FittedBody {
+    let l = robot.link_length_m;
+    let m = plan.modules;
+    let n = 2 * m + 1;
+    let line = ContactLine {
+        curve,
+        offset_m: contact_offset_m,
+    };
+    let mut out = FittedBody {
+        units: n,
+        yaw_rad: [0.0; MAX_UNITS],
+        pitch_rad: [0.0; MAX_UNITS],
+        axle_s_m: [0.0; MAX_UNITS],
+        wheel_link: [Rotation::identity(); MAX_UNITS],
+        head_s_m: 0.0,
+    };
+    // The tail end: at the plan's tail arc, in the curve frame there.
+    let mut s = plan.tail_s_m(l);
+    let (mut a, _, mut g) = line.point(s);
+    out.axle_s_m[n - 1] = s;
+    // Modules from the tail forward: module j spans axles 2j+2 (rear) → 2j (front).
+    for j in (0..m).rev() {
+        let rear = 2 * j + 2;
+        let has_joint = rear < n - 1; // the tail end axle has no pitch joint
+        if plan.mode[j] == Mode::Normal {
+            for u in [rear, rear - 1] {
+                let (s_next, psi, phi) = normal_step(line, &a, &g, s, 2.0 * l);
+                if u < n - 1 {
+                    out.pitch_rad[u] = psi;
+                }
+                out.yaw_rad[u] = phi;
+                let ahead_of_axle = g * ry(-psi);
+                out.wheel_link[u] = ahead_of_axle;
+                g = ahead_of_axle * rz(-phi);
+                // The chain's own position (on the line to the solver's tolerance).
+                a += (ahead_of_axle * Vector3::x() + g * Vector3::x()) * l;
+                s = s_next;
+                out.axle_s_m[u - 1] = s;
+            }
+        } else {
+            let fold = fold_angle_rad(plan.length_m[j], l);
+            let (s_next, psi_c) = chord_step(line, &a, &g, s, plan.length_m[j]);
+            if has_joint {
+                out.pitch_rad[rear] = psi_c + fold;
+            }
+            let chord = g * ry(-psi_c);
+            // Eq. 6 inside the module; the links' frames follow from it.
+            out.yaw_rad[rear] = 0.0;
+            out.pitch_rad[rear - 1] = -2.0 * fold;
+            out.yaw_rad[rear - 1] = 0.0;
+            out.wheel_link[rear] = chord * ry(-fold);
+            out.wheel_link[rear - 1] = chord * ry(fold);
+            out.axle_s_m[rear - 1] = 0.5 * (s + s_next);
+            a += chord * Vector3::x() * plan.length_m[j];
+            g = chord * ry(fold);
+            s = s_next;
+            out.axle_s_m[rear - 2] = s;
+        }
+    }
+    // The head unit: the tip on the line through pitch joint 1 and yaw joint 1.
+    let (s_tip, psi, phi) = normal_step(line, &a, &g, s, 2.0 * l);
+    out.pitch_rad[0] = psi;
+    out.yaw_rad[0] = phi;
+    out.wheel_link[0] = g * ry(-psi);
+    out.head_s_m = s_tip;
+    out
+}
