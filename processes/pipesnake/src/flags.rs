@@ -2,8 +2,22 @@
 //! does anything; `main.rs` hands each parsed command to the library call that does it.
 
 use crate::run::Driver;
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
+
+/// A Dynamixel bus to use instead of the default (the emulator, or the config's `[driver]`).
+#[derive(Args, Debug, Clone, Default)]
+pub struct BusFlags {
+    /// Serial port of the bus.
+    #[arg(long)]
+    pub port: Option<PathBuf>,
+    /// Baud rate of the bus.
+    #[arg(long)]
+    pub baud: Option<u32>,
+    /// Dynamixel protocol, 1 or 2.
+    #[arg(long)]
+    pub protocol: Option<u8>,
+}
 
 /// Control stack for an articulated wheeled robot in pipes (Sawabe et al. 2019).
 #[derive(Parser)]
@@ -73,14 +87,8 @@ pub enum Bench {
         #[arg(long, default_value = "target/bench-latency")]
         work_dir: PathBuf,
         /// A real Dynamixel bus instead of the emulator (needs --live-servos).
-        #[arg(long)]
-        port: Option<PathBuf>,
-        /// Baud rate of the bus.
-        #[arg(long)]
-        baud: Option<u32>,
-        /// Dynamixel protocol, 1 or 2.
-        #[arg(long)]
-        protocol: Option<u8>,
+        #[command(flatten)]
+        bus: BusFlags,
         /// With --port: the servos will move as the scenario commands (robot on a stand!).
         #[arg(long)]
         live_servos: bool,
@@ -184,15 +192,9 @@ pub enum Command {
         /// Simulator or the Dynamixel driver.
         #[arg(long, value_enum, default_value = "sim")]
         driver: Driver,
-        /// Serial port of the Dynamixel bus (with --driver serial).
-        #[arg(long)]
-        port: Option<PathBuf>,
-        /// Baud rate (with --driver serial).
-        #[arg(long)]
-        baud: Option<u32>,
-        /// Dynamixel protocol, 1 or 2 (with --driver serial).
-        #[arg(long)]
-        protocol: Option<u8>,
+        /// The Dynamixel bus (with --driver serial).
+        #[command(flatten)]
+        bus: BusFlags,
     },
     /// Dynamixel tools.
     #[command(subcommand)]

@@ -17,7 +17,7 @@ mod run;
 use anyhow::Context;
 use clap::Parser;
 use failure::{Failure, Result};
-use flags::{Bench, Cli, Command, Dxl, Log};
+use flags::{Bench, BusFlags, Cli, Command, Dxl, Log};
 use pipesnake_log::latency;
 use pipesnake_runtime::signals;
 use pipesnake_types::config::WaitMode;
@@ -46,9 +46,12 @@ fn dispatch(command: Command) -> Result {
             time_scale,
             units,
             driver,
-            port,
-            baud,
-            protocol,
+            bus:
+                BusFlags {
+                    port,
+                    baud,
+                    protocol,
+                },
         } => {
             let opts = run::RunOptions {
                 scenario,
@@ -115,9 +118,12 @@ fn dispatch(command: Command) -> Result {
             scenario,
             json,
             work_dir,
-            port,
-            baud,
-            protocol,
+            bus:
+                BusFlags {
+                    port,
+                    baud,
+                    protocol,
+                },
             live_servos,
         }) => {
             if port.is_some() && !live_servos {

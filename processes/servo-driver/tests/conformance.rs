@@ -66,7 +66,11 @@ fn emulator(protocol: Protocol) -> Emulator {
 /// The driver over an in-memory port.
 fn memory(protocol: Protocol) -> DriverRig<EmulatorPort> {
     let (port, emu) = EmulatorPort::new(emulator(protocol));
-    rig(Bus::new(port, protocol, 1_000_000), 200, Clock::Stepped(emu))
+    rig(
+        Bus::new(port, protocol, 1_000_000),
+        200,
+        Clock::Stepped(emu),
+    )
 }
 
 /// The driver opening the emulator's pty like a device.
