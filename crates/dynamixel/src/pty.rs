@@ -8,8 +8,30 @@ use std::os::fd::{FromRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-/// Serves `emu` on a new pty; returns the slave's device path (also linked at `link`).
+/// How servo time passes for an emulator on a pty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Clock {
+    /// With the wall clock: the servos move by the time between requests (a robot's worth of
+    /// servos for `pipesnake dxl emulate`, the bench and the end-to-end tests).
+    RealTime,
+    /// Only when the owner calls [`Emulator::advance`]: the driver's bytes still cross a real pty,
+    /// but what the servos do no longer depends on how loaded the machine is (the conformance
+    /// suite).
+    Manual,
+}
+
+/// Serves `emu` on a new pty in real time; returns the slave's device path (also linked at
+/// `link`).
 pub fn serve(emu: Arc<Mutex<Emulator>>, link: Option<&Path>) -> io::Result<PathBuf> {
+    serve_with(emu, link, Clock::RealTime)
+}
+
+/// [`serve`] with the servos' clock chosen.
+pub fn serve_with(
+    emu: Arc<Mutex<Emulator>>,
+    link: Option<&Path>,
+    clock: Clock,
+) -> io::Result<PathBuf> {
     let (mut master, mut slave) = (0, 0);
     let mut name = [0 as libc::c_char; 128];
     // SAFETY: openpty writes two fds and a NUL-terminated name into the buffers given.
@@ -64,7 +86,9 @@ pub fn serve(emu: Arc<Mutex<Emulator>>, link: Option<&Path>) -> io::Result<PathB
             {
                 let Ok(mut e) = emu.lock() else { return };
                 let now = std::time::Instant::now();
-                e.advance((now - last).as_secs_f64());
+                if clock == Clock::RealTime {
+                    e.advance((now - last).as_secs_f64());
+                }
                 last = now;
                 e.pending_delay_us = 0;
                 let before = rx.len();

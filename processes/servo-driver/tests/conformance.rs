@@ -1,10 +1,12 @@
 //! The servo contract's conformance suite against the Dynamixel driver: over an in-memory port
 //! to the bus emulator (the driver's bytes, stepped cycle by cycle) and over a real pty (the
-//! driver opening a serial device, the emulator answering from its own thread), both protocols.
+//! driver opening a serial device, the emulator answering from its own thread), both protocols;
+//! servo time is the suite's on both.
 
 use pipesnake_dynamixel::bus::{Bus, Port};
 use pipesnake_dynamixel::emulator::{Emulator, Faults};
 use pipesnake_dynamixel::mem::{EmulatorHandle, EmulatorPort};
+use pipesnake_dynamixel::pty;
 use pipesnake_dynamixel::table::{Protocol, RAD_PER_TICK};
 use pipesnake_servo::conformance::Rig;
 use pipesnake_servo::ServoLimits;
@@ -32,16 +34,14 @@ fn id_of(role: Role) -> u8 {
     specs().iter().find(|s| s.role == role).unwrap().id
 }
 
-/// How servo time passes for the emulator behind the driver.
+/// The emulator behind the driver. Its servos move only when the suite advances them, over the
+/// in-memory port and over the pty alike (the pty's clock is manual), so no assertion depends on
+/// how loaded the machine is.
 enum Clock {
-    /// Over an in-memory port: only when the suite says so, cycle by cycle.
+    /// Over an in-memory port.
     Stepped(EmulatorHandle),
-    /// Over a pty: the emulator's servos move in real time, so cycles are paced to absolute
-    /// deadlines (the servos see the suite's period, not the period plus the cycle's cost).
-    RealTime {
-        emu: Arc<Mutex<Emulator>>,
-        next: Option<std::time::Instant>,
-    },
+    /// Over a pty: the driver's bytes cross a real pseudo-terminal.
+    Pty(Arc<Mutex<Emulator>>),
 }
 
 /// The driver on a port to the bus emulator, both protocols.
@@ -76,14 +76,14 @@ fn memory(protocol: Protocol) -> DriverRig<EmulatorPort> {
 /// The driver opening the emulator's pty like a device.
 fn pty(protocol: Protocol) -> DriverRig<Box<dyn serialport::SerialPort>> {
     let emu = Arc::new(Mutex::new(emulator(protocol)));
-    let path = pipesnake_dynamixel::pty::serve(emu.clone(), None).unwrap();
+    let path = pipesnake_dynamixel::pty::serve_with(emu.clone(), None, pty::Clock::Manual).unwrap();
     let port = serialport::new(path.to_string_lossy(), 1_000_000)
         .timeout(Duration::from_millis(5))
         .open()
         .unwrap();
     // A loaded machine's thread wake-ups, not the wire, are slow here: a wide reply margin.
     let bus = Bus::new(port, protocol, 1_000_000);
-    rig(bus, 20_000, Clock::RealTime { emu, next: None })
+    rig(bus, 20_000, Clock::Pty(emu))
 }
 
 impl<P: Port> Rig for DriverRig<P> {
@@ -107,20 +107,15 @@ impl<P: Port> Rig for DriverRig<P> {
         STALE_AFTER.as_secs_f64()
     }
     fn advance(&mut self, dt_s: f64) {
-        match &mut self.clock {
+        match &self.clock {
             Clock::Stepped(emu) => emu.advance(dt_s),
-            Clock::RealTime { next, .. } => {
-                let now = std::time::Instant::now();
-                let due = next.unwrap_or(now) + Duration::from_secs_f64(dt_s);
-                std::thread::sleep(due.saturating_duration_since(now));
-                *next = Some(due);
-            }
+            Clock::Pty(emu) => emu.lock().unwrap().advance(dt_s),
         }
     }
     fn silence(&mut self, role: Role) {
         let mut emu = match &self.clock {
             Clock::Stepped(emu) => emu.lock(),
-            Clock::RealTime { emu, .. } => emu.lock().unwrap(),
+            Clock::Pty(emu) => emu.lock().unwrap(),
         };
         emu.servos.get_mut(&id_of(role)).unwrap().faults = Faults {
             drop_every: 1,
