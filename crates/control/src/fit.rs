@@ -53,14 +53,15 @@ use crate::MAX_UNITS;
 /// bisection that guards it needs under 40 over its bracket).
 pub const MAX_ITERATIONS: usize = 40;
 
-/// Which fit turns the plan into joint angles.
+/// Which fit turns the plan into joint angles. The default is the paper's until the on-curve fit
+/// meets its goals on every route (bends about the yaw axes, the tick budget: see the README).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Fit {
     /// The paper's eqs. (3a–3d): curvature integrated over the links (for reproducing its
     /// figures; wheels overhang the contact line in bends).
+    #[default]
     Paper,
     /// Wheel axles on the contact line, angles from the chords (this module).
-    #[default]
     OnCurve,
 }
 
