@@ -183,6 +183,39 @@ fn case2_runs_to_completion() {
     every_topic_without_gaps(&log(&dir));
 }
 
+/// Case 1 with `[kinematics] fit = "on-curve"`: the wheels stay within the press margin plus the
+/// simulated servos' lag behind their targets (measured 4.0–5.1 mm worst over runs, the lag
+/// depending on when targets arrive; the paper fit measures 19.4 mm in the same run; bound 8 mm), and
+/// `replay --verify` recomputes the run with the fit its config names.
+#[test]
+fn case1_with_the_on_curve_fit() {
+    let dir = temp_dir("case1-on-curve");
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("base.toml");
+    std::fs::write(&config, "[kinematics]\nfit = \"on-curve\"\n").unwrap();
+    let out = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args(["run", "--scenario"])
+        .arg(scenario("case1"))
+        .arg("--config")
+        .arg(&config)
+        .arg("--log-dir")
+        .arg(&dir)
+        .args(["--time-scale", &SCALE.to_string()])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let s = assert_finished(&out, &dir);
+    let worst = s["worst_penetration_m"].as_f64().unwrap();
+    assert!(worst <= 0.008, "worst penetration {worst} m");
+    let out = pipesnake(&["replay", "--verify", s["log"].as_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(
+        stdout.contains("bit for bit by the on-curve fit"),
+        "{stdout}"
+    );
+}
+
 /// Kills `binary` once the head is in the vertical pipe and checks the run still completes.
 fn kill_mid_run(binary: &str, name: &str) -> (std::path::PathBuf, serde_json::Value, Vec<Record>) {
     let dir = temp_dir(name);

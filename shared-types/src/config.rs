@@ -3,6 +3,7 @@
 //! file, the field and the problem; a process given a bad file starts nothing and exits 2.
 
 use crate::names::validate_prefix;
+pub use pipesnake_control::fit::Fit;
 use pipesnake_control::robot::RobotParams;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -382,6 +383,9 @@ pub struct KinematicsConfig {
     pub lock_memory: bool,
     /// How to wait for plans.
     pub wait: WaitMode,
+    /// Which fit turns plans into joint angles: `"paper"` (eqs. 3a–3d, the default) or
+    /// `"on-curve"` (wheel axles on the contact line; see the README for where it holds).
+    pub fit: Fit,
 }
 
 impl Default for KinematicsConfig {
@@ -392,6 +396,7 @@ impl Default for KinematicsConfig {
             realtime_priority: 50,
             lock_memory: true,
             wait: WaitMode::Event,
+            fit: Fit::Paper,
         }
     }
 }
@@ -964,6 +969,12 @@ mod tests {
         assert_eq!(e.field, "time_scale", "{e}");
         let e = parse("rate_hz = 1e-300\n").unwrap_err();
         assert_eq!(e.field, "rate_hz", "{e}");
+        // The fit: two names, the paper's by default.
+        assert_eq!(parse("").unwrap().kinematics.fit, Fit::Paper);
+        let c = parse("[kinematics]\nfit = \"on-curve\"\n").unwrap();
+        assert_eq!(c.kinematics.fit, Fit::OnCurve);
+        let e = parse("[kinematics]\nfit = \"chords\"\n").unwrap_err();
+        assert_eq!(e.field, "kinematics.fit", "{e}");
         // The kinematic simulator's section no longer holds the contract's settings.
         let e = parse("[simulator]\ntargets_deadline_s = 0.2\n").unwrap_err();
         assert_eq!(e.field, "simulator.targets_deadline_s", "{e}");

@@ -187,7 +187,7 @@ impl Plan {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/TargetCurve/v1")]
+#[type_name("pipesnake/TargetCurve/v2")]
 pub struct TargetCurve {
     /// Header.
     pub header: Header,
@@ -209,14 +209,24 @@ pub struct TargetCurve {
     pub regions: [[f64; 2]; MAX_REGIONS],
     /// Arc of the route's end, m.
     pub end_s_m: f64,
+    /// The wheels' contact line lies this far from the curve along −e_y, m (0 when the curve is
+    /// the contact line, wall mode).
+    pub contact_offset_m: f64,
 }
 
 impl TargetCurve {
     /// Encodes a curve and its regions.
-    pub fn from_control(version: u32, curve: &Curve, regions: &Regions, end_s_m: f64) -> Self {
+    pub fn from_control(
+        version: u32,
+        curve: &Curve,
+        regions: &Regions,
+        end_s_m: f64,
+        contact_offset_m: f64,
+    ) -> Self {
         let mut m = TargetCurve {
             version,
             end_s_m,
+            contact_offset_m,
             ..Default::default()
         };
         let o = curve.origin();
@@ -475,7 +485,7 @@ impl Health {
 const _: () = assert!(core::mem::size_of::<Header>() == 32);
 const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 56);
 const _: () = assert!(core::mem::size_of::<Plan>() == 256);
-const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1304);
+const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1312);
 const _: () = assert!(core::mem::size_of::<JointTargets>() == 472);
 const _: () = assert!(core::mem::size_of::<ServoReading>() == 48);
 const _: () = assert!(core::mem::size_of::<ServoState>() == 2504);
@@ -534,7 +544,8 @@ mod tests {
             ],
         };
         let d = r.design(&RobotParams::default()).unwrap();
-        let msg = TargetCurve::from_control(3, &d.curve, &d.regions, d.end_s_m);
+        let msg = TargetCurve::from_control(3, &d.curve, &d.regions, d.end_s_m, 0.064);
+        assert_eq!(msg.contact_offset_m, 0.064);
         let (c, regs) = msg.to_control().unwrap();
         assert_eq!(c.segments(), d.curve.segments());
         assert_eq!(regs, d.regions);

@@ -375,7 +375,7 @@ fn record_command(rec: &mut Recorder, plan_ns: u64, t: &JointTargets, st: &Servo
 /// The floor: one thread, no IPC.
 fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Result<Variant> {
     let mut planner = Planner::new(config, loaded, None)?;
-    let mut kin = Kinematics::new(config.robot);
+    let mut kin = Kinematics::new(config.robot, config.kinematics.fit);
     kin.set_curve(&planner.curve_message())
         .map_err(|e| Error::failed(format!("curve: {e}")))?;
     let mut driver = local_driver(config, opts.port.is_some())?;
@@ -476,7 +476,7 @@ pub fn uds_stage(socket: &Path, config: &Path, pin: bool) -> Result<()> {
     }
     let mut s = UnixStream::connect(socket)
         .map_err(|e| Error::failed(format!("connecting {}: {e}", socket.display())))?;
-    let mut kin = Kinematics::new(config.robot);
+    let mut kin = Kinematics::new(config.robot, config.kinematics.fit);
     let mut buf = vec![];
     loop {
         match read_frame(&mut s, &mut buf)? {

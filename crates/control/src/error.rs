@@ -57,7 +57,8 @@ impl Error {
         }
     }
 
-    pub(crate) fn param(field: impl Into<String>, value: f64, expected: impl Into<String>) -> Self {
+    /// An invalid parameter: `field` had `value`, `expected` says what it should be.
+    pub fn param(field: impl Into<String>, value: f64, expected: impl Into<String>) -> Self {
         Error::InvalidParameter {
             field: field.into(),
             value,

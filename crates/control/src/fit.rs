@@ -55,7 +55,8 @@ pub const MAX_ITERATIONS: usize = 40;
 
 /// Which fit turns the plan into joint angles. The default is the paper's until the on-curve fit
 /// meets its goals on every route (bends about the yaw axes, the tick budget: see the README).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Fit {
     /// The paper's eqs. (3a–3d): curvature integrated over the links (for reproducing its
     /// figures; wheels overhang the contact line in bends).

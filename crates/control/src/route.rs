@@ -286,6 +286,9 @@ pub struct DesignedRoute {
     pub centre_curve: Curve,
     /// The contact line (equal to `curve` in wall mode).
     pub contact_curve: Curve,
+    /// How far the contact line lies from `curve` along −e_y, m: 0 in wall mode, the anti-slip
+    /// geometry's contact offset D_eff/2 − r in centre mode.
+    pub curve_contact_offset_m: f64,
     /// Curved regions to pass, in curve s, merged where closer than `merge_gap_m`.
     pub regions: Regions,
     /// Regions closer than this are passed as one, m (4l + (m − 1) L_min; see the scheduler).
@@ -537,6 +540,7 @@ impl Route {
             curve,
             centre_curve,
             contact_curve,
+            curve_contact_offset_m: if wall { 0.0 } else { d },
             regions: Regions::new(&merged)?,
             merge_gap_m,
             end_s_m: s_curve,

@@ -1,6 +1,6 @@
 //! The kinematics process's logic: a pure map from (curve, plan) to joint targets. It keeps the
 //! decoded curve between plans (decoding happens once per curve version, off the per-tick path)
-//! and nothing else, so the same inputs give bit-identical outputs whoever runs it — the process,
+//! and the fit chosen in the config (`[kinematics] fit`), and nothing else, so the same inputs give bit-identical outputs whoever runs it — the process,
 //! `pipesnake replay` or a test.
 
 #![warn(missing_docs)]
@@ -8,7 +8,8 @@
 pub mod process;
 
 use pipesnake_control::curve::Curve;
-use pipesnake_control::joints::joint_targets;
+use pipesnake_control::fit::Fit;
+use pipesnake_control::joints::targets;
 use pipesnake_control::robot::RobotParams;
 use pipesnake_types::messages::{JointTargets, Plan, TargetCurve};
 
@@ -31,19 +32,33 @@ pub enum Skip {
 /// Curve state and the per-tick computation.
 pub struct Kinematics {
     robot: RobotParams,
-    curve: Option<(u32, Curve)>,
+    fit: Fit,
+    /// Version, curve, and its contact offset, m.
+    curve: Option<(u32, Curve, f64)>,
 }
 
 impl Kinematics {
-    /// For `robot`, with no curve yet.
-    pub fn new(robot: RobotParams) -> Self {
-        Kinematics { robot, curve: None }
+    /// For `robot`, computing by `fit`, with no curve yet.
+    pub fn new(robot: RobotParams, fit: Fit) -> Self {
+        Kinematics {
+            robot,
+            fit,
+            curve: None,
+        }
     }
 
     /// Takes a new curve message (decoded once).
     pub fn set_curve(&mut self, msg: &TargetCurve) -> Result<(), pipesnake_control::Error> {
         let (curve, _) = msg.to_control()?;
-        self.curve = Some((msg.version, curve));
+        let offset = msg.contact_offset_m;
+        if !(offset.is_finite() && (0.0..1.0).contains(&offset)) {
+            return Err(pipesnake_control::Error::param(
+                "curve.contact_offset_m",
+                offset,
+                "a finite offset in [0, 1) m",
+            ));
+        }
+        self.curve = Some((msg.version, curve, offset));
         Ok(())
     }
 
@@ -54,7 +69,7 @@ impl Kinematics {
 
     /// Joint targets for `plan` (eqs. 3–8): the hot path, no allocation.
     pub fn targets(&self, plan: &Plan) -> Result<JointTargets, Skip> {
-        let Some((version, curve)) = &self.curve else {
+        let Some((version, curve, offset)) = &self.curve else {
             return Err(Skip::NoCurve);
         };
         if *version != plan.curve_version {
@@ -64,7 +79,7 @@ impl Kinematics {
             });
         }
         let p = plan.to_control().map_err(Skip::BadPlan)?;
-        let jt = joint_targets(curve, &p, &self.robot);
+        let jt = targets(self.fit, curve, *offset, &p, &self.robot);
         let mut out = JointTargets::default();
         out.set_from_control(&jt);
         out.header.tick = plan.header.tick;
@@ -72,5 +87,69 @@ impl Kinematics {
         out.curve_version = *version;
         out.hold = plan.estop;
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pipesnake_control::joints::{joint_targets, on_curve_targets};
+    use pipesnake_control::route::Route;
+    use pipesnake_control::scheduler::{step, Mode, Operator, SchedulerParams};
+
+    /// A case-1 plan with module 1 in the bend, its curve message and the route.
+    fn in_the_bend() -> (Plan, TargetCurve, pipesnake_control::route::DesignedRoute) {
+        let robot = RobotParams::default();
+        let d = Route::paper_case1().design(&robot).unwrap();
+        let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
+        let mut plan = pipesnake_control::scheduler::Plan::initial(&p, &d.regions, 1.95).unwrap();
+        let op = Operator {
+            head_speed_m_s: 0.05,
+            omega_add_rad_s: 0.0,
+        };
+        while plan.mode[0] != Mode::Normal || plan.head_s_m < 2.3 {
+            plan = step(&plan, &op, &d.regions, &p);
+        }
+        let mut msg = Plan::default();
+        msg.set_from_control(&plan);
+        msg.curve_version = 1;
+        let curve = TargetCurve::from_control(1, &d.curve, &d.regions, d.end_s_m, 0.0);
+        (msg, curve, d)
+    }
+
+    #[test]
+    fn the_configured_fit_computes_the_targets() {
+        let robot = RobotParams::default();
+        let (plan, curve, d) = in_the_bend();
+        let p = plan.to_control().unwrap();
+        for (fit, expected) in [
+            (Fit::Paper, joint_targets(&d.curve, &p, &robot)),
+            (Fit::OnCurve, on_curve_targets(&d.curve, 0.0, &p, &robot)),
+        ] {
+            let mut kin = Kinematics::new(robot, fit);
+            kin.set_curve(&curve).unwrap();
+            let got = kin.targets(&plan).unwrap();
+            let mut want = JointTargets::default();
+            want.set_from_control(&expected);
+            assert_eq!(got.yaw_rad, want.yaw_rad, "{fit:?}");
+            assert_eq!(got.pitch_rad, want.pitch_rad, "{fit:?}");
+            assert_eq!(got.wheel_rad_s, want.wheel_rad_s, "{fit:?}");
+        }
+        // In the bend the two fits differ: they are not the same computation under two names.
+        let (a, b) = (
+            joint_targets(&d.curve, &p, &robot),
+            on_curve_targets(&d.curve, 0.0, &p, &robot),
+        );
+        assert!((0..10).any(|u| (a.pitch_rad[u] - b.pitch_rad[u]).abs() > 1e-3));
+    }
+
+    #[test]
+    fn a_curve_with_a_bad_contact_offset_is_refused_by_name() {
+        let (_, mut curve, _) = in_the_bend();
+        curve.contact_offset_m = f64::NAN;
+        let mut kin = Kinematics::new(RobotParams::default(), Fit::OnCurve);
+        let e = kin.set_curve(&curve).unwrap_err();
+        assert!(e.to_string().contains("curve.contact_offset_m"), "{e}");
+        assert_eq!(kin.curve_version(), None);
     }
 }

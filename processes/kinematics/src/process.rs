@@ -58,7 +58,7 @@ impl<S: Service> Process<S> for KinematicsProcess<S> {
         let applied = realtime::apply(k.pin.then_some(k.cpu), k.realtime_priority, k.lock_memory);
         tracing::info!(?applied, ?wait, "kinematics set up");
         Ok(KinematicsProcess {
-            kin: Kinematics::new(ctx.config.robot),
+            kin: Kinematics::new(ctx.config.robot, k.fit),
             wait,
             plans: ctx.ipc.subscriber::<Plan>(BACKLOG)?,
             curves: ctx.ipc.subscriber::<TargetCurve>(2)?,

@@ -80,7 +80,7 @@ fn dispatch(command: Command) -> Result {
         Command::Analyze(a) => analyze::run(&a).map_err(Failure::Input),
         Command::Replay { log, verify: _ } => {
             let v = replay::verify(&log)?;
-            println!("{} joint-target messages recomputed bit for bit ({} without their plan in the log)", v.identical, v.without_plan);
+            println!("{} joint-target messages recomputed bit for bit by the {} fit ({} without their plan in the log)", v.identical, v.fit.name(), v.without_plan);
             println!("{} plans re-planned from the logged operator commands bit for bit ({} planner restarts followed)", v.plans_identical, v.planner_restarts);
             Ok(())
         }

@@ -26,6 +26,8 @@ pub struct Verified {
     pub identical: usize,
     /// Targets whose plan is not in the log (not verified).
     pub without_plan: usize,
+    /// The fit the run's kinematics used (from the logged config).
+    pub fit: pipesnake_types::config::Fit,
 }
 
 fn first_difference(a: &JointTargets, b: &JointTargets) -> Option<String> {
@@ -76,7 +78,7 @@ pub fn verify(path: &Path) -> Result<Verified> {
     if targets.is_empty() {
         bail!("{}: no joint targets to verify", path.display());
     }
-    let mut kin = Kinematics::new(robot);
+    let mut kin = Kinematics::new(robot, cfg.kinematics.fit);
     let curve = curves
         .last()
         .ok_or_else(|| anyhow!("{}: no curve logged", path.display()))?;
@@ -90,6 +92,7 @@ pub fn verify(path: &Path) -> Result<Verified> {
         planner_restarts: 0,
         identical: 0,
         without_plan: 0,
+        fit: cfg.kinematics.fit,
     };
     replan(&cfg, scenario, &records, &plans, &mut v)?;
     for t in &targets {

@@ -92,6 +92,7 @@ impl Planner {
             &self.designed.curve,
             &self.designed.regions,
             self.designed.end_s_m,
+            self.designed.curve_contact_offset_m,
         )
     }
 

@@ -59,7 +59,7 @@ fn planner_and_kinematics_step_in_one_process_from_recorded_inputs() {
         source: 1,
         ..Default::default()
     };
-    let mut reference = Kinematics::new(c.robot);
+    let mut reference = Kinematics::new(c.robot, c.kinematics.fit);
     let mut plans = vec![];
     let mut targets = vec![];
     for tick in 0..60 {

@@ -20,8 +20,9 @@
 
 pub mod process;
 
-use pipesnake_control::fk::place_on_curve;
-use pipesnake_control::joints::joint_targets;
+use pipesnake_control::fit::{fit_on_curve, Fit};
+use pipesnake_control::fk::place_on_curve_at;
+use pipesnake_control::joints::targets;
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
 use pipesnake_control::scheduler::{self, Mode};
@@ -60,6 +61,9 @@ pub struct Sim {
     pub worst_slip_m_s: f64,
     /// Ticks spent in the safe state.
     pub safe_ticks: u64,
+    /// The fit kinematics uses: where it puts the braced modules along the wall, and the wheel
+    /// speeds that roll without slip.
+    fit: Fit,
     /// The newest plan observed.
     plan: Option<Plan>,
     /// The plan the body was last placed with; held while the servos hold.
@@ -68,17 +72,25 @@ pub struct Sim {
 }
 
 impl Sim {
-    /// A robot standing braced at the start of `designed` in the shape of `start`; a silenced
-    /// servo goes stale after `stale_after_ns`.
+    /// A robot standing braced at the start of `designed` in the shape `fit` gives `start`; a
+    /// silenced servo goes stale after `stale_after_ns`.
     pub fn new(
         robot: RobotParams,
         designed: DesignedRoute,
         config: SimulatorConfig,
+        fit: Fit,
         start: &scheduler::Plan,
         stale_after_ns: u64,
     ) -> Self {
-        let jt = joint_targets(&designed.curve, start, &robot);
+        let jt = targets(
+            fit,
+            &designed.curve,
+            designed.curve_contact_offset_m,
+            start,
+            &robot,
+        );
         Sim {
+            fit,
             robot,
             designed,
             config,
@@ -277,18 +289,26 @@ impl Sim {
 
         let mut at = *plan;
         at.head_s_m = head;
-        let body = place_on_curve(
+        // The braced modules sit on the wall where the fit puts them (the on-curve fit's walk
+        // puts those ahead of a bend further along than the plan's arcs).
+        let (curve, offset) = (&self.designed.curve, self.designed.curve_contact_offset_m);
+        let braced_arcs = match self.fit {
+            Fit::Paper => at.arcs(self.robot.link_length_m).axle_s_m,
+            Fit::OnCurve => fit_on_curve(curve, offset, &at, &self.robot).axle_s_m,
+        };
+        let body = place_on_curve_at(
             &self.yaw_rad[..n],
             &self.pitch_rad[..n - 1],
             &at,
-            &self.designed.curve,
-            0.0,
+            &braced_arcs,
+            curve,
+            offset,
             &self.robot,
         );
         truth.head_m = body.head_m.into();
         let mut no_slip_plan = at;
         no_slip_plan.omega_add_rad_s = 0.0;
-        let no_slip = joint_targets(&self.designed.curve, &no_slip_plan, &self.robot);
+        let no_slip = targets(self.fit, curve, offset, &no_slip_plan, &self.robot);
         for a in 0..n {
             truth.axle_m[a] = body.axle_m[a].into();
             let pen = self.designed.bore.wheel_penetration_m(
@@ -375,7 +395,9 @@ mod tests {
         plan: &scheduler::Plan,
     ) -> (JointTargets, Plan) {
         let mut t = JointTargets::default();
-        t.set_from_control(&joint_targets(&d.curve, plan, robot));
+        t.set_from_control(&pipesnake_control::joints::joint_targets(
+            &d.curve, plan, robot,
+        ));
         let mut p = Plan::default();
         p.set_from_control(plan);
         (t, p)
@@ -384,7 +406,14 @@ mod tests {
     #[test]
     fn its_odometry_tracks_the_plan_through_the_elbow() {
         let (robot, d, p, mut plan) = setup();
-        let mut sim = Sim::new(robot, d.clone(), SimulatorConfig::default(), &plan, 1 << 40);
+        let mut sim = Sim::new(
+            robot,
+            d.clone(),
+            SimulatorConfig::default(),
+            Fit::Paper,
+            &plan,
+            1 << 40,
+        );
         let op = Operator {
             head_speed_m_s: 0.05,
             omega_add_rad_s: 0.0,
@@ -418,7 +447,14 @@ mod tests {
     #[test]
     fn held_servos_keep_the_body_where_it_was() {
         let (robot, d, p, mut plan) = setup();
-        let mut sim = Sim::new(robot, d.clone(), SimulatorConfig::default(), &plan, 1 << 40);
+        let mut sim = Sim::new(
+            robot,
+            d.clone(),
+            SimulatorConfig::default(),
+            Fit::Paper,
+            &plan,
+            1 << 40,
+        );
         let op = Operator {
             head_speed_m_s: 0.05,
             omega_add_rad_s: 0.0,

@@ -45,6 +45,7 @@ impl<S: Service> Process<S> for Simulator<S> {
             robot,
             d.clone(),
             c.simulator.clone(),
+            c.kinematics.fit,
             &start,
             c.wall_ns(c.driver.stale_after_s),
         );

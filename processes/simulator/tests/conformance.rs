@@ -23,7 +23,14 @@ impl SimRig {
         let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
         let start = Plan::initial(&p, &d.regions, 1.95).unwrap();
         SimRig {
-            sim: Sim::new(robot, d, SimulatorConfig::default(), &start, STALE_AFTER_NS),
+            sim: Sim::new(
+                robot,
+                d,
+                SimulatorConfig::default(),
+                pipesnake_control::fit::Fit::Paper,
+                &start,
+                STALE_AFTER_NS,
+            ),
             now_ns: 0,
         }
     }
