@@ -183,12 +183,15 @@ fn case2_runs_to_completion() {
     every_topic_without_gaps(&log(&dir));
 }
 
-/// Case 1 with `[kinematics] fit = "on-curve"`: the wheels stay within the press margin plus the
-/// simulated servos' lag behind their targets (measured 4.0–5.1 mm worst over runs, the lag
-/// depending on when targets arrive; the paper fit measures 19.4 mm in the same run; bound 8 mm), and
-/// `replay --verify` recomputes the run with the fit its config names.
+/// Case 1 with `[kinematics] fit = "on-curve"`: every logged joint-target message, placed in the
+/// pipe by forward kinematics and its braced modules where the fit puts them, keeps every wheel
+/// within 0.5 mm of the press margin (the commands, not the simulated servos: their lag behind
+/// late targets depends on how loaded the machine is — 4 to 9 mm seen), and `replay --verify`
+/// recomputes the run with the fit its config names.
 #[test]
 fn case1_with_the_on_curve_fit() {
+    use pipesnake_control::fit::fit_on_curve;
+    use pipesnake_control::fk::place_on_curve_at;
     let dir = temp_dir("case1-on-curve");
     std::fs::create_dir_all(&dir).unwrap();
     let config = dir.join("base.toml");
@@ -205,8 +208,47 @@ fn case1_with_the_on_curve_fit() {
         .output()
         .unwrap();
     let s = assert_finished(&out, &dir);
-    let worst = s["worst_penetration_m"].as_f64().unwrap();
-    assert!(worst <= 0.008, "worst penetration {worst} m");
+    let robot = pipesnake_control::robot::RobotParams::default();
+    let loaded = pipesnake_types::scenario::Scenario::load(&scenario("case1"), &robot).unwrap();
+    let d = &loaded.designed;
+    let records = log(&dir);
+    let plans: std::collections::HashMap<u64, Plan> = messages::<Plan>(&records, "plan")
+        .into_iter()
+        .map(|p| (p.header.tick, p))
+        .collect();
+    let (mut worst, mut checked) = (f64::NEG_INFINITY, 0);
+    for t in messages::<JointTargets>(&records, "joint_targets") {
+        let Some(plan) = plans.get(&t.header.tick) else {
+            continue;
+        };
+        let plan = plan.to_control().unwrap();
+        let n = t.units as usize;
+        let arcs = fit_on_curve(&d.curve, d.curve_contact_offset_m, &plan, &robot).axle_s_m;
+        let body = place_on_curve_at(
+            &t.yaw_rad[..n],
+            &t.pitch_rad[..n - 1],
+            &plan,
+            &arcs,
+            &d.curve,
+            d.curve_contact_offset_m,
+            &robot,
+        );
+        for a in 0..n {
+            worst = worst.max(d.bore.wheel_penetration_m(
+                &body.axle_m[a],
+                &body.axle_direction(a),
+                robot.wheel_radius_m,
+                robot.wheel_rim_offset_m,
+            ));
+        }
+        checked += 1;
+    }
+    assert!(checked > 10_000, "{checked} targets checked");
+    let margin = d.anti_slip.press_margin_m;
+    assert!(
+        worst - margin <= 0.0005,
+        "worst commanded penetration {worst} m"
+    );
     let out = pipesnake(&["replay", "--verify", s["log"].as_str().unwrap()]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}");

@@ -91,12 +91,17 @@ pub fn local_pose(kappa_p_per_m: f64, kappa_y_per_m: f64, u_m: f64) -> Pose {
     }
     let a = w / k;
     let theta = k * u_m;
+    let (sin, cos) = theta.sin_cos();
     let a_x = a.cross(&ex);
     let a_a_x = a.cross(&a_x);
-    let position_m = ex * u_m + a_x * ((1.0 - theta.cos()) / k) + a_a_x * (u_m - theta.sin() / k);
+    let position_m = ex * u_m + a_x * ((1.0 - cos) / k) + a_a_x * (u_m - sin / k);
+    // Rodrigues: R = I + sin θ [a]× + (1 − cos θ) [a]×², with the sine and cosine above.
+    let k_x = a.cross_matrix();
+    let rotation =
+        Rotation3::from_matrix_unchecked(Matrix3::identity() + k_x * sin + k_x * k_x * (1.0 - cos));
     Pose {
         position_m,
-        rotation: Rotation3::from_scaled_axis(w * u_m),
+        rotation,
     }
 }
 
@@ -225,6 +230,35 @@ impl Curve {
         let (pa, ya) = self.cumulative(a);
         let (pb, yb) = self.cumulative(b);
         (pb - pa, yb - ya)
+    }
+
+    /// The pose at `s` and κ_p there, with one look-up of the piece (the on-curve fit's inner
+    /// loop needs both).
+    pub fn pose_and_kappa_p_at(&self, s: f64) -> (Pose, f64) {
+        if s < 0.0 {
+            return (self.pose[0].compose(&local_pose(0.0, 0.0, s)), 0.0);
+        }
+        match self.locate(s) {
+            Some(k) => {
+                let seg = &self.segments[k];
+                let u = s - self.start_s[k];
+                let start = &self.pose[k];
+                let pose = if seg.is_curved() {
+                    start.compose(&local_pose(seg.kappa_p_per_m, seg.kappa_y_per_m, u))
+                } else {
+                    // A straight piece: along e_r, the frame unchanged.
+                    Pose {
+                        position_m: start.position_m + start.rotation * Vector3::x() * u,
+                        rotation: start.rotation,
+                    }
+                };
+                (pose, seg.kappa_p_per_m)
+            }
+            None => {
+                let end = self.pose[self.count];
+                (end.compose(&local_pose(0.0, 0.0, s - self.length_m())), 0.0)
+            }
+        }
     }
 
     /// Position c(s) and frame (e_r, e_p, e_y) at `s`, exact.

@@ -43,8 +43,7 @@
 //! Everything is explicit and bounded: no allocation, at most [`MAX_ITERATIONS`] evaluations per step,
 //! the same inputs give bit-identical outputs.
 
-use crate::curve::{Curve, Rotation, Vector3};
-use crate::joints::fold_angle_rad;
+use crate::curve::{Curve, Matrix3, Rotation, Vector3};
 use crate::robot::RobotParams;
 use crate::scheduler::{Mode, Plan};
 use crate::MAX_UNITS;
@@ -103,64 +102,110 @@ struct ContactLine<'a> {
 
 impl ContactLine<'_> {
     fn point(&self, s: f64) -> (Vector3<f64>, Vector3<f64>, Rotation) {
-        let pose = self.curve.pose_at(s);
+        let (pose, kp) = self.curve.pose_and_kappa_p_at(s);
         let r = pose.rotation;
-        let (kp, _) = self.curve.curvature_at(s);
         let p = pose.position_m - r * Vector3::z() * self.offset_m;
         (p, r * Vector3::x() * (1.0 - self.offset_m * kp), r)
     }
 }
 
-/// The elementary rotations of the joints: Ry(θ) about e_p, Rz(θ) about e_y.
-fn ry(angle_rad: f64) -> Rotation {
-    Rotation::from_axis_angle(&Vector3::y_axis(), angle_rad)
+/// The elementary rotations of the joints from the cosine and sine of their angle θ:
+/// Ry(−θ) about e_p and Rz(−θ) about e_y (the forward walk turns by minus each joint's angle).
+fn ry_neg(c: f64, s: f64) -> Rotation {
+    Rotation::from_matrix_unchecked(Matrix3::new(c, 0.0, -s, 0.0, 1.0, 0.0, s, 0.0, c))
 }
-fn rz(angle_rad: f64) -> Rotation {
-    Rotation::from_axis_angle(&Vector3::z_axis(), angle_rad)
+fn rz_neg(c: f64, s: f64) -> Rotation {
+    Rotation::from_matrix_unchecked(Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0))
 }
 
-/// Solves h(s) = 0 for s in [lo, hi], where h(lo) < 0 < h(hi), from `guess`, by Newton's method kept inside
-/// the bracket (a step that would leave it bisects instead); `eval` gives (h, h'). At most
-/// [`MAX_ITERATIONS`] evaluations; ends when the bracket or the step is below 1e-12 m.
-fn solve(guess: f64, mut lo: f64, mut hi: f64, mut eval: impl FnMut(f64) -> (f64, f64)) -> f64 {
+/// An angle's cosine and sine, with the angle.
+#[derive(Clone, Copy)]
+struct Turn {
+    rad: f64,
+    cos: f64,
+    sin: f64,
+}
+
+impl Turn {
+    /// The angle of the direction (x, z) in the x–z plane, without trigonometry for cos and sin.
+    fn of(x: f64, z: f64) -> Turn {
+        let r = (x * x + z * z).sqrt();
+        Turn {
+            rad: z.atan2(x),
+            cos: x / r,
+            sin: z / r,
+        }
+    }
+    fn neg(self) -> Turn {
+        Turn {
+            rad: -self.rad,
+            cos: self.cos,
+            sin: -self.sin,
+        }
+    }
+}
+
+/// Solves h(s) = 0 for s in [lo, hi], where h(lo) < 0 < h(hi), from `guess`, by Newton's
+/// method kept inside the bracket (a step that would leave it bisects instead; an exact root
+/// ends it at once); `eval` gives
+/// (h, h', what else it computed at s). At most [`MAX_ITERATIONS`] evaluations; ends when the
+/// step or the bracket is below 1e-12 m, returning the last point evaluated and its extras.
+fn solve<T: Copy>(
+    guess: f64,
+    mut lo: f64,
+    mut hi: f64,
+    mut eval: impl FnMut(f64) -> (f64, f64, T),
+) -> (f64, T) {
     let mut s = guess;
-    for _ in 0..MAX_ITERATIONS {
-        let (h, dh) = eval(s);
+    let (mut h, mut dh, mut at) = eval(s);
+    for _ in 1..MAX_ITERATIONS {
+        if h == 0.0 {
+            break;
+        }
         if h < 0.0 {
             lo = s;
         } else {
             hi = s;
         }
         let newton = s - h / dh;
-        let next = if newton > lo && newton < hi && newton.is_finite() {
+        let next = if newton >= lo && newton <= hi && newton.is_finite() {
             newton
         } else {
             0.5 * (lo + hi)
         };
         if (next - s).abs() < 1e-12 || hi - lo < 1e-12 {
-            return next;
+            break;
         }
         s = next;
+        (h, dh, at) = eval(s);
     }
-    s
+    (s, at)
+}
+
+/// One axle step of a module that follows the curve: the arc of the next axle's foot, and the
+/// pitch turn ψ at this axle and the yaw turn φ at the yaw joint ahead (F3).
+struct NormalStep {
+    s: f64,
+    psi: Turn,
+    phi: Turn,
 }
 
 /// (F2) for a normal step: the arc s ahead of `from_s` whose contact point is reachable from axle
-/// `a` with link frame `g` through a pitch and a yaw joint, and the two angles (ψ, φ) (F3).
+/// `a` with link frame `g` through a pitch and a yaw joint, and the two angles (F3).
 ///
 /// (F2) is solved as h(s) = |v|² − 2l·|v_xz| = 0 (the same condition, free of the division by
 /// |v|), bracketed between l and 4l of arc ahead: h < 0 at l (the point is closer than a link
-/// pair reaches), h > 0 at 4l (farther than it reaches).
+/// pair reaches), h > 0 at 4l (farther than it reaches). The guess is a link pair's length of
+/// arc, the root on a straight.
 fn normal_step(
     line: ContactLine,
     a: &Vector3<f64>,
     g: &Rotation,
     from_s: f64,
     two_l: f64,
-) -> (f64, f64, f64) {
+) -> NormalStep {
     let gt = g.inverse();
-    // The guess: a link pair's length of arc (the root on a straight).
-    let s = solve(
+    let (s, v) = solve(
         from_s + two_l,
         from_s + 0.5 * two_l,
         from_s + 2.0 * two_l,
@@ -171,14 +216,24 @@ fn normal_step(
             let xz = (v.x * v.x + v.z * v.z).sqrt();
             let h = v.norm_squared() - two_l * xz;
             let dh = 2.0 * v.dot(&dv) - two_l * (v.x * dv.x + v.z * dv.z) / xz;
-            (h, dh)
+            (h, dh, v)
         },
     );
-    let (p, _, _) = line.point(s);
-    let v = gt * (p - a);
-    let phi = -2.0 * (v.y / v.norm()).clamp(-1.0, 1.0).asin();
-    let psi = v.z.atan2(v.x);
-    (s, psi, phi)
+    // sin(φ/2) = −v_p/|v|, cos(φ/2) = |v_xz|/|v| (F3), so φ's cosine and sine need no trig.
+    let norm = v.norm();
+    let (half_sin, half_cos) = (
+        (-v.y / norm).clamp(-1.0, 1.0),
+        (v.x * v.x + v.z * v.z).sqrt() / norm,
+    );
+    NormalStep {
+        s,
+        psi: Turn::of(v.x, v.z),
+        phi: Turn {
+            rad: 2.0 * half_sin.asin(),
+            cos: half_cos * half_cos - half_sin * half_sin,
+            sin: 2.0 * half_sin * half_cos,
+        },
+    }
 }
 
 /// (F4) for a folded module: the arc s ahead of `from_s` at chord `length_m` from axle `a`
@@ -190,20 +245,19 @@ fn chord_step(
     g: &Rotation,
     from_s: f64,
     length_m: f64,
-) -> (f64, f64) {
-    let s = solve(
+) -> (f64, Turn) {
+    let (s, p) = solve(
         from_s + length_m,
         from_s + 0.5 * length_m,
         from_s + 2.0 * length_m,
         |s| {
             let (p, dp, _) = line.point(s);
             let v = p - a;
-            (v.norm_squared() - length_m * length_m, 2.0 * v.dot(&dp))
+            (v.norm_squared() - length_m * length_m, 2.0 * v.dot(&dp), p)
         },
     );
-    let (p, _, _) = line.point(s);
     let v = g.inverse() * (p - a);
-    (s, v.z.atan2(v.x))
+    (s, Turn::of(v.x, v.z))
 }
 
 /// The on-curve fit of `plan` on `curve`, whose contact line is `contact_offset_m` along −e_y
@@ -239,44 +293,54 @@ pub fn fit_on_curve(
         let has_joint = rear < n - 1; // the tail end axle has no pitch joint
         if plan.mode[j] == Mode::Normal {
             for u in [rear, rear - 1] {
-                let (s_next, psi, phi) = normal_step(line, &a, &g, s, 2.0 * l);
+                let step = normal_step(line, &a, &g, s, 2.0 * l);
                 if u < n - 1 {
-                    out.pitch_rad[u] = psi;
+                    out.pitch_rad[u] = step.psi.rad;
                 }
-                out.yaw_rad[u] = phi;
-                let ahead_of_axle = g * ry(-psi);
+                out.yaw_rad[u] = step.phi.rad;
+                let ahead_of_axle = g * ry_neg(step.psi.cos, step.psi.sin);
                 out.wheel_link[u] = ahead_of_axle;
-                g = ahead_of_axle * rz(-phi);
+                g = ahead_of_axle * rz_neg(step.phi.cos, step.phi.sin);
                 // The chain's own position (on the line to the solver's tolerance).
                 a += (ahead_of_axle * Vector3::x() + g * Vector3::x()) * l;
-                s = s_next;
+                s = step.s;
                 out.axle_s_m[u - 1] = s;
             }
         } else {
-            let fold = fold_angle_rad(plan.length_m[j], l);
+            // Ψ of eq. 5: cos Ψ = L/4l.
+            let fold_cos = (plan.length_m[j] / (4.0 * l)).clamp(-1.0, 1.0);
+            let fold = Turn {
+                rad: fold_cos.acos(),
+                cos: fold_cos,
+                sin: (1.0 - fold_cos * fold_cos).sqrt(),
+            };
             let (s_next, psi_c) = chord_step(line, &a, &g, s, plan.length_m[j]);
             if has_joint {
-                out.pitch_rad[rear] = psi_c + fold;
+                out.pitch_rad[rear] = psi_c.rad + fold.rad;
             }
-            let chord = g * ry(-psi_c);
+            let chord = g * ry_neg(psi_c.cos, psi_c.sin);
             // Eq. 6 inside the module; the links' frames follow from it.
             out.yaw_rad[rear] = 0.0;
-            out.pitch_rad[rear - 1] = -2.0 * fold;
+            out.pitch_rad[rear - 1] = -2.0 * fold.rad;
             out.yaw_rad[rear - 1] = 0.0;
-            out.wheel_link[rear] = chord * ry(-fold);
-            out.wheel_link[rear - 1] = chord * ry(fold);
+            let (second_half, first_half) = (
+                chord * ry_neg(fold.cos, fold.sin),
+                chord * ry_neg(fold.cos, fold.neg().sin),
+            );
+            out.wheel_link[rear] = second_half;
+            out.wheel_link[rear - 1] = first_half;
             out.axle_s_m[rear - 1] = 0.5 * (s + s_next);
             a += chord * Vector3::x() * plan.length_m[j];
-            g = chord * ry(fold);
+            g = first_half;
             s = s_next;
             out.axle_s_m[rear - 2] = s;
         }
     }
     // The head unit: the tip on the line through pitch joint 1 and yaw joint 1.
-    let (s_tip, psi, phi) = normal_step(line, &a, &g, s, 2.0 * l);
-    out.pitch_rad[0] = psi;
-    out.yaw_rad[0] = phi;
-    out.wheel_link[0] = g * ry(-psi);
-    out.head_s_m = s_tip;
+    let step = normal_step(line, &a, &g, s, 2.0 * l);
+    out.pitch_rad[0] = step.psi.rad;
+    out.yaw_rad[0] = step.phi.rad;
+    out.wheel_link[0] = g * ry_neg(step.psi.cos, step.psi.sin);
+    out.head_s_m = step.s;
     out
 }
