@@ -33,11 +33,12 @@
 //!   (φ = 0); in a yaw bend the link pair through each axle is tangent to the line there; at any
 //!   roll both joints share the turn.
 //! * **A step across a module that does not follow the curve** (anti-slip or changing length)
-//!   keeps its zigzag (eq. 6: φ = 0 inside, ψ_middle = −2Ψ) and uses the pitch joint at its end:
-//!   its far end axle is put on the line at the chord L_j (F4), the chord's elevation in G is
-//!   ψ_c = atan2(v_z, v_x), and the end joint gets ψ_c + Ψ_j (eq. 4's +Ψ). A zigzag has no yaw
-//!   freedom, so a sideways component of v (non-zero only where a yaw-bent chain meets a folded
-//!   module) is not followed; the fitted position of the far axle is where the chain puts it.
+//!   keeps its zigzag (eq. 6: ψ_middle = −2Ψ, the front inner yaw joint 0) and uses the pitch
+//!   joint at its rear end and its rear inner yaw joint to put its far end axle on the line
+//!   (F4: the same solve as a normal step, with the rest of the zigzag as the rigid part, see
+//!   [`reach_step`]). Where the chain behind arrives straight (every pitch-plane route) the yaw
+//!   joint stays 0 and the end joint gets ψ_c + Ψ_j, eq. 4's +Ψ on the chord's elevation; the
+//!   yaw joint takes up a sideways error of a yaw-bent chain behind, as far as one joint can.
 //! * The head unit is walked like a normal step with the head tip as its "axle".
 //!
 //! Everything is explicit and bounded: no allocation, at most [`MAX_ITERATIONS`] evaluations per step,
@@ -93,6 +94,17 @@ pub struct FittedBody {
     pub head_s_m: f64,
 }
 
+impl FittedBody {
+    /// (front, rear) arc of each of `modules` modules, for [`crate::scheduler::step_with`].
+    pub fn module_ends(&self, modules: usize) -> crate::scheduler::ModuleEnds {
+        let mut ends = [(0.0, 0.0); crate::MAX_MODULES];
+        for (j, e) in ends.iter_mut().enumerate().take(modules) {
+            *e = (self.axle_s_m[2 * j], self.axle_s_m[2 * j + 2]);
+        }
+        ends
+    }
+}
+
 /// The contact line P(s) = c(s) − d·e_y(s) and its derivative dP/ds = (1 − d·κ_p)·e_r.
 #[derive(Clone, Copy)]
 struct ContactLine<'a> {
@@ -136,13 +148,6 @@ impl Turn {
             sin: z / r,
         }
     }
-    fn neg(self) -> Turn {
-        Turn {
-            rad: -self.rad,
-            cos: self.cos,
-            sin: -self.sin,
-        }
-    }
 }
 
 /// Solves h(s) = 0 for s in [lo, hi], where h(lo) < 0 < h(hi), from `guess`, by Newton's
@@ -182,82 +187,71 @@ fn solve<T: Copy>(
     (s, at)
 }
 
-/// One axle step of a module that follows the curve: the arc of the next axle's foot, and the
-/// pitch turn ψ at this axle and the yaw turn φ at the yaw joint ahead (F3).
-struct NormalStep {
+/// One step of the walk: the arc of the far axle's foot, the pitch turn ψ at the near axle and
+/// the yaw turn φ at the yaw joint ahead of it.
+struct Step {
     s: f64,
     psi: Turn,
     phi: Turn,
 }
 
-/// (F2) for a normal step: the arc s ahead of `from_s` whose contact point is reachable from axle
-/// `a` with link frame `g` through a pitch and a yaw joint, and the two angles (F3).
+/// (F2) generalised: the arc s ahead of `from_s` whose contact point T = P(s) the chain reaches
+/// from axle `a` (frame `g` of the link behind it) through the pitch joint at `a` (ψ), one link
+/// l, the yaw joint (φ), and then the rigid rest `w` (in the frame after the yaw joint): in g's
+/// coordinates T − a = Ry(−ψ)·q(φ) with q(φ) = l·x̂ + Rz(−φ)·w. Rotating about e_p keeps the
+/// e_p component and the length, so with u = gᵀ(T − a):
 ///
-/// (F2) is solved as h(s) = |v|² − 2l·|v_xz| = 0 (the same condition, free of the division by
-/// |v|), bracketed between l and 4l of arc ahead: h < 0 at l (the point is closer than a link
-/// pair reaches), h > 0 at 4l (farther than it reaches). The guess is a link pair's length of
-/// arc, the root on a straight.
-fn normal_step(
+/// ```text
+///   cos φ = (|u|² − l² − |w|²) / (2 l w_x),   sin φ = −u_p / w_x                       (F5)
+/// ```
+///
+/// and T is reachable when cos² φ + sin² φ = 1, solved in the division-free form
+/// H(s) = (|u|² − l² − |w|²)² + (2 l u_p)² − (2 l w_x)² = 0, bracketed between half and twice
+/// `chord` (the reach at φ = 0) of arc ahead, guessed at `chord` (the root on a straight; the
+/// chain folded back on itself is a second root below it, which the guess keeps away from). Then
+/// ψ is the angle from q to u about e_p. For a module that follows the curve w = l·x̂ (this is
+/// F1–F3); for a folded one w is the rest of its zigzag, so its rear yaw joint takes up a
+/// sideways error of the chain behind it and its far end lands on the line too (F4).
+fn reach_step(
     line: ContactLine,
     a: &Vector3<f64>,
     g: &Rotation,
     from_s: f64,
-    two_l: f64,
-) -> NormalStep {
+    l: f64,
+    w: &Vector3<f64>,
+    chord: f64,
+) -> Step {
     let gt = g.inverse();
-    let (s, v) = solve(
-        from_s + two_l,
-        from_s + 0.5 * two_l,
-        from_s + 2.0 * two_l,
+    let (c0, ww, two_l_wx) = (l * l + w.norm_squared(), w.x, 2.0 * l * w.x);
+    let (s, u) = solve(
+        from_s + chord,
+        from_s + 0.5 * chord,
+        from_s + 2.0 * chord,
         |s| {
             let (p, dp, _) = line.point(s);
-            let v = gt * (p - a);
-            let dv = gt * dp;
-            let xz = (v.x * v.x + v.z * v.z).sqrt();
-            let h = v.norm_squared() - two_l * xz;
-            let dh = 2.0 * v.dot(&dv) - two_l * (v.x * dv.x + v.z * dv.z) / xz;
-            (h, dh, v)
+            let u = gt * (p - a);
+            let du = gt * dp;
+            let e = u.norm_squared() - c0;
+            let h = e * e + 4.0 * l * l * u.y * u.y - two_l_wx * two_l_wx;
+            let dh = 4.0 * e * u.dot(&du) + 8.0 * l * l * u.y * du.y;
+            (h, dh, u)
         },
     );
-    // sin(φ/2) = −v_p/|v|, cos(φ/2) = |v_xz|/|v| (F3), so φ's cosine and sine need no trig.
-    let norm = v.norm();
-    let (half_sin, half_cos) = (
-        (-v.y / norm).clamp(-1.0, 1.0),
-        (v.x * v.x + v.z * v.z).sqrt() / norm,
-    );
-    NormalStep {
-        s,
-        psi: Turn::of(v.x, v.z),
-        phi: Turn {
-            rad: 2.0 * half_sin.asin(),
-            cos: half_cos * half_cos - half_sin * half_sin,
-            sin: 2.0 * half_sin * half_cos,
-        },
-    }
-}
-
-/// (F4) for a folded module: the arc s ahead of `from_s` at chord `length_m` from axle `a`
-/// (bracketed between half and twice the chord of arc ahead), and the chord's elevation ψ_c in
-/// the frame `g`.
-fn chord_step(
-    line: ContactLine,
-    a: &Vector3<f64>,
-    g: &Rotation,
-    from_s: f64,
-    length_m: f64,
-) -> (f64, Turn) {
-    let (s, p) = solve(
-        from_s + length_m,
-        from_s + 0.5 * length_m,
-        from_s + 2.0 * length_m,
-        |s| {
-            let (p, dp, _) = line.point(s);
-            let v = p - a;
-            (v.norm_squared() - length_m * length_m, 2.0 * v.dot(&dp), p)
-        },
-    );
-    let v = g.inverse() * (p - a);
-    (s, Turn::of(v.x, v.z))
+    let (cos, sin) = ((u.norm_squared() - c0) / two_l_wx, -u.y / ww);
+    let r = (cos * cos + sin * sin).sqrt();
+    let phi = Turn {
+        rad: sin.atan2(cos),
+        cos: cos / r,
+        sin: sin / r,
+    };
+    let q = Vector3::new(l + w.x * phi.cos - w.y * phi.sin, 0.0, w.z);
+    let (uq, qq) = (Turn::of(u.x, u.z), Turn::of(q.x, q.z));
+    let psi = Turn {
+        rad: uq.rad - qq.rad,
+        cos: uq.cos * qq.cos + uq.sin * qq.sin,
+        sin: uq.sin * qq.cos - uq.cos * qq.sin,
+    };
+    Step { s, psi, phi }
 }
 
 /// The on-curve fit of `plan` on `curve`, whose contact line is `contact_offset_m` along −e_y
@@ -293,7 +287,7 @@ pub fn fit_on_curve(
         let has_joint = rear < n - 1; // the tail end axle has no pitch joint
         if plan.mode[j] == Mode::Normal {
             for u in [rear, rear - 1] {
-                let step = normal_step(line, &a, &g, s, 2.0 * l);
+                let step = reach_step(line, &a, &g, s, l, &(Vector3::x() * l), 2.0 * l);
                 if u < n - 1 {
                     out.pitch_rad[u] = step.psi.rad;
                 }
@@ -314,33 +308,68 @@ pub fn fit_on_curve(
                 cos: fold_cos,
                 sin: (1.0 - fold_cos * fold_cos).sqrt(),
             };
-            let (s_next, psi_c) = chord_step(line, &a, &g, s, plan.length_m[j]);
+            // The rest of the zigzag after the rear yaw joint: one link, then the middle pitch
+            // joint (−2Ψ, eq. 6) and two links: w = l·x̂ + 2l·Ry(2Ψ)·x̂.
+            let (cos2, sin2) = (
+                fold.cos * fold.cos - fold.sin * fold.sin,
+                2.0 * fold.sin * fold.cos,
+            );
+            let w = Vector3::new(l + 2.0 * l * cos2, 0.0, -2.0 * l * sin2);
+            let step = reach_step(line, &a, &g, s, l, &w, plan.length_m[j]);
             if has_joint {
-                out.pitch_rad[rear] = psi_c.rad + fold.rad;
+                out.pitch_rad[rear] = step.psi.rad;
             }
-            let chord = g * ry_neg(psi_c.cos, psi_c.sin);
-            // Eq. 6 inside the module; the links' frames follow from it.
-            out.yaw_rad[rear] = 0.0;
+            out.yaw_rad[rear] = step.phi.rad;
             out.pitch_rad[rear - 1] = -2.0 * fold.rad;
             out.yaw_rad[rear - 1] = 0.0;
-            let (second_half, first_half) = (
-                chord * ry_neg(fold.cos, fold.sin),
-                chord * ry_neg(fold.cos, fold.neg().sin),
-            );
+            let second_half = g * ry_neg(step.psi.cos, step.psi.sin);
+            let after_yaw = second_half * rz_neg(step.phi.cos, step.phi.sin);
+            let first_half = after_yaw * ry_neg(cos2, -sin2);
             out.wheel_link[rear] = second_half;
             out.wheel_link[rear - 1] = first_half;
+            let s_next = step.s;
             out.axle_s_m[rear - 1] = 0.5 * (s + s_next);
-            a += chord * Vector3::x() * plan.length_m[j];
+            a += second_half * Vector3::x() * l + after_yaw * w;
             g = first_half;
             s = s_next;
             out.axle_s_m[rear - 2] = s;
         }
     }
     // The head unit: the tip on the line through pitch joint 1 and yaw joint 1.
-    let step = normal_step(line, &a, &g, s, 2.0 * l);
+    let step = reach_step(line, &a, &g, s, l, &(Vector3::x() * l), 2.0 * l);
     out.pitch_rad[0] = step.psi.rad;
     out.yaw_rad[0] = step.phi.rad;
     out.wheel_link[0] = g * ry_neg(step.psi.cos, step.psi.sin);
     out.head_s_m = step.s;
     out
+}
+
+/// What the scheduler needs to know of the fit: the curve it walks and the contact offset.
+#[derive(Debug, Clone, Copy)]
+pub struct FitOn<'a> {
+    /// The fit.
+    pub fit: Fit,
+    /// The target curve.
+    pub curve: &'a Curve,
+    /// The contact line's offset from it along −e_y, m.
+    pub contact_offset_m: f64,
+}
+
+/// One scheduler tick ([`crate::scheduler::step_with`]) for a stack that computes by `on.fit`:
+/// with the on-curve fit, the modules' ends where its walk puts them decide contractions.
+pub fn scheduler_step(
+    on: FitOn,
+    robot: &RobotParams,
+    plan: &Plan,
+    op: &crate::scheduler::Operator,
+    regions: &crate::route::Regions,
+    params: &crate::scheduler::SchedulerParams,
+) -> Plan {
+    let ends = match on.fit {
+        Fit::Paper => None,
+        Fit::OnCurve => {
+            Some(fit_on_curve(on.curve, on.contact_offset_m, plan, robot).module_ends(plan.modules))
+        }
+    };
+    crate::scheduler::step_with(plan, op, regions, params, ends.as_ref())
 }

@@ -329,8 +329,26 @@ impl Plan {
     }
 }
 
+/// (front, rear) arc of each module where the joint-angle fit really puts it, when that differs
+/// from the plan's arcs (the on-curve fit's walk, [`crate::fit::FittedBody::module_ends`]).
+pub type ModuleEnds = [(f64, f64); MAX_MODULES];
+
 /// Advances the plan by one control tick (see the module docs for the rules).
 pub fn step(plan: &Plan, op: &Operator, regions: &Regions, p: &SchedulerParams) -> Plan {
+    step_with(plan, op, regions, p, None)
+}
+
+/// [`step`], with the modules' ends where the fit puts them: a module contracts only once it
+/// has left its region by both the plan's arcs and these (a chord walk along a contact line
+/// that is longer than the curve, centre mode at the outer wall, leaves a module in the bend
+/// after the plan's arcs have left it).
+pub fn step_with(
+    plan: &Plan,
+    op: &Operator,
+    regions: &Regions,
+    p: &SchedulerParams,
+    fitted: Option<&ModuleEnds>,
+) -> Plan {
     let mut next = *plan;
     next.tick = plan.tick.wrapping_add(1);
     next.dt_s = p.dt_s;
@@ -367,7 +385,11 @@ pub fn step(plan: &Plan, op: &Operator, regions: &Regions, p: &SchedulerParams) 
         let Some(r) = regs.get(plan.region[j] as usize) else {
             continue;
         };
-        let (front, rear) = plan.module_ends(j, l);
+        let (mut front, mut rear) = plan.module_ends(j, l);
+        if let Some(ends) = fitted {
+            front = front.max(ends[j].0);
+            rear = rear.min(ends[j].1);
+        }
         let anchor = if forward && rear > r.end_s_m + ARC_EPS_M {
             Some(Anchor::Rear)
         } else if !forward && front < r.start_s_m - ARC_EPS_M {

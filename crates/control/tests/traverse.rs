@@ -1,12 +1,12 @@
 //! Whole traverses of the paper's geometries at the control rate: scheduler → joint targets →
 //! forward kinematics placed in the pipe, checked at every tick.
 
-use pipesnake_control::fit::{fit_on_curve, Fit};
+use pipesnake_control::fit::{fit_on_curve, scheduler_step, Fit, FitOn};
 use pipesnake_control::fk::place_on_curve_at;
 use pipesnake_control::joints::{targets, JointTargets};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::{CurveMode, DesignedRoute, Fitting, Route, TeeOutlet};
-use pipesnake_control::scheduler::{step, Mode, Operator, Plan, SchedulerParams};
+use pipesnake_control::scheduler::{Mode, Operator, Plan, SchedulerParams};
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
 const ELBOW_RADIUS_M: f64 = 0.15;
@@ -105,7 +105,12 @@ fn run(
     };
     while !done(&plan) {
         assert!(t.ticks < 200_000, "traverse did not finish: {plan:?}");
-        let next = step(&plan, &op, &d.regions, &p);
+        let on = FitOn {
+            fit,
+            curve: &d.curve,
+            contact_offset_m: offset,
+        };
+        let next = scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
         for j in 0..robot.modules {
             if next.mode[j] != plan.mode[j] {
                 t.sequences[j].push(next.mode[j]);

@@ -8,6 +8,7 @@
 
 pub mod process;
 
+use pipesnake_control::fit::{scheduler_step, Fit, FitOn};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
 use pipesnake_control::scheduler::{self, Mode, Operator, SchedulerParams};
@@ -25,6 +26,8 @@ pub struct Planner {
     robot: RobotParams,
     designed: DesignedRoute,
     params: SchedulerParams,
+    /// The fit kinematics computes by (its walk decides when a module has left a bend).
+    fit: Fit,
     plan: scheduler::Plan,
     curve_version: u32,
     estop_latched: bool,
@@ -81,6 +84,7 @@ impl Planner {
             curve_version: 1,
             estop_latched: false,
             max_head_speed_m_s: config.planner.max_head_speed_m_s,
+            fit: config.kinematics.fit,
             last_hold: Hold::None,
         })
     }
@@ -139,7 +143,19 @@ impl Planner {
             }
         };
         self.last_hold = hold;
-        self.plan = scheduler::step(&self.plan, &command, &self.designed.regions, &self.params);
+        let on = FitOn {
+            fit: self.fit,
+            curve: &self.designed.curve,
+            contact_offset_m: self.designed.curve_contact_offset_m,
+        };
+        self.plan = scheduler_step(
+            on,
+            &self.robot,
+            &self.plan,
+            &command,
+            &self.designed.regions,
+            &self.params,
+        );
         let mut msg = Plan::default();
         msg.set_from_control(&self.plan);
         msg.header.origin_stamp_ns = op.map(|c| c.header.stamp_ns).unwrap_or(0);
