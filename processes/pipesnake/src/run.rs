@@ -84,6 +84,8 @@ pub struct Summary {
     pub log: PathBuf,
     /// The run's stack config.
     pub config: PathBuf,
+    /// The fit kinematics computed joint angles by (`[kinematics] fit`).
+    pub fit: &'static str,
 }
 
 fn modes_string(p: &Plan) -> String {
@@ -225,6 +227,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         restarts: HashMap::new(),
         log: log.clone(),
         config: config_path.clone(),
+        fit: config.kinematics.fit.name(),
     };
     let wall_limit =
         Duration::from_secs_f64(loaded.scenario.time_limit_s / config.time_scale * 2.0 + 60.0);
@@ -318,6 +321,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
 /// Prints the summary.
 pub fn print_summary(s: &Summary) {
     println!("scenario        {}", s.scenario);
+    println!("fit             {} (joint angles; [kinematics] fit)", s.fit);
     println!(
         "result          {}",
         if s.finished {
