@@ -22,6 +22,31 @@ fn bend() -> impl Strategy<Value = Fitting> {
         })
 }
 
+/// A route of 2 m straights around `bends`, each followed by its gap (the last by 2 m).
+fn route_of(
+    bends: Vec<(Fitting, f64)>,
+    roll_rad: f64,
+    curve_mode: CurveMode,
+    press_margin_m: f64,
+) -> Route {
+    let mut fittings = vec![Fitting::Straight { length_m: 2.0 }];
+    let last = bends.len() - 1;
+    for (k, (b, gap)) in bends.into_iter().enumerate() {
+        fittings.push(b);
+        fittings.push(Fitting::Straight {
+            length_m: if k == last { 2.0 } else { gap },
+        });
+    }
+    Route {
+        inner_diameter_m: 0.203,
+        roll_rad,
+        curve_mode,
+        press_margin_m,
+        heading_rad: 0.3,
+        fittings,
+    }
+}
+
 fn route() -> impl Strategy<Value = Route> {
     (
         prop::collection::vec((bend(), 0.1f64..2.5), 1..4),
@@ -30,22 +55,7 @@ fn route() -> impl Strategy<Value = Route> {
         0.0f64..0.006,
     )
         .prop_map(|(bends, roll_rad, curve_mode, press_margin_m)| {
-            let mut fittings = vec![Fitting::Straight { length_m: 2.0 }];
-            let last = bends.len() - 1;
-            for (k, (b, gap)) in bends.into_iter().enumerate() {
-                fittings.push(b);
-                fittings.push(Fitting::Straight {
-                    length_m: if k == last { 2.0 } else { gap },
-                });
-            }
-            Route {
-                inner_diameter_m: 0.203,
-                roll_rad,
-                curve_mode,
-                press_margin_m,
-                heading_rad: 0.3,
-                fittings,
-            }
+            route_of(bends, roll_rad, curve_mode, press_margin_m)
         })
 }
 
@@ -132,27 +142,21 @@ fn pitch_plane_route() -> impl Strategy<Value = Route> {
         0.0f64..0.006,
     )
         .prop_map(|(bends, roll_rad, curve_mode, press_margin_m)| {
-            let mut fittings = vec![Fitting::Straight { length_m: 2.0 }];
-            let last = bends.len() - 1;
-            for (k, (angle_rad, radius_m, down, gap)) in bends.into_iter().enumerate() {
-                let direction_rad = roll_rad + if down { std::f64::consts::PI } else { 0.0 };
-                fittings.push(Fitting::Elbow {
-                    angle_rad,
-                    radius_m,
-                    direction_rad,
-                });
-                fittings.push(Fitting::Straight {
-                    length_m: if k == last { 2.0 } else { gap },
-                });
-            }
-            Route {
-                inner_diameter_m: 0.203,
-                roll_rad,
-                curve_mode,
-                press_margin_m,
-                heading_rad: 0.3,
-                fittings,
-            }
+            let bends = bends
+                .into_iter()
+                .map(|(angle_rad, radius_m, down, gap)| {
+                    let direction_rad = roll_rad + if down { std::f64::consts::PI } else { 0.0 };
+                    (
+                        Fitting::Elbow {
+                            angle_rad,
+                            radius_m,
+                            direction_rad,
+                        },
+                        gap,
+                    )
+                })
+                .collect();
+            route_of(bends, roll_rad, curve_mode, press_margin_m)
         })
 }
 

@@ -403,17 +403,22 @@ mod tests {
         (t, p)
     }
 
-    #[test]
-    fn its_odometry_tracks_the_plan_through_the_elbow() {
-        let (robot, d, p, mut plan) = setup();
-        let mut sim = Sim::new(
+    /// A simulator standing in `plan`'s shape, by the paper's fit, never going stale.
+    fn sim_at(robot: RobotParams, d: &DesignedRoute, plan: &scheduler::Plan) -> Sim {
+        Sim::new(
             robot,
             d.clone(),
             SimulatorConfig::default(),
             Fit::Paper,
-            &plan,
+            plan,
             1 << 40,
-        );
+        )
+    }
+
+    #[test]
+    fn its_odometry_tracks_the_plan_through_the_elbow() {
+        let (robot, d, p, mut plan) = setup();
+        let mut sim = sim_at(robot, &d, &plan);
         let op = Operator {
             head_speed_m_s: 0.05,
             omega_add_rad_s: 0.0,
@@ -447,14 +452,7 @@ mod tests {
     #[test]
     fn held_servos_keep_the_body_where_it_was() {
         let (robot, d, p, mut plan) = setup();
-        let mut sim = Sim::new(
-            robot,
-            d.clone(),
-            SimulatorConfig::default(),
-            Fit::Paper,
-            &plan,
-            1 << 40,
-        );
+        let mut sim = sim_at(robot, &d, &plan);
         let op = Operator {
             head_speed_m_s: 0.05,
             omega_add_rad_s: 0.0,
