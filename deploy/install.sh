@@ -1,23 +1,39 @@
 #!/usr/bin/env bash
-# Installs pipesnake under systemd: binaries to /usr/local/bin, config to /etc/pipesnake,
-# units to /etc/systemd/system. Run from the repository after `cargo build --release --workspace`.
+# Installs pipesnake under systemd: binaries to $PREFIX/bin (/usr/local/bin), config to
+# /etc/pipesnake, units and their shared sandboxing drop-in to /etc/systemd/system, and the
+# `pipesnake` system user the units run as. Run from the repository after
+# `cargo build --release --workspace`.
 # Then: systemctl enable --now pipesnake.target   (simulator), or swap in the servo-driver with
 #       systemctl disable --now pipesnake-simulator && systemctl enable --now pipesnake-servo-driver
+# DESTDIR=dir installs /etc under dir and creates no user (packaging, and the tests, which then
+# check the installed units with systemd-analyze).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 prefix=${PREFIX:-/usr/local}
-install -d "$prefix/bin" /etc/pipesnake /etc/pipesnake/scenarios /etc/systemd/system
+root=${DESTDIR:-}
+units="$root/etc/systemd/system"
+install -d "$prefix/bin" "$root/etc/pipesnake/scenarios" "$units/pipesnake-.service.d"
+if [ -z "$root" ]; then
+  # The units' user: in dialout for the serial port, in input for the gamepad.
+  getent group pipesnake >/dev/null || groupadd --system pipesnake
+  groups=dialout
+  getent group input >/dev/null && groups=dialout,input
+  id -u pipesnake >/dev/null 2>&1 ||
+    useradd --system --gid pipesnake --groups "$groups" --home-dir /var/lib/pipesnake \
+      --no-create-home --shell /usr/sbin/nologin pipesnake
+fi
 for b in pipesnake pipesnake-input pipesnake-planner pipesnake-kinematics pipesnake-simulator pipesnake-servo-driver pipesnake-logger; do
   install -m 0755 "target/release/$b" "$prefix/bin/$b"
 done
-[ -e /etc/pipesnake/stack.toml ] || install -m 0644 deploy/stack.toml /etc/pipesnake/stack.toml
-install -m 0644 deploy/scenarios/*.toml /etc/pipesnake/scenarios/
-printf 'PIPESNAKE_CONFIG=/etc/pipesnake/stack.toml\n' > /etc/pipesnake/env
+[ -e "$root/etc/pipesnake/stack.toml" ] || install -m 0644 deploy/stack.toml "$root/etc/pipesnake/stack.toml"
+install -m 0644 deploy/scenarios/*.toml "$root/etc/pipesnake/scenarios/"
+printf 'PIPESNAKE_CONFIG=/etc/pipesnake/stack.toml\n' > "$root/etc/pipesnake/env"
 # The units name their programs by absolute path (systemd expands no variables there); another
 # prefix is written into the installed copies.
 for u in deploy/systemd/*.service deploy/systemd/pipesnake.target; do
-  sed "s|^ExecStart=/usr/local/bin/|ExecStart=$prefix/bin/|" "$u" > "/etc/systemd/system/$(basename "$u")"
-  chmod 0644 "/etc/systemd/system/$(basename "$u")"
+  sed "s|^ExecStart=/usr/local/bin/|ExecStart=$prefix/bin/|" "$u" > "$units/$(basename "$u")"
+  chmod 0644 "$units/$(basename "$u")"
 done
-command -v systemctl >/dev/null && systemctl daemon-reload || true
+install -m 0644 deploy/systemd/pipesnake-.service.d/*.conf "$units/pipesnake-.service.d/"
+if [ -z "$root" ] && command -v systemctl >/dev/null; then systemctl daemon-reload || true; fi
 echo "installed; start with: systemctl enable --now pipesnake.target"

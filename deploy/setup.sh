@@ -2,10 +2,11 @@
 # Installs what pipesnake needs, only when missing; safe to run again: Debian packages (gilrs
 # needs libudev and pkg-config; `pipesnake plot` draws its text with DejaVu Sans). With --test,
 # also what the test suite drives: Debian's Chromium (the view's browser test) and Python's
-# `mcap` (the official MCAP reader the end-to-end tests check logs with).
+# `mcap` (the official MCAP reader the end-to-end tests check logs with) and systemd (its
+# `systemd-analyze` checks the shipped units).
 set -euo pipefail
 packages=(libudev-dev pkg-config fonts-dejavu-core)
-[ "${1:-}" = "--test" ] && packages+=(chromium)
+[ "${1:-}" = "--test" ] && packages+=(chromium systemd)
 need=()
 for pkg in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")

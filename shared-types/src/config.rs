@@ -803,6 +803,11 @@ impl LoggerConfig {
 pub struct StackConfig {
     /// Prefix of every service name and of iceoryx2's files.
     pub prefix: String,
+    /// Where iceoryx2 keeps its node and service files and event sockets (its root path; the
+    /// shared memory itself is in /dev/shm). Every process of a stack and every tool that
+    /// joins it must use the same: under systemd with `PrivateTmp=` each unit has a /tmp of
+    /// its own, so the shipped config puts it in the units' shared `RuntimeDirectory=`.
+    pub ipc_dir: PathBuf,
     /// Control rate, Hz.
     pub rate_hz: f64,
     /// Simulated seconds per wall-clock second (simulator runs; 1 on hardware).
@@ -831,6 +836,7 @@ impl Default for StackConfig {
     fn default() -> Self {
         StackConfig {
             prefix: "pipesnake".into(),
+            ipc_dir: PathBuf::from(DEFAULT_IPC_DIR),
             rate_hz: 100.0,
             time_scale: 1.0,
             scenario: None,
@@ -844,6 +850,25 @@ impl Default for StackConfig {
             driver: DriverConfig::default(),
         }
     }
+}
+
+/// iceoryx2's own root path on Linux, the `ipc_dir` of a config that names none.
+pub const DEFAULT_IPC_DIR: &str = "/tmp/iceoryx2";
+
+/// An `ipc_dir` must be absolute (every process resolves it the same way, whatever its working
+/// directory) and short enough for a Unix socket path inside it (108 bytes in all).
+fn validate_ipc_dir(dir: &Path) -> Result<(), String> {
+    let text = dir.to_str().ok_or("must be valid UTF-8")?;
+    if !dir.is_absolute() {
+        return Err(format!("{text:?} must be an absolute path"));
+    }
+    if text.len() > 48 {
+        return Err(format!(
+            "{text:?} is {} bytes: at most 48, so that the event sockets in it fit a Unix socket path",
+            text.len()
+        ));
+    }
+    Ok(())
 }
 
 impl StackConfig {
@@ -878,6 +903,7 @@ impl StackConfig {
     /// Checks every section, each by its own `validate`.
     pub fn validate(&self) -> Result<(), FieldError> {
         validate_prefix(&self.prefix).map_err(|p| FieldError::new("prefix", p))?;
+        validate_ipc_dir(&self.ipc_dir).map_err(|p| FieldError::new("ipc_dir", p))?;
         in_range("", "rate_hz", self.rate_hz, 1.0, false, 10_000.0)?;
         // 1000× real time is far beyond what the simulator can keep up with; below 0.01 a
         // second of robot time takes minutes.

@@ -695,7 +695,7 @@ fn iox(
     ]
     .into();
     let bin_dir = sibling_bin_dir()?;
-    let ipc = Ipc::new(&config.prefix, "bench")?;
+    let ipc = Ipc::of(&config, "bench")?;
     let mut plans = ipc.subscriber::<Plan>(1024)?;
     let mut targets = ipc.subscriber::<JointTargets>(1024)?;
     let mut servos = ipc.subscriber::<ServoState>(1024)?;

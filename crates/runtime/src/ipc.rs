@@ -11,10 +11,12 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use pipesnake_types::config::{StackConfig, DEFAULT_IPC_DIR};
 use pipesnake_types::messages::Header;
 use pipesnake_types::monotonic_ns;
 use pipesnake_types::names::Topic;
 use std::fmt::Debug;
+use std::path::Path;
 use std::time::Duration;
 
 type Result<T> = std::result::Result<T, Error>;
@@ -27,6 +29,15 @@ macro_rules! anyhow {
     ($($t:tt)*) => {
         ipc_err(format!($($t)*))
     };
+}
+
+/// What [`Ipc::cleanup_dead_nodes`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Cleanup {
+    /// Dead nodes whose resources were removed.
+    pub removed: u64,
+    /// Dead nodes that could not be removed (another user's, or being removed by another).
+    pub failed: u64,
 }
 
 /// A payload that travels on one topic.
@@ -118,19 +129,31 @@ pub struct Ipc<S: Service = ipc::Service> {
 }
 
 impl Ipc<ipc::Service> {
-    /// The inter-process node `name` under `prefix` (see [`Ipc::create`]).
+    /// The inter-process node `name` of the stack of `config` (its prefix and `ipc_dir`).
+    pub fn of(config: &StackConfig, name: &str) -> Result<Ipc> {
+        Ipc::create(&config.prefix, &config.ipc_dir, name)
+    }
+
+    /// The inter-process node `name` under `prefix` in the default `ipc_dir` (tests, examples).
     pub fn new(prefix: &str, name: &str) -> Result<Ipc> {
-        Ipc::create(prefix, name)
+        Ipc::create(prefix, Path::new(DEFAULT_IPC_DIR), name)
     }
 }
 
 impl<S: Service> Ipc<S> {
     /// Creates the node `name` under `prefix` (also iceoryx2's file prefix, so stacks with
-    /// different prefixes share nothing) for the service type `S`.
-    pub fn create(prefix: &str, name: &str) -> Result<Ipc<S>> {
+    /// different prefixes share nothing) with iceoryx2's files in `ipc_dir`, for the service
+    /// type `S`.
+    pub fn create(prefix: &str, ipc_dir: &Path, name: &str) -> Result<Ipc<S>> {
         let mut config = Config::default();
         config.global.prefix = FileName::new(format!("ps_{prefix}_").as_bytes())
             .map_err(|e| anyhow!("prefix {prefix:?} is not a valid file name prefix: {e:?}"))?;
+        // iceoryx2 joins entries onto its root path: it must end in a separator.
+        let root = format!("{}/", ipc_dir.display().to_string().trim_end_matches('/'));
+        config.global.set_root_path(
+            &iceoryx2::prelude::Path::new(root.as_bytes())
+                .map_err(|e| anyhow!("ipc_dir {root:?} is not a usable path: {e:?}"))?,
+        );
         let node = NodeBuilder::new()
             .name(&NodeName::new(name).map_err(|e| anyhow!("node name {name:?}: {e:?}"))?)
             .config(&config)
@@ -141,6 +164,16 @@ impl<S: Service> Ipc<S> {
             node,
             prefix: prefix.to_string(),
         })
+    }
+
+    /// Removes what dead nodes of this stack left (shared memory, node and service files):
+    /// processes killed outright do not clean up after themselves.
+    pub fn cleanup_dead_nodes(&self) -> Cleanup {
+        let c = self.node.try_cleanup_dead_nodes();
+        Cleanup {
+            removed: c.cleanups,
+            failed: c.failed_cleanups,
+        }
     }
 
     fn service_name(&self, topic: Topic) -> Result<ServiceName> {

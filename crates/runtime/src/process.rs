@@ -33,7 +33,7 @@ pub struct Context<S: Service = ipc::Service> {
 impl<S: Service> Context<S> {
     /// A context for process `name` under `config` (read from `config_path`).
     pub fn new(config: StackConfig, config_path: PathBuf, name: &str) -> Result<Self, Error> {
-        let ipc = Ipc::create(&config.prefix, name)?;
+        let ipc = Ipc::create(&config.prefix, &config.ipc_dir, name)?;
         Ok(Context {
             config,
             config_path,

@@ -7,8 +7,20 @@
 //! supervisor, which then stops them in order.
 //!
 //! Understood directives: Description, After, Conflicts ([Unit]); Type, ExecStart, Environment,
-//! Restart, RestartSec, WatchdogSec, TimeoutStartSec, TimeoutStopSec, CPUAffinity ([Service]).
-//! `EnvironmentFile=` is systemd's business; here the supervisor provides the variables.
+//! Restart (`no`, `on-failure`, `always`), RestartSec, RestartPreventExitStatus, WatchdogSec,
+//! TimeoutStartSec, TimeoutStopSec, CPUAffinity ([Service]); drop-ins are read as systemd
+//! reads them (`<unit>.d/*.conf` and the prefix drop-in `pipesnake-.service.d/*.conf`, in file
+//! name order, after the unit). Sandboxing and `EnvironmentFile=` are systemd's business (the
+//! supervisor is no service manager: it runs what it is given as its own user); here the
+//! supervisor provides the variables.
+//!
+//! What cannot be lost: children get `PR_SET_PDEATHSIG` (SIGTERM), so a supervisor killed
+//! outright takes its stack down through each process's own stop path (the servo backend's
+//! ends in the safe state); the runtime directory is created owner-only and refused if it is
+//! anyone else's or open to others; a second supervisor of the same stack is refused by a lock
+//! in it; a unit is aborted by its watchdog only when it has been silent for `WatchdogSec=` of
+//! the supervisor's own running time (a supervisor that was itself stopped does not count its
+//! pause against its children), and the reason is logged.
 //!
 //! `ExecStart=` names its program by an absolute path, as systemd requires (the installed
 //! location, `/usr/local/bin/…`). Run from a build tree, the supervisor is given the directory
@@ -150,8 +162,11 @@ pub struct Unit {
     pub environment: Vec<(String, String)>,
     /// `Type=notify`.
     pub notify: bool,
-    /// `Restart=on-failure` (or always).
+    /// `Restart=on-failure` or `always` (a clean exit 0 is never restarted here: the stack's
+    /// processes only exit 0 when asked to stop).
     pub restart_on_failure: bool,
+    /// `RestartPreventExitStatus=`: exit codes that are not restarted (a config error, 2).
+    pub restart_prevent: Vec<i32>,
     /// `RestartSec=`.
     pub restart_sec: Duration,
     /// `WatchdogSec=`.
@@ -186,8 +201,9 @@ pub fn parse_timespan(v: &str) -> Option<Duration> {
 }
 
 impl Unit {
-    /// Parses `text` (the contents of the unit file `name`).
-    pub fn parse(name: &str, text: &str) -> Result<Unit> {
+    /// Parses `text` (the contents of the unit file `name`), then its `drop_ins` (name of the
+    /// file, text) in order.
+    pub fn parse_with(name: &str, text: &str, drop_ins: &[(String, String)]) -> Result<Unit> {
         let mut u = Unit {
             name: name.to_string(),
             description: String::new(),
@@ -198,11 +214,27 @@ impl Unit {
             notify: false,
             restart_on_failure: false,
             restart_sec: Duration::from_millis(100),
+            restart_prevent: vec![],
             watchdog: None,
             start_timeout: Duration::from_secs(90),
             stop_timeout: Duration::from_secs(90),
             cpu_affinity: vec![],
         };
+        u.apply(name, text)?;
+        for (origin, text) in drop_ins {
+            u.apply(&format!("{name} (drop-in {origin})"), text)?;
+        }
+        u.check()?;
+        Ok(u)
+    }
+
+    /// Parses `text` (the contents of the unit file `name`).
+    pub fn parse(name: &str, text: &str) -> Result<Unit> {
+        Unit::parse_with(name, text, &[])
+    }
+
+    fn apply(&mut self, name: &str, text: &str) -> Result<()> {
+        let u = self;
         let mut section = String::new();
         for (k, raw) in text.lines().enumerate() {
             let line = raw.trim();
@@ -239,7 +271,21 @@ impl Unit {
                     }
                 }
                 ("Service", "Restart") => {
-                    u.restart_on_failure = matches!(value, "on-failure" | "always" | "on-abnormal")
+                    u.restart_on_failure = match value {
+                        "on-failure" | "always" => true,
+                        "no" => false,
+                        _ => return Err(bad("pipesnake launch knows no, on-failure and always")),
+                    }
+                }
+                ("Service", "RestartPreventExitStatus") if value.is_empty() => {
+                    u.restart_prevent.clear()
+                }
+                ("Service", "RestartPreventExitStatus") => {
+                    for c in value.split_whitespace() {
+                        u.restart_prevent.push(c.parse().map_err(|_| {
+                            bad("expected exit codes (signal names are not supported)")
+                        })?);
+                    }
                 }
                 ("Service", "RestartSec") => {
                     u.restart_sec = parse_timespan(value).ok_or_else(|| bad("not a time span"))?
@@ -262,6 +308,11 @@ impl Unit {
                 _ => {} // systemd-only directives (Limit*, StateDirectory, EnvironmentFile, ...)
             }
         }
+        Ok(())
+    }
+
+    fn check(&self) -> Result<()> {
+        let (u, name) = (self, self.name.as_str());
         if u.exec_start.is_empty() {
             return Err(Error::unit(name, None, "no ExecStart="));
         }
@@ -275,7 +326,7 @@ impl Unit {
                 ),
             ));
         }
-        Ok(u)
+        Ok(())
     }
 
     /// The command line with `${VAR}` / `$VAR` expanded from `env` (then the unit's own
@@ -351,13 +402,66 @@ pub const SHIPPED_UNITS: [(&str, &str); 6] = [
     ),
 ];
 
-/// Loads units from `dir`, or the shipped ones.
+/// The shipped prefix drop-in (`pipesnake-.service.d/`), applied to every shipped unit.
+pub const SHIPPED_DROP_INS: [(&str, &str); 1] = [(
+    "pipesnake-.service.d/10-hardening.conf",
+    include_str!("../../../deploy/systemd/pipesnake-.service.d/10-hardening.conf"),
+)];
+
+/// The drop-ins systemd applies to unit `name` from `dir`: `<name>.d/*.conf` and, for a name
+/// with dashes, each prefix's `<prefix>-.service.d/*.conf`, together in file-name order.
+fn drop_ins(dir: &Path, name: &str) -> Result<Vec<(String, String)>> {
+    let Some(stem) = name.strip_suffix(".service") else {
+        return Ok(vec![]);
+    };
+    let mut dirs = vec![format!("{name}.d")];
+    for (i, _) in stem.match_indices('-') {
+        dirs.push(format!("{}-.service.d", &stem[..i]));
+    }
+    let mut found: Vec<(String, PathBuf)> = vec![];
+    for d in dirs {
+        let Ok(entries) = std::fs::read_dir(dir.join(&d)) else {
+            continue;
+        };
+        for entry in entries {
+            let p = entry
+                .map_err(Error::io(format!("reading {}", dir.join(&d).display())))?
+                .path();
+            if p.extension().is_some_and(|e| e == "conf") {
+                let file = p
+                    .file_name()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+                    .into_owned();
+                found.push((file, p));
+            }
+        }
+    }
+    // systemd orders drop-ins by file name, whichever directory holds them.
+    found.sort_by(|a, b| a.0.cmp(&b.0));
+    found
+        .into_iter()
+        .map(|(_, p)| {
+            let text = std::fs::read_to_string(&p)
+                .map_err(Error::io(format!("reading {}", p.display())))?;
+            Ok((p.display().to_string(), text))
+        })
+        .collect()
+}
+
+/// Loads units (with their drop-ins) from `dir`, or the shipped ones.
 pub fn load_units(dir: Option<&Path>) -> Result<Vec<Unit>> {
     match dir {
-        None => SHIPPED_UNITS
-            .iter()
-            .map(|(n, t)| Unit::parse(n, t))
-            .collect(),
+        None => {
+            let shipped: Vec<(String, String)> = SHIPPED_DROP_INS
+                .iter()
+                .map(|(n, t)| (n.to_string(), t.to_string()))
+                .collect();
+            SHIPPED_UNITS
+                .iter()
+                .map(|(n, t)| Unit::parse_with(n, t, &shipped))
+                .collect()
+        }
         Some(d) => {
             let mut units = vec![];
             let reading = || format!("reading {}", d.display());
@@ -369,7 +473,7 @@ pub fn load_units(dir: Option<&Path>) -> Result<Vec<Unit>> {
                 if name.ends_with(".service") {
                     let text = std::fs::read_to_string(&p)
                         .map_err(Error::io(format!("reading {}", p.display())))?;
-                    units.push(Unit::parse(&name, &text)?);
+                    units.push(Unit::parse_with(&name, &text, &drop_ins(d, &name)?)?);
                 }
             }
             units.sort_by(|a, b| a.name.cmp(&b.name));
@@ -451,6 +555,11 @@ pub struct Supervisor {
     env: HashMap<String, String>,
     bin_dir: Option<PathBuf>,
     runtime_dir: PathBuf,
+    /// The stack's lock, held while this supervisor lives (see [`claim_runtime_dir`]).
+    _lock: std::fs::File,
+    /// When `poll` last ran: a supervisor that was itself stopped does not hold that pause
+    /// against its children's watchdogs.
+    last_poll: Instant,
     stopping: bool,
     /// Restarts performed, per unit.
     pub restarts: HashMap<String, u32>,
@@ -502,6 +611,7 @@ fn spawn(
         cmd.env("WATCHDOG_USEC", w.as_micros().to_string());
     }
     let cpus = unit.cpu_affinity.clone();
+    let supervisor = std::process::id();
     // SAFETY: sysconf takes a constant.
     let ncpu = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
     // SAFETY: pre_exec runs in the child between fork and exec and only makes async-signal-safe
@@ -509,6 +619,12 @@ fn spawn(
     unsafe {
         cmd.pre_exec(move || {
             libc::setpgid(0, 0);
+            // Die with the supervisor (its forking thread): SIGTERM, each process's own stop.
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            if libc::getppid() as u32 != supervisor {
+                // It died between fork and prctl: nobody would supervise this one.
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
             if !cpus.is_empty() {
                 let mut set: libc::cpu_set_t = std::mem::zeroed();
                 let mut any = false;
@@ -529,6 +645,70 @@ fn spawn(
         .map_err(Error::io(format!("starting {}", program.display())))
 }
 
+/// Creates `dir` owner-only (0700) if it is missing, refuses it unless it is a real directory
+/// of this user that nobody else can write to (a planted directory or symlink in /tmp is not
+/// used), makes it owner-only, and takes the stack's lock in it: a second supervisor of the same stack is refused, naming
+/// the first's pid. The lock is released when the returned file closes (also when this
+/// process is killed).
+pub fn claim_runtime_dir(dir: &Path) -> Result<std::fs::File> {
+    use std::io::{Read, Seek, Write};
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt};
+    let shown = dir.display().to_string();
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(Error::io(format!("creating {shown}"))(e)),
+    }
+    let meta = std::fs::symlink_metadata(dir).map_err(Error::io(format!("checking {shown}")))?;
+    // SAFETY: geteuid has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    if !meta.file_type().is_dir() || meta.uid() != me || meta.mode() & 0o022 != 0 {
+        return Err(Error::start(
+            "runtime directory",
+            format!(
+                "{shown} is not a directory of this user closed to others (symlink {}, owner uid \
+                 {}, mode {:o}; expected a directory of uid {me} that only it can write to): \
+                 remove it or choose another prefix",
+                meta.file_type().is_symlink(),
+                meta.uid(),
+                meta.mode() & 0o7777
+            ),
+        ));
+    }
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
+        .map_err(Error::io(format!("making {shown} owner-only")))?;
+    let path = dir.join("lock");
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+        .open(&path)
+        .map_err(Error::io(format!("opening {}", path.display())))?;
+    use std::os::fd::AsRawFd;
+    // SAFETY: flock on a descriptor this function owns.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let mut holder = String::new();
+        let _ = file.read_to_string(&mut holder);
+        return Err(Error::start(
+            "runtime directory",
+            format!(
+                "another pipesnake launch of this stack is running (pid {}, lock {}): stop it first",
+                holder.trim(),
+                path.display()
+            ),
+        ));
+    }
+    let io = || Error::io(format!("writing {}", path.display()));
+    file.set_len(0).map_err(io())?;
+    file.rewind().map_err(io())?;
+    write!(file, "{}", std::process::id()).map_err(io())?;
+    Ok(file)
+}
+
 impl Supervisor {
     /// Starts `units` in order, each notify unit waited for until ready. `env` provides the
     /// variables of `ExecStart=`; `bin_dir`, when given, is where the programs are (see the
@@ -539,13 +719,27 @@ impl Supervisor {
         bin_dir: Option<&Path>,
         runtime_dir: &Path,
     ) -> Result<Supervisor> {
-        std::fs::create_dir_all(runtime_dir)
-            .map_err(Error::io(format!("creating {}", runtime_dir.display())))?;
+        for u in units {
+            if let Some(c) = u
+                .conflicts
+                .iter()
+                .find(|c| units.iter().any(|o| &o.name == *c))
+            {
+                return Err(Error::unit(
+                    &u.name,
+                    None,
+                    format!("Conflicts={c}, and both are to be started"),
+                ));
+            }
+        }
+        let lock = claim_runtime_dir(runtime_dir)?;
         let mut s = Supervisor {
             running: vec![],
             env,
             bin_dir: bin_dir.map(Path::to_path_buf),
             runtime_dir: runtime_dir.to_path_buf(),
+            _lock: lock,
+            last_poll: Instant::now(),
             stopping: false,
             restarts: HashMap::new(),
         };
@@ -629,6 +823,19 @@ impl Supervisor {
     pub fn poll(&mut self) -> Vec<Event> {
         let mut events = vec![];
         let now = Instant::now();
+        let paused = now.duration_since(self.last_poll);
+        self.last_poll = now;
+        if paused > Duration::from_millis(500) {
+            // This supervisor did not run for a while (stopped, or starved): its children's
+            // silence in that time is not theirs to answer for. Each gets a full WatchdogSec.
+            tracing::warn!(
+                paused_ms = paused.as_millis() as u64,
+                "the supervisor itself was not running; watchdogs restart from now"
+            );
+            for r in &mut self.running {
+                r.last_ping = now;
+            }
+        }
         let mut buf = [0u8; 4096];
         for r in &mut self.running {
             while let Ok(n) = r.socket.recv(&mut buf) {
@@ -659,10 +866,15 @@ impl Supervisor {
                         continue;
                     }
                     let failed = code != Some(0);
-                    if code == Some(pipesnake_runtime::EXIT_CONFIG as i32) {
+                    if code.is_some_and(|c| r.unit.restart_prevent.contains(&c)) {
+                        let why = if code == Some(pipesnake_runtime::EXIT_CONFIG as i32) {
+                            "a configuration error"
+                        } else {
+                            "its RestartPreventExitStatus="
+                        };
                         events.push(Event::Failed {
                             unit: r.unit.name.clone(),
-                            reason: "configuration error (exit 2): not restarted".into(),
+                            reason: format!("exit {} ({why}): not restarted", code.unwrap_or(0)),
                         });
                     } else if failed && r.unit.restart_on_failure {
                         if now.duration_since(r.started) > Duration::from_secs(10) {
@@ -683,10 +895,21 @@ impl Supervisor {
                         });
                     }
                 } else if let (true, Some(w)) = (r.ready, r.unit.watchdog) {
-                    if now.duration_since(r.last_ping) > w {
-                        tracing::error!(unit = %r.unit.name, "watchdog timeout: aborting");
-                        // SAFETY: kill sends a signal to our own child.
-                        unsafe { libc::kill(child.id() as i32, libc::SIGABRT) };
+                    let silent = now.duration_since(r.last_ping);
+                    if silent > w {
+                        tracing::error!(
+                            unit = %r.unit.name,
+                            silent_ms = silent.as_millis() as u64,
+                            watchdog_ms = w.as_millis() as u64,
+                            "no WATCHDOG=1 within WatchdogSec: aborting (SIGABRT, then SIGCONT so that a stopped process ends now)"
+                        );
+                        // SAFETY: kill sends signals to our own child. A stopped process keeps
+                        // a SIGABRT pending until continued: SIGCONT delivers it at the
+                        // deadline, as systemd does after its kill signal.
+                        unsafe {
+                            libc::kill(child.id() as i32, libc::SIGABRT);
+                            libc::kill(child.id() as i32, libc::SIGCONT);
+                        }
                         r.last_ping = now;
                         events.push(Event::WatchdogTimeout(r.unit.name.clone()));
                     }
@@ -724,8 +947,11 @@ impl Supervisor {
         self.stopping = true;
         for r in self.running.iter_mut().rev() {
             if let Some(mut child) = r.child.take() {
-                // SAFETY: signalling our own child.
-                unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+                // SAFETY: signalling our own child (SIGCONT: a stopped one handles it now).
+                unsafe {
+                    libc::kill(child.id() as i32, libc::SIGTERM);
+                    libc::kill(child.id() as i32, libc::SIGCONT);
+                }
                 let deadline = Instant::now() + r.unit.stop_timeout;
                 loop {
                     match child.try_wait() {
@@ -822,6 +1048,95 @@ mod tests {
             unset.to_string(),
             "w.service: ExecStart uses $NOPE, which is not set"
         );
+    }
+
+    #[test]
+    fn drop_ins_apply_in_file_name_order_and_the_shipped_one_everywhere() {
+        let units = load_units(None).unwrap();
+        assert!(
+            units.iter().all(|u| u.restart_prevent == vec![2]),
+            "{units:?}"
+        );
+        let dir = std::env::temp_dir().join(format!("pipesnake-dropins-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("pipesnake-.service.d")).unwrap();
+        std::fs::create_dir_all(dir.join("pipesnake-a.service.d")).unwrap();
+        std::fs::write(
+            dir.join("pipesnake-a.service"),
+            "[Service]\nExecStart=/bin/true\nRestart=on-failure\nRestartSec=1s\n",
+        )
+        .unwrap();
+        // The prefix drop-in's 10- comes before the unit's own 20-, whatever the directory.
+        std::fs::write(
+            dir.join("pipesnake-.service.d/10-all.conf"),
+            "[Service]\nRestartSec=3s\nRestartPreventExitStatus=2 7\n",
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join("pipesnake-a.service.d/20-own.conf"),
+            "[Service]\nRestartSec=5s\nRestartPreventExitStatus=\nRestartPreventExitStatus=9\n",
+        )
+        .unwrap();
+        let a = &load_units(Some(&dir)).unwrap()[0];
+        assert_eq!(a.restart_sec, Duration::from_secs(5));
+        assert_eq!(
+            a.restart_prevent,
+            vec![9],
+            "an empty assignment resets the list"
+        );
+        std::fs::write(
+            dir.join("pipesnake-a.service.d/30-bad.conf"),
+            "[Service]\nRestart=sometimes\n",
+        )
+        .unwrap();
+        let e = load_units(Some(&dir)).unwrap_err();
+        assert!(
+            e.to_string().contains("30-bad.conf") && e.to_string().contains("Restart=sometimes"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn conflicting_units_are_not_started_together() {
+        let units = load_units(None).unwrap();
+        let e = Supervisor::start(&units, HashMap::new(), None, Path::new("/nonexistent"))
+            .err()
+            .expect("the simulator and the servo-driver conflict");
+        assert_eq!(e.kind(), ErrorKind::Unit);
+        assert!(e.to_string().contains("Conflicts="), "{e}");
+    }
+
+    #[test]
+    fn the_runtime_directory_is_private_and_locked() {
+        use std::os::unix::fs::PermissionsExt;
+        let base = std::env::temp_dir().join(format!("pipesnake-rtdir-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        std::fs::create_dir_all(&base).unwrap();
+        let dir = base.join("stack");
+        let lock = claim_runtime_dir(&dir).unwrap();
+        let mode = std::fs::metadata(&dir).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o700);
+        // A second claim of the same stack names the first's pid.
+        let e = claim_runtime_dir(&dir).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains(&format!("pid {}", std::process::id())),
+            "{e}"
+        );
+        drop(lock);
+        claim_runtime_dir(&dir).expect("free again once the first is gone");
+        // Open to others: refused, not used.
+        let open = base.join("open");
+        std::fs::create_dir(&open).unwrap();
+        std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = claim_runtime_dir(&open).unwrap_err();
+        assert!(e.to_string().contains("closed to others"), "{e}");
+        // A planted symlink to a directory: refused.
+        let link = base.join("link");
+        std::os::unix::fs::symlink(&dir, &link).unwrap();
+        assert!(claim_runtime_dir(&link).is_err());
+        let _ = std::fs::remove_dir_all(&base);
     }
 
     #[test]

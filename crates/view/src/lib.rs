@@ -207,8 +207,8 @@ fn route_json(s: &LoadedScenario) -> RouteJson {
     }
 }
 
-fn follow_live(prefix: String, latest: Arc<Mutex<Latest>>) -> Result<()> {
-    let ipc = Ipc::new(&prefix, "view")?;
+fn follow_live(config: StackConfig, latest: Arc<Mutex<Latest>>) -> Result<()> {
+    let ipc = Ipc::of(&config, "view")?;
     let mut plans = ipc.subscriber::<Plan>(64)?;
     let mut targets = ipc.subscriber::<JointTargets>(64)?;
     let mut servos = ipc.subscriber::<ServoState>(64)?;
@@ -293,7 +293,7 @@ pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()>
                 )));
             };
             let s = Scenario::load(&path, &cfg.robot).map_err(|e| Error::config(e))?;
-            (s, format!("live: stack {}", cfg.prefix), Err(cfg.prefix))
+            (s, format!("live: stack {}", cfg.prefix), Err(cfg))
         }
         Source::Log { path, speed } => {
             if !(speed.is_finite() && *speed > 0.0) {
@@ -334,7 +334,7 @@ pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()>
     let feeder = {
         let latest = latest.clone();
         std::thread::spawn(move || match records {
-            Err(prefix) => follow_live(prefix, latest),
+            Err(cfg) => follow_live(cfg, latest),
             Ok((records, speed)) => follow_log(records, speed, latest),
         })
     };

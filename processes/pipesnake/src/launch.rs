@@ -4,7 +4,7 @@
 use crate::failure::{Failure, Result};
 use crate::run::Driver;
 use anyhow::anyhow;
-use pipesnake_runtime::signals;
+use pipesnake_runtime::{signals, Ipc};
 use pipesnake_supervisor::{load_units, sibling_bin_dir, Event, Supervisor};
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::scenario::Scenario;
@@ -35,7 +35,22 @@ pub fn launch(config: &Path, units: Option<&Path>, driver: Driver) -> Result {
         config_abs.display().to_string(),
     )]
     .into();
-    let runtime = std::env::temp_dir().join(format!("pipesnake-launch-{}", cfg.prefix));
+    // The notify sockets and the stack's lock: in the user's own runtime directory where there
+    // is one, else in /tmp (created private and checked by the supervisor).
+    let base = std::env::var_os("XDG_RUNTIME_DIR")
+        .map(PathBuf::from)
+        .filter(|d| d.is_absolute())
+        .unwrap_or_else(std::env::temp_dir);
+    let runtime = base.join(format!("pipesnake-launch-{}", cfg.prefix));
+    // What processes of an earlier stack killed outright left in shared memory.
+    let cleaned = Ipc::of(&cfg, "launch")?.cleanup_dead_nodes();
+    if cleaned.removed + cleaned.failed > 0 {
+        tracing::info!(
+            removed = cleaned.removed,
+            failed = cleaned.failed,
+            "dead iceoryx2 nodes of an earlier stack"
+        );
+    }
     let mut sup = Supervisor::start(&units, env, Some(&sibling_bin_dir()?), &runtime)?;
     println!(
         "pipesnake stack up (prefix {}); Ctrl-C stops it",

@@ -196,7 +196,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         config_path.display().to_string(),
     )]
     .into();
-    let ipc = Ipc::new(&config.prefix, "run")?;
+    let ipc = Ipc::of(&config, "run")?;
     let mut plans = ipc.subscriber::<Plan>(64)?;
     let mut truths = ipc.subscriber::<GroundTruth>(256)?;
     let log = log_dir.join(format!("{}.mcap", config.prefix));

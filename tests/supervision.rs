@@ -1,0 +1,180 @@
+//! Supervision that cannot be lost: a supervisor killed outright takes its stack down (each
+//! process through its own stop path, the servo backend's ending in the safe state); a second
+//! supervisor of the same stack is refused and leaves the first alone; a stack can keep
+//! iceoryx2's files wherever its config's `ipc_dir` says.
+
+use pipesnake_e2e::*;
+use pipesnake_types::messages::ServoState;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const STACK: [&str; 5] = [
+    "pipesnake-logger",
+    "pipesnake-input",
+    "pipesnake-planner",
+    "pipesnake-kinematics",
+    "pipesnake-simulator",
+];
+
+#[test]
+fn a_killed_supervisor_takes_its_stack_down_into_the_safe_state() {
+    let dir = temp_dir("sup-kill");
+    let child = start_run(&scenario("case1"), &dir, 4.0);
+    let prefix = prefix(&dir);
+    let ipc = pipesnake_runtime::Ipc::new(&prefix, "e2e").unwrap();
+    let mut servo = ipc.subscriber::<ServoState>(1024).unwrap();
+    let t0 = Instant::now();
+    while STACK.iter().any(|b| pid_of(b, &dir).is_none()) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the stack did not come up"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let head0 = servo_head(&prefix);
+    wait_for_head(&prefix, head0 + 0.05, Duration::from_secs(60));
+    let mut before = 0;
+    servo.drain(|_| before += 1).unwrap();
+    assert!(before > 0, "no servo state before the kill");
+    kill(child.id() as i32, libc::SIGKILL);
+    let _ = child.wait_with_output();
+    let t0 = Instant::now();
+    let mut last: Option<ServoState> = None;
+    loop {
+        servo.drain(|s| last = Some(*s)).unwrap();
+        let alive: Vec<&str> = STACK
+            .into_iter()
+            .filter(|b| pid_of(b, &dir).is_some())
+            .collect();
+        if alive.is_empty() {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "still running 10 s after their supervisor died: {alive:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    servo.drain(|s| last = Some(*s)).unwrap();
+    // The simulator's last word: the safe state, joints with torque on, wheels stopped.
+    let last = last.expect("servo state during the run");
+    assert_eq!(last.safe_state, 1, "{last:?}");
+    for u in 0..last.units as usize {
+        assert_eq!(last.yaw[u].torque_on, 1);
+        if u > 0 {
+            assert_eq!(last.wheel[u].speed_rad_s, 0.0);
+        }
+    }
+}
+
+/// The plan's head now.
+fn servo_head(prefix: &str) -> f64 {
+    let ipc = pipesnake_runtime::Ipc::new(prefix, "e2e-head").unwrap();
+    let mut plans = ipc
+        .subscriber::<pipesnake_types::messages::Plan>(4)
+        .unwrap();
+    let t0 = Instant::now();
+    loop {
+        if let Some(p) = plans.latest().unwrap() {
+            return p.head_s_m;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "no plan");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `pipesnake launch` of `config` with its runtime directory under `runtime`.
+fn launch(config: &std::path::Path, runtime: &std::path::Path) -> std::process::Child {
+    Command::new(bin_dir().join("pipesnake"))
+        .arg("launch")
+        .arg("--config")
+        .arg(config)
+        .env("XDG_RUNTIME_DIR", runtime)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn a_second_launch_of_a_stack_is_refused_and_the_first_goes_on() {
+    let dir = temp_dir("sup-twice");
+    let prefix = format!("twice{}", std::process::id());
+    let ipc_dir = dir.join("ipc");
+    let cfg = dir.join("stack.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "prefix = \"{prefix}\"\nipc_dir = \"{}\"\nscenario = \"{}\"\n[input]\nsource = \"script\"\n[logger]\ndir = \"{}\"\n",
+            ipc_dir.display(),
+            scenario("case1").display(),
+            dir.join("logs").display()
+        ),
+    )
+    .unwrap();
+    let runtime = dir.join("run");
+    std::fs::create_dir(&runtime).unwrap();
+    let mut first = launch(&cfg, &runtime);
+    let mut lines = BufReader::new(first.stdout.take().unwrap()).lines();
+    let up = lines
+        .next()
+        .expect("the first launch says it is up")
+        .unwrap();
+    assert!(up.contains("stack up"), "{up}");
+    let stack_dir = runtime.join(format!("pipesnake-launch-{prefix}"));
+    let sockets = |d: &std::path::Path| -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".notify"))
+            .collect();
+        v.sort();
+        v
+    };
+    let before = sockets(&stack_dir);
+    assert_eq!(before.len(), 5, "{before:?}");
+
+    let second = launch(&cfg, &runtime).wait_with_output().unwrap();
+    assert_eq!(second.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(
+        err.contains("another pipesnake launch of this stack is running")
+            && err.contains(&format!("pid {}", first.id())),
+        "{err}"
+    );
+    // The first stack's sockets are untouched and it still runs.
+    assert_eq!(sockets(&stack_dir), before);
+    assert!(first.try_wait().unwrap().is_none(), "the first launch died");
+    // Its processes keep iceoryx2's files where the config says, not in /tmp/iceoryx2.
+    let in_ipc_dir = walk(&ipc_dir);
+    assert!(
+        in_ipc_dir.iter().any(|p| p.contains(&prefix)),
+        "nothing of the stack in {}: {in_ipc_dir:?}",
+        ipc_dir.display()
+    );
+    let in_default = walk(std::path::Path::new("/tmp/iceoryx2"));
+    assert!(
+        !in_default.iter().any(|p| p.contains(&prefix)),
+        "{in_default:?}"
+    );
+    kill(first.id() as i32, libc::SIGINT);
+    assert!(first.wait().unwrap().success());
+}
+
+fn walk(dir: &std::path::Path) -> Vec<String> {
+    let mut out = vec![];
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return out;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        out.push(p.display().to_string());
+        if p.is_dir() {
+            out.extend(walk(&p));
+        }
+    }
+    out
+}
