@@ -74,8 +74,14 @@ code! {
         NotEnabled = 2 => "not enabled",
         /// The emergency stop is latched.
         EStop = 3 => "emergency stop",
-        /// The servos hold their safe state (or report nothing): advancing would make targets jump.
+        /// The servos hold their safe state (or have not reported yet): advancing would make
+        /// targets jump.
         RobotSafe = 4 => "servos in safe state",
+        /// Blind: the servo state is older than its deadline, or most servos are stale (a bus
+        /// cut, a dead backend). A fault: the run that meets it fails.
+        ServosBlind = 5 => "servos blind",
+        /// A servo reports its torque off (it shut itself down: overload, overheating). A fault.
+        ServoShutdown = 6 => "servo shut down",
     }
 }
 

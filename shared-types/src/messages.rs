@@ -410,6 +410,56 @@ impl ServoState {
     pub fn backend(&self) -> Result<Backend, InvalidCode> {
         Backend::try_from(self.backend)
     }
+
+    /// Every servo of the robot with its name: yaw 1..n, pitch 1..n−1, wheel 2..n (axle 1 has
+    /// none), at most 3·[`MAX_UNITS`].
+    pub fn servos(&self) -> impl Iterator<Item = (ServoName, &ServoReading)> {
+        let n = (self.units as usize).min(MAX_UNITS);
+        let yaw = (0..n).map(move |u| (ServoName::Yaw(u + 1), &self.yaw[u]));
+        let pitch =
+            (0..n.saturating_sub(1)).map(move |u| (ServoName::Pitch(u + 1), &self.pitch[u]));
+        let wheel = (1..n).map(move |u| (ServoName::Wheel(u + 1), &self.wheel[u]));
+        yaw.chain(pitch).chain(wheel)
+    }
+
+    /// Blind: most servos stale (more than half), so nobody knows where the body is.
+    pub fn blind(&self) -> bool {
+        let (mut all, mut stale) = (0, 0);
+        for (_, r) in self.servos() {
+            all += 1;
+            stale += (r.stale != 0) as usize;
+        }
+        all > 0 && 2 * stale > all
+    }
+
+    /// The first servo that answers with its torque off: one that shut itself down (the safe
+    /// state keeps torque on everywhere, so a backend never reports this of its own accord).
+    pub fn shut_down(&self) -> Option<ServoName> {
+        self.servos()
+            .find(|(_, r)| r.stale == 0 && r.torque_on == 0)
+            .map(|(n, _)| n)
+    }
+}
+
+/// A servo by its role, 1-based as the paper numbers joints and axles (`yaw 3`, `wheel 7`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServoName {
+    /// Yaw joint i.
+    Yaw(usize),
+    /// Pitch joint i.
+    Pitch(usize),
+    /// Wheel of axle i.
+    Wheel(usize),
+}
+
+impl std::fmt::Display for ServoName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ServoName::Yaw(i) => write!(f, "yaw {i}"),
+            ServoName::Pitch(i) => write!(f, "pitch {i}"),
+            ServoName::Wheel(i) => write!(f, "wheel {i}"),
+        }
+    }
 }
 
 /// What the simulator knows and a real robot does not: where the body is in the pipe.

@@ -40,6 +40,15 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// The bench's servos are ready once they report out of the safe state; until then it waits.
+fn ready_or_waiting(ready: bool) -> Result<(), pipesnake_types::codes::HoldReason> {
+    if ready {
+        Ok(())
+    } else {
+        Err(pipesnake_types::codes::HoldReason::RobotSafe)
+    }
+}
+
 /// Errors name what failed; bad options and inputs are [`Error::Config`] (exit code 2).
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
@@ -390,7 +399,7 @@ fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Resu
         let deadline = ticker.wait();
         seq += 1;
         let op = operator_at(&mut script, planner.plan().tick, config.dt_s(), seq);
-        let mut plan = planner.tick(Some(&op), ready);
+        let mut plan = planner.tick(Some(&op), ready_or_waiting(ready));
         plan.header.stamp_ns = monotonic_ns();
         let measuring = deadline >= warm_up;
         loss.plans += measuring as u64;
@@ -575,7 +584,7 @@ fn uds(
         let deadline = ticker.wait();
         seq += 1;
         let op = operator_at(&mut script, planner.plan().tick, config.dt_s(), seq);
-        let mut plan = planner.tick(Some(&op), ready.load(Ordering::Relaxed));
+        let mut plan = planner.tick(Some(&op), ready_or_waiting(ready.load(Ordering::Relaxed)));
         plan.header.seq = seq;
         plan.header.origin_stamp_ns = op.header.stamp_ns;
         plan.header.stamp_ns = monotonic_ns();

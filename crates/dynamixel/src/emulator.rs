@@ -2,6 +2,14 @@
 //! and the driver's tests. Each servo has a control table; positions move toward their goals
 //! at the servo's speed, wheel-mode servos turn at their goal speed, and faults can be injected
 //! per servo (dropped replies, corrupt checksums, error bits, reply delays). Both protocols.
+//!
+//! What a real bus does when things go wrong, as far as the driver's safety depends on it:
+//! a cut cable ([`Emulator::cut`]: nothing arrives, nothing answers, every servo goes on with
+//! its last goals — on 1.0 a wheel keeps turning); the 2.0 bus watchdog (address 98: no packet
+//! for its value × 20 ms and the servo stops, wheels at 0 and joints where they are, its goals
+//! refused until the watchdog is written again); an alarm shutdown ([`Emulator::shut_down`]:
+//! torque off, the overload bit in every status packet, torque refused until a reboot). Every
+//! write of torque off is counted per servo, so a test can show a driver never made one.
 
 use crate::protocol::{inst, v1 as p1, v2 as p2, BROADCAST_ID};
 use crate::table::{self, Protocol};
@@ -30,6 +38,12 @@ pub struct Servo {
     /// Faults.
     pub faults: Faults,
     replies: u32,
+    /// Time since the last packet addressed to it, s (the 2.0 bus watchdog's clock).
+    since_packet_s: f64,
+    /// Shut down by its alarm: torque stays off until a reboot.
+    pub shut_down: bool,
+    /// Writes of torque off it received.
+    pub torque_off_writes: u32,
 }
 
 /// The emulated bus.
@@ -46,6 +60,8 @@ pub struct Emulator {
     pub wire_baud: Option<u32>,
     /// Injected delay accumulated by the replies of the current packet, µs.
     pub pending_delay_us: u64,
+    /// The cable is cut: packets are lost, nobody answers.
+    pub cut: bool,
     renamed: Vec<(u8, u8, Servo)>,
 }
 
@@ -93,6 +109,9 @@ impl Emulator {
                     position: 2048.0,
                     faults: Faults::default(),
                     replies: 0,
+                    since_packet_s: 0.0,
+                    shut_down: false,
+                    torque_off_writes: 0,
                 },
             );
         }
@@ -102,6 +121,7 @@ impl Emulator {
             max_speed_ticks_s: 78.0 / 60.0 * 4096.0,
             wire_baud: None,
             pending_delay_us: 0,
+            cut: false,
             renamed: vec![],
         }
     }
@@ -115,8 +135,22 @@ impl Emulator {
     /// Moves every servo by `dt_s`.
     pub fn advance(&mut self, dt_s: f64) {
         let max = self.max_speed_ticks_s * dt_s;
+        let protocol = self.protocol;
         for s in self.servos.values_mut() {
+            s.since_packet_s += dt_s;
             let t = &mut s.table;
+            if protocol == Protocol::V2 {
+                let wd = t[table::v2::BUS_WATCHDOG as usize];
+                if (1..=127).contains(&wd) && s.since_packet_s > wd as f64 * 0.020 {
+                    // Bus watchdog error: the servo stops where it is; 0xFF is its -1.
+                    t[table::v2::BUS_WATCHDOG as usize] = 0xFF;
+                    t[table::v2::GOAL_VELOCITY as usize..][..4]
+                        .copy_from_slice(&0i32.to_le_bytes());
+                    let here = s.position.round() as i32;
+                    t[table::v2::GOAL_POSITION as usize..][..4]
+                        .copy_from_slice(&here.to_le_bytes());
+                }
+            }
             match self.protocol {
                 Protocol::V1 => {
                     let torque = t[table::v1::TORQUE_ENABLE as usize] != 0;
@@ -178,6 +212,7 @@ impl Emulator {
             return;
         };
         s.replies += 1;
+        s.since_packet_s = 0.0;
         let f = s.faults;
         self.pending_delay_us += f.delay_us as u64;
         if f.drop_every > 0 && s.replies % f.drop_every == 0 {
@@ -200,9 +235,34 @@ impl Emulator {
     }
 
     fn write(&mut self, id: u8, addr: usize, data: &[u8]) {
+        let (torque, goals, watchdog) = match self.protocol {
+            Protocol::V1 => (table::v1::TORQUE_ENABLE as usize, 30..34, None),
+            Protocol::V2 => (
+                table::v2::TORQUE_ENABLE as usize,
+                table::v2::GOAL_VELOCITY as usize..table::v2::GOAL_POSITION as usize + 4,
+                Some(table::v2::BUS_WATCHDOG as usize),
+            ),
+        };
         if let Some(s) = self.servos.get_mut(&id) {
+            s.since_packet_s = 0.0;
             if addr + data.len() <= 256 {
+                let old = s.table;
                 s.table[addr..addr + data.len()].copy_from_slice(data);
+                let wrote = |a: usize| (addr..addr + data.len()).contains(&a);
+                if wrote(torque) && data[torque - addr] == 0 {
+                    s.torque_off_writes += 1;
+                }
+                if wrote(torque) && s.shut_down {
+                    s.table[torque] = 0;
+                }
+                // In a bus watchdog error the goals are refused until the watchdog is written.
+                if let Some(w) = watchdog {
+                    if old[w] == 0xFF && !wrote(w) {
+                        for a in goals.clone() {
+                            s.table[a] = old[a];
+                        }
+                    }
+                }
             }
         }
         // A new id takes effect at once (after the reply, which still comes from the old id).
@@ -218,6 +278,60 @@ impl Emulator {
                 }
             }
         }
+    }
+
+    /// Puts servo `id` at `ticks` holding there (goal = present), torque `on`: a robot the
+    /// driver finds already braced. False when there is no such servo.
+    pub fn place(&mut self, id: u8, ticks: i32, on: bool) -> bool {
+        let protocol = self.protocol;
+        let Some(s) = self.servos.get_mut(&id) else {
+            return false;
+        };
+        s.position = ticks as f64;
+        let t = &mut s.table;
+        match protocol {
+            Protocol::V1 => {
+                let v = (ticks.clamp(0, 4095) as u16).to_le_bytes();
+                t[table::v1::PRESENT_POSITION as usize..][..2].copy_from_slice(&v);
+                t[table::v1::GOAL_POSITION as usize..][..2].copy_from_slice(&v);
+                t[table::v1::TORQUE_ENABLE as usize] = on as u8;
+            }
+            Protocol::V2 => {
+                t[table::v2::PRESENT_POSITION as usize..][..4]
+                    .copy_from_slice(&ticks.to_le_bytes());
+                t[table::v2::GOAL_POSITION as usize..][..4].copy_from_slice(&ticks.to_le_bytes());
+                t[table::v2::TORQUE_ENABLE as usize] = on as u8;
+            }
+        }
+        true
+    }
+
+    /// Servo `id`'s present position, ticks (None: no such servo).
+    pub fn position_ticks(&self, id: u8) -> Option<f64> {
+        self.servos.get(&id).map(|s| s.position)
+    }
+
+    /// Servo `id`'s alarm shuts it down (an overload): torque off, the overload bit in every
+    /// status packet (2.0: the alert bit, and overload in its hardware error status), torque
+    /// refused until a reboot. False when there is no such servo.
+    pub fn shut_down(&mut self, id: u8) -> bool {
+        let protocol = self.protocol;
+        let Some(s) = self.servos.get_mut(&id) else {
+            return false;
+        };
+        s.shut_down = true;
+        match protocol {
+            Protocol::V1 => {
+                s.table[table::v1::TORQUE_ENABLE as usize] = 0;
+                s.faults.error_bits |= table::v1::ERR_OVERLOAD;
+            }
+            Protocol::V2 => {
+                s.table[table::v2::TORQUE_ENABLE as usize] = 0;
+                s.table[table::v2::HARDWARE_ERROR as usize] |= table::v2::HW_OVERLOAD;
+                s.faults.error_bits |= table::v2::ERR_ALERT;
+            }
+        }
+        true
     }
 
     /// Handles one instruction packet; appends the replies (in bus order) to `out`.
@@ -367,6 +481,10 @@ impl Emulator {
     /// Feeds received bytes: every complete instruction packet in `buf` is handled and removed;
     /// a corrupt one is discarded (a real servo stays silent).
     pub fn feed(&mut self, buf: &mut Vec<u8>, out: &mut Vec<u8>) {
+        if self.cut {
+            buf.clear();
+            return;
+        }
         loop {
             let r = match self.protocol {
                 Protocol::V1 => p1::decode_instruction(buf),

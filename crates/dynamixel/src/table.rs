@@ -89,6 +89,14 @@ pub mod v2 {
     pub const HARDWARE_ERROR: u16 = 70;
     /// Bus watchdog (20 ms units).
     pub const BUS_WATCHDOG: u16 = 98;
+    /// Hardware error status bit: overload (the servo shut itself down).
+    pub const HW_OVERLOAD: u8 = 0x20;
+    /// Hardware error status bit: overheating.
+    pub const HW_OVERHEAT: u8 = 0x04;
+    /// Hardware error status bit: input voltage.
+    pub const HW_VOLTAGE: u8 = 0x01;
+    /// Status packet error bit 7: the hardware error status is not 0 (read it for the cause).
+    pub const ERR_ALERT: u8 = 0x80;
     /// Goal PWM (2 bytes; the output limit in position and velocity mode; 885 = 100 %).
     pub const GOAL_PWM: u16 = 100;
     /// Full PWM.

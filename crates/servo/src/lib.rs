@@ -19,7 +19,8 @@
 //!   positions, so nothing jumps when torque comes on or targets resume.
 //! * Which command a cycle gets is not the backend's business either: [`Deadline`] turns the
 //!   newest joint targets and their age into a command (stale, a hold request or the wrong robot
-//!   is the safe state), the same for every backend.
+//!   is the safe state), the same for every backend; and the loop ([`serve`]) holds while the
+//!   last cycle read most servos stale (blind).
 //! * On the way out ([`ServoBackend::stop`]) a backend leaves its servos in the safe state.
 
 #![warn(missing_docs)]
@@ -56,6 +57,10 @@ pub enum HoldCause {
     WrongRobot,
     /// The process is stopping.
     Stopping,
+    /// The last cycle read most servos stale (a cut bus): nothing moves on until they answer
+    /// (on 1.0, whose servos have no watchdog, the wheels' 0 arrives with the first packet
+    /// that gets through).
+    Blind,
 }
 
 /// The kind of a backend error, for generic code (embedded-hal's `ErrorKind`).

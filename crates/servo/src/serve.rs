@@ -115,7 +115,11 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
             Some((t, at)) => (Some(t), *at),
             None => (None, 0),
         };
-        let command = self.deadline.command(targets, received, now);
+        let command = if self.last_state.blind() {
+            Command::Hold(HoldCause::Blind)
+        } else {
+            self.deadline.command(targets, received, now)
+        };
         let mut st = self.backend.cycle(command, now, self.dt_s);
         if let Command::Track(_) = command {
             st.targets_received_ns = received;

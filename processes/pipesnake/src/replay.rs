@@ -9,6 +9,7 @@ use anyhow::{anyhow, bail, Result};
 use pipesnake_kinematics::Kinematics;
 use pipesnake_log::{messages, read, Record};
 use pipesnake_planner::Planner;
+use pipesnake_types::codes::HoldReason;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{JointTargets, OperatorCommand, Plan, TargetCurve};
 use pipesnake_types::scenario::Scenario;
@@ -222,7 +223,21 @@ fn replan(
                 )
             })?),
         };
-        let mut re = p.tick(op, logged.robot_ready == 1);
+        // What the servos allowed: ready, or the robot's reason the plan records (a hold for
+        // the operator's sake outranks it and hides which one; any is the same tick then).
+        let robot = match (logged.robot_ready, HoldReason::try_from(logged.hold)) {
+            (1, _) => Ok(()),
+            (
+                _,
+                Ok(
+                    h @ (HoldReason::RobotSafe
+                    | HoldReason::ServosBlind
+                    | HoldReason::ServoShutdown),
+                ),
+            ) => Err(h),
+            _ => Err(HoldReason::RobotSafe),
+        };
+        let mut re = p.tick(op, robot);
         // What the process stamps, not plans: sequence, publication stamp, deadline.
         re.header.seq = logged.header.seq;
         re.header.stamp_ns = logged.header.stamp_ns;

@@ -9,6 +9,7 @@ use anyhow::anyhow;
 use pipesnake_control::scheduler::Mode;
 use pipesnake_runtime::{signals, Ipc};
 use pipesnake_supervisor::{load_units, sibling_bin_dir, Event, Supervisor};
+use pipesnake_types::codes::HoldReason;
 use pipesnake_types::config::{InputSource, StackConfig};
 use pipesnake_types::messages::{GroundTruth, Plan};
 use pipesnake_types::scenario::Scenario;
@@ -78,6 +79,9 @@ pub struct Summary {
     pub worst_slip_m_s: f64,
     /// Ticks in which the servos held the safe state.
     pub safe_state_ticks: u64,
+    /// Ticks the planner held because the robot was blind (servo state late, most servos
+    /// stale) or a servo had shut itself down: any fails the run.
+    pub fault_hold_ticks: u64,
     /// Process restarts by unit.
     pub restarts: HashMap<String, u32>,
     /// The log file.
@@ -224,6 +228,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         worst_penetration_m: f64::NEG_INFINITY,
         worst_slip_m_s: 0.0,
         safe_state_ticks: 0,
+        fault_hold_ticks: 0,
         restarts: HashMap::new(),
         log: log.clone(),
         config: config_path.clone(),
@@ -233,6 +238,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         Duration::from_secs_f64(loaded.scenario.time_limit_s / config.time_scale * 2.0 + 60.0);
     let mut last_progress = Instant::now();
     let mut start_tick = None;
+    let mut fault_since: Option<(u64, HoldReason)> = None;
     loop {
         if signals::terminating() {
             s.reason = Some("interrupted".into());
@@ -256,7 +262,22 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         if s.reason.is_some() {
             break;
         }
-        plans.drain(|p| last = Some(*p))?;
+        let mut first_fault = None;
+        plans.drain(|p| {
+            if let Ok(h @ (HoldReason::ServosBlind | HoldReason::ServoShutdown)) =
+                HoldReason::try_from(p.hold)
+            {
+                s.fault_hold_ticks += 1;
+                first_fault.get_or_insert((p.header.tick, h));
+            }
+            last = Some(*p)
+        })?;
+        if let (Some((tick, h)), true) = (first_fault, fault_since.is_none()) {
+            fault_since = Some((tick, h));
+            if opts.progress {
+                println!("  tick {tick}: the planner holds: {h}");
+            }
+        }
         truths.drain(|t| {
             s.worst_tracking_m = s.worst_tracking_m.max(t.tracking_error_m);
             for a in 0..t.units as usize {
@@ -306,6 +327,14 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
             break;
         }
     }
+    if let Some((tick, h)) = fault_since {
+        // Reaching the end does not make up for having been blind on the way.
+        s.finished = false;
+        s.reason.get_or_insert(format!(
+            "the planner held {} ticks on servo faults, the first at tick {tick}: {h}",
+            s.fault_hold_ticks
+        ));
+    }
     // Let the logger catch the last messages, then stop everything.
     std::thread::sleep(Duration::from_millis(100));
     s.restarts = sup.restarts.clone();
@@ -352,6 +381,10 @@ pub fn print_summary(s: &Summary) {
     }
     println!("slip            {:.4} m/s worst", s.worst_slip_m_s);
     println!("safe state      {} ticks", s.safe_state_ticks);
+    println!(
+        "fault holds     {} ticks (blind or a servo shut down)",
+        s.fault_hold_ticks
+    );
     if !s.restarts.is_empty() {
         println!("restarts        {:?}", s.restarts);
     }

@@ -14,7 +14,7 @@ use pipesnake_control::route::DesignedRoute;
 use pipesnake_control::scheduler::{self, Mode, Operator, SchedulerParams};
 use pipesnake_runtime::Error;
 use pipesnake_types::config::StackConfig;
-use pipesnake_types::messages::{OperatorCommand, Plan, TargetCurve};
+use pipesnake_types::messages::{OperatorCommand, Plan, ServoState, TargetCurve};
 use pipesnake_types::scenario::LoadedScenario;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -42,6 +42,21 @@ struct SavedState {
     route_end_s_m: f64,
     segments: usize,
     plan: Plan,
+}
+
+/// What the servos allow this tick, from the newest servo state (`None`: none has arrived yet)
+/// and whether it is within its deadline: moving needs fresh state, most servos answering,
+/// none shut down and the backend out of its safe state. Blind and shut-down servos are
+/// faults (the run fails); a backend in its safe state, or not yet reporting, is waited for.
+pub fn robot_status(servo: Option<&ServoState>, fresh: bool) -> Result<(), Hold> {
+    match servo {
+        None => Err(Hold::RobotSafe),
+        Some(_) if !fresh => Err(Hold::ServosBlind),
+        Some(s) if s.blind() => Err(Hold::ServosBlind),
+        Some(s) if s.shut_down().is_some() => Err(Hold::ServoShutdown),
+        Some(s) if s.safe_state != 0 => Err(Hold::RobotSafe),
+        Some(_) => Ok(()),
+    }
 }
 
 impl Planner {
@@ -110,9 +125,11 @@ impl Planner {
         &self.designed
     }
 
-    /// One control tick. `op` is the newest operator command if it is fresh; `robot_ready` is
-    /// false while the servos hold their safe state or report nothing.
-    pub fn tick(&mut self, op: Option<&OperatorCommand>, robot_ready: bool) -> Plan {
+    /// One control tick. `op` is the newest operator command if it is fresh; `robot` is what
+    /// the servos allow ([`robot_status`]): `Err(reason)` holds the head wherever the operator
+    /// would move it.
+    pub fn tick(&mut self, op: Option<&OperatorCommand>, robot: Result<(), Hold>) -> Plan {
+        let robot_ready = robot.is_ok();
         let (command, hold) = match op {
             None => (Operator::default(), Hold::OperatorStale),
             Some(c) => {
@@ -126,8 +143,8 @@ impl Planner {
                     (Operator::default(), Hold::EStop)
                 } else if c.enable == 0 {
                     (Operator::default(), Hold::NotEnabled)
-                } else if !robot_ready {
-                    (Operator::default(), Hold::RobotSafe)
+                } else if let Err(why) = robot {
+                    (Operator::default(), why)
                 } else {
                     let v = c
                         .head_speed_m_s

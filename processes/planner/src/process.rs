@@ -2,7 +2,7 @@
 //! command and servo state, advances the scheduler, publishes the plan (and the curve to late
 //! subscribers), and saves its state for a restart.
 
-use crate::{load_state, Planner};
+use crate::{load_state, robot_status, Planner};
 use iceoryx2::service::Service;
 use pipesnake_runtime::clock::Ticker;
 use pipesnake_runtime::{Context, Error, Process, Pub, Sub, Vitals};
@@ -99,11 +99,19 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             .as_ref()
             .filter(|(_, at)| fresh(*at))
             .map(|(c, _)| c);
-        let robot_ready = self
-            .last_servo
-            .as_ref()
-            .is_some_and(|(s, at)| s.safe_state == 0 && fresh(*at));
-        let mut msg = self.planner.tick(op, robot_ready);
+        let robot = match &self.last_servo {
+            None => robot_status(None, false),
+            Some((s, at)) => robot_status(Some(s), fresh(*at)),
+        };
+        if let Err(why @ (HoldReason::ServosBlind | HoldReason::ServoShutdown)) = robot {
+            // A fault, counted and named once per stretch.
+            if self.last_plan.hold != why as u8 {
+                self.faults += 1;
+                let servo = self.last_servo.as_ref().and_then(|(s, _)| s.shut_down());
+                tracing::error!(%why, servo = servo.map(|n| n.to_string()), "holding: the robot would drive blind");
+            }
+        }
+        let mut msg = self.planner.tick(op, robot);
         msg.deadline_ns = now;
         self.plans.send(&msg)?;
         self.curves.update_connections()?;

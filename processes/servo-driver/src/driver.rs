@@ -1,13 +1,22 @@
 //! The Dynamixel backend of the servo contract (`pipesnake-servo`): start-up of the bus and one
 //! bus cycle per control tick.
 //!
-//! * Start-up pings every configured id and names the missing ones, checks model numbers, sets
-//!   the return delay to 0, configures joint or wheel mode (1.0: angle limits 0/4095 or 0/0;
-//!   2.0: operating mode 3 or 1) and, on 2.0, the bus watchdog so servos stop if the driver dies,
-//!   then reads every servo's present position. Torque is not switched off on 1.0 (its EEPROM
-//!   takes writes with torque on); on 2.0 only for a servo whose mode or return delay must change.
+//! * Start-up pings every configured id and names the missing ones, checks model numbers, then,
+//!   before anything else is written, reads each servo's torque state and present position and
+//!   sets its goal to where it is (a wheel's to 0): a driver restarted under a braced robot
+//!   changes nothing the servos are doing. Then it sets the return delay to 0, configures joint
+//!   or wheel mode (1.0: angle limits 0/4095 or 0/0; 2.0: operating mode 3 or 1) and, on 2.0,
+//!   the bus watchdog so servos stop if the driver dies or the cable is cut. Torque is never
+//!   switched off on 1.0 (its EEPROM takes writes with torque on); on 2.0 only for a servo whose
+//!   mode or return delay must change, for those writes, and back on at once if it was on.
 //! * The first cycle sets every goal to the present position and switches torque on: the robot
 //!   is never limp, and nothing jumps.
+//! * Every cycle the error bits of every status packet are checked, and one servo's torque
+//!   enable is read back (round robin, and at once for any servo reporting an error; 2.0 also
+//!   reads the hardware error status of a servo raising its alert bit): a servo that shut
+//!   itself down reports torque off, which the planner holds on as a named fault.
+//! * A servo that answers again after being stale gets its 2.0 bus watchdog re-armed (a fired
+//!   watchdog refuses goals until written).
 //! * A cycle is one SYNC_WRITE (1.0: goal position and moving speed, addresses 30–33, in one
 //!   packet; 2.0: one BULK_WRITE of goal position or goal velocity) and one BULK_READ (1.0) or
 //!   SYNC_READ (2.0) of present position, speed and load, sent in one write.
@@ -46,6 +55,10 @@ pub struct Servo {
     wheel_angle_rad: f64,
     goal_rad: f64,
     last_answer_ns: u64,
+    /// Torque enable as last read back since the driver last wrote it (None: not read since).
+    torque_read: Option<bool>,
+    /// Shutdown already reported (logged once per shutdown).
+    shutdown_logged: bool,
 }
 
 /// Why start-up failed.
@@ -94,6 +107,10 @@ impl From<StartupError> for BackendError {
     }
 }
 
+/// The 2.0 bus watchdog, in its 20 ms units: 5, so a servo that hears nothing for 100 ms (ten
+/// control ticks at 100 Hz) stops.
+const WATCHDOG_20MS: u8 = 5;
+
 /// The driver.
 pub struct Driver<P: Port> {
     bus: Bus<P>,
@@ -101,6 +118,8 @@ pub struct Driver<P: Port> {
     units: usize,
     torque_on: bool,
     stale_after_ns: u64,
+    /// The servo whose torque enable is read back next.
+    readback_next: usize,
 }
 
 /// A configuration read or write, tried three times: a reply lost or late once (a busy machine,
@@ -142,6 +161,8 @@ impl<P: Port> Driver<P> {
                 wheel_angle_rad: 0.0,
                 goal_rad: 0.0,
                 last_answer_ns: 0,
+                torque_read: None,
+                shutdown_logged: false,
             })
             .collect();
         Driver {
@@ -150,6 +171,7 @@ impl<P: Port> Driver<P> {
             units,
             torque_on: false,
             stale_after_ns: stale_after.as_nanos() as u64,
+            readback_next: 0,
         }
     }
 
@@ -203,6 +225,50 @@ impl<P: Port> Driver<P> {
                     model,
                 });
             }
+            // Before any other write: hold where it is. A servo with torque on under a braced
+            // robot keeps exactly what it is doing; one with torque off is told its own place.
+            let (torque_addr, present_addr, present_len, goal_addr) = match (protocol, wheel) {
+                (Protocol::V1, false) => (
+                    table::v1::TORQUE_ENABLE as u16,
+                    table::v1::PRESENT_POSITION as u16,
+                    2,
+                    table::v1::GOAL_POSITION as u16,
+                ),
+                (Protocol::V1, true) => (
+                    table::v1::TORQUE_ENABLE as u16,
+                    table::v1::PRESENT_POSITION as u16,
+                    2,
+                    table::v1::MOVING_SPEED as u16,
+                ),
+                (Protocol::V2, false) => (
+                    table::v2::TORQUE_ENABLE,
+                    table::v2::PRESENT_POSITION,
+                    4,
+                    table::v2::GOAL_POSITION,
+                ),
+                (Protocol::V2, true) => (
+                    table::v2::TORQUE_ENABLE,
+                    table::v2::PRESENT_POSITION,
+                    4,
+                    table::v2::GOAL_VELOCITY,
+                ),
+            };
+            let torque_was_on = retry(&mut self.bus, |b| b.read(id, torque_addr, 1))
+                .map_err(cfg)?
+                .params
+                .first()
+                .is_some_and(|t| *t != 0);
+            let present = retry(&mut self.bus, |b| b.read(id, present_addr, present_len))
+                .map_err(cfg)?
+                .params;
+            let hold_here: Vec<u8> = match (protocol, wheel) {
+                (_, true) => vec![0; present_len as usize],
+                (_, false) => present.clone(),
+            };
+            if hold_here.len() == present_len as usize {
+                retry(&mut self.bus, |b| b.write(id, goal_addr, &hold_here)).map_err(cfg)?;
+            }
+            tracing::debug!(servo = %sname, torque_was_on, "goal set to the present position");
             match protocol {
                 Protocol::V1 => {
                     retry(&mut self.bus, |b| {
@@ -230,7 +296,7 @@ impl<P: Port> Driver<P> {
                     let op = retry(&mut self.bus, |b| b.read(id, table::v2::OPERATING_MODE, 1))
                         .map_err(cfg)?;
                     if delay.params.first() != Some(&0) || op.params.first() != Some(&mode) {
-                        tracing::info!(servo = %sname, "torque off to set return delay and operating mode");
+                        tracing::warn!(servo = %sname, torque_was_on, "torque off for a moment: the protocol locks return delay and operating mode while it is on");
                         retry(&mut self.bus, |b| {
                             b.write(id, table::v2::TORQUE_ENABLE, &[0])
                         })
@@ -243,15 +309,26 @@ impl<P: Port> Driver<P> {
                             b.write(id, table::v2::OPERATING_MODE, &[mode])
                         })
                         .map_err(cfg)?;
+                        // A mode change resets the goals: hold here again, then torque back.
+                        if hold_here.len() == present_len as usize {
+                            retry(&mut self.bus, |b| b.write(id, goal_addr, &hold_here))
+                                .map_err(cfg)?;
+                        }
+                        if torque_was_on {
+                            retry(&mut self.bus, |b| {
+                                b.write(id, table::v2::TORQUE_ENABLE, &[1])
+                            })
+                            .map_err(cfg)?;
+                        }
                     }
                     // Full output: the robot braces with it (eq. 13 assumes the stall torque).
                     retry(&mut self.bus, |b| {
                         b.write(id, table::v2::GOAL_PWM, &table::v2::PWM_FULL.to_le_bytes())
                     })
                     .map_err(cfg)?;
-                    // 5 × 20 ms: the servos stop if no packet reaches them for 100 ms.
+                    // The servos stop if no packet reaches them for 100 ms.
                     retry(&mut self.bus, |b| {
-                        b.write(id, table::v2::BUS_WATCHDOG, &[5])
+                        b.write(id, table::v2::BUS_WATCHDOG, &[WATCHDOG_20MS])
                     })
                     .map_err(cfg)?;
                 }
@@ -281,6 +358,9 @@ impl<P: Port> Driver<P> {
         let refs: Vec<(u8, &[u8])> = items.iter().map(|(i, d)| (*i, d.as_slice())).collect();
         if self.bus.sync_write(addr, 1, &refs).is_ok() {
             self.torque_on = on;
+            for s in &mut self.servos {
+                s.torque_read = None;
+            }
         }
     }
 
@@ -318,6 +398,9 @@ impl<P: Port> Driver<P> {
             Vec::new()
         };
         self.read_back(&goals, now_ns);
+        if self.torque_on {
+            self.check_torque(now_ns);
+        }
         let mut st = ServoState {
             units: self.units as u32,
             safe_state: matches!(command, Command::Hold(_)) as u8,
@@ -333,7 +416,7 @@ impl<P: Port> Driver<P> {
         }
         for s in &mut self.servos {
             let mut r = s.reading;
-            r.torque_on = self.torque_on as u8;
+            r.torque_on = s.torque_read.unwrap_or(self.torque_on) as u8;
             r.age_ns = now_ns.saturating_sub(s.last_answer_ns);
             r.stale = (s.last_answer_ns == 0 || r.age_ns > self.stale_after_ns) as u8;
             if r.stale == 1 && s.reading.stale == 0 && s.last_answer_ns != 0 {
@@ -347,6 +430,58 @@ impl<P: Port> Driver<P> {
             }
         }
         st
+    }
+
+    /// Reads back torque enable: from the servo whose turn it is, and from every servo whose
+    /// last status carried error bits (an alarm shutdown switches torque off). A servo found
+    /// with torque off is a named fault; on 2.0 its hardware error status says why.
+    fn check_torque(&mut self, now_ns: u64) {
+        let n = self.servos.len();
+        if n == 0 {
+            return;
+        }
+        let turn = self.readback_next % n;
+        self.readback_next = (turn + 1) % n;
+        let (addr, protocol) = match self.bus.protocol {
+            Protocol::V1 => (table::v1::TORQUE_ENABLE as u16, Protocol::V1),
+            Protocol::V2 => (table::v2::TORQUE_ENABLE, Protocol::V2),
+        };
+        for i in 0..n {
+            let s = &self.servos[i];
+            let fresh = s.last_answer_ns == now_ns;
+            if !(fresh && (i == turn || s.reading.error_bits != 0)) {
+                continue;
+            }
+            let id = s.id;
+            let Ok(status) = self.bus.read(id, addr, 1) else {
+                self.servos[i].reading.faults += 1;
+                continue;
+            };
+            let on = status.params.first().is_some_and(|t| *t != 0);
+            let cause =
+                if !on && protocol == Protocol::V2 && status.error & table::v2::ERR_ALERT != 0 {
+                    self.bus
+                        .read(id, table::v2::HARDWARE_ERROR, 1)
+                        .ok()
+                        .and_then(|h| h.params.first().copied())
+                } else {
+                    None
+                };
+            let s = &mut self.servos[i];
+            s.torque_read = Some(on);
+            if !on && !s.shutdown_logged {
+                s.shutdown_logged = true;
+                s.reading.faults += 1;
+                tracing::error!(
+                    servo = %s.name,
+                    error_bits = status.error,
+                    hardware_error = cause,
+                    "the servo shut itself down: torque off (overload, overheating or voltage); it needs a reboot"
+                );
+            } else if on {
+                s.shutdown_logged = false;
+            }
+        }
     }
 
     fn goals_packet(&self) -> Vec<u8> {
@@ -412,6 +547,7 @@ impl<P: Port> Driver<P> {
                 .bus
                 .read_many_after(goals, table::v2::PRESENT_CURRENT, 10, &ids),
         };
+        let mut rearm = vec![];
         for (s, r) in self.servos.iter_mut().zip(replies) {
             match r {
                 Ok(status) => {
@@ -465,12 +601,29 @@ impl<P: Port> Driver<P> {
                     if !Self::is_wheel(s) {
                         s.present_rad = Some(s.reading.position_rad);
                     }
+                    if s.reading.stale != 0 && s.last_answer_ns != 0 {
+                        tracing::warn!(servo = %s.name, "answers again");
+                        if protocol == Protocol::V2 {
+                            rearm.push(s.id);
+                        }
+                    }
                     s.last_answer_ns = now_ns;
                 }
                 Err(f) => {
                     s.reading.faults += 1;
                     tracing::debug!(servo = %s.name, ?f, "no reading");
                 }
+            }
+        }
+        // A fired bus watchdog refuses goals until it is written: clear it, arm it again.
+        for id in rearm {
+            let _ = self.bus.write(id, table::v2::BUS_WATCHDOG, &[0]);
+            if self
+                .bus
+                .write(id, table::v2::BUS_WATCHDOG, &[WATCHDOG_20MS])
+                .is_err()
+            {
+                tracing::warn!(id, "could not re-arm the bus watchdog");
             }
         }
     }

@@ -78,3 +78,200 @@ fn error_bits_are_reported_by_servo_and_counted() {
     assert!(st.yaw[2].faults >= 3);
     assert_eq!((st.yaw[3].error_bits, st.yaw[3].faults), (0, 0));
 }
+
+/// The driver's cycle with the servo loop's rule: a cycle after a blind one holds.
+fn cycle_as_the_loop_does(
+    d: &mut Driver<Box<dyn serialport::SerialPort>>,
+    last_blind: bool,
+    t: &JointTargets,
+) -> pipesnake_types::messages::ServoState {
+    let command = if last_blind {
+        Command::Hold(HoldCause::Blind)
+    } else {
+        Command::Track(t)
+    };
+    d.cycle(command, now(), 0.01)
+}
+
+#[test]
+fn a_restarted_driver_under_a_braced_robot_changes_nothing() {
+    for protocol in [Protocol::V1, Protocol::V2] {
+        let ids: Vec<u8> = (1..=31).collect();
+        let (emu, mut d) = setup(protocol, &ids);
+        {
+            // The robot as the last driver left it: every joint holding somewhere of its own
+            // with torque on, wheels in wheel mode (2.0: operating mode 1) and stopped.
+            let mut e = emu.lock().unwrap();
+            for id in 1..=21u8 {
+                e.place(id, 1500 + 40 * id as i32, true);
+            }
+            for id in 22..=31u8 {
+                let t = &mut e.servos.get_mut(&id).unwrap().table;
+                match protocol {
+                    Protocol::V1 => t[8..10].copy_from_slice(&0u16.to_le_bytes()),
+                    Protocol::V2 => t[11] = 1,
+                }
+            }
+            for s in e.servos.values_mut() {
+                match protocol {
+                    Protocol::V1 => s.table[5] = 0,
+                    Protocol::V2 => s.table[9] = 0,
+                }
+            }
+        }
+        d.startup().unwrap();
+        let mut st = d.cycle(Command::Hold(HoldCause::NoTargets), now(), 0.01);
+        for _ in 0..5 {
+            std::thread::sleep(Duration::from_millis(10));
+            st = d.cycle(Command::Hold(HoldCause::NoTargets), now(), 0.01);
+        }
+        let e = emu.lock().unwrap();
+        for id in 1..=21u8 {
+            let s = &e.servos[&id];
+            assert_eq!(
+                s.torque_off_writes, 0,
+                "{protocol:?}: id {id} was switched off"
+            );
+            let moved = e.position_ticks(id).unwrap() - (1500 + 40 * id as i32) as f64;
+            assert!(
+                moved.abs() < 0.5,
+                "{protocol:?}: id {id} moved {moved} ticks"
+            );
+        }
+        assert!(e.servos.values().all(|s| s.torque_off_writes == 0));
+        assert!(st.servos().all(|(_, r)| r.torque_on == 1), "{st:?}");
+    }
+}
+
+#[test]
+fn on_2_0_torque_goes_off_only_for_a_servo_whose_mode_must_change_and_comes_back() {
+    let ids: Vec<u8> = (1..=31).collect();
+    let (emu, mut d) = setup(Protocol::V2, &ids);
+    {
+        let mut e = emu.lock().unwrap();
+        for id in 1..=31u8 {
+            e.place(id, 2048, true);
+            let t = &mut e.servos.get_mut(&id).unwrap().table;
+            t[9] = 0;
+            t[11] = if id >= 22 { 1 } else { 3 };
+        }
+        // Pitch 3 (id 14) was left in velocity mode by someone.
+        e.servos.get_mut(&14).unwrap().table[11] = 1;
+    }
+    d.startup().unwrap();
+    let e = emu.lock().unwrap();
+    for (id, s) in &e.servos {
+        let want = (*id == 14) as u32;
+        assert_eq!(s.torque_off_writes, want, "id {id}");
+        assert_eq!(s.table[64], 1, "id {id}: torque back on after start-up");
+    }
+    assert_eq!(e.servos[&14].table[11], 3, "pitch 3 back in position mode");
+}
+
+#[test]
+fn a_servo_that_shuts_itself_down_is_named_and_reported_with_torque_off() {
+    for protocol in [Protocol::V1, Protocol::V2] {
+        let ids: Vec<u8> = (1..=31).collect();
+        let (emu, mut d) = setup(protocol, &ids);
+        d.startup().unwrap();
+        let t = targets(0.0, 0.0);
+        let mut st = d.cycle(Command::Track(&t), now(), 0.01);
+        assert_eq!(st.shut_down(), None);
+        assert!(emu.lock().unwrap().shut_down(14));
+        // Its status packets carry the alarm: read back at once, not on its round-robin turn.
+        for _ in 0..2 {
+            st = d.cycle(Command::Track(&t), now(), 0.01);
+        }
+        assert_eq!(
+            st.shut_down().map(|n| n.to_string()).as_deref(),
+            Some("pitch 3"),
+            "{protocol:?}"
+        );
+        assert_eq!(st.pitch[2].torque_on, 0);
+        assert_eq!(st.pitch[2].stale, 0, "it still answers");
+        assert!(st.pitch[2].faults >= 1);
+        assert_eq!(st.yaw[0].torque_on, 1, "the others keep torque");
+    }
+}
+
+#[test]
+fn a_cut_bus_is_blind_the_loop_holds_and_a_restored_bus_drives_again() {
+    for protocol in [Protocol::V1, Protocol::V2] {
+        let ids: Vec<u8> = (1..=31).collect();
+        let (emu, mut d) = setup(protocol, &ids);
+        d.startup().unwrap();
+        let t = targets(0.0, 2.0);
+        let mut st = d.cycle(Command::Track(&t), now(), 0.01);
+        for _ in 0..5 {
+            std::thread::sleep(Duration::from_millis(10));
+            st = cycle_as_the_loop_does(&mut d, st.blind(), &t);
+        }
+        assert!(!st.blind());
+        assert!(st.wheel[3].speed_rad_s > 1.5, "{:?}", st.wheel[3]);
+        let timeouts_before = d.stats().timeouts;
+        emu.lock().unwrap().cut = true;
+        let mut held = 0;
+        for _ in 0..20 {
+            std::thread::sleep(Duration::from_millis(10));
+            st = cycle_as_the_loop_does(&mut d, st.blind(), &t);
+            held += (st.safe_state == 1) as u32;
+        }
+        assert!(st.blind(), "{protocol:?}: 200 ms without a reply is blind");
+        assert!(
+            held >= 10,
+            "{protocol:?}: the loop held {held} of 20 cycles"
+        );
+        assert!(st.wheel[3].stale == 1 && st.wheel[3].age_ns > 100_000_000);
+        // 31 servos x 20 cycles, each a counted timeout, each servo's own faults counted.
+        assert!(
+            d.stats().timeouts - timeouts_before >= 31 * 15,
+            "{:?}",
+            d.stats()
+        );
+        assert!(st.servos().all(|(_, r)| r.faults >= 15));
+        let wheel_speed_raw = |e: &Emulator| match protocol {
+            Protocol::V1 => {
+                u16::from_le_bytes([e.servos[&24].table[32], e.servos[&24].table[33]]) as i32
+            }
+            Protocol::V2 => i32::from_le_bytes(e.servos[&24].table[104..108].try_into().unwrap()),
+        };
+        {
+            // What the hardware does meanwhile: a 2.0 servo's bus watchdog stops its wheel; a
+            // 1.0 servo has none and keeps its last goal (the README's "cable pulled").
+            let mut e = emu.lock().unwrap();
+            e.advance(0.2);
+            match protocol {
+                Protocol::V1 => assert!(wheel_speed_raw(&e) != 0, "1.0 keeps turning"),
+                Protocol::V2 => {
+                    assert_eq!(wheel_speed_raw(&e), 0, "2.0's watchdog stopped the wheel");
+                    assert_eq!(e.servos[&24].table[98], 0xFF);
+                }
+            }
+            e.cut = false;
+        }
+        // Restored: the first packets through are the hold (wheels 0), then, with fresh
+        // readings, tracking again (2.0: the watchdog re-armed so goals are taken again).
+        std::thread::sleep(Duration::from_millis(10));
+        st = cycle_as_the_loop_does(&mut d, st.blind(), &t);
+        assert_eq!(st.safe_state, 1);
+        assert_eq!(
+            wheel_speed_raw(&emu.lock().unwrap()),
+            0,
+            "{protocol:?}: the hold stopped the wheel"
+        );
+        assert!(!st.blind(), "{protocol:?}: the servos answer again");
+        for _ in 0..5 {
+            std::thread::sleep(Duration::from_millis(10));
+            st = cycle_as_the_loop_does(&mut d, st.blind(), &t);
+        }
+        assert_eq!(st.safe_state, 0);
+        let e = emu.lock().unwrap();
+        assert!(
+            wheel_speed_raw(&e) != 0,
+            "{protocol:?}: tracking again after the cut"
+        );
+        if protocol == Protocol::V2 {
+            assert_eq!(e.servos[&24].table[98], 5, "watchdog re-armed");
+        }
+    }
+}
