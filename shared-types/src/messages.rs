@@ -422,10 +422,10 @@ impl ServoState {
         yaw.chain(pitch).chain(wheel)
     }
 
-    /// Blind: most servos stale (more than half), so nobody knows where the body is.
+    /// Blind: most configured servos stale (more than half), so nobody knows where the body is.
     pub fn blind(&self) -> bool {
         let (mut all, mut stale) = (0, 0);
-        for (_, r) in self.servos() {
+        for (_, r) in self.servos().filter(|(_, r)| r.present != 0) {
             all += 1;
             stale += (r.stale != 0) as usize;
         }
@@ -436,7 +436,7 @@ impl ServoState {
     /// state keeps torque on everywhere, so a backend never reports this of its own accord).
     pub fn shut_down(&self) -> Option<ServoName> {
         self.servos()
-            .find(|(_, r)| r.stale == 0 && r.torque_on == 0)
+            .find(|(_, r)| r.present != 0 && r.stale == 0 && r.torque_on == 0)
             .map(|(n, _)| n)
     }
 }

@@ -65,7 +65,23 @@ pub fn serve_with(
     let master = std::fs::File::from(unsafe { OwnedFd::from_raw_fd(master) });
     std::mem::forget(unsafe { OwnedFd::from_raw_fd(slave) });
     if let Some(link) = link {
-        let _ = std::fs::remove_file(link);
+        // Only an earlier emulator's link (a symlink into /dev/pts) is replaced; anything else
+        // at that path is someone's file and is left alone.
+        match std::fs::symlink_metadata(link) {
+            Ok(m)
+                if m.file_type().is_symlink()
+                    && std::fs::read_link(link).is_ok_and(|t| t.starts_with("/dev/pts/")) =>
+            {
+                std::fs::remove_file(link)?;
+            }
+            Ok(_) => {
+                return Err(io::Error::new(
+                    io::ErrorKind::AlreadyExists,
+                    "exists and is not an emulator's link to a pty: not replaced",
+                ))
+            }
+            Err(_) => {}
+        }
         std::os::unix::fs::symlink(&path, link)?;
     }
     std::thread::spawn(move || {

@@ -126,7 +126,8 @@ fn parse_fault(spec: &str) -> Result<(u8, pipesnake_dynamixel::emulator::Faults)
 }
 
 /// `pipesnake dxl emulate`: a robot's worth of MX-64s on a pty linked at `link`, with `faults`
-/// (`ID:drop=N,...`) injected, until interrupted.
+/// (`ID:drop=N,...`) injected, until interrupted; lines on stdin cut and restore the bus
+/// (`cut`, `restore`) or shut a servo down (`shutdown ID`).
 pub fn emulate(
     link: &Path,
     protocol: u8,
@@ -162,8 +163,8 @@ pub fn emulate(
         servo.faults = f;
     }
     let emu = std::sync::Arc::new(std::sync::Mutex::new(emulator));
-    let dev = pipesnake_dynamixel::pty::serve(emu, Some(link))
-        .map_err(|e| anyhow!("{}: {e}", link.display()))?;
+    let dev = pipesnake_dynamixel::pty::serve(emu.clone(), Some(link))
+        .map_err(|e| Failure::input(format!("--link {}: {e}", link.display())))?;
     println!(
         "{} MX-64s (protocol {:?}) on {} -> {}",
         ids.len(),
@@ -171,9 +172,39 @@ pub fn emulate(
         link.display(),
         dev.display()
     );
+    // Faults on command, one per line on stdin: what a test (or a person) does to the bus.
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::stdin().lock().lines() {
+            let Ok(line) = line else { break };
+            let mut e = match emu.lock() {
+                Ok(e) => e,
+                Err(_) => break,
+            };
+            let said = match line.split_whitespace().collect::<Vec<_>>().as_slice() {
+                ["cut"] => {
+                    e.cut = true;
+                    "bus cut".to_string()
+                }
+                ["restore"] => {
+                    e.cut = false;
+                    "bus restored".to_string()
+                }
+                ["shutdown", id] => match id.parse::<u8>() {
+                    Ok(id) if e.shut_down(id) => format!("servo {id} shut down"),
+                    _ => format!("shutdown {id}: no such servo"),
+                },
+                _ => format!("{line:?}: expected cut, restore or shutdown ID"),
+            };
+            println!("{said}");
+        }
+    });
     while !signals::terminating() {
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    let _ = std::fs::remove_file(link);
+    // Only our own link is removed (someone may have replaced it meanwhile).
+    if std::fs::read_link(link).is_ok_and(|t| t == dev) {
+        let _ = std::fs::remove_file(link);
+    }
     Ok(())
 }

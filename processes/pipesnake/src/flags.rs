@@ -164,7 +164,8 @@ pub enum Dxl {
         /// Emulate the wire at this baud rate (replies take their real time).
         #[arg(long)]
         wire_baud: Option<u32>,
-        /// Inject faults: ID:drop=N,corrupt=N,error=BITS,delay_us=N (repeatable).
+        /// Inject faults: ID:drop=N,corrupt=N,error=BITS,delay_us=N (repeatable). While it runs,
+        /// lines on stdin inject more: `cut`, `restore` (the bus cable), `shutdown ID`.
         #[arg(long)]
         fault: Vec<String>,
     },

@@ -36,7 +36,7 @@ fn ctx(c: &StackConfig, name: &str) -> Context<local::Service> {
 #[test]
 fn planner_and_kinematics_step_in_one_process_from_recorded_inputs() {
     let c = config("loc");
-    let test = Ipc::<local::Service>::create(&c.prefix, "test").unwrap();
+    let test = Ipc::<local::Service>::create(&c.prefix, &c.ipc_dir, "test").unwrap();
     let mut ops = test.publisher::<OperatorCommand>().unwrap();
     let mut servos = test.publisher::<ServoState>().unwrap();
     let mut plans_seen = test.subscriber::<Plan>(64).unwrap();
@@ -105,7 +105,7 @@ fn planner_and_kinematics_step_in_one_process_from_recorded_inputs() {
 #[test]
 fn the_planner_holds_while_the_servos_are_in_their_safe_state() {
     let c = config("los");
-    let test = Ipc::<local::Service>::create(&c.prefix, "test").unwrap();
+    let test = Ipc::<local::Service>::create(&c.prefix, &c.ipc_dir, "test").unwrap();
     let mut ops = test.publisher::<OperatorCommand>().unwrap();
     let mut servos = test.publisher::<ServoState>().unwrap();
     let pctx = ctx(&c, "planner");
