@@ -142,7 +142,7 @@ pub fn kill(pid: i32, signal: i32) {
 }
 
 /// Starts `pipesnake dxl emulate` for `protocol` with its pty linked at `<dir>/ttyDXL`; returns
-/// it once the link exists (or panics after 2 s).
+/// it once the link exists (or panics after 2 s). Its stdin takes fault commands (`cut`, ...).
 pub fn start_emulator(protocol: u8, dir: &Path) -> (Child, PathBuf) {
     let link = dir.join("ttyDXL");
     let emu = std::process::Command::new(bin_dir().join("pipesnake"))
@@ -154,6 +154,7 @@ pub fn start_emulator(protocol: u8, dir: &Path) -> (Child, PathBuf) {
             "--link",
         ])
         .arg(&link)
+        .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::null())
         .spawn()
         .unwrap();

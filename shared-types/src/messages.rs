@@ -632,3 +632,83 @@ mod tests {
         assert_eq!(serde_json::from_str::<Plan>(&json).unwrap(), m);
     }
 }
+
+/// A message read from outside the stack (a log file, a tool's input) is checked before use:
+/// counts within the arrays they index, codes that name something. A message that fails says
+/// which field and why; nothing downstream indexes past an array or trusts a bad code.
+pub trait Checked {
+    /// `Err("field: why")` for the first field out of its range.
+    fn check(&self) -> Result<(), String>;
+}
+
+fn count(field: &str, v: u32, max: usize) -> Result<(), String> {
+    if (v as usize) <= max {
+        Ok(())
+    } else {
+        Err(format!("{field} = {v}: at most {max}"))
+    }
+}
+
+fn code<T: TryFrom<u8, Error = InvalidCode>>(field: &str, v: u8) -> Result<(), String> {
+    T::try_from(v)
+        .map(|_| ())
+        .map_err(|e| format!("{field}: {e}"))
+}
+
+impl Checked for OperatorCommand {
+    fn check(&self) -> Result<(), String> {
+        code::<Source>("source", self.source)
+    }
+}
+
+impl Checked for Plan {
+    fn check(&self) -> Result<(), String> {
+        count("modules", self.modules, MAX_MODULES)?;
+        count("regions_total", self.regions_total, MAX_REGIONS)?;
+        count(
+            "regions_passed",
+            self.regions_passed,
+            self.regions_total as usize,
+        )?;
+        code::<HoldReason>("hold", self.hold)?;
+        for (j, m) in self.mode[..self.modules as usize].iter().enumerate() {
+            if Mode::from_u8(*m).is_none() {
+                return Err(format!("mode[{j}] = {m}: not a mode (0..=3)"));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Checked for TargetCurve {
+    fn check(&self) -> Result<(), String> {
+        count("segment_count", self.segment_count, MAX_SEGMENTS)?;
+        count("region_count", self.region_count, MAX_REGIONS)
+    }
+}
+
+impl Checked for JointTargets {
+    fn check(&self) -> Result<(), String> {
+        count("units", self.units, MAX_UNITS)
+    }
+}
+
+impl Checked for ServoState {
+    fn check(&self) -> Result<(), String> {
+        count("units", self.units, MAX_UNITS)?;
+        code::<Backend>("backend", self.backend)
+    }
+}
+
+impl Checked for GroundTruth {
+    fn check(&self) -> Result<(), String> {
+        count("units", self.units, MAX_UNITS)
+    }
+}
+
+impl Checked for Health {
+    fn check(&self) -> Result<(), String> {
+        code::<ProcessKind>("process", self.process)?;
+        code::<ProcessState>("state", self.state)
+    }
+}

@@ -27,6 +27,25 @@ use crate::{MAX_REGIONS, MAX_SEGMENTS};
 use nalgebra::{Rotation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 
+/// Longest route accepted, m: far beyond any tether (the paper's robot is cabled), short
+/// enough that arc positions keep sub-micrometre precision in f64.
+pub const MAX_ROUTE_M: f64 = 1000.0;
+/// Largest bend radius accepted, m: at 100 m a link's chord (l = 88 mm) departs from the arc by
+/// its sagitta l²/8R = 9.7 µm, far inside the 3 mm press margin, so a larger bend is a
+/// straight to the robot; the numbers that break runs (1e308) are refused.
+pub const MAX_BEND_RADIUS_M: f64 = 100.0;
+/// Widest bore accepted, m: the robot cannot brace much past 0.3 m (`pipesnake analyze
+/// geometry`); this only keeps the arithmetic meaningful.
+pub const MAX_BORE_M: f64 = 2.0;
+
+fn at_most(name: &str, v: f64, max: f64) -> Result<(), Error> {
+    if v <= max {
+        Ok(())
+    } else {
+        Err(Error::param(name, v, format!("at most {max}")))
+    }
+}
+
 /// Which outlet of a tee the robot takes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -326,10 +345,18 @@ impl Route {
         }
     }
 
-    /// Checks the route; errors name the field as `route.fittings[k].name`.
+    /// Checks the route; errors name the field as `route.fittings[k].name`. Besides signs and
+    /// finiteness, every size is bounded where numbers stop meaning a pipe ([`MAX_ROUTE_M`],
+    /// [`MAX_BEND_RADIUS_M`], [`MAX_BORE_M`]): a value that passes can be designed and run.
     pub fn validate(&self) -> Result<(), Error> {
         positive("route.inner_diameter_m", self.inner_diameter_m)?;
+        at_most("route.inner_diameter_m", self.inner_diameter_m, MAX_BORE_M)?;
         non_negative("route.press_margin_m", self.press_margin_m)?;
+        at_most(
+            "route.press_margin_m",
+            self.press_margin_m,
+            self.inner_diameter_m / 2.0,
+        )?;
         for (name, v) in [
             ("route.roll_rad", self.roll_rad),
             ("route.heading_rad", self.heading_rad),
@@ -345,13 +372,13 @@ impl Route {
         for (k, f) in self.fittings.iter().enumerate() {
             let field = |name: &str| format!("route.fittings[{k}].{name}");
             let bend_radius = |name: &str, v: f64| -> Result<(), Error> {
-                if v.is_finite() && v > radius {
+                if v.is_finite() && v > radius && v <= MAX_BEND_RADIUS_M {
                     Ok(())
                 } else {
                     Err(Error::param(
                         field(name),
                         v,
-                        format!("a radius > the pipe's inner radius {radius} m"),
+                        format!("a radius > the pipe's inner radius {radius} m and <= {MAX_BEND_RADIUS_M} m"),
                     ))
                 }
             };
@@ -402,6 +429,30 @@ impl Route {
                 }
             }
         }
+        // The whole route, straights and arcs, within what a tethered robot travels.
+        let total: f64 = self
+            .fittings
+            .iter()
+            .map(|f| match *f {
+                Fitting::Straight { length_m } => length_m,
+                Fitting::Elbow {
+                    angle_rad,
+                    radius_m,
+                    ..
+                } => angle_rad * radius_m,
+                Fitting::Tee {
+                    outlet: TeeOutlet::Run,
+                    run_length_m,
+                    ..
+                } => run_length_m,
+                Fitting::Tee {
+                    branch_angle_rad,
+                    sweep_radius_m,
+                    ..
+                } => branch_angle_rad * sweep_radius_m,
+            })
+            .sum();
+        at_most("route.fittings (total length)", total, MAX_ROUTE_M)?;
         Ok(())
     }
 
@@ -556,9 +607,39 @@ impl Route {
 
 #[cfg(test)]
 mod tests {
+
     use super::*;
     use approx::assert_relative_eq;
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+
+    #[test]
+    fn sizes_beyond_a_pipe_are_refused_by_field() {
+        let mut r = Route::paper_case1();
+        if let Fitting::Elbow { radius_m, .. } = &mut r.fittings[1] {
+            *radius_m = 1e308;
+        }
+        let e = r.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("route.fittings[1].radius_m") && e.contains("<= 100"),
+            "{e}"
+        );
+        let mut r = Route::paper_case1();
+        r.fittings[0] = Fitting::Straight { length_m: 999.0 };
+        let e = r.validate().unwrap_err().to_string();
+        assert!(e.contains("total length"), "{e}");
+        let mut r = Route::paper_case1();
+        r.inner_diameter_m = 1e9;
+        assert!(r
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("route.inner_diameter_m"));
+        // What the bound's comment says: at the largest radius a link's chord stays within
+        // 10 µm of the arc (its sagitta l²/8R).
+        let l = RobotParams::default().link_length_m;
+        let sagitta = l * l / (8.0 * MAX_BEND_RADIUS_M);
+        assert!((sagitta - 9.68e-6).abs() < 1e-8, "{sagitta}");
+    }
 
     fn case1(roll: f64, mode: CurveMode) -> Route {
         Route {

@@ -19,6 +19,7 @@
 
 pub mod latency;
 
+use pipesnake_types::messages::Checked;
 use pipesnake_types::messages::Header;
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;
@@ -371,17 +372,42 @@ pub fn write(path: &Path, records: &[Record]) -> Result<(), Error> {
     Ok(())
 }
 
-/// The messages of one topic in a log, decoded.
-pub fn messages<T: serde::de::DeserializeOwned>(records: &[Record], topic: &str) -> Vec<T> {
-    records
-        .iter()
-        .filter_map(|r| match r {
-            Record::Message { topic: t, msg, .. } if t == topic => {
-                serde_json::from_str(msg.get()).ok()
-            }
-            _ => None,
-        })
-        .collect()
+/// The messages of one topic in a log, decoded and checked ([`Checked`]): the first that
+/// does not decode or is out of range is an error naming the topic, its place in the log, its
+/// tick and the field — nothing is skipped silently.
+pub fn decode<T: serde::de::DeserializeOwned + Checked>(
+    records: &[Record],
+    topic: &str,
+) -> Result<Vec<T>, String> {
+    let mut out = Vec::new();
+    for r in records {
+        let Record::Message { topic: t, msg, .. } = r else {
+            continue;
+        };
+        if t != topic {
+            continue;
+        }
+        let at = || {
+            let tick = header_of(msg).map(|(h, _)| h.tick);
+            format!(
+                "{topic} message {} (tick {})",
+                out.len() + 1,
+                tick.map_or("?".to_string(), |t| t.to_string())
+            )
+        };
+        let m: T = serde_json::from_str(msg.get()).map_err(|e| format!("{}: {e}", at()))?;
+        m.check().map_err(|e| format!("{}: {e}", at()))?;
+        out.push(m);
+    }
+    Ok(out)
+}
+
+/// [`decode`] for tests and for logs this stack just wrote: panics with the error.
+pub fn messages<T: serde::de::DeserializeOwned + Checked>(
+    records: &[Record],
+    topic: &str,
+) -> Vec<T> {
+    decode(records, topic).unwrap_or_else(|e| panic!("{e}"))
 }
 
 #[cfg(test)]

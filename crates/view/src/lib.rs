@@ -8,11 +8,13 @@
 
 use pipesnake_control::fk::place_on_curve;
 use pipesnake_control::scheduler::Mode;
-use pipesnake_log::{read, Record};
+use pipesnake_log::{decode, read, Record};
 use pipesnake_runtime::Error;
 use pipesnake_runtime::{signals, Ipc};
 use pipesnake_types::config::StackConfig;
-use pipesnake_types::messages::{GroundTruth, JointTargets, Plan, ServoReading, ServoState};
+use pipesnake_types::messages::{
+    Checked, GroundTruth, JointTargets, Plan, ServoReading, ServoState,
+};
 use pipesnake_types::scenario::{LoadedScenario, Scenario};
 use serde::Serialize;
 use std::io::{BufRead, BufReader, Write};
@@ -218,10 +220,15 @@ fn follow_live(config: StackConfig, latest: Arc<Mutex<Latest>>) -> Result<()> {
         let mut l = latest
             .lock()
             .map_err(|_| Error::failed("view state poisoned"))?;
-        plans.drain(|p| l.take_plan(p))?;
-        targets.drain(|t| l.targets = Some(*t))?;
-        servos.drain(|s| l.servo = Some(*s))?;
-        truths.drain(|t| l.truth = Some(*t))?;
+        // A message out of range (another build on the same prefix) is not shown.
+        plans.drain(|p| {
+            if p.check().is_ok() {
+                l.take_plan(p)
+            }
+        })?;
+        targets.drain(|t| l.targets = t.check().is_ok().then_some(*t).or(l.targets))?;
+        servos.drain(|s| l.servo = s.check().is_ok().then_some(*s).or(l.servo))?;
+        truths.drain(|t| l.truth = t.check().is_ok().then_some(*t).or(l.truth))?;
     }
     Ok(())
 }
@@ -322,6 +329,13 @@ pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()>
             let s = Scenario::parse(scenario, &path.join("scenario.toml"), &cfg.robot).map_err(
                 |e| Error::config(format!("{}: the logged scenario: {e}", path.display())),
             )?;
+            // Every message the page will show, checked before it is served: a bad one is named
+            // here (topic, tick, field), not met by the page's thread.
+            let bad = |e: String| Error::config(format!("{}: {e}", path.display()));
+            decode::<Plan>(&records, "plan").map_err(bad)?;
+            decode::<JointTargets>(&records, "joint_targets").map_err(bad)?;
+            decode::<ServoState>(&records, "servo_state").map_err(bad)?;
+            decode::<GroundTruth>(&records, "ground_truth").map_err(bad)?;
             (s, format!("log: {}", path.display()), Ok((records, *speed)))
         }
     };

@@ -8,7 +8,7 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use pipesnake_control::scheduler::Mode;
-use pipesnake_log::{messages, read};
+use pipesnake_log::{decode, read};
 use pipesnake_types::messages::{GroundTruth, JointTargets, Plan};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -181,9 +181,10 @@ pub fn run_figures(log: &Path, out: &Path, font_path: Option<&Path>) -> Result<V
     if let Some(t) = torn {
         eprintln!("warning: {t} (plotting what precedes it)");
     }
-    let plans: Vec<Plan> = messages(&records, "plan");
-    let targets: Vec<JointTargets> = messages(&records, "joint_targets");
-    let truth: Vec<GroundTruth> = messages(&records, "ground_truth");
+    let bad = |e: String| anyhow!("{}: {e}", log.display());
+    let plans: Vec<Plan> = decode(&records, "plan").map_err(bad)?;
+    let targets: Vec<JointTargets> = decode(&records, "joint_targets").map_err(bad)?;
+    let truth: Vec<GroundTruth> = decode(&records, "ground_truth").map_err(bad)?;
     if plans.is_empty() {
         bail!("{}: no plans to plot", log.display());
     }

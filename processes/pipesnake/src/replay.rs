@@ -7,7 +7,7 @@
 
 use anyhow::{anyhow, bail, Result};
 use pipesnake_kinematics::Kinematics;
-use pipesnake_log::{messages, read, Record};
+use pipesnake_log::{decode, read, Record};
 use pipesnake_planner::Planner;
 use pipesnake_types::codes::HoldReason;
 use pipesnake_types::config::StackConfig;
@@ -73,9 +73,10 @@ pub fn verify(path: &Path) -> Result<Verified> {
         Ok(s) => s.robot.unwrap_or(cfg.robot),
         Err(_) => cfg.robot,
     };
-    let curves: Vec<TargetCurve> = messages(&records, "curve");
-    let plans: Vec<Plan> = messages(&records, "plan");
-    let targets: Vec<JointTargets> = messages(&records, "joint_targets");
+    let bad = |e: String| anyhow!("{}: {e}", path.display());
+    let curves: Vec<TargetCurve> = decode(&records, "curve").map_err(bad)?;
+    let plans: Vec<Plan> = decode(&records, "plan").map_err(bad)?;
+    let targets: Vec<JointTargets> = decode(&records, "joint_targets").map_err(bad)?;
     if targets.is_empty() {
         bail!("{}: no joint targets to verify", path.display());
     }
@@ -175,12 +176,14 @@ fn replan(
         bail!("no plans to verify");
     }
     // The scenario as the run had it: Scenario::load validates and designs the route.
-    let tmp = std::env::temp_dir().join(format!("pipesnake-replay-{}.toml", std::process::id()));
-    std::fs::write(&tmp, scenario_text)?;
-    let loaded = Scenario::load(&tmp, &cfg.robot);
-    let _ = std::fs::remove_file(&tmp);
-    let loaded = loaded.map_err(|e| anyhow!("the logged scenario: {e}"))?;
-    let ops: HashMap<u64, OperatorCommand> = messages::<OperatorCommand>(records, "operator")
+    let loaded = Scenario::parse(
+        scenario_text,
+        Path::new("scenario.toml (logged)"),
+        &cfg.robot,
+    )
+    .map_err(|e| anyhow!("the logged scenario: {e}"))?;
+    let ops: HashMap<u64, OperatorCommand> = decode::<OperatorCommand>(records, "operator")
+        .map_err(|e| anyhow!(e))?
         .into_iter()
         .map(|c| (c.header.stamp_ns, c))
         .collect();
