@@ -173,6 +173,41 @@ fn case1_runs_to_completion() {
         err.contains(&format!("tick {tick}:")) && err.contains("pitch_rad[3]"),
         "{err}"
     );
+    // A well-formed log with a field out of range: every reader names it and none panics.
+    let (mut records, _) = pipesnake_log::read(&log_path).unwrap();
+    let mut bad_tick = None;
+    for r in &mut records {
+        if let pipesnake_log::Record::Message { topic, msg, .. } = r {
+            if topic == "plan" && bad_tick.is_none() {
+                let mut v: serde_json::Value = serde_json::from_str(msg.get()).unwrap();
+                bad_tick = v["header"]["tick"].as_u64();
+                v["modules"] = serde_json::json!(200);
+                *msg = serde_json::value::RawValue::from_string(v.to_string()).unwrap();
+            }
+        }
+    }
+    let out_of_range = dir.join("out-of-range.mcap");
+    pipesnake_log::write(&out_of_range, &records).unwrap();
+    let bad = out_of_range.to_str().unwrap();
+    let figures = dir.join("bad-figures");
+    for args in [
+        vec!["replay", "--verify", bad],
+        vec!["plot", bad, "--out", figures.to_str().unwrap()],
+        vec!["view", "--log", bad, "--port", "0"],
+    ] {
+        let out = pipesnake(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            matches!(out.status.code(), Some(1 | 2)) && !err.contains("panicked"),
+            "{args:?}: {:?} {err}",
+            out.status
+        );
+        assert!(
+            err.contains(&format!("plan message 1 (tick {})", bad_tick.unwrap()))
+                && err.contains("modules = 200: at most 8"),
+            "{args:?}: {err}"
+        );
+    }
 }
 
 #[test]
