@@ -178,3 +178,54 @@ fn walk(dir: &std::path::Path) -> Vec<String> {
     }
     out
 }
+
+#[test]
+fn a_planner_whose_state_writes_failed_refuses_to_resume_and_the_robot_holds() {
+    let dir = temp_dir("state-write");
+    let child = start_run(&scenario("case1"), &dir, 8.0);
+    let prefix = prefix(&dir);
+    wait_for_head(&prefix, 2.2, Duration::from_secs(60));
+    // The state file can no longer be replaced (as on a full disk): a directory where the
+    // planner writes its temporary file. Root ignores permissions, not this.
+    std::fs::create_dir(dir.join("planner.tmp")).unwrap();
+    let saved_then = std::fs::read_to_string(dir.join("planner.state")).unwrap();
+    // Let the robot go on well past the last state that was saved, then kill the planner.
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = pid_of("pipesnake-planner", &dir).expect("the planner runs");
+    kill(pid, libc::SIGKILL);
+    let out = finish(child);
+    assert_eq!(out.status.code(), Some(1), "the run must fail");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("pipesnake-planner.service failed") && stdout.contains("StartLimitBurst"),
+        "{stdout}"
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("the saved planner state") && stderr.contains("refusing"),
+        "{stderr}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("planner.state")).unwrap(),
+        saved_then,
+        "the stale file was never overwritten"
+    );
+    // Every restarted planner refused the stale file by name, and the servos held meanwhile:
+    // the body never moved back.
+    let records = log(&dir);
+    let truth: Vec<pipesnake_types::messages::GroundTruth> =
+        pipesnake_log::messages(&records, "ground_truth");
+    let last = truth.last().unwrap();
+    assert_eq!(last.safe_state, 1, "{last:?}");
+    let furthest = truth.iter().map(|t| t.head_s_m).fold(f64::MIN, f64::max);
+    assert!(
+        (last.head_s_m - furthest).abs() < 1e-9,
+        "the head went back from {furthest} to {}",
+        last.head_s_m
+    );
+    let s = summary(&dir);
+    assert!(
+        s["restarts"]["pipesnake-planner.service"].as_u64().unwrap() >= 3,
+        "{s}"
+    );
+}

@@ -40,6 +40,7 @@ pub struct ServoLoop<B: ServoBackend, S: Service> {
     truth: Pub<GroundTruth, S>,
     last: Option<(JointTargets, u64)>,
     last_state: ServoState,
+    applied_tick: u64,
 }
 
 impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
@@ -71,6 +72,7 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
             truth: ctx.ipc.publisher::<GroundTruth>()?,
             last: None,
             last_state: ServoState::default(),
+            applied_tick: 0,
         })
     }
 
@@ -121,9 +123,13 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
             self.deadline.command(targets, received, now)
         };
         let mut st = self.backend.cycle(command, now, self.dt_s);
-        if let Command::Track(_) = command {
+        if let Command::Track(t) = command {
             st.targets_received_ns = received;
+            self.applied_tick = t.header.tick;
         }
+        // The tick of the targets last applied, held or not: a restarted planner learns from it
+        // how far the robot has already gone (and refuses an older saved state).
+        st.header.tick = self.applied_tick;
         self.states.send(&st)?;
         if let Some(truth) = self.backend.ground_truth() {
             self.truth.send(&truth)?;
@@ -162,9 +168,10 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
     pub fn stop(&mut self) -> Result<(), Error> {
         let now = monotonic_ns();
         self.backend.stop(now, self.dt_s).map_err(Error::failed)?;
-        let st = self
+        let mut st = self
             .backend
             .cycle(Command::Hold(HoldCause::Stopping), now, self.dt_s);
+        st.header.tick = self.applied_tick;
         self.states.send(&st)?;
         self.last_state = st;
         Ok(())

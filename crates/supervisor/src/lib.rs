@@ -7,6 +7,7 @@
 //! supervisor, which then stops them in order.
 //!
 //! Understood directives: Description, After, Conflicts ([Unit]); Type, ExecStart, Environment,
+//! StartLimitBurst, StartLimitIntervalSec ([Unit]; systemd's defaults, 5 starts in 10 s);
 //! Restart (`no`, `on-failure`, `always`), RestartSec, RestartPreventExitStatus, WatchdogSec,
 //! TimeoutStartSec, TimeoutStopSec, CPUAffinity ([Service]); drop-ins are read as systemd
 //! reads them (`<unit>.d/*.conf` and the prefix drop-in `pipesnake-.service.d/*.conf`, in file
@@ -167,6 +168,9 @@ pub struct Unit {
     pub restart_on_failure: bool,
     /// `RestartPreventExitStatus=`: exit codes that are not restarted (a config error, 2).
     pub restart_prevent: Vec<i32>,
+    /// `StartLimitBurst=` within `StartLimitIntervalSec=` ([Unit]): more starts than this in
+    /// the interval and the unit has failed for good (systemd's defaults: 5 in 10 s).
+    pub start_limit: (u32, Duration),
     /// `RestartSec=`.
     pub restart_sec: Duration,
     /// `WatchdogSec=`.
@@ -215,6 +219,7 @@ impl Unit {
             restart_on_failure: false,
             restart_sec: Duration::from_millis(100),
             restart_prevent: vec![],
+            start_limit: (5, Duration::from_secs(10)),
             watchdog: None,
             start_timeout: Duration::from_secs(90),
             stop_timeout: Duration::from_secs(90),
@@ -257,6 +262,12 @@ impl Unit {
             match (section.as_str(), key) {
                 ("Unit", "Description") => u.description = value.to_string(),
                 ("Unit", "After") => u.after.extend(value.split_whitespace().map(String::from)),
+                ("Unit", "StartLimitBurst") => {
+                    u.start_limit.0 = value.parse().map_err(|_| bad("expected a count"))?
+                }
+                ("Unit", "StartLimitIntervalSec") => {
+                    u.start_limit.1 = parse_timespan(value).ok_or_else(|| bad("not a time span"))?
+                }
                 ("Unit", "Conflicts") => u
                     .conflicts
                     .extend(value.split_whitespace().map(String::from)),
@@ -545,6 +556,8 @@ struct Running {
     last_ping: Instant,
     started: Instant,
     failures: u32,
+    /// When it was last started, for the start limit.
+    starts: Vec<Instant>,
     restart_at: Option<Instant>,
     status: String,
 }
@@ -769,6 +782,7 @@ impl Supervisor {
                 last_ping: now,
                 started: now,
                 failures: 0,
+                starts: vec![now],
                 restart_at: None,
                 status: String::new(),
             });
@@ -876,6 +890,18 @@ impl Supervisor {
                             unit: r.unit.name.clone(),
                             reason: format!("exit {} ({why}): not restarted", code.unwrap_or(0)),
                         });
+                    } else if failed && r.unit.restart_on_failure && {
+                        let (burst, interval) = r.unit.start_limit;
+                        r.starts.retain(|t| now.duration_since(*t) < interval);
+                        r.starts.len() as u32 >= burst
+                    } {
+                        let (burst, interval) = r.unit.start_limit;
+                        events.push(Event::Failed {
+                            unit: r.unit.name.clone(),
+                            reason: format!(
+                                "exited with {code:?} / signal {signal:?}, started {burst} times within {interval:?} (StartLimitBurst): not restarted again"
+                            ),
+                        });
                     } else if failed && r.unit.restart_on_failure {
                         if now.duration_since(r.started) > Duration::from_secs(10) {
                             r.failures = 0;
@@ -923,6 +949,7 @@ impl Supervisor {
                             let pid = child.id();
                             r.child = Some(child);
                             r.started = now;
+                            r.starts.push(now);
                             r.last_ping = now;
                             *self.restarts.entry(r.unit.name.clone()).or_default() += 1;
                             tracing::info!(unit = %r.unit.name, pid, "restarted");

@@ -10,8 +10,9 @@ use pipesnake_control::scheduler::Mode;
 use pipesnake_runtime::{signals, Ipc};
 use pipesnake_supervisor::{load_units, sibling_bin_dir, Event, Supervisor};
 use pipesnake_types::codes::HoldReason;
+use pipesnake_types::codes::ProcessKind;
 use pipesnake_types::config::{InputSource, StackConfig};
-use pipesnake_types::messages::{GroundTruth, Plan};
+use pipesnake_types::messages::{GroundTruth, Health, Plan};
 use pipesnake_types::scenario::Scenario;
 use serde::Serialize;
 use std::collections::HashMap;
@@ -82,6 +83,8 @@ pub struct Summary {
     /// Ticks the planner held because the robot was blind (servo state late, most servos
     /// stale) or a servo had shut itself down: any fails the run.
     pub fault_hold_ticks: u64,
+    /// Faults each process counted (its newest `Health`), by process name.
+    pub faults: HashMap<String, u64>,
     /// Process restarts by unit.
     pub restarts: HashMap<String, u32>,
     /// The log file.
@@ -203,6 +206,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     let ipc = Ipc::of(&config, "run")?;
     let mut plans = ipc.subscriber::<Plan>(64)?;
     let mut truths = ipc.subscriber::<GroundTruth>(256)?;
+    let mut health = ipc.subscriber::<Health>(256)?;
     let log = log_dir.join(format!("{}.mcap", config.prefix));
     let wall0 = Instant::now();
     if opts.progress {
@@ -229,6 +233,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         worst_slip_m_s: 0.0,
         safe_state_ticks: 0,
         fault_hold_ticks: 0,
+        faults: HashMap::new(),
         restarts: HashMap::new(),
         log: log.clone(),
         config: config_path.clone(),
@@ -278,6 +283,13 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
                 println!("  tick {tick}: the planner holds: {h}");
             }
         }
+        health.drain(|h| {
+            if let Ok(kind) = h.process() {
+                // A restarted process counts from 0 again: keep the worst seen.
+                let f = s.faults.entry(kind.to_string()).or_default();
+                *f = (*f).max(h.faults);
+            }
+        })?;
         truths.drain(|t| {
             s.worst_tracking_m = s.worst_tracking_m.max(t.tracking_error_m);
             for a in 0..t.units as usize {
@@ -335,6 +347,17 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
             s.fault_hold_ticks
         ));
     }
+    if let Some(&n) = s
+        .faults
+        .get(&ProcessKind::Planner.to_string())
+        .filter(|n| **n > 0)
+    {
+        // Its faults: state that was not saved (a full disk), servo faults it held on.
+        s.finished = false;
+        s.reason.get_or_insert(format!(
+            "the planner counted {n} faults (state not saved, or servo faults it held on): see its log"
+        ));
+    }
     // Let the logger catch the last messages, then stop everything.
     std::thread::sleep(Duration::from_millis(100));
     s.restarts = sup.restarts.clone();
@@ -385,6 +408,11 @@ pub fn print_summary(s: &Summary) {
         "fault holds     {} ticks (blind or a servo shut down)",
         s.fault_hold_ticks
     );
+    let mut faults: Vec<_> = s.faults.iter().filter(|(_, n)| **n > 0).collect();
+    faults.sort();
+    if !faults.is_empty() {
+        println!("faults          {faults:?}");
+    }
     if !s.restarts.is_empty() {
         println!("restarts        {:?}", s.restarts);
     }

@@ -8,7 +8,58 @@ use pipesnake_runtime::clock::Ticker;
 use pipesnake_runtime::{Context, Error, Process, Pub, Sub, Vitals};
 use pipesnake_types::codes::{HoldReason, ProcessKind, ProcessState};
 use pipesnake_types::messages::{OperatorCommand, Plan, ServoState, TargetCurve};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// Saved state this many ticks behind what the robot already did is still resumed from: the
+/// planner saves after it publishes, so a kill in between leaves the file one tick behind.
+pub const RESUME_TOLERANCE_TICKS: u64 = 2;
+
+/// The tick of the joint targets the servos last applied, from the newest servo state on the
+/// bus (its history; the servo loop publishes every 1.5 periods even while it holds): `None`
+/// when no servo backend is running or none has applied targets yet (a fresh start).
+fn acted_tick<S: Service>(
+    servos: &mut Sub<ServoState, S>,
+    period_ns: u64,
+) -> Result<Option<u64>, Error> {
+    let give_up = pipesnake_types::monotonic_ns() + 4 * period_ns.max(10_000_000);
+    loop {
+        if let Some(st) = servos.latest()? {
+            return Ok((st.header.tick > 0).then_some(st.header.tick));
+        }
+        if pipesnake_types::monotonic_ns() > give_up {
+            return Ok(None);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+}
+
+/// A restarted planner resumes only from a state at least as new as what the robot already did
+/// (within [`RESUME_TOLERANCE_TICKS`]). An older file (its writes failed: a full disk) or none at
+/// all would replan from an earlier body and jump it: refused, so the servos keep holding their
+/// safe state and the failure is named, instead of driving on a stale plan.
+pub fn check_resume(
+    saved: Option<u64>,
+    acted: Option<u64>,
+    file: Option<&Path>,
+) -> Result<(), Error> {
+    let Some(acted) = acted else {
+        return Ok(());
+    };
+    let file = file.map_or("no state_file configured".to_string(), |p| {
+        p.display().to_string()
+    });
+    match saved {
+        Some(t) if t + RESUME_TOLERANCE_TICKS >= acted => Ok(()),
+        Some(t) => Err(Error::Failed(format!(
+            "the saved planner state ({file}) is at tick {t}, but the servos already applied tick {acted}: \
+             resuming from it would move the body back; refusing (the servos hold their safe state)"
+        ))),
+        None => Err(Error::Failed(format!(
+            "no usable saved planner state ({file}), but the servos already applied tick {acted}: \
+             starting the route over would move the body; refusing (the servos hold their safe state)"
+        ))),
+    }
+}
 
 /// The planner process.
 pub struct PlannerProcess<S: Service> {
@@ -24,6 +75,8 @@ pub struct PlannerProcess<S: Service> {
     last_servo: Option<(ServoState, u64)>,
     last_plan: Plan,
     faults: u64,
+    /// The tick since which saving the state fails.
+    state_failing: Option<u64>,
     rate_hz: f64,
     scenario: String,
 }
@@ -48,11 +101,18 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             )));
         };
         let scenario = pipesnake_types::scenario::Scenario::load(path, &c.robot)?;
+        let mut servos = ctx.ipc.subscriber::<ServoState>(4)?;
+        let acted = acted_tick(&mut servos, c.wall_period_ns())?;
         let resume = c
             .planner
             .state_file
             .as_ref()
             .and_then(|p| load_state(p, &scenario.designed));
+        check_resume(
+            resume.as_ref().map(|p| p.tick),
+            acted,
+            c.planner.state_file.as_deref(),
+        )?;
         if let Some(p) = &resume {
             tracing::info!(
                 tick = p.tick,
@@ -66,7 +126,7 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
         Ok(PlannerProcess {
             planner,
             operator: ctx.ipc.subscriber::<OperatorCommand>(4)?,
-            servos: ctx.ipc.subscriber::<ServoState>(4)?,
+            servos,
             plans: ctx.ipc.publisher::<Plan>()?,
             curves,
             ticker: Ticker::new(c.wall_period_ns()),
@@ -76,6 +136,7 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             last_servo: None,
             last_plan: Plan::default(),
             faults: 0,
+            state_failing: None,
             rate_hz: c.rate_hz,
             scenario: scenario.scenario.name,
         })
@@ -116,9 +177,27 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
         self.plans.send(&msg)?;
         self.curves.update_connections()?;
         if let Some(path) = &self.state_file {
-            if let Err(e) = self.planner.save(path, &msg) {
-                self.faults += 1;
-                tracing::warn!("{e}");
+            match self.planner.save(path, &msg) {
+                Err(e) => {
+                    // Counted every tick (the run fails on it), said once per stretch.
+                    self.faults += 1;
+                    if self.state_failing.is_none() {
+                        tracing::error!(
+                            tick = msg.header.tick,
+                            "the planner state is no longer saved: {e}"
+                        );
+                    }
+                    self.state_failing.get_or_insert(msg.header.tick);
+                }
+                Ok(()) => {
+                    if let Some(since) = self.state_failing.take() {
+                        tracing::warn!(
+                            since,
+                            tick = msg.header.tick,
+                            "the planner state is saved again"
+                        );
+                    }
+                }
             }
         }
         self.last_plan = msg;
@@ -127,7 +206,11 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
 
     fn vitals(&self) -> Vitals {
         Vitals {
-            state: ProcessState::Running,
+            state: if self.state_failing.is_some() {
+                ProcessState::Degraded
+            } else {
+                ProcessState::Running
+            },
             faults: self.faults,
             input_gaps: self.operator.gaps,
             input_received: self.operator.received,
