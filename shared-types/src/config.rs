@@ -204,7 +204,8 @@ pub enum WaitMode {
     /// Block on the plan's event service (default).
     #[default]
     Event,
-    /// Busy-poll the subscriber on the hot core.
+    /// Spin-then-wait: poll the subscriber on the hot core for three quarters of a period, then
+    /// block on the event (a late plan costs latency, never a lost plan).
     Spin,
 }
 

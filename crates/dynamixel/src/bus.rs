@@ -198,7 +198,14 @@ impl<P: Port> Bus<P> {
                         self.rx.drain(..n);
                         // Replies come in request order; a later id means the ones before it
                         // did not answer.
-                        match expect[next..].iter().position(|(id, _)| *id == status.id) {
+                        // A reply of another length is not the one awaited (a late reply to an
+                        // earlier request from the same id): discarded, never misread.
+                        let fits =
+                            |len: usize| status.params.is_empty() || status.params.len() == len;
+                        match expect[next..]
+                            .iter()
+                            .position(|(id, len)| *id == status.id && fits(*len))
+                        {
                             Some(k) => {
                                 for o in out.iter_mut().skip(next).take(k) {
                                     *o = Some(Err(Fault::Timeout));

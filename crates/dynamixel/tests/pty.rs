@@ -133,6 +133,21 @@ fn cycle(protocol: Protocol) {
         Ok(10),
         "a late reply does not poison the next transaction"
     );
+    // A late reply from the same id to another request (its length differs) is not taken for
+    // the awaited one: the driver's 1-byte torque read-back must not read a position byte.
+    emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults {
+        delay_us: 100_000,
+        ..Default::default()
+    };
+    assert_eq!(bus.read(9, present, width as u16), Err(Fault::Timeout));
+    std::thread::sleep(Duration::from_millis(120));
+    emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults::default();
+    let torque = match protocol {
+        Protocol::V1 => table::v1::TORQUE_ENABLE as u16,
+        Protocol::V2 => table::v2::TORQUE_ENABLE,
+    };
+    let r = bus.read(9, torque, 1).expect("the awaited reply");
+    assert_eq!(r.params.len(), 1, "{r:?}");
 }
 
 #[test]

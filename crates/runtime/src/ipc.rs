@@ -377,6 +377,29 @@ impl<T: Message, S: Service> Sub<T, S> {
         }
     }
 
+    /// Spin-then-wait: polls for a sample for at most `spin` (yielding between polls, so that
+    /// it can share a core), then blocks on the event for the rest of `timeout`. A busy machine
+    /// then costs latency, never samples: the wait always ends on the publisher's notification
+    /// or the timeout. True when a sample is pending.
+    pub fn spin_then_wait(&self, spin: Duration, timeout: Duration) -> Result<bool> {
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < spin {
+            if self.has_samples()? {
+                // Its notification is consumed here, so that the next block does not wake at once.
+                self.clear_events()?;
+                return Ok(true);
+            }
+            if crate::signals::terminating() {
+                return Ok(false);
+            }
+            std::thread::yield_now();
+        }
+        if let Some(rest) = timeout.checked_sub(t0.elapsed()) {
+            self.wait(rest)?;
+        }
+        self.has_samples()
+    }
+
     /// Consumes pending notifications without blocking.
     pub fn clear_events(&self) -> Result<()> {
         self.listener

@@ -17,9 +17,9 @@ use std::time::Duration;
 pub enum Pacing {
     /// On its own fixed-rate clock (a plant integrates at a steady step).
     Ticker,
-    /// The moment joint targets arrive (woken by their event, or polling with `spin`); without
-    /// targets for 1.5 periods a cycle anyway, so the servos keep being read and the safe state
-    /// comes in at the deadline.
+    /// The moment joint targets arrive (woken by their event, or with `spin` polling for three
+    /// quarters of a period before blocking on it); without targets for 1.5 periods a cycle
+    /// anyway, so the servos keep being read and the safe state comes in at the deadline.
     OnTargets {
         /// Poll (yielding) instead of blocking on the event.
         spin: bool,
@@ -96,14 +96,10 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
                 self.targets.wait(self.period * 3 / 2)?;
             }
             Pacing::OnTargets { spin: true } => {
-                let give_up = monotonic_ns() + self.period.as_nanos() as u64 * 3 / 2;
-                // Poll, yielding between polls, so that it can share a core.
-                while !self.targets.has_samples()?
-                    && monotonic_ns() < give_up
-                    && !pipesnake_runtime::signals::terminating()
-                {
-                    std::thread::yield_now();
-                }
+                // Spin-then-wait: poll (yielding) for most of a period, then block on the
+                // event for the rest of 1.5 periods.
+                self.targets
+                    .spin_then_wait(self.period * 3 / 4, self.period * 3 / 2)?;
             }
         }
         let now = monotonic_ns();
@@ -133,10 +129,6 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
         self.states.send(&st)?;
         if let Some(truth) = self.backend.ground_truth() {
             self.truth.send(&truth)?;
-        }
-        if matches!(self.pacing, Pacing::OnTargets { spin: true }) {
-            // The notifications nobody waits for, consumed off the hot path (a system call).
-            self.targets.clear_events()?;
         }
         self.last_state = st;
         Ok(())

@@ -42,6 +42,8 @@ pub struct KinematicsProcess<S: Service> {
     warned: Option<Skip>,
     faults: u64,
     tick: u64,
+    /// Spin-then-wait's spin, wall-clock (three quarters of a period).
+    spin: Duration,
 }
 
 impl<S: Service> Process<S> for KinematicsProcess<S> {
@@ -67,6 +69,7 @@ impl<S: Service> Process<S> for KinematicsProcess<S> {
             warned: None,
             faults: 0,
             tick: 0,
+            spin: Duration::from_nanos(ctx.config.wall_period_ns() * 3 / 4),
         })
     }
 
@@ -80,10 +83,10 @@ impl<S: Service> Process<S> for KinematicsProcess<S> {
                 self.plans.wait(Duration::from_millis(50))?;
             }
             WaitMode::Spin => {
-                // Poll without sleeping: this process has its core to itself.
-                while !self.plans.has_samples()? && !pipesnake_runtime::signals::terminating() {
-                    std::hint::spin_loop();
-                }
+                // Spin for most of a period (this process has its core), then block: a plan
+                // that comes late is still taken when it comes.
+                self.plans
+                    .spin_then_wait(self.spin, Duration::from_millis(50))?;
             }
         }
         // Woken with a plan pending (or by the timeout): the end of the IPC hop.

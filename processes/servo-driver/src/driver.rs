@@ -457,7 +457,11 @@ impl<P: Port> Driver<P> {
                 self.servos[i].reading.faults += 1;
                 continue;
             };
-            let on = status.params.first().is_some_and(|t| *t != 0);
+            let [torque] = status.params[..] else {
+                self.servos[i].reading.faults += 1;
+                continue;
+            };
+            let on = torque != 0;
             let cause =
                 if !on && protocol == Protocol::V2 && status.error & table::v2::ERR_ALERT != 0 {
                     self.bus
