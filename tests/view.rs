@@ -140,3 +140,63 @@ fn the_view_replays_a_log() {
     assert!(tick_of(&dom) > 1000, "{dom}");
     assert!(dom.contains("(ended)") && dom.contains("case2"), "{dom}");
 }
+
+/// One raw HTTP request on a new connection; the whole response.
+fn http(addr: &str, request: &[u8]) -> String {
+    use std::io::{Read, Write};
+    let mut c = std::net::TcpStream::connect(addr).unwrap();
+    c.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let _ = c.write_all(request);
+    let mut out = String::new();
+    let _ = c.read_to_string(&mut out);
+    out
+}
+
+#[test]
+fn idle_and_oversized_clients_do_not_hold_up_the_view() {
+    let dir = temp_dir("view-limits");
+    let out = finish(start_run(&scenario("case2"), &dir, 8.0));
+    assert!(out.status.success());
+    let log = summary(&dir)["log"].as_str().unwrap().to_string();
+    let (view, url) = start_view(&["--log", &log, "--speed", "50"]);
+    // Stopped even when an assertion fails (an orphan would hold the test's output open).
+    struct Stop(Option<Child>);
+    impl Drop for Stop {
+        fn drop(&mut self) {
+            if let Some(c) = self.0.take() {
+                stop(c);
+            }
+        }
+    }
+    let _view = Stop(Some(view));
+    let addr = url
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string();
+    // Ten connections that never send a byte.
+    let idle: Vec<std::net::TcpStream> = (0..10)
+        .map(|_| std::net::TcpStream::connect(&addr).unwrap())
+        .collect();
+    std::thread::sleep(Duration::from_millis(100));
+    let t0 = std::time::Instant::now();
+    let state = http(&addr, b"GET /state HTTP/1.1\r\n\r\n");
+    let took = t0.elapsed();
+    assert!(
+        state.starts_with("HTTP/1.1 200") && state.contains("\"tick\""),
+        "{state}"
+    );
+    assert!(
+        took < Duration::from_millis(1500),
+        "/state took {took:?} behind idle clients"
+    );
+    // A request line of 1 MB: refused after the cap, not kept.
+    let mut huge = b"GET /".to_vec();
+    huge.extend(std::iter::repeat(b'a').take(1 << 20));
+    let refused = http(&addr, &huge);
+    assert!(
+        refused.starts_with("HTTP/1.1 414"),
+        "{}",
+        &refused[..refused.len().min(200)]
+    );
+    drop(idle);
+}

@@ -358,6 +358,13 @@ pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()>
         .local_addr()
         .map_err(|e| Error::failed(format!("binding 127.0.0.1:{port}: {e}")))?;
     ready(&format!("http://{addr}/"));
+    let shared = Arc::new(Shared {
+        latest,
+        scenario,
+        label,
+        route,
+        active: std::sync::atomic::AtomicUsize::new(0),
+    });
     let mut feeder = Some(feeder);
     while !signals::terminating() {
         if feeder.as_ref().is_some_and(|f| f.is_finished()) {
@@ -368,19 +375,31 @@ pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()>
                 _ => {}
             }
         }
-        serve_one(&listener, &latest, &scenario, &label, &route)?;
+        serve_one(&listener, &shared)?;
     }
     Ok(())
 }
 
-/// Answers one request, if one is waiting.
-fn serve_one(
-    listener: &TcpListener,
-    latest: &Arc<Mutex<Latest>>,
-    scenario: &LoadedScenario,
-    label: &str,
-    route: &[u8],
-) -> Result<()> {
+/// Connections served at once; one more is answered 503 and closed.
+pub const MAX_CONNECTIONS: usize = 16;
+/// Longest request line read, bytes (`GET /state HTTP/1.1` is 20): a longer one is refused.
+pub const MAX_REQUEST_LINE: u64 = 4096;
+/// A connection that sends no request line within this is closed.
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// What every connection's thread reads.
+struct Shared {
+    latest: Arc<Mutex<Latest>>,
+    scenario: LoadedScenario,
+    label: String,
+    route: Vec<u8>,
+    active: std::sync::atomic::AtomicUsize,
+}
+
+/// Accepts one connection, if one is waiting, and answers it on a thread of its own: an idle
+/// or slow client holds only its own thread (for at most [`IDLE_TIMEOUT`]), never `/state`.
+fn serve_one(listener: &TcpListener, shared: &Arc<Shared>) -> Result<()> {
+    use std::sync::atomic::Ordering;
     let stream = match listener.accept() {
         Ok((s, _)) => s,
         Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
@@ -394,15 +413,45 @@ fn serve_one(
         }
     };
     if stream.set_nonblocking(false).is_err()
-        || stream
-            .set_read_timeout(Some(Duration::from_secs(2)))
-            .is_err()
+        || stream.set_read_timeout(Some(IDLE_TIMEOUT)).is_err()
+        || stream.set_write_timeout(Some(IDLE_TIMEOUT)).is_err()
     {
         return Ok(());
     }
-    let mut line = String::new();
-    if BufReader::new(&stream).read_line(&mut line).is_err() {
+    if shared.active.fetch_add(1, Ordering::SeqCst) >= MAX_CONNECTIONS {
+        shared.active.fetch_sub(1, Ordering::SeqCst);
+        let _ = respond(
+            stream,
+            "503 Service Unavailable",
+            "text/plain",
+            b"too many connections",
+        );
         return Ok(());
+    }
+    let shared = shared.clone();
+    std::thread::spawn(move || {
+        answer(stream, &shared);
+        shared.active.fetch_sub(1, Ordering::SeqCst);
+    });
+    Ok(())
+}
+
+/// Reads one request line (at most [`MAX_REQUEST_LINE`] bytes) and answers it.
+fn answer(stream: TcpStream, shared: &Shared) {
+    use std::io::Read;
+    let mut line = String::new();
+    let mut reader = BufReader::new((&stream).take(MAX_REQUEST_LINE));
+    if reader.read_line(&mut line).is_err() {
+        return;
+    }
+    if !line.ends_with('\n') {
+        let _ = respond(
+            stream,
+            "414 URI Too Long",
+            "text/plain",
+            b"request line too long or incomplete",
+        );
+        return;
     }
     let _ = match line.split_whitespace().nth(1).unwrap_or("/") {
         "/" | "/index.html" => respond(
@@ -411,20 +460,24 @@ fn serve_one(
             "text/html; charset=utf-8",
             PAGE.as_bytes(),
         ),
-        "/route" => respond(stream, "200 OK", "application/json", route),
+        "/route" => respond(stream, "200 OK", "application/json", &shared.route),
         "/state" => {
-            let body = {
-                let l = latest
-                    .lock()
-                    .map_err(|_| Error::failed("view state poisoned"))?;
-                serde_json::to_vec(&state(&l, scenario, label))
-                    .map_err(|e| Error::failed(format!("encoding /state: {e}")))?
+            let body = match shared.latest.lock() {
+                Ok(l) => serde_json::to_vec(&state(&l, &shared.scenario, &shared.label)),
+                Err(_) => return,
             };
-            respond(stream, "200 OK", "application/json", &body)
+            match body {
+                Ok(b) => respond(stream, "200 OK", "application/json", &b),
+                Err(e) => respond(
+                    stream,
+                    "500 Internal Server Error",
+                    "text/plain",
+                    e.to_string().as_bytes(),
+                ),
+            }
         }
         _ => respond(stream, "404 Not Found", "text/plain", b"not found"),
     };
-    Ok(())
 }
 
 /// For `main`: the source from the flags.
