@@ -700,3 +700,30 @@ fn case1_twice_gives_bit_identical_joint_targets() {
         );
     }
 }
+
+#[test]
+fn a_run_with_a_wheel_beyond_the_configured_bound_fails() {
+    let dir = temp_dir("penetration-bound");
+    let cfg = dir.join("base.toml");
+    std::fs::write(&cfg, "[simulator]\nmax_penetration_m = 0.001\n").unwrap();
+    let logs = dir.join("logs");
+    let out = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args(["run", "--time-scale", "8", "--scenario"])
+        .arg(scenario("case2"))
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--log-dir")
+        .arg(&logs)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("beyond the wall, more than [simulator] max_penetration_m = 1.0 mm"),
+        "{stdout}"
+    );
+    let s = summary(&logs);
+    assert!(s["worst_penetration_m"].as_f64().unwrap() > 0.001, "{s}");
+    assert_eq!(s["finished"], false);
+}

@@ -229,3 +229,38 @@ fn a_planner_whose_state_writes_failed_refuses_to_resume_and_the_robot_holds() {
         "{s}"
     );
 }
+
+#[test]
+fn a_restarted_simulator_resumes_where_the_body_was() {
+    let dir = temp_dir("sim-restart");
+    let child = start_run(&scenario("case1"), &dir, 8.0);
+    let prefix = prefix(&dir);
+    wait_for_head(&prefix, 2.5, Duration::from_secs(60));
+    let pid = pid_of("pipesnake-simulator", &dir).expect("the simulator runs");
+    kill(pid, libc::SIGKILL);
+    let out = finish(child);
+    // The plant was gone: servo state late, the planner held blind, the run fails for it.
+    assert_eq!(out.status.code(), Some(1));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("servos blind"), "{stdout}");
+    let s = summary(&dir);
+    assert!(
+        s["restarts"]["pipesnake-simulator.service"]
+            .as_u64()
+            .unwrap()
+            >= 1,
+        "{s}"
+    );
+    // And the body did not jump: consecutive ground truths stay within a tick's travel, and the
+    // robot still reached the end once the plant was back.
+    let records = log(&dir);
+    let truth: Vec<pipesnake_types::messages::GroundTruth> =
+        pipesnake_log::messages(&records, "ground_truth");
+    let worst = truth
+        .windows(2)
+        .map(|w| (w[1].head_s_m - w[0].head_s_m).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 0.005, "the head jumped {worst} m");
+    let plans: Vec<pipesnake_types::messages::Plan> = pipesnake_log::messages(&records, "plan");
+    assert_eq!(plans.last().unwrap().finished, 1);
+}

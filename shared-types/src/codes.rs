@@ -82,6 +82,9 @@ code! {
         ServosBlind = 5 => "servos blind",
         /// A servo reports its torque off (it shut itself down: overload, overheating). A fault.
         ServoShutdown = 6 => "servo shut down",
+        /// The servos have not applied the targets of the last few plans (a slow or stalled
+        /// backend): the plan waits for the body instead of running ahead of it. Not a fault.
+        RobotBehind = 7 => "servos behind the plan",
     }
 }
 

@@ -471,12 +471,23 @@ impl ServoContractConfig {
 pub struct SimulatorConfig {
     /// Servo resolution, ticks per turn (MX-64: 4096).
     pub ticks_per_turn: u32,
+    /// A run whose worst wheel goes further than this beyond the wall, m, has failed (`pipesnake
+    /// run`). 50 mm by default: a body that left its pipe (a stale plan resumed: 546 mm) fails;
+    /// the paper fit's own overhang (its chord, √(R′² + l²) − R′ = 17.4 mm in case 1's elbow,
+    /// 20–33 mm as the kinematic simulator measures it with its lag) stays below.
+    pub max_penetration_m: f64,
+    /// Where the plant saves the plan it last placed the body with, every tick, so that a
+    /// restarted simulator puts the body back where it was; none: a restart mid-run places it
+    /// at the stack's newest plan (ahead by what the planner advanced before it held).
+    pub state_file: Option<PathBuf>,
 }
 
 impl Default for SimulatorConfig {
     fn default() -> Self {
         SimulatorConfig {
             ticks_per_turn: 4096,
+            max_penetration_m: 0.05,
+            state_file: None,
         }
     }
 }
@@ -490,6 +501,14 @@ impl SimulatorConfig {
                 format!("{} is invalid: expected 16..=1048576", self.ticks_per_turn),
             ));
         }
+        in_range(
+            at,
+            "max_penetration_m",
+            self.max_penetration_m,
+            0.0,
+            true,
+            1.0,
+        )?;
         Ok(())
     }
 }
@@ -895,6 +914,11 @@ impl StackConfig {
         if let Some(p) = &c.planner.state_file {
             if p.is_relative() {
                 c.planner.state_file = Some(base.join(p));
+            }
+        }
+        if let Some(p) = &c.simulator.state_file {
+            if p.is_relative() {
+                c.simulator.state_file = Some(base.join(p));
             }
         }
         c.validate().map_err(|e| e.in_file(origin))?;

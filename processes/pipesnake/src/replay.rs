@@ -235,7 +235,8 @@ fn replan(
                 Ok(
                     h @ (HoldReason::RobotSafe
                     | HoldReason::ServosBlind
-                    | HoldReason::ServoShutdown),
+                    | HoldReason::ServoShutdown
+                    | HoldReason::RobotBehind),
                 ),
             ) => Err(h),
             _ => Err(HoldReason::RobotSafe),

@@ -176,6 +176,8 @@ pub fn prepare(
     config.logger.dir = log_dir.clone();
     config.planner.state_file = Some(log_dir.join("planner.state"));
     let _ = std::fs::remove_file(log_dir.join("planner.state"));
+    config.simulator.state_file = Some(log_dir.join("simulator.state"));
+    let _ = std::fs::remove_file(log_dir.join("simulator.state"));
     let config_path = log_dir.join("stack.toml");
     let text = toml::to_string(&config)
         .map_err(|e| Failure::Failed(anyhow!("serialising the run's config: {e}")))?;
@@ -345,6 +347,15 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         s.reason.get_or_insert(format!(
             "the planner held {} ticks on servo faults, the first at tick {tick}: {h}",
             s.fault_hold_ticks
+        ));
+    }
+    let bound = config.simulator.max_penetration_m;
+    if s.worst_penetration_m > bound {
+        s.finished = false;
+        s.reason.get_or_insert(format!(
+            "a wheel went {:.1} mm beyond the wall, more than [simulator] max_penetration_m = {:.1} mm",
+            s.worst_penetration_m * 1e3,
+            bound * 1e3
         ));
     }
     if let Some(&n) = s

@@ -44,17 +44,25 @@ struct SavedState {
     plan: Plan,
 }
 
+/// How many ticks the plan may run ahead of the targets the servos last applied (planner →
+/// kinematics → servos takes one or two): beyond, the plan waits for the body. A backend that
+/// died then leaves the plan at most this far ahead of the body, not a whole deadline's travel.
+pub const MAX_LEAD_TICKS: u64 = 5;
+
 /// What the servos allow this tick, from the newest servo state (`None`: none has arrived yet)
 /// and whether it is within its deadline: moving needs fresh state, most servos answering,
 /// none shut down and the backend out of its safe state. Blind and shut-down servos are
 /// faults (the run fails); a backend in its safe state, or not yet reporting, is waited for.
-pub fn robot_status(servo: Option<&ServoState>, fresh: bool) -> Result<(), Hold> {
+pub fn robot_status(servo: Option<&ServoState>, fresh: bool, plan_tick: u64) -> Result<(), Hold> {
     match servo {
         None => Err(Hold::RobotSafe),
         Some(_) if !fresh => Err(Hold::ServosBlind),
         Some(s) if s.blind() => Err(Hold::ServosBlind),
         Some(s) if s.shut_down().is_some() => Err(Hold::ServoShutdown),
         Some(s) if s.safe_state != 0 => Err(Hold::RobotSafe),
+        Some(s) if s.header.tick > 0 && plan_tick > s.header.tick + MAX_LEAD_TICKS => {
+            Err(Hold::RobotBehind)
+        }
         Some(_) => Ok(()),
     }
 }
@@ -236,5 +244,80 @@ pub fn load_state(path: &Path, designed: &DesignedRoute) -> Option<scheduler::Pl
             tracing::warn!("ignoring the planner state {}: {e}", path.display());
             None
         }
+    }
+}
+
+#[cfg(test)]
+mod robot_status_tests {
+    use super::*;
+    use pipesnake_types::messages::ServoReading;
+
+    fn state(tick: u64) -> ServoState {
+        let r = ServoReading {
+            present: 1,
+            torque_on: 1,
+            ..Default::default()
+        };
+        let mut s = ServoState {
+            units: 11,
+            yaw: [r; pipesnake_control::MAX_UNITS],
+            pitch: [r; pipesnake_control::MAX_UNITS],
+            wheel: [r; pipesnake_control::MAX_UNITS],
+            ..Default::default()
+        };
+        s.header.tick = tick;
+        s
+    }
+
+    #[test]
+    fn the_robot_allows_moving_only_fresh_answering_and_keeping_up() {
+        let ok = state(100);
+        assert_eq!(
+            robot_status(None, false, 0),
+            Err(Hold::RobotSafe),
+            "waiting for a backend"
+        );
+        assert_eq!(robot_status(Some(&ok), true, 101), Ok(()));
+        assert_eq!(
+            robot_status(Some(&ok), false, 101),
+            Err(Hold::ServosBlind),
+            "late state"
+        );
+        assert_eq!(robot_status(Some(&ok), true, 100 + MAX_LEAD_TICKS), Ok(()));
+        assert_eq!(
+            robot_status(Some(&ok), true, 101 + MAX_LEAD_TICKS),
+            Err(Hold::RobotBehind)
+        );
+        let mut stale = ok;
+        for u in 0..6 {
+            stale.yaw[u].stale = 1;
+            stale.pitch[u].stale = 1;
+            stale.wheel[u + 1].stale = 1;
+        }
+        assert!(stale.blind(), "18 of 31 stale");
+        assert_eq!(
+            robot_status(Some(&stale), true, 101),
+            Err(Hold::ServosBlind)
+        );
+        let mut one = ok;
+        one.yaw[3].stale = 1;
+        assert_eq!(
+            robot_status(Some(&one), true, 101),
+            Ok(()),
+            "one stale servo is degraded, not blind"
+        );
+        let mut down = ok;
+        down.pitch[2].torque_on = 0;
+        assert_eq!(
+            robot_status(Some(&down), true, 101),
+            Err(Hold::ServoShutdown)
+        );
+        assert_eq!(
+            down.shut_down().map(|n| n.to_string()).as_deref(),
+            Some("pitch 3")
+        );
+        let mut safe = ok;
+        safe.safe_state = 1;
+        assert_eq!(robot_status(Some(&safe), true, 101), Err(Hold::RobotSafe));
     }
 }

@@ -160,9 +160,10 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             .as_ref()
             .filter(|(_, at)| fresh(*at))
             .map(|(c, _)| c);
+        let tick = self.last_plan.header.tick;
         let robot = match &self.last_servo {
-            None => robot_status(None, false),
-            Some((s, at)) => robot_status(Some(s), fresh(*at)),
+            None => robot_status(None, false, tick),
+            Some((s, at)) => robot_status(Some(s), fresh(*at), tick),
         };
         if let Err(why @ (HoldReason::ServosBlind | HoldReason::ServoShutdown)) = robot {
             // A fault, counted and named once per stretch.

@@ -107,9 +107,19 @@ impl Sim {
             worst_slip_m_s: 0.0,
             safe_ticks: 0,
             plan: None,
-            placed_with: None,
+            // Held before any targets come, the body stays where it starts.
+            placed_with: Some({
+                let mut m = Plan::default();
+                m.set_from_control(start);
+                m
+            }),
             truth: None,
         }
+    }
+
+    /// The plan the body was last placed with (what a restarted plant resumes from).
+    pub fn placed_with(&self) -> Option<&Plan> {
+        self.placed_with.as_ref()
     }
 
     /// Resolution of a position reading, rad.
