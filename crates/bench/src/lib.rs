@@ -97,6 +97,44 @@ pub struct Options {
     pub baud: Option<u32>,
     /// Dynamixel protocol of `port`, 1 or 2.
     pub protocol: Option<u8>,
+    /// CPU hogs run beside the stack the whole time (busy threads, unpinned, normal priority):
+    /// what a loaded robot computer does to latency and to losses.
+    pub hogs: usize,
+}
+
+/// `n` threads that keep a CPU busy until dropped.
+struct Hogs {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Hogs {
+    fn start(n: usize) -> Hogs {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let threads = (0..n)
+            .map(|_| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let mut x = 0u64;
+                    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        x = std::hint::black_box(
+                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                        );
+                    }
+                })
+            })
+            .collect();
+        Hogs { stop, threads }
+    }
+}
+
+impl Drop for Hogs {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
 }
 
 /// One hop's distribution, µs.
@@ -157,6 +195,8 @@ pub struct Variant {
 pub struct Report {
     /// `uname -srm` and CPU model.
     pub machine: String,
+    /// CPU hogs that ran beside the stack.
+    pub hogs: usize,
     /// The variants in the order they ran.
     pub variants: Vec<Variant>,
 }
@@ -225,6 +265,10 @@ pub fn latency(opts: &Options) -> Result<Report> {
     }
     std::fs::create_dir_all(&opts.work_dir)
         .map_err(|e| Error::failed(format!("creating {}: {e}", opts.work_dir.display())))?;
+    if opts.hogs > 64 {
+        return Err(Error::config(format!("--hogs {}: at most 64", opts.hogs)));
+    }
+    let _hogs = Hogs::start(opts.hogs);
     let mut config = StackConfig::default();
     config.rate_hz = opts.rate_hz;
     config.time_scale = 1.0;
@@ -290,6 +334,7 @@ pub fn latency(opts: &Options) -> Result<Report> {
     }
     Ok(Report {
         machine: machine(),
+        hogs: opts.hogs,
         variants: out,
     })
 }
@@ -820,6 +865,9 @@ impl Drop for KillOnDrop<'_> {
 /// Prints the report as one table per variant.
 pub fn print(r: &Report) {
     println!("machine: {}", r.machine);
+    if r.hogs > 0 {
+        println!("under {} CPU hogs (busy threads beside the stack)", r.hogs);
+    }
     for v in &r.variants {
         println!("\n{} ({} s at {} Hz)", v.name, v.duration_s, v.rate_hz);
         println!(

@@ -92,6 +92,9 @@ pub enum Bench {
         /// With --port: the servos will move as the scenario commands (robot on a stand!).
         #[arg(long)]
         live_servos: bool,
+        /// Run this many CPU hogs (busy threads) beside the stack the whole time.
+        #[arg(long, default_value_t = 0)]
+        hogs: usize,
     },
     /// The kinematics stage of the Unix-socket variant (started by `bench latency`).
     #[command(hide = true)]

@@ -125,6 +125,7 @@ fn dispatch(command: Command) -> Result {
                     protocol,
                 },
             live_servos,
+            hogs,
         }) => {
             if port.is_some() && !live_servos {
                 return Err(Failure::input("--port drives real servos through the scenario: put the robot on a stand and add --live-servos"));
@@ -148,6 +149,7 @@ fn dispatch(command: Command) -> Result {
                 port,
                 baud,
                 protocol,
+                hogs,
             };
             let report = pipesnake_bench::latency(&opts)?;
             pipesnake_bench::print(&report);

@@ -61,6 +61,13 @@ pub fn check_resume(
     }
 }
 
+/// The least wall-clock time servo state may be late before the robot counts as blind, ns.
+/// On hardware (time scale 1) the deadline is 250 ms anyway; a simulator run 8× faster would
+/// shrink it to 31 ms, which a busy 2-core machine's scheduling alone exceeds (seen with a
+/// browser running beside a case-2 run). Running ahead of a slow backend is bounded separately,
+/// by [`crate::MAX_LEAD_TICKS`].
+pub const MIN_SERVO_DEADLINE_NS: u64 = 150_000_000;
+
 /// The planner process.
 pub struct PlannerProcess<S: Service> {
     planner: Planner,
@@ -70,6 +77,9 @@ pub struct PlannerProcess<S: Service> {
     curves: Pub<TargetCurve, S>,
     ticker: Ticker,
     deadline_ns: u64,
+    /// Servo state older than this is blind: the operator's deadline, but never under
+    /// [`MIN_SERVO_DEADLINE_NS`] of wall time.
+    servo_deadline_ns: u64,
     state_file: Option<PathBuf>,
     last_op: Option<(OperatorCommand, u64)>,
     last_servo: Option<(ServoState, u64)>,
@@ -131,6 +141,9 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             curves,
             ticker: Ticker::new(c.wall_period_ns()),
             deadline_ns: c.wall_ns(c.planner.operator_deadline_s),
+            servo_deadline_ns: c
+                .wall_ns(c.planner.operator_deadline_s)
+                .max(MIN_SERVO_DEADLINE_NS),
             state_file: c.planner.state_file.clone(),
             last_op: None,
             last_servo: None,
@@ -163,7 +176,11 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
         let tick = self.last_plan.header.tick;
         let robot = match &self.last_servo {
             None => robot_status(None, false, tick),
-            Some((s, at)) => robot_status(Some(s), fresh(*at), tick),
+            Some((s, at)) => robot_status(
+                Some(s),
+                now.saturating_sub(*at) <= self.servo_deadline_ns,
+                tick,
+            ),
         };
         if let Err(why @ (HoldReason::ServosBlind | HoldReason::ServoShutdown)) = robot {
             // A fault, counted and named once per stretch.
