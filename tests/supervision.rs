@@ -264,3 +264,58 @@ fn a_restarted_simulator_resumes_where_the_body_was() {
     let plans: Vec<pipesnake_types::messages::Plan> = pipesnake_log::messages(&records, "plan");
     assert_eq!(plans.last().unwrap().finished, 1);
 }
+
+#[test]
+fn a_stopped_process_is_restarted_at_its_watchdog_deadline_not_on_sigcont() {
+    let dir = temp_dir("sigstop");
+    let child = start_run(&scenario("case1"), &dir, 8.0);
+    let prefix = prefix(&dir);
+    wait_for_head(&prefix, 2.1, Duration::from_secs(60));
+    let pid = pid_of("pipesnake-kinematics", &dir).expect("kinematics runs");
+    kill(pid, libc::SIGSTOP);
+    // WatchdogSec=2s: within 2 s of its last ping the stopped process is aborted and replaced,
+    // while still stopped (nobody sent SIGCONT).
+    let t0 = Instant::now();
+    let replaced = loop {
+        match pid_of("pipesnake-kinematics", &dir) {
+            Some(p) if p != pid => break p,
+            _ => {}
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(6),
+            "not replaced within 6 s of SIGSTOP"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // It pings every half WatchdogSec: its last ping came up to 1 s before the stop.
+    let after = t0.elapsed();
+    assert!(
+        after >= Duration::from_millis(950),
+        "replaced before its deadline: {after:?}"
+    );
+    assert!(replaced > 0);
+    // SAFETY: a signal to a pid of this test's stack (long gone); ESRCH is the point.
+    assert_ne!(
+        unsafe { libc::kill(pid, 0) },
+        0,
+        "the stopped process still exists"
+    );
+    let out = finish(child);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let s = summary(&dir);
+    assert!(
+        s["restarts"]["pipesnake-kinematics.service"]
+            .as_u64()
+            .unwrap()
+            >= 1,
+        "{s}"
+    );
+    assert!(
+        s["safe_state_ticks"].as_u64().unwrap() > 0,
+        "the robot held meanwhile: {s}"
+    );
+}
