@@ -1,11 +1,11 @@
 //! The stack through the servo-driver against the bus emulator (`pipesnake dxl emulate`, a
-//! real pty): case 1 end to end, and the serial bus cut mid-run and restored. The robot must
-//! not drive blind: the planner holds (no head advance), the servo loop holds the safe state,
-//! the driver counts every timeout, and `run` reports the run as failed even though it reaches
-//! the end once the bus is back. A binary of its own, so that no other stacks share the two
-//! cores with these (the emulator answers in real time; a starved driver is late, and late
-//! servo state is a fault by the rules under test). Time scale 2: the servo-state deadline is
-//! then 125 ms of wall time.
+//! real pty): case 1 end to end; the serial bus cut mid-run and restored; the driver killed and
+//! restarted mid-climb. The robot must not drive blind: the planner holds (no head advance), the
+//! servo loop holds the safe state, the driver counts every timeout, and `run` reports the run as
+//! failed even though it reaches the end once the bus is back; and it must not go limp: no
+//! torque-off write reaches a servo, no joint moves across a driver restart. A binary of its
+//! own, one stack at a time: the emulator answers in real time, and a starved driver is late,
+//! which is a fault by the rules under test. Time scale 2.
 
 use pipesnake_e2e::*;
 use pipesnake_log::messages;
@@ -13,6 +13,14 @@ use pipesnake_types::codes::HoldReason;
 use pipesnake_types::messages::{Plan, ServoState};
 use std::io::Write;
 use std::time::{Duration, Instant};
+
+/// One stack at a time in this binary: the emulator answers in real time, and a driver starved
+/// by a second stack would be late, which is a fault by the rules under test.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 fn assert_finished(out: &std::process::Output) {
     assert!(
@@ -24,6 +32,7 @@ fn assert_finished(out: &std::process::Output) {
 
 #[test]
 fn a_bus_cut_mid_run_holds_the_robot_and_fails_the_run() {
+    let _one = one_at_a_time();
     let dir = temp_dir("bus-cut");
     let (mut emu, link) = start_emulator(1, &dir);
     let logs = dir.join("logs");
@@ -107,6 +116,7 @@ fn a_bus_cut_mid_run_holds_the_robot_and_fails_the_run() {
 
 #[test]
 fn case1_through_the_servo_driver_against_the_bus_emulator() {
+    let _one = one_at_a_time();
     let dir = temp_dir("serial");
     let (mut emu, link) = start_emulator(1, &dir);
     let logs = dir.join("logs");
@@ -144,4 +154,90 @@ fn case1_through_the_servo_driver_against_the_bus_emulator() {
     // The emulated servos followed the targets: the last read-back is the final braced shape.
     assert!(last.pitch[1].position_rad < -1.5, "{:?}", last.pitch[1]);
     assert!((0..11).all(|u| last.yaw[u].torque_on == 1 && last.yaw[u].stale == 0));
+}
+
+#[test]
+fn a_restarted_servo_driver_leaves_the_body_where_it_was() {
+    let _one = one_at_a_time();
+    use std::io::BufRead;
+    let dir = temp_dir("driver-restart");
+    let (mut emu, link) = start_emulator(1, &dir);
+    let logs = dir.join("logs");
+    let child = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args([
+            "run",
+            "--driver",
+            "serial",
+            "--protocol",
+            "1",
+            "--time-scale",
+            "2",
+            "--scenario",
+        ])
+        .arg(scenario("case1"))
+        .arg("--port")
+        .arg(&link)
+        .arg("--log-dir")
+        .arg(&logs)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let prefix = prefix(&logs);
+    // In the elbow, climbing: the joints hold the body against gravity.
+    wait_for_head(&prefix, 2.3, Duration::from_secs(120));
+    let pid = pid_of("pipesnake-servo-driver", &logs).expect("the driver runs");
+    kill(pid, libc::SIGKILL);
+    let t0 = Instant::now();
+    while pid_of("pipesnake-servo-driver", &logs).is_none_or(|p| p == pid) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the driver was not restarted"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    // What the emulated servos were sent: never torque off, by either driver.
+    let mut out = std::io::BufReader::new(emu.stdout.take().unwrap()).lines();
+    let _banner = out.next();
+    writeln!(emu.stdin.as_mut().unwrap(), "stats").unwrap();
+    let stats = out.next().expect("the emulator answers").unwrap();
+    assert_eq!(stats, "torque_off_writes 0");
+    let run = finish(child);
+    kill(emu.id() as i32, libc::SIGTERM);
+    let _ = emu.wait();
+    // The robot was blind while no driver ran: a fault, so the run fails, having held.
+    assert_eq!(run.status.code(), Some(1));
+    // The joints did not move across the restart: the first state of the new driver reads
+    // them where the last state of the old one had them (within a tick of travel).
+    let servos: Vec<ServoState> = messages(&log(&logs), "servo_state");
+    let (gap, longest) = servos
+        .windows(2)
+        .map(|w| w[1].header.stamp_ns.saturating_sub(w[0].header.stamp_ns))
+        .enumerate()
+        .max_by_key(|(_, d)| *d)
+        .unwrap();
+    assert!(
+        longest > 150_000_000,
+        "no restart gap in the servo state ({longest} ns)"
+    );
+    let (before, after) = (&servos[gap], &servos[gap + 1]);
+    for u in 0..11 {
+        let moved = (after.yaw[u].position_rad - before.yaw[u].position_rad).abs();
+        assert!(
+            moved < 0.05,
+            "yaw {} moved {moved} rad across the restart",
+            u + 1
+        );
+        if u < 10 {
+            let moved = (after.pitch[u].position_rad - before.pitch[u].position_rad).abs();
+            assert!(
+                moved < 0.05,
+                "pitch {} moved {moved} rad across the restart",
+                u + 1
+            );
+        }
+        assert_eq!(after.yaw[u].torque_on, 1);
+    }
 }

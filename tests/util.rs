@@ -155,7 +155,7 @@ pub fn start_emulator(protocol: u8, dir: &Path) -> (Child, PathBuf) {
         ])
         .arg(&link)
         .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     for _ in 0..200 {

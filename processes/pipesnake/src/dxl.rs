@@ -190,11 +190,15 @@ pub fn emulate(
                     e.cut = false;
                     "bus restored".to_string()
                 }
+                ["stats"] => format!(
+                    "torque_off_writes {}",
+                    e.servos.values().map(|s| s.torque_off_writes).sum::<u32>()
+                ),
                 ["shutdown", id] => match id.parse::<u8>() {
                     Ok(id) if e.shut_down(id) => format!("servo {id} shut down"),
                     _ => format!("shutdown {id}: no such servo"),
                 },
-                _ => format!("{line:?}: expected cut, restore or shutdown ID"),
+                _ => format!("{line:?}: expected cut, restore, shutdown ID or stats"),
             };
             println!("{said}");
         }
