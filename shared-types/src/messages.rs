@@ -109,9 +109,11 @@ pub struct Plan {
     pub operator_fresh: u8,
     /// Why this tick held the robot still ([`HoldReason`]: 0 moving, 1 no fresh operator
     /// command, 2 dead-man released, 3 emergency stop latched, 4 servos in their safe state or
-    /// silent).
+    /// not yet reporting, 5 servos blind (state late or most servos stale: a fault), 6 a servo
+    /// shut itself down (a fault), 7 the servos behind the plan by more than 5 ticks).
     pub hold: u8,
-    /// 1 when the servos reported fresh, non-safe state at this tick (the planner's input).
+    /// 1 when the servos allowed moving at this tick: fresh state, most servos answering, none
+    /// with torque off, out of the safe state, keeping up with the plan (the planner's input).
     pub robot_ready: u8,
     /// Padding.
     pub reserved: [u8; 6],
@@ -381,7 +383,8 @@ pub struct ServoReading {
 #[repr(C)]
 #[type_name("pipesnake/ServoState/v3")]
 pub struct ServoState {
-    /// Header; `tick` is the tick of the joint targets last applied.
+    /// Header; `tick` is the tick of the joint targets last applied, also while the servos hold
+    /// (a restarted planner or plant checks its saved state against it).
     pub header: Header,
     /// Yaw joint servos (index i−1).
     pub yaw: [ServoReading; MAX_UNITS],

@@ -228,6 +228,46 @@ impl<W: Write + Seek> Writer<W> {
     }
 }
 
+/// Longest record the reader accepts, bytes (the writer's chunks are far smaller): a damaged
+/// length field is an error at that record, not an allocation of whatever it claims.
+pub const MAX_RECORD_BYTES: usize = 64 << 20;
+
+/// The records of an MCAP file, chunks unpacked, every length bounded by [`MAX_RECORD_BYTES`]
+/// (the mcap crate's own `ChunkFlattener` reserves what a damaged chunk header claims: a
+/// fuzz case asked for 2·10¹⁷ bytes and aborted the process).
+fn bounded_records(
+    mut buf: &[u8],
+) -> impl Iterator<Item = mcap::McapResult<mcap::records::Record<'static>>> + '_ {
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES),
+    );
+    let mut done = false;
+    std::iter::from_fn(move || {
+        if done {
+            return None;
+        }
+        while let Some(event) = reader.next_event() {
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let len = need.min(buf.len());
+                    reader.insert(len).copy_from_slice(&buf[..len]);
+                    reader.notify_read(len);
+                    buf = &buf[len..];
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    return Some(mcap::parse_record(opcode, data).map(|r| r.into_owned()));
+                }
+                Err(e) => {
+                    done = true;
+                    return Some(Err(e));
+                }
+            }
+        }
+        None
+    })
+}
+
 /// Reads every complete record of a log. A file cut short (a killed logger) yields everything
 /// up to its last complete chunk, with where it was torn as the second element.
 pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
@@ -238,13 +278,7 @@ pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
     let mut meta_at = None;
     let mut torn = None;
     let mut footer = false;
-    let reader = mcap::read::ChunkFlattener::new(&bytes).map_err(|e| {
-        std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("{}: {e}", path.display()),
-        )
-    })?;
-    for rec in reader {
+    for rec in bounded_records(&bytes) {
         match rec {
             Ok(mcap::records::Record::Channel(c)) => {
                 topics.insert(c.id, c.topic);

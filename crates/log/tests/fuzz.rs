@@ -7,6 +7,10 @@ use pipesnake_types::messages::{Plan, ServoState};
 use proptest::prelude::*;
 
 fn small_log() -> Vec<u8> {
+    log_of(20)
+}
+
+fn log_of(n: u64) -> Vec<u8> {
     let mut w = Writer::new(
         std::io::Cursor::new(Vec::new()),
         "fuzz",
@@ -24,7 +28,7 @@ fn small_log() -> Vec<u8> {
             &serde_json::json!({}),
         )
         .unwrap();
-    for k in 0..20u64 {
+    for k in 0..n {
         let mut p = Plan {
             modules: 5,
             ..Default::default()
@@ -73,4 +77,21 @@ proptest! {
         }
         let _ = std::fs::remove_file(&path);
     }
+}
+
+/// Every offset of a small log overwritten with a huge little-endian length: whatever field it
+/// lands on (a record length, a chunk's sizes), the reader errs or tears and never allocates
+/// what the field claims (the mcap crate's own flattener aborted on 2·10¹⁷ bytes).
+#[test]
+fn a_huge_length_anywhere_is_refused_not_allocated() {
+    let good = log_of(2);
+    let path =
+        std::env::temp_dir().join(format!("pipesnake-log-lengths-{}.mcap", std::process::id()));
+    for at in 0..good.len().saturating_sub(8) {
+        let mut bytes = good.clone();
+        bytes[at..at + 8].copy_from_slice(&0x0300_0000_0000_0000u64.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        let _ = read(&path);
+    }
+    let _ = std::fs::remove_file(&path);
 }
