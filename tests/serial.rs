@@ -22,6 +22,31 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// `pipesnake run` of case 1 through the servo-driver on protocol 1.0 at `link`, started.
+fn start_serial_run(link: &std::path::Path, logs: &std::path::Path) -> std::process::Child {
+    std::process::Command::new(bin_dir().join("pipesnake"))
+        .args([
+            "run",
+            "--driver",
+            "serial",
+            "--protocol",
+            "1",
+            "--time-scale",
+            "2",
+            "--scenario",
+        ])
+        .arg(scenario("case1"))
+        .arg("--port")
+        .arg(link)
+        .arg("--log-dir")
+        .arg(logs)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
 fn assert_finished(out: &std::process::Output) {
     assert!(
         out.status.success(),
@@ -36,27 +61,7 @@ fn a_bus_cut_mid_run_holds_the_robot_and_fails_the_run() {
     let dir = temp_dir("bus-cut");
     let (mut emu, link) = start_emulator(1, &dir);
     let logs = dir.join("logs");
-    let child = std::process::Command::new(bin_dir().join("pipesnake"))
-        .args([
-            "run",
-            "--driver",
-            "serial",
-            "--protocol",
-            "1",
-            "--time-scale",
-            "2",
-            "--scenario",
-        ])
-        .arg(scenario("case1"))
-        .arg("--port")
-        .arg(&link)
-        .arg("--log-dir")
-        .arg(&logs)
-        .env("RUST_LOG", "warn")
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = start_serial_run(&link, &logs);
     let prefix = prefix(&logs);
     wait_for_head(&prefix, 2.05, Duration::from_secs(120));
     let control = emu.stdin.as_mut().unwrap();
@@ -120,27 +125,7 @@ fn case1_through_the_servo_driver_against_the_bus_emulator() {
     let dir = temp_dir("serial");
     let (mut emu, link) = start_emulator(1, &dir);
     let logs = dir.join("logs");
-    let child = std::process::Command::new(bin_dir().join("pipesnake"))
-        .args([
-            "run",
-            "--driver",
-            "serial",
-            "--protocol",
-            "1",
-            "--time-scale",
-            "2",
-            "--scenario",
-        ])
-        .arg(scenario("case1"))
-        .arg("--port")
-        .arg(&link)
-        .arg("--log-dir")
-        .arg(&logs)
-        .env("RUST_LOG", "warn")
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = start_serial_run(&link, &logs);
     let out = finish(child);
     kill(emu.id() as i32, libc::SIGTERM);
     let _ = emu.wait();
@@ -163,27 +148,7 @@ fn a_restarted_servo_driver_leaves_the_body_where_it_was() {
     let dir = temp_dir("driver-restart");
     let (mut emu, link) = start_emulator(1, &dir);
     let logs = dir.join("logs");
-    let child = std::process::Command::new(bin_dir().join("pipesnake"))
-        .args([
-            "run",
-            "--driver",
-            "serial",
-            "--protocol",
-            "1",
-            "--time-scale",
-            "2",
-            "--scenario",
-        ])
-        .arg(scenario("case1"))
-        .arg("--port")
-        .arg(&link)
-        .arg("--log-dir")
-        .arg(&logs)
-        .env("RUST_LOG", "warn")
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = start_serial_run(&link, &logs);
     let prefix = prefix(&logs);
     // In the elbow, climbing: the joints hold the body against gravity.
     wait_for_head(&prefix, 2.3, Duration::from_secs(120));
