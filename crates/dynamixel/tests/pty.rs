@@ -120,13 +120,7 @@ fn cycle(protocol: Protocol) {
     }
     let r = bus.read(9, present, width as u16);
     assert!(r.is_ok(), "500 µs late is inside the margin: {r:?}");
-    emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults {
-        delay_us: 100_000,
-        ..Default::default()
-    };
-    assert_eq!(bus.read(9, present, width as u16), Err(Fault::Timeout));
-    std::thread::sleep(Duration::from_millis(120));
-    emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults::default();
+    late_reply_from_9(&mut bus, &emu, present, width as u16);
     let r = bus.read(10, present, width as u16);
     assert_eq!(
         r.map(|s| s.id),
@@ -135,19 +129,30 @@ fn cycle(protocol: Protocol) {
     );
     // A late reply from the same id to another request (its length differs) is not taken for
     // the awaited one: the driver's 1-byte torque read-back must not read a position byte.
-    emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults {
-        delay_us: 100_000,
-        ..Default::default()
-    };
-    assert_eq!(bus.read(9, present, width as u16), Err(Fault::Timeout));
-    std::thread::sleep(Duration::from_millis(120));
-    emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults::default();
+    late_reply_from_9(&mut bus, &emu, present, width as u16);
     let torque = match protocol {
         Protocol::V1 => table::v1::TORQUE_ENABLE as u16,
         Protocol::V2 => table::v2::TORQUE_ENABLE,
     };
     let r = bus.read(9, torque, 1).expect("the awaited reply");
     assert_eq!(r.params.len(), 1, "{r:?}");
+}
+
+/// A read of servo 9 whose reply comes 100 ms late: a timeout now, and the reply lands in the
+/// port's buffer for whatever transaction comes next.
+fn late_reply_from_9(
+    bus: &mut Bus<Box<dyn serialport::SerialPort>>,
+    emu: &Arc<Mutex<Emulator>>,
+    addr: u16,
+    len: u16,
+) {
+    emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults {
+        delay_us: 100_000,
+        ..Default::default()
+    };
+    assert_eq!(bus.read(9, addr, len), Err(Fault::Timeout));
+    std::thread::sleep(Duration::from_millis(120));
+    emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults::default();
 }
 
 #[test]
