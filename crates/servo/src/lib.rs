@@ -122,8 +122,8 @@ pub trait ServoBackend {
     /// and returns the servos' state as read back.
     fn cycle(&mut self, command: Command<'_>, now_ns: u64, dt_s: f64) -> ServoState;
 
-    /// The newest plan, for a plant that places the body on the curve (the kinematic
-    /// simulator); hardware ignores it.
+    /// Each plan as it is published, in order, for a plant that places the body on the curve
+    /// (the kinematic simulator); hardware ignores it.
     fn observe_plan(&mut self, _plan: &Plan) {}
 
     /// What only a simulator knows: where the body is (None for hardware).

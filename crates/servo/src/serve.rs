@@ -67,7 +67,9 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
             dt_s: c.dt_s(),
             // Only the newest targets are applied; the depth lets the gap count see every one.
             targets: ctx.ipc.subscriber::<JointTargets>(16)?,
-            plans: ctx.ipc.subscriber::<Plan>(4)?,
+            // Every plan is passed on: a plant places the body with the plan the applied
+            // targets were computed from, a few ticks behind the newest.
+            plans: ctx.ipc.subscriber::<Plan>(16)?,
             states: ctx.ipc.publisher::<ServoState>()?,
             truth: ctx.ipc.publisher::<GroundTruth>()?,
             last: None,
@@ -106,9 +108,8 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
         if let Some(t) = self.targets.latest()? {
             self.last = Some((t, now));
         }
-        if let Some(p) = self.plans.latest()? {
-            self.backend.observe_plan(&p);
-        }
+        let backend = &mut self.backend;
+        self.plans.drain(|p| backend.observe_plan(p))?;
         let (targets, received) = match &self.last {
             Some((t, at)) => (Some(t), *at),
             None => (None, 0),

@@ -9,10 +9,13 @@
 //!   braced in a vertical pipe therefore stays where it is.
 //! * A servo can be silenced ([`Sim::silence`]): its reading freezes, ages and goes stale, and
 //!   the silence is counted as a fault each cycle — what a dead servo looks like on a bus.
-//! * The body is placed in the pipe from the present joint angles and the wheel odometry: the
-//!   head's arc advances with the rolling of the braced modules' end wheels (ω r, which includes
-//!   ω_add — with no slip in this model ω_add makes the body run ahead of the plan), and the body
-//!   is fitted to the curve by its braced modules (see `pipesnake_control::fk`).
+//! * The body is placed in the pipe from the present joint angles and the wheel odometry, in
+//!   lockstep with the stack: the head's arc advances by the plan ticks applied (targets of a
+//!   tick skipped on a loaded machine still move it, targets applied twice do not move it
+//!   twice), with the rolling of the braced modules' end wheels (ω r, which includes ω_add —
+//!   with no slip in this model ω_add makes the body run ahead of the plan); the body is placed
+//!   with the plan those targets came from and fitted to the curve by its braced modules (see
+//!   `pipesnake_control::fk`).
 //! * Ground truth: each wheel's penetration into the wall, each driven wheel's slip (commanded
 //!   rim speed minus the no-slip rim speed), the worst tracking error of normal-mode joints.
 
@@ -39,6 +42,11 @@ struct Silent {
     reading: ServoReading,
 }
 
+/// How many recent plans the simulator keeps to find the one applied targets came from; more
+/// than the planner's lead over the applied targets (`MAX_LEAD_TICKS`) plus the servo loop's
+/// plan queue.
+pub const PLAN_RING: usize = 32;
+
 /// The simulated robot.
 pub struct Sim {
     robot: RobotParams,
@@ -53,6 +61,8 @@ pub struct Sim {
     silent: [[Option<Silent>; MAX_UNITS]; 3],
     faults: [[u32; MAX_UNITS]; 3],
     head_s_m: Option<f64>,
+    /// The tick and the plan's head arc of the targets last applied (the plant's lockstep).
+    last_applied: Option<(u64, f64)>,
     /// Worst penetration so far, m.
     pub worst_penetration_m: f64,
     /// Worst tracking error so far, m.
@@ -64,6 +74,12 @@ pub struct Sim {
     /// The fit kinematics uses: where it puts the braced modules along the wall, and the wheel
     /// speeds that roll without slip.
     fit: Fit,
+    /// The plans observed lately, by tick modulo [`PLAN_RING`]: the body is placed with the
+    /// plan the applied targets were computed from (the joint angles are that plan's shape),
+    /// which runs a few ticks behind the newest (after a kinematics restart or on a loaded
+    /// machine, several); placing angles of one plan with the modes of a later one would
+    /// brace the wrong modules.
+    plans: [Option<Plan>; PLAN_RING],
     /// The newest plan observed.
     plan: Option<Plan>,
     /// The plan the body was last placed with; held while the servos hold.
@@ -102,10 +118,12 @@ impl Sim {
             silent: [[None; MAX_UNITS]; 3],
             faults: [[0; MAX_UNITS]; 3],
             head_s_m: None,
+            last_applied: None,
             worst_penetration_m: f64::NEG_INFINITY,
             worst_tracking_m: 0.0,
             worst_slip_m_s: 0.0,
             safe_ticks: 0,
+            plans: [None; PLAN_RING],
             plan: None,
             // Held before any targets come, the body stays where it starts.
             placed_with: Some({
@@ -120,6 +138,21 @@ impl Sim {
     /// The plan the body was last placed with (what a restarted plant resumes from).
     pub fn placed_with(&self) -> Option<&Plan> {
         self.placed_with.as_ref()
+    }
+
+    /// The plan of `tick` if it was observed, else the newest one before it, else the newest.
+    fn plan_of(&self, tick: u64) -> Option<Plan> {
+        let exact = self.plans[tick as usize % PLAN_RING].filter(|p| p.header.tick == tick);
+        exact
+            .or_else(|| {
+                self.plans
+                    .iter()
+                    .flatten()
+                    .filter(|p| p.header.tick < tick)
+                    .max_by_key(|p| p.header.tick)
+                    .copied()
+            })
+            .or(self.plan)
     }
 
     /// Resolution of a position reading, rad.
@@ -244,14 +277,13 @@ impl Sim {
         truth.header = servo.header;
         // While the servos hold, the body stays where the last applied plan put it, whatever the
         // planner publishes meanwhile.
-        let placing = if safe {
-            self.placed_with.or(self.plan)
-        } else {
-            self.plan
+        let (placing, tick) = match command {
+            Command::Hold(_) => (self.placed_with.or(self.plan), None),
+            Command::Track(t) => (self.plan_of(t.header.tick), Some(t.header.tick)),
         };
         if let Some(plan_msg) = placing {
             if let Ok(p) = plan_msg.to_control() {
-                self.ground_truth(&p, safe, dt_s, &mut truth);
+                self.ground_truth(&p, tick, safe, dt_s, &mut truth);
                 self.placed_with = Some(plan_msg);
                 self.truth = Some(truth);
             }
@@ -262,15 +294,34 @@ impl Sim {
     fn ground_truth(
         &mut self,
         plan: &scheduler::Plan,
+        tick: Option<u64>,
         safe: bool,
         dt_s: f64,
         truth: &mut GroundTruth,
     ) {
         let n = self.robot.units();
         let r = self.robot.wheel_radius_m;
+        // Lockstep with the stack: the plant moves by the plan ticks it applied (the plan's own
+        // head motion between them, plus what the wheels roll beyond it — ω_add), not by its
+        // own cycles. A plant process starved on a loaded machine then neither loses the motion
+        // of the ticks it skipped nor repeats a tick it saw twice; a held cycle moves nothing.
+        let steps = match (safe, tick, self.last_applied) {
+            (true, _, _) | (false, None, _) => 0,
+            (false, Some(t), Some((prev, _))) => t.saturating_sub(prev),
+            (false, Some(_), None) => 1,
+        };
         let head = *self
             .head_s_m
             .get_or_insert(plan.head_s_m - plan.head_rate_m_s * dt_s);
+        let plan_motion_m = match self.last_applied {
+            Some((prev, prev_head_s_m)) if steps > 0 && tick.is_some_and(|t| t > prev) => {
+                plan.head_s_m - prev_head_s_m
+            }
+            _ => plan.head_rate_m_s * dt_s * steps as f64,
+        };
+        if let (false, Some(t)) = (safe, tick) {
+            self.last_applied = Some((t, plan.head_s_m));
+        }
         // Odometry from the braced modules' end wheels.
         let mut sum = 0.0;
         let mut count = 0;
@@ -286,14 +337,12 @@ impl Sim {
                 count += 1;
             }
         }
-        let head_rate = if safe {
-            0.0
-        } else if count > 0 {
-            sum / count as f64
+        let rolled_beyond_m_s = if count > 0 {
+            sum / count as f64 - plan.head_rate_m_s
         } else {
-            plan.head_rate_m_s
+            0.0
         };
-        let head = head + head_rate * dt_s;
+        let head = head + plan_motion_m + rolled_beyond_m_s * dt_s * steps as f64;
         self.head_s_m = Some(head);
         truth.head_s_m = head;
 
@@ -370,6 +419,7 @@ impl ServoBackend for Sim {
     }
 
     fn observe_plan(&mut self, plan: &Plan) {
+        self.plans[plan.header.tick as usize % PLAN_RING] = Some(*plan);
         self.plan = Some(*plan);
     }
 
@@ -399,17 +449,21 @@ mod tests {
         (robot, d, p, start)
     }
 
+    /// The plan and its joint targets as the planner and kinematics publish them at `tick`.
     fn msgs(
         d: &DesignedRoute,
         robot: &RobotParams,
         plan: &scheduler::Plan,
+        tick: u64,
     ) -> (JointTargets, Plan) {
         let mut t = JointTargets::default();
         t.set_from_control(&pipesnake_control::joints::joint_targets(
             &d.curve, plan, robot,
         ));
+        t.header.tick = tick;
         let mut p = Plan::default();
         p.set_from_control(plan);
+        p.header.tick = tick;
         (t, p)
     }
 
@@ -435,7 +489,7 @@ mod tests {
         };
         for k in 0..3000 {
             plan = scheduler::step(&plan, &op, &d.regions, &p);
-            let (t, pm) = msgs(&d, &robot, &plan);
+            let (t, pm) = msgs(&d, &robot, &plan, k + 1);
             sim.observe_plan(&pm);
             let servo = sim.cycle(Command::Track(&t), k * 10_000_000, 0.01);
             assert_eq!(servo.safe_state, 0);
@@ -469,7 +523,7 @@ mod tests {
         };
         for k in 0..200 {
             plan = scheduler::step(&plan, &op, &d.regions, &p);
-            let (t, pm) = msgs(&d, &robot, &plan);
+            let (t, pm) = msgs(&d, &robot, &plan, k + 1);
             sim.observe_plan(&pm);
             sim.cycle(Command::Track(&t), k * 10_000_000, 0.01);
         }
@@ -478,7 +532,7 @@ mod tests {
         // The planner goes on publishing; the held body must not follow it.
         for k in 0..300 {
             plan = scheduler::step(&plan, &op, &d.regions, &p);
-            let (_, pm) = msgs(&d, &robot, &plan);
+            let (_, pm) = msgs(&d, &robot, &plan, 201 + k);
             sim.observe_plan(&pm);
             sim.cycle(
                 Command::Hold(HoldCause::Stale),
@@ -489,5 +543,68 @@ mod tests {
             assert_eq!(truth.head_s_m, held.head_s_m, "does not slide");
             assert_eq!(truth.head_m, held.head_m, "does not move");
         }
+    }
+
+    /// A plant process starved on a loaded machine sees only some of the targets, some twice:
+    /// in lockstep it stays on the plan, placed with the plan each applied target came from.
+    #[test]
+    fn skipped_and_repeated_targets_keep_the_body_on_the_plan() {
+        let (robot, d, p, mut plan) = setup();
+        let mut sim = sim_at(robot, &d, &plan);
+        let op = Operator {
+            head_speed_m_s: 0.05,
+            omega_add_rad_s: 0.0,
+        };
+        let mut applied = 0;
+        for k in 0..3000u64 {
+            plan = scheduler::step(&plan, &op, &d.regions, &p);
+            let (t, pm) = msgs(&d, &robot, &plan, k + 1);
+            sim.observe_plan(&pm);
+            // Every third tick skipped; every fifth applied twice.
+            if k % 3 == 1 {
+                continue;
+            }
+            let cycles = if k % 5 == 0 { 2 } else { 1 };
+            for _ in 0..cycles {
+                sim.cycle(Command::Track(&t), k * 10_000_000, 0.01);
+                applied += 1;
+                let truth = sim.ground_truth().unwrap();
+                assert!(
+                    (truth.head_s_m - plan.head_s_m).abs() < 1e-6,
+                    "tick {}: {} vs {}",
+                    k + 1,
+                    truth.head_s_m,
+                    plan.head_s_m
+                );
+            }
+        }
+        assert!(applied > 2000 && plan.transitions >= 3);
+        assert!(
+            sim.worst_penetration_m < 0.02,
+            "{}",
+            sim.worst_penetration_m
+        );
+
+        // Targets applied a few ticks after newer plans came: placed with their own plan.
+        let (robot, d, p, mut plan) = setup();
+        let mut sim = sim_at(robot, &d, &plan);
+        let mut pending = std::collections::VecDeque::new();
+        for k in 0..3000u64 {
+            plan = scheduler::step(&plan, &op, &d.regions, &p);
+            let (t, pm) = msgs(&d, &robot, &plan, k + 1);
+            sim.observe_plan(&pm);
+            pending.push_back((t, plan.head_s_m));
+            if pending.len() > 4 {
+                let (t, head_s_m) = pending.pop_front().unwrap();
+                sim.cycle(Command::Track(&t), k * 10_000_000, 0.01);
+                let truth = sim.ground_truth().unwrap();
+                assert!((truth.head_s_m - head_s_m).abs() < 1e-6);
+            }
+        }
+        assert!(
+            sim.worst_penetration_m < 0.02,
+            "{}",
+            sim.worst_penetration_m
+        );
     }
 }
