@@ -3,8 +3,11 @@
 # needs libudev and pkg-config; `pipesnake plot` draws its text with DejaVu Sans). With --test,
 # also what the test suite drives: Debian's Chromium (the view's browser test) and Python's
 # `mcap` (the official MCAP reader the end-to-end tests check logs with) and systemd (its
-# `systemd-analyze` checks the shipped units).
+# `systemd-analyze` checks the shipped units). Always: MuJoCo 3.17.0 for the physics plant, its
+# shared library and headers taken from the official PyPI wheel (a registry package; Debian's
+# libmujoco is 2.2, too old) into .deps/mujoco/, which .cargo/config.toml points the build at.
 set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
 packages=(libudev-dev pkg-config fonts-dejavu-core)
 [ "${1:-}" = "--test" ] && packages+=(chromium systemd)
 need=()
@@ -23,4 +26,33 @@ if [ "${1:-}" = "--test" ] && ! python3 -c "import mcap" 2>/dev/null; then
   # A Debian-managed python3 refuses plain pip installs (PEP 668); the reader is test-only.
   python3 -m pip install --quiet --disable-pip-version-check mcap ||
     python3 -m pip install --quiet --disable-pip-version-check --break-system-packages mcap
+fi
+
+mujoco_version=3.17.0
+mujoco_sha256=d66928d86a2d1b601bbaa4dc11db50214d17d5301bb8afd84721313b67ff0874
+mujoco_dir="$root/.deps/mujoco"
+if [ ! -f "$mujoco_dir/lib/libmujoco.so.$mujoco_version" ]; then
+  echo "fetching MuJoCo $mujoco_version (the PyPI wheel) into $mujoco_dir"
+  tmp="$(mktemp -d)"
+  trap 'rm -rf "$tmp"' EXIT
+  python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+    --python-version 3.11 --platform manylinux_2_28_x86_64 -d "$tmp" "mujoco==$mujoco_version"
+  wheel="$(ls "$tmp"/mujoco-"$mujoco_version"-*.whl)"
+  echo "$mujoco_sha256  $wheel" | sha256sum --check --quiet ||
+    { echo "error: $wheel does not have the expected sha256 $mujoco_sha256" >&2; exit 1; }
+  rm -rf "$mujoco_dir.part" && mkdir -p "$mujoco_dir.part/lib"
+  python3 - "$wheel" "$mujoco_dir.part" "$mujoco_version" <<'PY'
+import sys, zipfile, os
+wheel, out, version = sys.argv[1:]
+with zipfile.ZipFile(wheel) as z:
+    for name in z.namelist():
+        if name == f"mujoco/libmujoco.so.{version}":
+            with z.open(name) as src, open(os.path.join(out, "lib", os.path.basename(name)), "wb") as dst:
+                dst.write(src.read())
+        elif name.startswith("mujoco/include/"):
+            z.extract(name, out)
+PY
+  mv "$mujoco_dir.part/mujoco/include" "$mujoco_dir.part/include" && rmdir "$mujoco_dir.part/mujoco"
+  ln -sf "libmujoco.so.$mujoco_version" "$mujoco_dir.part/lib/libmujoco.so"
+  rm -rf "$mujoco_dir" && mv "$mujoco_dir.part" "$mujoco_dir"
 fi

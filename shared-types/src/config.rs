@@ -465,10 +465,24 @@ impl ServoContractConfig {
     }
 }
 
-/// Kinematic simulator settings.
+/// Which plant the simulator process runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PlantModel {
+    /// The kinematic plant: ideal servos, the body placed on the curve (no forces).
+    #[default]
+    Kinematic,
+    /// The physics plant: MuJoCo, with gravity, contact, friction and servo torque limits
+    /// (`[physics]`).
+    Physics,
+}
+
+/// Simulator settings (both plants).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimulatorConfig {
+    /// The plant: `kinematic` (default) or `physics`.
+    pub model: PlantModel,
     /// Servo resolution, ticks per turn (MX-64: 4096).
     pub ticks_per_turn: u32,
     /// A run whose worst wheel goes further than this beyond the wall, m, has failed (`pipesnake
@@ -485,6 +499,7 @@ pub struct SimulatorConfig {
 impl Default for SimulatorConfig {
     fn default() -> Self {
         SimulatorConfig {
+            model: PlantModel::Kinematic,
             ticks_per_turn: 4096,
             max_penetration_m: 0.05,
             state_file: None,
@@ -817,6 +832,145 @@ impl LoggerConfig {
     }
 }
 
+/// The physics plant (MuJoCo): what the paper does not publish, as parameters. Lengths in m,
+/// masses in kg, torques in N·m; the robot's own numbers (Table 2) are `[robot]`'s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PhysicsConfig {
+    /// Integration step, s (MuJoCo `timestep`); the control period is a whole number of them.
+    pub timestep_s: f64,
+    /// Sliding friction μ of urethane on PVC (no published value: sweep 0.6–1.0).
+    pub friction: f64,
+    /// Belt slip of each active wheel: the wheel turns at (1 − slip) of its motor's speed.
+    pub belt_slip: f64,
+    /// Width of each wheel, m.
+    pub wheel_width_m: f64,
+    /// Mass of each wheel (two per axle), kg; the links share the rest of `robot.mass_kg`.
+    pub wheel_mass_kg: f64,
+    /// Cross-section of a link box (along e_p, along e_y), m; it must clear the wall with the
+    /// wheels touching it.
+    pub link_width_m: f64,
+    /// Height of a link box along e_y, m.
+    pub link_height_m: f64,
+    /// Position-servo stiffness of every joint, N·m/rad (the MX-64's P gain).
+    pub joint_stiffness_nm_per_rad: f64,
+    /// Joint damping, N·m·s/rad.
+    pub joint_damping_nm_s_per_rad: f64,
+    /// Reflected rotor inertia of a servo (200:1 gear), kg·m².
+    pub joint_armature_kg_m2: f64,
+    /// Velocity gain of a wheel servo, N·m·s/rad.
+    pub wheel_gain_nm_s_per_rad: f64,
+    /// Boxes around the pipe's circumference in its wall model.
+    pub wall_boxes: u32,
+    /// Largest bend of one wall ring in a curved fitting, rad.
+    pub wall_ring_angle_rad: f64,
+    /// Thickness of the wall model, m.
+    pub wall_thickness_m: f64,
+    /// Gravity is ramped up over this time at the start, s (a robot dropped into its zigzag at
+    /// full gravity holds less than one braced first).
+    pub gravity_ramp_s: f64,
+    /// MuJoCo's `noslip_iterations`: without them friction creeps at any joint torque.
+    pub noslip_iterations: u32,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        PhysicsConfig {
+            timestep_s: 0.001,
+            friction: 0.8,
+            belt_slip: 0.0,
+            wheel_width_m: 0.015,
+            wheel_mass_kg: 0.05,
+            link_width_m: 0.03,
+            link_height_m: 0.05,
+            joint_stiffness_nm_per_rad: 60.0,
+            joint_damping_nm_s_per_rad: 1.0,
+            joint_armature_kg_m2: 0.01,
+            wheel_gain_nm_s_per_rad: 3.0,
+            wall_boxes: 24,
+            wall_ring_angle_rad: 5f64.to_radians(),
+            wall_thickness_m: 0.01,
+            gravity_ramp_s: 1.0,
+            noslip_iterations: 10,
+        }
+    }
+}
+
+impl PhysicsConfig {
+    /// Checks the section `at`.
+    pub fn validate(&self, at: &str) -> Result<(), FieldError> {
+        in_range(at, "timestep_s", self.timestep_s, 0.0, true, 0.01)?;
+        in_range(at, "friction", self.friction, 0.0, true, 3.0)?;
+        in_range(at, "belt_slip", self.belt_slip, 0.0, false, 0.9)?;
+        in_range(at, "wheel_width_m", self.wheel_width_m, 0.0, true, 0.2)?;
+        in_range(at, "wheel_mass_kg", self.wheel_mass_kg, 0.0, true, 10.0)?;
+        in_range(at, "link_width_m", self.link_width_m, 0.0, true, 0.5)?;
+        in_range(at, "link_height_m", self.link_height_m, 0.0, true, 0.5)?;
+        in_range(
+            at,
+            "joint_stiffness_nm_per_rad",
+            self.joint_stiffness_nm_per_rad,
+            0.0,
+            true,
+            1e4,
+        )?;
+        in_range(
+            at,
+            "joint_damping_nm_s_per_rad",
+            self.joint_damping_nm_s_per_rad,
+            0.0,
+            false,
+            1e3,
+        )?;
+        in_range(
+            at,
+            "joint_armature_kg_m2",
+            self.joint_armature_kg_m2,
+            0.0,
+            false,
+            10.0,
+        )?;
+        in_range(
+            at,
+            "wheel_gain_nm_s_per_rad",
+            self.wheel_gain_nm_s_per_rad,
+            0.0,
+            true,
+            1e3,
+        )?;
+        if !(8..=128).contains(&self.wall_boxes) {
+            return Err(FieldError::new(
+                join(at, "wall_boxes"),
+                format!("{} is invalid: expected 8..=128", self.wall_boxes),
+            ));
+        }
+        in_range(
+            at,
+            "wall_ring_angle_rad",
+            self.wall_ring_angle_rad,
+            0.0,
+            true,
+            0.5,
+        )?;
+        in_range(
+            at,
+            "wall_thickness_m",
+            self.wall_thickness_m,
+            0.0,
+            true,
+            0.1,
+        )?;
+        in_range(at, "gravity_ramp_s", self.gravity_ramp_s, 0.0, false, 60.0)?;
+        if self.noslip_iterations > 1000 {
+            return Err(FieldError::new(
+                join(at, "noslip_iterations"),
+                format!("{} is invalid: expected 0..=1000", self.noslip_iterations),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The whole stack's configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -844,8 +998,10 @@ pub struct StackConfig {
     pub kinematics: KinematicsConfig,
     /// The servo contract, for every backend.
     pub servo: ServoContractConfig,
-    /// The kinematic simulator.
+    /// The simulator (either plant).
     pub simulator: SimulatorConfig,
+    /// The physics plant.
+    pub physics: PhysicsConfig,
     /// Logger.
     pub logger: LoggerConfig,
     /// Dynamixel servo-driver.
@@ -866,6 +1022,7 @@ impl Default for StackConfig {
             kinematics: KinematicsConfig::default(),
             servo: ServoContractConfig::default(),
             simulator: SimulatorConfig::default(),
+            physics: PhysicsConfig::default(),
             logger: LoggerConfig::default(),
             driver: DriverConfig::default(),
         }
@@ -939,6 +1096,7 @@ impl StackConfig {
         self.kinematics.validate("kinematics")?;
         self.servo.validate("servo")?;
         self.simulator.validate("simulator")?;
+        self.physics.validate("physics")?;
         self.logger.validate("logger")?;
         self.driver.validate("driver", self.robot.units())?;
         Ok(())

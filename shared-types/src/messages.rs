@@ -470,7 +470,7 @@ impl std::fmt::Display for ServoName {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/GroundTruth/v1")]
+#[type_name("pipesnake/GroundTruth/v2")]
 pub struct GroundTruth {
     /// Header.
     pub header: Header,
@@ -487,12 +487,19 @@ pub struct GroundTruth {
     pub head_s_m: f64,
     /// Worst distance of a normal-mode joint from the target curve, m.
     pub tracking_error_m: f64,
+    /// Normal force the wall exerts on the wheels of axle i (both wheels), N; 0 in the
+    /// kinematic plant, which has no forces.
+    pub contact_force_n: [f64; MAX_UNITS],
+    /// Joints whose actuator torque is at its limit (the servo's stall torque) this tick.
+    pub saturated_joints: u32,
     /// Number of units n.
     pub units: u32,
     /// 1 while the simulated servos hold the safe state.
     pub safe_state: u8,
+    /// Which plant computed this ([`crate::codes::Backend`]).
+    pub plant: u8,
     /// Padding.
-    pub reserved: [u8; 3],
+    pub reserved: [u8; 6],
 }
 
 /// A process's health, every process → supervisor, logger.
@@ -542,7 +549,7 @@ const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1312);
 const _: () = assert!(core::mem::size_of::<JointTargets>() == 472);
 const _: () = assert!(core::mem::size_of::<ServoReading>() == 48);
 const _: () = assert!(core::mem::size_of::<ServoState>() == 2504);
-const _: () = assert!(core::mem::size_of::<GroundTruth>() == 760);
+const _: () = assert!(core::mem::size_of::<GroundTruth>() == 904);
 const _: () = assert!(core::mem::size_of::<Health>() == 72);
 const _: () = assert!(core::mem::align_of::<ServoState>() == 8);
 
@@ -705,7 +712,8 @@ impl Checked for ServoState {
 
 impl Checked for GroundTruth {
     fn check(&self) -> Result<(), String> {
-        count("units", self.units, MAX_UNITS)
+        count("units", self.units, MAX_UNITS)?;
+        code::<Backend>("plant", self.plant)
     }
 }
 

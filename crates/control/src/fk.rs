@@ -76,6 +76,28 @@ impl Body {
     }
 }
 
+/// The worst distance of a normal-mode module's joints (its yaw joints and middle axle) from
+/// the target curve at their arcs in `plan`, m: how well the body follows the curve where the
+/// paper's normal mode says it should (0 with no module in normal mode).
+pub fn tracking_error_m(body: &Body, plan: &Plan, curve: &Curve, link_length_m: f64) -> f64 {
+    let arcs = plan.arcs(link_length_m);
+    let mut worst: f64 = 0.0;
+    for j in 0..plan.modules {
+        if plan.mode[j] != Mode::Normal {
+            continue;
+        }
+        let f = 2 * j;
+        for (pos, s) in [
+            (body.yaw_m[f + 1], arcs.yaw_s_m[f + 1]),
+            (body.axle_m[f + 1], arcs.axle_s_m[f + 1]),
+            (body.yaw_m[f + 2], arcs.yaw_s_m[f + 2]),
+        ] {
+            worst = worst.max((pos - curve.pose_at(s).position_m).norm());
+        }
+    }
+    worst
+}
+
 /// The best rigid placement (least squares, Kabsch) mapping `body_points` onto `targets`.
 pub fn fit_pose(body_points: &[Vector3<f64>], targets: &[Vector3<f64>]) -> Pose {
     let k = body_points.len().min(targets.len()) as f64;

@@ -27,9 +27,11 @@
 
 pub mod conformance;
 mod limits;
+mod plans;
 pub mod serve;
 
 pub use limits::{Limited, Limiter, ServoLimits};
+pub use plans::{PlanRing, PLAN_RING};
 
 use pipesnake_types::codes::Backend;
 use pipesnake_types::messages::{GroundTruth, JointTargets, Plan, ServoState};
@@ -136,6 +138,12 @@ pub trait ServoBackend {
         0
     }
 
+    /// Why the backend cannot go on, if it cannot (a physics step that went unstable): the
+    /// loop ends the process with it after the cycle that found it, which held the safe state.
+    fn failure(&self) -> Option<String> {
+        None
+    }
+
     /// Leaves the servos in the safe state on the way out.
     fn stop(&mut self, now_ns: u64, dt_s: f64) -> Result<(), BackendError> {
         self.cycle(Command::Hold(HoldCause::Stopping), now_ns, dt_s);
@@ -155,6 +163,9 @@ impl<B: ServoBackend + ?Sized> ServoBackend for Box<B> {
     }
     fn observe_plan(&mut self, plan: &Plan) {
         (**self).observe_plan(plan)
+    }
+    fn failure(&self) -> Option<String> {
+        (**self).failure()
     }
     fn ground_truth(&self) -> Option<GroundTruth> {
         (**self).ground_truth()

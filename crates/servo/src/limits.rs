@@ -241,6 +241,10 @@ impl<B: ServoBackend> ServoBackend for Limited<B> {
         self.inner.observe_plan(plan)
     }
 
+    fn failure(&self) -> Option<String> {
+        self.inner.failure()
+    }
+
     fn ground_truth(&self) -> Option<GroundTruth> {
         self.inner.ground_truth()
     }

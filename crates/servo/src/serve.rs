@@ -132,7 +132,10 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
             self.truth.send(&truth)?;
         }
         self.last_state = st;
-        Ok(())
+        match self.backend.failure() {
+            Some(why) => Err(Error::failed(why)),
+            None => Ok(()),
+        }
     }
 
     /// Its vitals: degraded while any servo is stale.

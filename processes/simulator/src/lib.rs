@@ -24,13 +24,13 @@
 pub mod process;
 
 use pipesnake_control::fit::{fit_on_curve, Fit};
-use pipesnake_control::fk::place_on_curve_at;
+use pipesnake_control::fk::{place_on_curve_at, tracking_error_m};
 use pipesnake_control::joints::targets;
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
 use pipesnake_control::scheduler::{self, Mode};
 use pipesnake_control::MAX_UNITS;
-use pipesnake_servo::{BackendError, Command, ServoBackend};
+use pipesnake_servo::{BackendError, Command, PlanRing, ServoBackend};
 use pipesnake_types::codes::Backend;
 use pipesnake_types::config::{Role, SimulatorConfig};
 use pipesnake_types::messages::{GroundTruth, Plan, ServoReading, ServoState};
@@ -41,11 +41,6 @@ struct Silent {
     since_ns: u64,
     reading: ServoReading,
 }
-
-/// How many recent plans the simulator keeps to find the one applied targets came from; more
-/// than the planner's lead over the applied targets (`MAX_LEAD_TICKS`) plus the servo loop's
-/// plan queue.
-pub const PLAN_RING: usize = 32;
 
 /// The simulated robot.
 pub struct Sim {
@@ -74,14 +69,9 @@ pub struct Sim {
     /// The fit kinematics uses: where it puts the braced modules along the wall, and the wheel
     /// speeds that roll without slip.
     fit: Fit,
-    /// The plans observed lately, by tick modulo [`PLAN_RING`]: the body is placed with the
-    /// plan the applied targets were computed from (the joint angles are that plan's shape),
-    /// which runs a few ticks behind the newest (after a kinematics restart or on a loaded
-    /// machine, several); placing angles of one plan with the modes of a later one would
-    /// brace the wrong modules.
-    plans: [Option<Plan>; PLAN_RING],
-    /// The newest plan observed.
-    plan: Option<Plan>,
+    /// The plans observed lately: the body is placed with the plan the applied targets were
+    /// computed from (the joint angles are that plan's shape).
+    plans: PlanRing,
     /// The plan the body was last placed with; held while the servos hold.
     placed_with: Option<Plan>,
     truth: Option<GroundTruth>,
@@ -123,8 +113,7 @@ impl Sim {
             worst_tracking_m: 0.0,
             worst_slip_m_s: 0.0,
             safe_ticks: 0,
-            plans: [None; PLAN_RING],
-            plan: None,
+            plans: PlanRing::default(),
             // Held before any targets come, the body stays where it starts.
             placed_with: Some({
                 let mut m = Plan::default();
@@ -138,21 +127,6 @@ impl Sim {
     /// The plan the body was last placed with (what a restarted plant resumes from).
     pub fn placed_with(&self) -> Option<&Plan> {
         self.placed_with.as_ref()
-    }
-
-    /// The plan of `tick` if it was observed, else the newest one before it, else the newest.
-    fn plan_of(&self, tick: u64) -> Option<Plan> {
-        let exact = self.plans[tick as usize % PLAN_RING].filter(|p| p.header.tick == tick);
-        exact
-            .or_else(|| {
-                self.plans
-                    .iter()
-                    .flatten()
-                    .filter(|p| p.header.tick < tick)
-                    .max_by_key(|p| p.header.tick)
-                    .copied()
-            })
-            .or(self.plan)
     }
 
     /// Resolution of a position reading, rad.
@@ -278,8 +252,8 @@ impl Sim {
         // While the servos hold, the body stays where the last applied plan put it, whatever the
         // planner publishes meanwhile.
         let (placing, tick) = match command {
-            Command::Hold(_) => (self.placed_with.or(self.plan), None),
-            Command::Track(t) => (self.plan_of(t.header.tick), Some(t.header.tick)),
+            Command::Hold(_) => (self.placed_with.or(self.plans.newest()), None),
+            Command::Track(t) => (self.plans.of(t.header.tick), Some(t.header.tick)),
         };
         if let Some(plan_msg) = placing {
             if let Ok(p) = plan_msg.to_control() {
@@ -385,21 +359,7 @@ impl Sim {
                 self.worst_slip_m_s = self.worst_slip_m_s.max(slip.abs());
             }
         }
-        let arcs = at.arcs(self.robot.link_length_m);
-        let mut tracking: f64 = 0.0;
-        for j in 0..at.modules {
-            if at.mode[j] != Mode::Normal {
-                continue;
-            }
-            let f = 2 * j;
-            for (pos, s) in [
-                (body.yaw_m[f + 1], arcs.yaw_s_m[f + 1]),
-                (body.axle_m[f + 1], arcs.axle_s_m[f + 1]),
-                (body.yaw_m[f + 2], arcs.yaw_s_m[f + 2]),
-            ] {
-                tracking = tracking.max((pos - self.designed.curve.pose_at(s).position_m).norm());
-            }
-        }
+        let tracking = tracking_error_m(&body, &at, &self.designed.curve, self.robot.link_length_m);
         truth.tracking_error_m = tracking;
         self.worst_tracking_m = self.worst_tracking_m.max(tracking);
     }
@@ -419,8 +379,7 @@ impl ServoBackend for Sim {
     }
 
     fn observe_plan(&mut self, plan: &Plan) {
-        self.plans[plan.header.tick as usize % PLAN_RING] = Some(*plan);
-        self.plan = Some(*plan);
+        self.plans.observe(plan);
     }
 
     fn ground_truth(&self) -> Option<GroundTruth> {

@@ -1,0 +1,486 @@
+//! The MuJoCo model (MJCF) generated from the stack's own description of robot and pipe, so that
+//! the plant is the robot the control is computed for and not a second, hand-written copy.
+//!
+//! # The robot
+//!
+//! A chain of 2n box links of length l (Table 2) in the crate's joint convention
+//! (`pipesnake_control::fk`): the head link's frame is the root (a free joint, origin at the
+//! head tip, the link along −x); every link behind hangs from the one ahead at (−l, 0, 0), on
+//! yaw joint i (axis z = e_y) or pitch joint i (axis y = e_p), so that MuJoCo's hinge angles are
+//! the crate's joint angles. Axle i sits at the rear end of link 2i (the link ahead of it), with
+//! two wheels on it: the active wheel (driven through its belt; unit 1's has no servo, so both of
+//! its wheels are passive) on the +y side for odd units and the −y side for even ones, a passive
+//! wheel opposite. Each wheel is a sphere of radius r at the wheel's centre, half a wheel width
+//! inside [`Model::rim_offset_m`] (where its outer rim edge is): MuJoCo collides a sphere with a
+//! box analytically, a cylinder through its general convex solver at about 1.5× the cost of the
+//! whole step, and in a VU 200 bore the sphere's reach differs from the rim edge's by well under
+//! a millimetre ([`reach_difference_m`]). Masses: each wheel `[physics] wheel_mass_kg`, the
+//! links sharing the rest of `robot.mass_kg` equally.
+//!
+//! Servos: every joint a position actuator (stiffness `joint_stiffness_nm_per_rad`, torque
+//! limited to `robot.joint_torque_nm` — the MX-64's stall torque), every active wheel a velocity
+//! actuator limited to `robot.wheel_torque_nm`.
+//!
+//! # The pipe
+//!
+//! Rings of `wall_boxes` boxes around the route's centre line (MuJoCo collides a mesh as its
+//! convex hull, so the inside of a pipe cannot be one mesh): one ring along each straight and
+//! one per `wall_ring_angle_rad` of each bend, each box spanning the chord between the wall's
+//! points at the ring's two ends, its inner face on the bore. The boxes overlap at their sides
+//! and ends, so nothing the size of a wheel passes between them. The route is extended by
+//! [`ENTRY_EXTENSION_M`] behind its start and after its end.
+//!
+//! # Contact
+//!
+//! Elliptic friction cones, condim 3, `solimp` (0.99, 0.999, 0.001) and `solref` (0.02, 1), and
+//! `noslip_iterations` (see `../shared/reference/mujoco-notes.md`: with MuJoCo's default
+//! softness and no noslip pass friction creeps at 4–8 mm/s at any joint torque). The robot does
+//! not collide with itself (contype 1 / conaffinity 2; the walls 2 / 1).
+
+use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+use pipesnake_control::curve::{Curve, Pose};
+use pipesnake_control::robot::RobotParams;
+use pipesnake_control::route::DesignedRoute;
+use pipesnake_types::config::PhysicsConfig;
+use std::fmt::Write;
+
+/// How far the pipe model continues behind the route's start and beyond its end, m.
+pub const ENTRY_EXTENSION_M: f64 = 0.3;
+
+/// Why a model could not be built.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelError {
+    /// The field (or part) at fault, e.g. `physics.link_height_m`.
+    pub field: String,
+    /// What is wrong.
+    pub problem: String,
+}
+
+impl std::fmt::Display for ModelError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.field, self.problem)
+    }
+}
+
+impl std::error::Error for ModelError {}
+
+fn err(field: &str, problem: String) -> ModelError {
+    ModelError {
+        field: field.into(),
+        problem,
+    }
+}
+
+/// Where the body starts: its joint angles and the head link's pose in the world.
+#[derive(Debug, Clone, Copy)]
+pub struct Start<'a> {
+    /// Yaw angles, n, rad.
+    pub yaw_rad: &'a [f64],
+    /// Pitch angles, n − 1, rad.
+    pub pitch_rad: &'a [f64],
+    /// The head tip (origin) and the head link's frame (e_r, e_p, e_y) in the world.
+    pub head: Pose,
+}
+
+/// A generated model: the MJCF text and what the plant needs to read it.
+#[derive(Debug, Clone)]
+pub struct Model {
+    /// The MJCF document (loads in MuJoCo's own viewer: `pipesnake sim export`).
+    pub xml: String,
+    /// Number of units n.
+    pub units: usize,
+    /// Lateral offset of each wheel's outer rim edge from the body's mid-plane, m.
+    pub rim_offset_m: f64,
+    /// Mass of each link, kg.
+    pub link_mass_kg: f64,
+    /// Number of wall boxes.
+    pub wall_boxes: usize,
+    /// The start state, in MuJoCo's qpos order (the keyframe `start`).
+    pub start_qpos: Vec<f64>,
+}
+
+/// Names of the model's parts, shared by the generator and the plant.
+pub mod names {
+    /// Link k (1-based, 1 = the head link).
+    pub fn link(k: usize) -> String {
+        format!("link{k}")
+    }
+    /// Yaw joint (and its actuator) i, 1-based.
+    pub fn yaw(i: usize) -> String {
+        format!("yaw{i}")
+    }
+    /// Pitch joint (and its actuator) i, 1-based.
+    pub fn pitch(i: usize) -> String {
+        format!("pitch{i}")
+    }
+    /// The active (`'a'`) or passive (`'p'`) wheel of axle i, 1-based: body, joint and geom.
+    pub fn wheel(i: usize, kind: char) -> String {
+        format!("wheel{i}{kind}")
+    }
+}
+
+fn v3(v: &Vector3<f64>) -> String {
+    format!("{:.9} {:.9} {:.9}", v.x, v.y, v.z)
+}
+
+/// The rim offset the plant's wheels have: their outer rim edges at `robot.wheel_rim_offset_m`,
+/// or, where that leaves no room for two wheels of `wheel_width_m` (the control's 0: a disc in
+/// the mid-plane), side by side at the mid-plane (rims at one wheel width).
+pub fn rim_offset_m(robot: &RobotParams, physics: &PhysicsConfig) -> f64 {
+    robot.wheel_rim_offset_m.max(physics.wheel_width_m)
+}
+
+/// How much further a wheel's sphere reaches toward the wall than the rim edge of the disc it
+/// stands for, m (negative: less far), for a wheel whose centre is `lateral_m` from the
+/// mid-plane and `height_m` from the pipe's axis along the press direction: the sphere reaches
+/// √(h² + c²) + r, the rim edge (at c + w/2 from the mid-plane, r further along the press
+/// direction) √((c + w/2)² + (h + r)²).
+pub fn reach_difference_m(radius_m: f64, width_m: f64, lateral_m: f64, height_m: f64) -> f64 {
+    let sphere = lateral_m.hypot(height_m) + radius_m;
+    let rim = (lateral_m + width_m / 2.0).hypot(height_m + radius_m);
+    sphere - rim
+}
+
+/// Generates the model of `robot` in `designed`'s pipe, standing at `start`.
+pub fn generate(
+    robot: &RobotParams,
+    designed: &DesignedRoute,
+    physics: &PhysicsConfig,
+    start: &Start<'_>,
+) -> Result<Model, ModelError> {
+    let n = robot.units();
+    if start.yaw_rad.len() != n || start.pitch_rad.len() + 1 != n {
+        return Err(err(
+            "start",
+            format!(
+                "{} yaw and {} pitch angles for {n} units",
+                start.yaw_rad.len(),
+                start.pitch_rad.len()
+            ),
+        ));
+    }
+    let l = robot.link_length_m;
+    let r = robot.wheel_radius_m;
+    let bore_r = designed.bore.radius_m;
+    let rim = rim_offset_m(robot, physics);
+    let ww = physics.wheel_width_m;
+    // The robot must fit: the wheels must reach the wall before the links do.
+    if physics.link_height_m / 2.0 >= r {
+        return Err(err(
+            "physics.link_height_m",
+            format!(
+                "{} m: a link as tall as the wheels ({} m across) would touch the wall before them",
+                physics.link_height_m,
+                2.0 * r
+            ),
+        ));
+    }
+    if rim >= bore_r {
+        return Err(err(
+            "robot.wheel_rim_offset_m",
+            format!("wheel rims {rim} m from the mid-plane do not fit a bore of radius {bore_r} m"),
+        ));
+    }
+    let wheels_kg = physics.wheel_mass_kg * 2.0 * n as f64;
+    let links = 2 * n;
+    if wheels_kg >= robot.mass_kg {
+        return Err(err(
+            "physics.wheel_mass_kg",
+            format!(
+                "{} kg × {} wheels leaves nothing of robot.mass_kg = {} kg for the links",
+                physics.wheel_mass_kg,
+                2 * n,
+                robot.mass_kg
+            ),
+        ));
+    }
+    let link_kg = (robot.mass_kg - wheels_kg) / links as f64;
+    let mu = physics.friction;
+
+    let mut x = String::with_capacity(256 * 1024);
+    let w = &mut x;
+    let _ = writeln!(w, "<mujoco model=\"pipesnake\">");
+    let _ = writeln!(w, "  <compiler angle=\"radian\" autolimits=\"true\"/>");
+    let _ = writeln!(
+        w,
+        "  <option timestep=\"{}\" integrator=\"implicitfast\" cone=\"elliptic\" noslip_iterations=\"{}\" gravity=\"0 0 -{}\"/>",
+        physics.timestep_s,
+        physics.noslip_iterations,
+        pipesnake_control::STANDARD_GRAVITY_M_S2
+    );
+    let _ = writeln!(w, "  <size memory=\"64M\"/>");
+    let _ = writeln!(w, "  <default>");
+    let _ = writeln!(
+        w,
+        "    <geom contype=\"1\" conaffinity=\"2\" condim=\"3\" friction=\"{mu} 0.005 0.0001\" solimp=\"0.99 0.999 0.001\" solref=\"0.02 1\"/>"
+    );
+    let _ = writeln!(
+        w,
+        "    <joint armature=\"{}\" damping=\"{}\"/>",
+        physics.joint_armature_kg_m2, physics.joint_damping_nm_s_per_rad
+    );
+    let _ = writeln!(
+        w,
+        "    <default class=\"wall\"><geom type=\"box\" contype=\"2\" conaffinity=\"1\" rgba=\"0.75 0.75 0.8 0.25\"/></default>"
+    );
+    let _ = writeln!(
+        w,
+        "    <default class=\"wheel\"><joint armature=\"0.0001\" damping=\"0.001\"/><geom type=\"sphere\" rgba=\"0.15 0.15 0.15 1\"/></default>"
+    );
+    let _ = writeln!(w, "  </default>");
+    let _ = writeln!(w, "  <worldbody>");
+    let _ = writeln!(
+        w,
+        "    <light pos=\"0 0 3\" dir=\"0 0 -1\" directional=\"true\"/>"
+    );
+    let wall_boxes = write_pipe(w, designed, physics)?;
+
+    // The robot, head first.
+    let q = UnitQuaternion::from_rotation_matrix(&start.head.rotation);
+    let mut qpos: Vec<f64> = vec![];
+    qpos.extend_from_slice(start.head.position_m.as_slice());
+    qpos.extend_from_slice(&[q.w, q.i, q.j, q.k]);
+    let _ = writeln!(
+        w,
+        "    <body name=\"{}\" pos=\"{}\" quat=\"{:.12} {:.12} {:.12} {:.12}\">",
+        names::link(1),
+        v3(&start.head.position_m),
+        q.w,
+        q.i,
+        q.j,
+        q.k
+    );
+    let _ = writeln!(w, "      <freejoint name=\"root\"/>");
+    let link_geom = |w: &mut String, k: usize, depth: usize| {
+        let pad = "  ".repeat(depth + 3);
+        let _ = writeln!(
+            w,
+            "{pad}<geom name=\"{}\" type=\"box\" pos=\"{} 0 0\" size=\"{} {} {}\" mass=\"{link_kg}\" rgba=\"0.2 0.4 0.8 1\"/>",
+            names::link(k),
+            -l / 2.0,
+            l / 2.0,
+            physics.link_width_m / 2.0,
+            physics.link_height_m / 2.0
+        );
+    };
+    link_geom(w, 1, 0);
+    let wheel_y = rim - ww / 2.0;
+    // Link k (1-based) for k = 2..=2n; the depth of nesting grows by one per link.
+    for k in 2..=links {
+        let depth = k - 1;
+        let pad = "  ".repeat(depth + 2);
+        let _ = writeln!(
+            w,
+            "{pad}<body name=\"{}\" pos=\"{} 0 0\">",
+            names::link(k),
+            -l
+        );
+        // Link k hangs on yaw joint k/2 (k even) or pitch joint (k−1)/2 (k odd).
+        let (joint, axis, limit, angle) = if k % 2 == 0 {
+            let i = k / 2;
+            (
+                names::yaw(i),
+                "0 0 1",
+                robot.yaw_limit_rad,
+                start.yaw_rad[i - 1],
+            )
+        } else {
+            let i = (k - 1) / 2;
+            (
+                names::pitch(i),
+                "0 1 0",
+                robot.pitch_limit_rad,
+                start.pitch_rad[i - 1],
+            )
+        };
+        let _ = writeln!(
+            w,
+            "{pad}  <joint name=\"{joint}\" type=\"hinge\" axis=\"{axis}\" range=\"{} {}\" ref=\"0\"/>",
+            -limit, limit
+        );
+        qpos.push(angle);
+        link_geom(w, k, depth);
+        if k % 2 == 0 {
+            // Axle i = k/2 at this link's rear end: its two wheels.
+            let i = k / 2;
+            let active_y = if i % 2 == 1 { wheel_y } else { -wheel_y };
+            for (kind, y) in [('a', active_y), ('p', -active_y)] {
+                let name = names::wheel(i, kind);
+                let _ = writeln!(
+                    w,
+                    "{pad}  <body name=\"{name}\" pos=\"{} {y} 0\" childclass=\"wheel\">",
+                    -l
+                );
+                let _ = writeln!(
+                    w,
+                    "{pad}    <joint name=\"{name}\" type=\"hinge\" axis=\"0 1 0\"/>"
+                );
+                let _ = writeln!(
+                    w,
+                    "{pad}    <geom name=\"{name}\" size=\"{r}\" mass=\"{}\"/>",
+                    physics.wheel_mass_kg
+                );
+                let _ = writeln!(w, "{pad}  </body>");
+                qpos.push(0.0);
+            }
+        }
+    }
+    for k in (2..=links).rev() {
+        let _ = writeln!(w, "{}</body>", "  ".repeat(k + 1));
+    }
+    let _ = writeln!(w, "    </body>");
+    let _ = writeln!(w, "  </worldbody>");
+
+    // Servos: yaw 1..n, pitch 1..n−1, the active wheels of axles 2..n.
+    let _ = writeln!(w, "  <actuator>");
+    let kp = physics.joint_stiffness_nm_per_rad;
+    let tj = robot.joint_torque_nm;
+    for i in 1..=n {
+        let _ = writeln!(
+            w,
+            "    <position name=\"{0}\" joint=\"{0}\" kp=\"{kp}\" forcerange=\"{1} {tj}\" ctrlrange=\"{2} {3}\"/>",
+            names::yaw(i),
+            -tj,
+            -robot.yaw_limit_rad,
+            robot.yaw_limit_rad
+        );
+    }
+    for i in 1..n {
+        let _ = writeln!(
+            w,
+            "    <position name=\"{0}\" joint=\"{0}\" kp=\"{kp}\" forcerange=\"{1} {tj}\" ctrlrange=\"{2} {3}\"/>",
+            names::pitch(i),
+            -tj,
+            -robot.pitch_limit_rad,
+            robot.pitch_limit_rad
+        );
+    }
+    for i in 2..=n {
+        let _ = writeln!(
+            w,
+            "    <velocity name=\"{0}\" joint=\"{0}\" kv=\"{1}\" forcerange=\"{2} {3}\"/>",
+            names::wheel(i, 'a'),
+            physics.wheel_gain_nm_s_per_rad,
+            -robot.wheel_torque_nm,
+            robot.wheel_torque_nm
+        );
+    }
+    let _ = writeln!(w, "  </actuator>");
+    let _ = write!(w, "  <keyframe><key name=\"start\" qpos=\"");
+    for (k, v) in qpos.iter().enumerate() {
+        let _ = write!(w, "{}{v:.12}", if k > 0 { " " } else { "" });
+    }
+    let _ = writeln!(w, "\"/></keyframe>");
+    let _ = writeln!(w, "</mujoco>");
+    Ok(Model {
+        xml: x,
+        units: n,
+        rim_offset_m: rim,
+        link_mass_kg: link_kg,
+        wall_boxes,
+        start_qpos: qpos,
+    })
+}
+
+/// Writes the wall boxes of `designed`'s bore; returns how many.
+fn write_pipe(
+    w: &mut String,
+    designed: &DesignedRoute,
+    physics: &PhysicsConfig,
+) -> Result<usize, ModelError> {
+    let centre = &designed.centre_curve;
+    let bore_r = designed.bore.radius_m;
+    let t = physics.wall_thickness_m;
+    let boxes = physics.wall_boxes as usize;
+    // Every box covers its sector of the circle of the wall's outer face, with 2 % to spare.
+    let half_sector = std::f64::consts::PI / boxes as f64;
+    let half_width = (bore_r + t) * half_sector.tan() * 1.02;
+    // The rings: [s0, s1] pieces of the centre line, straights whole, bends cut finely.
+    let mut rings: Vec<(f64, f64)> = vec![(-ENTRY_EXTENSION_M, 0.0)];
+    let mut s = 0.0;
+    for seg in centre.segments() {
+        let kappa = seg.kappa_p_per_m.hypot(seg.kappa_y_per_m);
+        let pieces = if seg.is_curved() {
+            ((seg.length_m * kappa) / physics.wall_ring_angle_rad)
+                .ceil()
+                .max(1.0) as usize
+        } else {
+            1
+        };
+        for k in 0..pieces {
+            let a = s + seg.length_m * k as f64 / pieces as f64;
+            let b = s + seg.length_m * (k + 1) as f64 / pieces as f64;
+            rings.push((a, b));
+        }
+        s += seg.length_m;
+    }
+    rings.push((s, s + ENTRY_EXTENSION_M));
+    let mut count = 0;
+    for (ring, &(s0, s1)) in rings.iter().enumerate() {
+        let p0 = pose_beyond(centre, s0);
+        let p1 = pose_beyond(centre, s1);
+        let pm = pose_beyond(centre, 0.5 * (s0 + s1));
+        for k in 0..boxes {
+            let theta = 2.0 * half_sector * k as f64;
+            let radial = |p: &Pose| {
+                let m = p.rotation.matrix();
+                (m.column(1) * theta.cos() + m.column(2) * theta.sin()).into_owned()
+            };
+            let (a, b) = (
+                p0.position_m + radial(&p0) * bore_r,
+                p1.position_m + radial(&p1) * bore_r,
+            );
+            let along = b - a;
+            let len = along.norm();
+            if len <= 0.0 {
+                return Err(err(
+                    "route",
+                    format!("a wall ring of zero length at s = {s0} m"),
+                ));
+            }
+            let xa = along / len;
+            let n_mid = radial(&pm);
+            // The box's y axis: around the pipe (normal to its axis and to the radial).
+            let ya = n_mid.cross(&xa).normalize();
+            let za = xa.cross(&ya);
+            // The inner face on the chord; the box outward of it.
+            let c = (a + b) * 0.5 + za * (t / 2.0) * za.dot(&n_mid).signum();
+            let _ = writeln!(
+                w,
+                "    <geom class=\"wall\" name=\"wall{ring}_{k}\" pos=\"{}\" xyaxes=\"{} {}\" size=\"{} {half_width} {}\"/>",
+                v3(&c),
+                v3(&xa),
+                v3(&ya),
+                len / 2.0 + 0.001,
+                t / 2.0
+            );
+            count += 1;
+        }
+    }
+    Ok(count)
+}
+
+/// The centre line's pose at `s`, continued straight beyond its two ends.
+fn pose_beyond(curve: &Curve, s: f64) -> Pose {
+    let end = curve.length_m();
+    let (at, extra) = if s < 0.0 {
+        (0.0, s)
+    } else if s > end {
+        (end, s - end)
+    } else {
+        (s, 0.0)
+    };
+    let p = curve.pose_at(at);
+    Pose {
+        position_m: p.position_m + p.rotation * Vector3::x() * extra,
+        rotation: p.rotation,
+    }
+}
+
+/// The head link's pose of a body placed by `pipesnake_control::fk` (head tip, link 1's frame).
+pub fn head_pose(body: &pipesnake_control::fk::Body) -> Pose {
+    Pose {
+        position_m: body.head_m,
+        rotation: Rotation3::from_matrix_unchecked(*body.link[0].matrix()),
+    }
+}

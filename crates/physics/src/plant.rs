@@ -1,0 +1,641 @@
+//! The MuJoCo plant behind the servo contract.
+//!
+//! * [`Plant`] owns the MuJoCo model and data: it loads a generated [`Model`], finds its
+//!   joints, actuators, bodies and geoms by name once, and steps it. Not on the stack's per-tick
+//!   hot path (that is kinematics); it allocates nothing per step either.
+//! * [`Physics`] is the backend: a cycle applies the command (joint targets to the position
+//!   servos, wheel speeds through the belts to the active wheels; the safe state holds every
+//!   joint where it is with torque on and brakes the wheels), steps the plant, and reads the
+//!   servos back the way a Dynamixel reports them (positions quantised to the resolution,
+//!   measured speeds, load as a fraction of stall torque; a wheel servo reports its motor's
+//!   side of the belt).
+//! * Lockstep with the stack: the plant's time advances with the plan ticks the targets carry
+//!   (a tick skipped by a starved process is still simulated; a tick applied twice is not
+//!   simulated twice); held cycles advance one period each, gravity acting all the while.
+//! * An unstable step (a NaN, MuJoCo's bad-acceleration warning) ends the run: the cycle that
+//!   found it reports every servo stale and [`Physics::failure`] says why; the servo loop then
+//!   ends the process (the safe state was the last command).
+
+use crate::model::{self, names, Model, ModelError, Start};
+use mujoco_rs::prelude::*;
+use nalgebra::{Rotation3, Vector3};
+use pipesnake_control::fit::{fit_on_curve, Fit};
+use pipesnake_control::fk::{place_on_curve_at, tracking_error_m, Body};
+use pipesnake_control::joints::targets;
+use pipesnake_control::robot::RobotParams;
+use pipesnake_control::route::DesignedRoute;
+use pipesnake_control::scheduler;
+use pipesnake_control::MAX_UNITS;
+use pipesnake_servo::{BackendError, Command, PlanRing, ServoBackend};
+use pipesnake_types::codes::Backend;
+use pipesnake_types::config::PhysicsConfig;
+use pipesnake_types::messages::{GroundTruth, Plan, ServoReading, ServoState};
+
+/// Most control periods one cycle catches up after targets skipped ticks.
+pub const MAX_CATCH_UP_PERIODS: u64 = 50;
+
+/// Why the plant could not be built.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantError {
+    /// The model could not be generated (the robot does not fit the pipe, …).
+    Model(ModelError),
+    /// MuJoCo rejected the model: its message.
+    Rejected(String),
+    /// A part the plant needs is missing from the model.
+    Missing(String),
+}
+
+impl std::fmt::Display for PlantError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PlantError::Model(e) => write!(f, "the physics model: {e}"),
+            PlantError::Rejected(m) => write!(f, "MuJoCo rejected the model: {m}"),
+            PlantError::Missing(m) => write!(f, "the physics model has no {m}"),
+        }
+    }
+}
+
+impl std::error::Error for PlantError {}
+
+/// Indices of the model's parts.
+#[derive(Debug, Clone, Default)]
+struct Ids {
+    /// qpos and dof address of yaw joint u, pitch joint u, the active wheel of axle u.
+    yaw_q: [usize; MAX_UNITS],
+    yaw_v: [usize; MAX_UNITS],
+    pitch_q: [usize; MAX_UNITS],
+    pitch_v: [usize; MAX_UNITS],
+    wheel_q: [usize; MAX_UNITS],
+    wheel_v: [usize; MAX_UNITS],
+    /// Actuators: yaw u, pitch u, wheel u (u ≥ 1).
+    yaw_a: [usize; MAX_UNITS],
+    pitch_a: [usize; MAX_UNITS],
+    wheel_a: [usize; MAX_UNITS],
+    /// Bodies: link k (0-based), the two wheels of axle u.
+    link_b: Vec<usize>,
+    wheel_b: [[usize; 2]; MAX_UNITS],
+    /// Geoms of the two wheels of axle u.
+    wheel_g: [[usize; 2]; MAX_UNITS],
+}
+
+/// The MuJoCo model and its state.
+pub struct Plant {
+    data: MjData<Box<MjModel>>,
+    ids: Ids,
+    units: usize,
+    gravity_m_s2: f64,
+    gravity_ramp_s: f64,
+}
+
+fn id(model: &MjModel, kind: MjtObjBase, name: &str) -> Result<usize, PlantError> {
+    model
+        .name_to_id(kind, name)
+        .ok_or_else(|| PlantError::Missing(format!("{kind:?} {name}")))
+}
+
+impl Plant {
+    /// Loads `model` and puts it in its start state.
+    pub fn new(model: &Model, physics: &PhysicsConfig) -> Result<Plant, PlantError> {
+        let mj = MjModel::from_xml_string(&model.xml)
+            .map_err(|e| PlantError::Rejected(format!("{e}")))?;
+        let n = model.units;
+        let mut ids = Ids::default();
+        {
+            let m = &mj;
+            let qadr = m.jnt_qposadr();
+            let vadr = m.jnt_dofadr();
+            let joint = |name: &str| -> Result<(usize, usize), PlantError> {
+                let j = id(m, MjtObjBase::mjOBJ_JOINT, name)?;
+                Ok((qadr[j] as usize, vadr[j] as usize))
+            };
+            for u in 0..n {
+                (ids.yaw_q[u], ids.yaw_v[u]) = joint(&names::yaw(u + 1))?;
+                ids.yaw_a[u] = id(m, MjtObjBase::mjOBJ_ACTUATOR, &names::yaw(u + 1))?;
+                if u + 1 < n {
+                    (ids.pitch_q[u], ids.pitch_v[u]) = joint(&names::pitch(u + 1))?;
+                    ids.pitch_a[u] = id(m, MjtObjBase::mjOBJ_ACTUATOR, &names::pitch(u + 1))?;
+                }
+                let active = names::wheel(u + 1, 'a');
+                (ids.wheel_q[u], ids.wheel_v[u]) = joint(&active)?;
+                if u > 0 {
+                    ids.wheel_a[u] = id(m, MjtObjBase::mjOBJ_ACTUATOR, &active)?;
+                }
+                for (k, kind) in ['a', 'p'].into_iter().enumerate() {
+                    let w = names::wheel(u + 1, kind);
+                    ids.wheel_b[u][k] = id(m, MjtObjBase::mjOBJ_BODY, &w)?;
+                    ids.wheel_g[u][k] = id(m, MjtObjBase::mjOBJ_GEOM, &w)?;
+                }
+            }
+            for k in 0..2 * n {
+                ids.link_b
+                    .push(id(m, MjtObjBase::mjOBJ_BODY, &names::link(k + 1))?);
+            }
+        }
+        let gravity_m_s2 = -mj.opt().gravity[2];
+        let mut data = MjData::new(Box::new(mj));
+        data.reset_keyframe(0)
+            .map_err(|e| PlantError::Rejected(format!("keyframe start: {e}")))?;
+        let mut plant = Plant {
+            data,
+            ids,
+            units: n,
+            gravity_m_s2,
+            gravity_ramp_s: physics.gravity_ramp_s,
+        };
+        plant.hold_here();
+        plant.set_gravity();
+        plant.data.forward();
+        Ok(plant)
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.data.time()
+    }
+
+    /// The MuJoCo model's timestep, s.
+    pub fn timestep_s(&self) -> f64 {
+        self.data.model().opt().timestep
+    }
+
+    /// Sets every joint servo's goal to where its joint is and every wheel's speed to 0.
+    pub fn hold_here(&mut self) {
+        let n = self.units;
+        for u in 0..n {
+            let q = self.data.qpos()[self.ids.yaw_q[u]];
+            self.data.ctrl_mut()[self.ids.yaw_a[u]] = q;
+            if u + 1 < n {
+                let q = self.data.qpos()[self.ids.pitch_q[u]];
+                self.data.ctrl_mut()[self.ids.pitch_a[u]] = q;
+            }
+            if u > 0 {
+                self.data.ctrl_mut()[self.ids.wheel_a[u]] = 0.0;
+            }
+        }
+    }
+
+    /// Sets the goals: joint angles (rad) and active-wheel speeds (rad/s, u ≥ 1).
+    pub fn set_goals(&mut self, yaw_rad: &[f64], pitch_rad: &[f64], wheel_rad_s: &[f64]) {
+        let n = self.units;
+        for u in 0..n {
+            self.data.ctrl_mut()[self.ids.yaw_a[u]] = yaw_rad[u];
+            if u + 1 < n {
+                self.data.ctrl_mut()[self.ids.pitch_a[u]] = pitch_rad[u];
+            }
+            if u > 0 {
+                self.data.ctrl_mut()[self.ids.wheel_a[u]] = wheel_rad_s[u];
+            }
+        }
+    }
+
+    fn set_gravity(&mut self) {
+        let ramp = if self.gravity_ramp_s > 0.0 {
+            (self.data.time() / self.gravity_ramp_s).min(1.0)
+        } else {
+            1.0
+        };
+        let g = -self.gravity_m_s2 * ramp;
+        // SAFETY: gravity is one of the option fields MuJoCo allows changing between steps; no
+        // size, index or address table of the model changes.
+        let opt = unsafe { self.data.model_mut() }.opt_mut();
+        if opt.gravity[2] != g {
+            opt.gravity[2] = g;
+        }
+    }
+
+    /// Steps `steps` timesteps; an error says what went unstable.
+    pub fn step(&mut self, steps: usize) -> Result<(), String> {
+        for _ in 0..steps {
+            self.set_gravity();
+            self.data.step();
+        }
+        let warnings = self.data.warning();
+        let bad = warnings[MjtWarning::mjWARN_BADQACC as usize].number;
+        if bad > 0 {
+            return Err(format!(
+                "the physics step went unstable at t = {:.3} s (MuJoCo: bad acceleration, {bad} times)",
+                self.data.time()
+            ));
+        }
+        if let Some(k) = self.data.qpos().iter().position(|v| !v.is_finite()) {
+            return Err(format!(
+                "the physics step went unstable at t = {:.3} s (qpos[{k}] is not finite)",
+                self.data.time()
+            ));
+        }
+        Ok(())
+    }
+
+    /// Angle (rad), speed (rad/s) and actuator torque (N·m) of yaw joint `u`.
+    pub fn yaw(&self, u: usize) -> (f64, f64, f64) {
+        self.joint(self.ids.yaw_q[u], self.ids.yaw_v[u], self.ids.yaw_a[u])
+    }
+
+    /// Angle, speed and torque of pitch joint `u`.
+    pub fn pitch(&self, u: usize) -> (f64, f64, f64) {
+        self.joint(
+            self.ids.pitch_q[u],
+            self.ids.pitch_v[u],
+            self.ids.pitch_a[u],
+        )
+    }
+
+    /// Angle, speed and torque of the active wheel of axle `u` (u ≥ 1), on the wheel's side of
+    /// the belt.
+    pub fn wheel(&self, u: usize) -> (f64, f64, f64) {
+        self.joint(
+            self.ids.wheel_q[u],
+            self.ids.wheel_v[u],
+            self.ids.wheel_a[u],
+        )
+    }
+
+    fn joint(&self, q: usize, v: usize, a: usize) -> (f64, f64, f64) {
+        (
+            self.data.qpos()[q],
+            self.data.qvel()[v],
+            self.data.actuator_force()[a],
+        )
+    }
+
+    /// The body as MuJoCo has it: head tip, yaw joints, axles (the middle of each wheel pair)
+    /// and link frames, in the world.
+    pub fn body(&self) -> Body {
+        let n = self.units;
+        let xpos = self.data.xpos();
+        let xmat = self.data.xmat();
+        let v = |b: usize| Vector3::new(xpos[b][0], xpos[b][1], xpos[b][2]);
+        let mut body = Body {
+            units: n,
+            head_m: v(self.ids.link_b[0]),
+            yaw_m: [Vector3::zeros(); MAX_UNITS],
+            axle_m: [Vector3::zeros(); MAX_UNITS],
+            link: [Rotation3::identity(); 2 * MAX_UNITS],
+        };
+        for k in 0..2 * n {
+            let m = xmat[self.ids.link_b[k]];
+            // MuJoCo's xmat is row-major.
+            body.link[k] = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+                m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8],
+            ));
+        }
+        for u in 0..n {
+            // Yaw joint u+1 is the origin of link 2u+2 (index 2u+1).
+            body.yaw_m[u] = v(self.ids.link_b[2 * u + 1]);
+            let [a, p] = self.ids.wheel_b[u];
+            body.axle_m[u] = (v(a) + v(p)) * 0.5;
+        }
+        body
+    }
+
+    /// The centres of axle `u`'s two wheels (active, passive), m.
+    pub fn wheel_centres(&self, u: usize) -> [Vector3<f64>; 2] {
+        let xpos = self.data.xpos();
+        self.ids.wheel_b[u].map(|b| Vector3::new(xpos[b][0], xpos[b][1], xpos[b][2]))
+    }
+
+    /// Per axle: the wall's normal force on its wheels (N) and, for the active wheel in contact,
+    /// the speed of its rim relative to the wall along the link's e_r (m/s; 0 when it rolls).
+    pub fn contacts(&self, force_n: &mut [f64; MAX_UNITS], slip_m_s: &mut [f64; MAX_UNITS]) {
+        *force_n = [0.0; MAX_UNITS];
+        *slip_m_s = [0.0; MAX_UNITS];
+        let n = self.units;
+        let contacts = self.data.contact();
+        let xpos = self.data.xpos();
+        for (c, con) in contacts.iter().enumerate() {
+            for u in 0..n {
+                for side in 0..2 {
+                    let g = self.ids.wheel_g[u][side] as i32;
+                    if con.geom1 != g && con.geom2 != g {
+                        continue;
+                    }
+                    let f = self.data.contact_force(c);
+                    force_n[u] += f[0].abs();
+                    if side == 0 && u > 0 {
+                        let b = self.ids.wheel_b[u][0];
+                        let vel = self.data.object_velocity(MjtObjBase::mjOBJ_BODY, b, false);
+                        let w = Vector3::new(vel[0], vel[1], vel[2]);
+                        let lin = Vector3::new(vel[3], vel[4], vel[5]);
+                        let r = Vector3::new(
+                            con.pos[0] - xpos[b][0],
+                            con.pos[1] - xpos[b][1],
+                            con.pos[2] - xpos[b][2],
+                        );
+                        let e_r = self.body_axis_x(2 * u + 1);
+                        slip_m_s[u] = (lin + w.cross(&r)).dot(&e_r);
+                    }
+                }
+            }
+        }
+    }
+
+    fn body_axis_x(&self, link: usize) -> Vector3<f64> {
+        let m = self.data.xmat()[self.ids.link_b[link]];
+        Vector3::new(m[0], m[3], m[6])
+    }
+
+    /// Contacts MuJoCo found in the last step.
+    pub fn contact_count(&self) -> usize {
+        self.data.ncon() as usize
+    }
+
+    /// The mass of every body, kg (the world's, 0, first).
+    pub fn body_masses_kg(&self) -> &[f64] {
+        self.data.model().body_mass()
+    }
+
+    /// The full physics state (time, qpos, qvel, act), for determinism checks.
+    pub fn state(&self) -> Vec<f64> {
+        let mut s = vec![self.data.time()];
+        s.extend_from_slice(self.data.qpos());
+        s.extend_from_slice(self.data.qvel());
+        s.extend_from_slice(self.data.act());
+        s
+    }
+}
+
+/// The physics plant as a servo backend.
+pub struct Physics {
+    plant: Plant,
+    robot: RobotParams,
+    designed: DesignedRoute,
+    physics: PhysicsConfig,
+    model: Model,
+    resolution_rad: f64,
+    plans: PlanRing,
+    /// The tick the plant's time stands at (lockstep).
+    plant_tick: Option<u64>,
+    /// Holding: the joint goals were set to where the joints were.
+    holding: bool,
+    failure: Option<String>,
+    truth: Option<GroundTruth>,
+    head_guess_s_m: f64,
+    /// Worst penetration so far, m.
+    pub worst_penetration_m: f64,
+    /// Worst |slip| of a driven wheel in contact so far, m/s.
+    pub worst_slip_m_s: f64,
+    /// Worst joint torque so far as a fraction of the stall torque.
+    pub worst_joint_load: f64,
+    /// Ticks spent in the safe state.
+    pub safe_ticks: u64,
+}
+
+impl Physics {
+    /// The robot standing at `start` (the shape `fit` gives it, placed on the wall as the
+    /// kinematic plant places it) in a model generated from the arguments.
+    pub fn new(
+        robot: RobotParams,
+        designed: DesignedRoute,
+        physics: PhysicsConfig,
+        ticks_per_turn: u32,
+        fit: Fit,
+        start: &scheduler::Plan,
+    ) -> Result<Physics, PlantError> {
+        let model = start_model(&robot, &designed, &physics, fit, start)?;
+        let plant = Plant::new(&model, &physics)?;
+        tracing::info!(
+            wall_boxes = model.wall_boxes,
+            rim_offset_mm = model.rim_offset_m * 1e3,
+            link_mass_kg = model.link_mass_kg,
+            timestep_s = physics.timestep_s,
+            friction = physics.friction,
+            belt_slip = physics.belt_slip,
+            "physics plant built"
+        );
+        Ok(Physics {
+            plant,
+            robot,
+            designed,
+            physics,
+            model,
+            resolution_rad: std::f64::consts::TAU / ticks_per_turn as f64,
+            plans: PlanRing::default(),
+            plant_tick: None,
+            holding: true,
+            failure: None,
+            truth: None,
+            head_guess_s_m: start.head_s_m,
+            worst_penetration_m: f64::NEG_INFINITY,
+            worst_slip_m_s: 0.0,
+            worst_joint_load: 0.0,
+            safe_ticks: 0,
+        })
+    }
+
+    /// The generated model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    fn quantise(&self, angle_rad: f64) -> f64 {
+        (angle_rad / self.resolution_rad).round() * self.resolution_rad
+    }
+
+    fn ground_truth(&mut self, safe: bool, tick: u64) -> GroundTruth {
+        let n = self.robot.units();
+        let body = self.plant.body();
+        let mut truth = GroundTruth {
+            units: n as u32,
+            safe_state: safe as u8,
+            plant: Backend::Physics as u8,
+            ..Default::default()
+        };
+        truth.header.tick = tick;
+        truth.head_m = body.head_m.into();
+        let r = self.robot.wheel_radius_m;
+        let bore_r = self.designed.bore.radius_m;
+        for a in 0..n {
+            truth.axle_m[a] = body.axle_m[a].into();
+            // Each wheel is a sphere: its reach beyond the wall is its centre's distance from
+            // the axis plus r, less the bore's radius.
+            let pen = self
+                .plant
+                .wheel_centres(a)
+                .iter()
+                .map(|c| self.designed.bore.radial(c).0 + r - bore_r)
+                .fold(f64::NEG_INFINITY, f64::max);
+            truth.penetration_m[a] = pen;
+            self.worst_penetration_m = self.worst_penetration_m.max(pen);
+        }
+        self.plant
+            .contacts(&mut truth.contact_force_n, &mut truth.slip_m_s);
+        for s in &truth.slip_m_s[..n] {
+            self.worst_slip_m_s = self.worst_slip_m_s.max(s.abs());
+        }
+        let mut saturated = 0;
+        for u in 0..n {
+            let mut torques = [self.plant.yaw(u).2, 0.0];
+            if u + 1 < n {
+                torques[1] = self.plant.pitch(u).2;
+            }
+            for t in torques {
+                let load = t.abs() / self.robot.joint_torque_nm;
+                self.worst_joint_load = self.worst_joint_load.max(load);
+                if load >= 0.999 {
+                    saturated += 1;
+                }
+            }
+        }
+        truth.saturated_joints = saturated;
+        let s = self
+            .designed
+            .curve
+            .nearest_arc(&body.head_m, self.head_guess_s_m);
+        if s.is_finite() {
+            self.head_guess_s_m = s;
+        }
+        truth.head_s_m = self.head_guess_s_m;
+        if let Some(plan) = self.plans.of(tick).and_then(|p| p.to_control().ok()) {
+            truth.tracking_error_m =
+                tracking_error_m(&body, &plan, &self.designed.curve, self.robot.link_length_m);
+        }
+        truth
+    }
+}
+
+/// The model of `robot` standing at `start`: its angles from `fit`, placed on the wall.
+pub fn start_model(
+    robot: &RobotParams,
+    designed: &DesignedRoute,
+    physics: &PhysicsConfig,
+    fit: Fit,
+    start: &scheduler::Plan,
+) -> Result<Model, PlantError> {
+    let n = robot.units();
+    let (curve, offset) = (&designed.curve, designed.curve_contact_offset_m);
+    let jt = targets(fit, curve, offset, start, robot);
+    let braced = match fit {
+        Fit::Paper => start.arcs(robot.link_length_m).axle_s_m,
+        Fit::OnCurve => fit_on_curve(curve, offset, start, robot).axle_s_m,
+    };
+    let body = place_on_curve_at(
+        &jt.yaw_rad[..n],
+        &jt.pitch_rad[..n - 1],
+        start,
+        &braced,
+        curve,
+        offset,
+        robot,
+    );
+    model::generate(
+        robot,
+        designed,
+        physics,
+        &Start {
+            yaw_rad: &jt.yaw_rad[..n],
+            pitch_rad: &jt.pitch_rad[..n - 1],
+            head: model::head_pose(&body),
+        },
+    )
+    .map_err(PlantError::Model)
+}
+
+impl ServoBackend for Physics {
+    fn backend(&self) -> Backend {
+        Backend::Physics
+    }
+
+    fn start(&mut self) -> Result<(), BackendError> {
+        Ok(())
+    }
+
+    fn cycle(&mut self, command: Command<'_>, _now_ns: u64, dt_s: f64) -> ServoState {
+        let n = self.robot.units();
+        let steps_per_period = (dt_s / self.plant.timestep_s()).round().max(1.0) as usize;
+        let (periods, tick, safe) = match command {
+            Command::Track(t) => {
+                let tick = t.header.tick;
+                let periods = match self.plant_tick {
+                    Some(at) => tick.saturating_sub(at).min(MAX_CATCH_UP_PERIODS),
+                    None => 1,
+                };
+                if periods > 0 {
+                    self.plant_tick = Some(tick);
+                }
+                let slip = 1.0 - self.physics.belt_slip;
+                let mut wheel = [0.0; MAX_UNITS];
+                for u in 1..n {
+                    wheel[u] = t.wheel_rad_s[u] * slip;
+                }
+                self.plant
+                    .set_goals(&t.yaw_rad[..n], &t.pitch_rad[..n - 1], &wheel[..n]);
+                self.holding = false;
+                (periods, tick, false)
+            }
+            Command::Hold(_) => {
+                self.safe_ticks += 1;
+                if !self.holding {
+                    self.plant.hold_here();
+                    self.holding = true;
+                }
+                if let Some(at) = &mut self.plant_tick {
+                    *at += 1;
+                }
+                (1, self.plant_tick.unwrap_or(0), true)
+            }
+        };
+        if self.failure.is_none() {
+            if let Err(why) = self.plant.step(periods as usize * steps_per_period) {
+                tracing::error!("{why}");
+                self.failure = Some(why);
+            }
+        }
+        let mut servo = ServoState {
+            units: n as u32,
+            safe_state: safe as u8,
+            backend: Backend::Physics as u8,
+            ..Default::default()
+        };
+        if let Command::Track(t) = command {
+            servo.header.tick = t.header.tick;
+            servo.header.origin_stamp_ns = t.header.origin_stamp_ns;
+        }
+        let failed = self.failure.is_some() as u8;
+        let reading = |(q, v, torque): (f64, f64, f64), limit: f64, q_scale: f64| ServoReading {
+            position_rad: q * q_scale,
+            speed_rad_s: v * q_scale,
+            load: (torque / limit).clamp(-1.0, 1.0),
+            torque_on: 1,
+            present: 1,
+            stale: failed,
+            ..Default::default()
+        };
+        let motor = 1.0 / (1.0 - self.physics.belt_slip);
+        for u in 0..n {
+            let mut y = reading(self.plant.yaw(u), self.robot.joint_torque_nm, 1.0);
+            y.position_rad = self.quantise(y.position_rad);
+            servo.yaw[u] = y;
+            if u + 1 < n {
+                let mut p = reading(self.plant.pitch(u), self.robot.joint_torque_nm, 1.0);
+                p.position_rad = self.quantise(p.position_rad);
+                servo.pitch[u] = p;
+            }
+            if u > 0 {
+                let mut w = reading(self.plant.wheel(u), self.robot.wheel_torque_nm, motor);
+                w.position_rad = self.quantise(w.position_rad);
+                servo.wheel[u] = w;
+            }
+        }
+        let mut truth = self.ground_truth(safe, tick);
+        truth.header.origin_stamp_ns = servo.header.origin_stamp_ns;
+        self.truth = Some(truth);
+        servo
+    }
+
+    fn observe_plan(&mut self, plan: &Plan) {
+        self.plans.observe(plan);
+    }
+
+    fn ground_truth(&self) -> Option<GroundTruth> {
+        self.truth
+    }
+
+    fn failure(&self) -> Option<String> {
+        self.failure.clone()
+    }
+}
