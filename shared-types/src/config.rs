@@ -490,6 +490,11 @@ pub struct SimulatorConfig {
     /// the paper fit's own overhang (its chord, √(R′² + l²) − R′ = 17.4 mm in case 1's elbow,
     /// 20–33 mm as the kinematic simulator measures it with its lag) stays below.
     pub max_penetration_m: f64,
+    /// A run whose robot ends further than this behind its plan, m (the plant's head arc
+    /// against the plan's at the same tick), has failed: the plan reached the end, the robot
+    /// did not (it slipped or stalled). The kinematic plant moves in lockstep with the plan;
+    /// the physics plant pushes back.
+    pub max_head_lag_m: f64,
     /// Where the plant saves the plan it last placed the body with, every tick, so that a
     /// restarted simulator puts the body back where it was; none: a restart mid-run places it
     /// at the stack's newest plan (ahead by what the planner advanced before it held).
@@ -502,6 +507,7 @@ impl Default for SimulatorConfig {
             model: PlantModel::Kinematic,
             ticks_per_turn: 4096,
             max_penetration_m: 0.05,
+            max_head_lag_m: 0.05,
             state_file: None,
         }
     }
@@ -524,6 +530,7 @@ impl SimulatorConfig {
             true,
             1.0,
         )?;
+        in_range(at, "max_head_lag_m", self.max_head_lag_m, 0.0, true, 100.0)?;
         Ok(())
     }
 }

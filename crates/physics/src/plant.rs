@@ -31,8 +31,10 @@ use pipesnake_types::codes::Backend;
 use pipesnake_types::config::PhysicsConfig;
 use pipesnake_types::messages::{GroundTruth, Plan, ServoReading, ServoState};
 
-/// Most control periods one cycle catches up after targets skipped ticks.
-pub const MAX_CATCH_UP_PERIODS: u64 = 50;
+/// Most control periods one cycle simulates to catch up with targets that skipped ticks: a
+/// plant slower than the stack then falls behind (and says so: the servo state's tick is the
+/// plant's, and the planner waits for it) instead of spending ever longer cycles catching up.
+pub const MAX_CATCH_UP_PERIODS: u64 = 2;
 
 /// Why the plant could not be built.
 #[derive(Debug, Clone, PartialEq)]
@@ -288,6 +290,19 @@ impl Plant {
         body
     }
 
+    /// Which of axle `u`'s two wheels (active, passive) touch the wall in the last step.
+    pub fn wheels_touching(&self, u: usize) -> [bool; 2] {
+        let mut touching = [false; 2];
+        for con in self.data.contact() {
+            for (side, g) in self.ids.wheel_g[u].iter().enumerate() {
+                if con.geom1 == *g as i32 || con.geom2 == *g as i32 {
+                    touching[side] = true;
+                }
+            }
+        }
+        touching
+    }
+
     /// The centres of axle `u`'s two wheels (active, passive), m.
     pub fn wheel_centres(&self, u: usize) -> [Vector3<f64>; 2] {
         let xpos = self.data.xpos();
@@ -378,6 +393,8 @@ pub struct Physics {
     pub worst_joint_load: f64,
     /// Ticks spent in the safe state.
     pub safe_ticks: u64,
+    /// Wall time spent stepping MuJoCo.
+    stepping: std::time::Duration,
 }
 
 impl Physics {
@@ -419,7 +436,23 @@ impl Physics {
             worst_slip_m_s: 0.0,
             worst_joint_load: 0.0,
             safe_ticks: 0,
+            stepping: std::time::Duration::ZERO,
         })
+    }
+
+    /// The plan of the targets last applied (what a restarted plant is rebuilt at).
+    pub fn applied_plan(&self) -> Option<Plan> {
+        self.plant_tick.and_then(|t| self.plans.of(t))
+    }
+
+    /// Simulated time per second of wall time spent stepping so far.
+    pub fn real_time_factor(&self) -> f64 {
+        let wall = self.stepping.as_secs_f64();
+        if wall > 0.0 {
+            self.plant.time_s() / wall
+        } else {
+            0.0
+        }
     }
 
     /// The generated model.
@@ -554,9 +587,10 @@ impl ServoBackend for Physics {
                     Some(at) => tick.saturating_sub(at).min(MAX_CATCH_UP_PERIODS),
                     None => 1,
                 };
-                if periods > 0 {
-                    self.plant_tick = Some(tick);
-                }
+                self.plant_tick = Some(match self.plant_tick {
+                    Some(at) => at + periods,
+                    None => tick,
+                });
                 let slip = 1.0 - self.physics.belt_slip;
                 let mut wheel = [0.0; MAX_UNITS];
                 for u in 1..n {
@@ -580,10 +614,12 @@ impl ServoBackend for Physics {
             }
         };
         if self.failure.is_none() {
+            let t0 = std::time::Instant::now();
             if let Err(why) = self.plant.step(periods as usize * steps_per_period) {
                 tracing::error!("{why}");
                 self.failure = Some(why);
             }
+            self.stepping += t0.elapsed();
         }
         let mut servo = ServoState {
             units: n as u32,
@@ -595,6 +631,7 @@ impl ServoBackend for Physics {
             servo.header.tick = t.header.tick;
             servo.header.origin_stamp_ns = t.header.origin_stamp_ns;
         }
+        let tick = self.plant_tick.unwrap_or(tick);
         let failed = self.failure.is_some() as u8;
         let reading = |(q, v, torque): (f64, f64, f64), limit: f64, q_scale: f64| ServoReading {
             position_rad: q * q_scale,
@@ -637,5 +674,9 @@ impl ServoBackend for Physics {
 
     fn failure(&self) -> Option<String> {
         self.failure.clone()
+    }
+
+    fn plant_tick(&self) -> Option<u64> {
+        self.plant_tick
     }
 }

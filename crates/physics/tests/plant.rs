@@ -68,3 +68,54 @@ fn held_in_the_horizontal_pipe_the_robot_stays_braced() {
         assert!(*f > 10.0, "axle {a}: {f} N");
     }
 }
+
+fn straight(length_m: f64) -> (RobotParams, DesignedRoute, SchedulerParams, scheduler::Plan) {
+    let robot = RobotParams::default();
+    let mut route = Route::paper_case1();
+    route.fittings = vec![pipesnake_control::route::Fitting::Straight { length_m }];
+    let d = route.design(&robot).unwrap();
+    let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
+    let start = scheduler::Plan::initial(&p, &d.regions, 2.0).unwrap();
+    (robot, d, p, start)
+}
+
+#[test]
+fn the_wheels_drive_the_braced_robot_along_a_straight_pipe() {
+    let (robot, d, p, mut plan) = straight(4.0);
+    let mut sim = Physics::new(
+        robot,
+        d.clone(),
+        PhysicsConfig::default(),
+        4096,
+        Fit::Paper,
+        &plan,
+    )
+    .unwrap();
+    for k in 0..50 {
+        sim.cycle(Command::Hold(HoldCause::Stale), k * 10_000_000, 0.01);
+    }
+    let op = scheduler::Operator {
+        head_speed_m_s: 0.05,
+        omega_add_rad_s: 0.0,
+    };
+    let mut x0 = 0.0;
+    for k in 0..400u64 {
+        if k == 50 {
+            // Past the start from rest.
+            x0 = sim.ground_truth().unwrap().head_m[0];
+        }
+        plan = scheduler::step(&plan, &op, &d.regions, &p);
+        let mut t = pipesnake_types::messages::JointTargets::default();
+        t.set_from_control(&pipesnake_control::joints::joint_targets(
+            &d.curve, &plan, &robot,
+        ));
+        t.header.tick = k + 1;
+        sim.cycle(Command::Track(&t), k * 10_000_000, 0.01);
+    }
+    let x1 = sim.ground_truth().unwrap().head_m[0];
+    assert!(
+        ((x1 - x0) - 0.175).abs() < 0.005,
+        "moved {} m in 3.5 s at 0.05 m/s",
+        x1 - x0
+    );
+}

@@ -138,6 +138,14 @@ pub trait ServoBackend {
         0
     }
 
+    /// The plan tick a lockstep plant has simulated up to, when it is behind the targets it was
+    /// given (the physics plant, on a machine too slow for the time scale): the servo state then
+    /// reports that tick as applied, so that the planner waits for the plant. None: the targets'
+    /// tick is applied as it comes (hardware, the kinematic plant).
+    fn plant_tick(&self) -> Option<u64> {
+        None
+    }
+
     /// Why the backend cannot go on, if it cannot (a physics step that went unstable): the
     /// loop ends the process with it after the cycle that found it, which held the safe state.
     fn failure(&self) -> Option<String> {
@@ -166,6 +174,9 @@ impl<B: ServoBackend + ?Sized> ServoBackend for Box<B> {
     }
     fn failure(&self) -> Option<String> {
         (**self).failure()
+    }
+    fn plant_tick(&self) -> Option<u64> {
+        (**self).plant_tick()
     }
     fn ground_truth(&self) -> Option<GroundTruth> {
         (**self).ground_truth()

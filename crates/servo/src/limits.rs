@@ -245,6 +245,10 @@ impl<B: ServoBackend> ServoBackend for Limited<B> {
         self.inner.failure()
     }
 
+    fn plant_tick(&self) -> Option<u64> {
+        self.inner.plant_tick()
+    }
+
     fn ground_truth(&self) -> Option<GroundTruth> {
         self.inner.ground_truth()
     }

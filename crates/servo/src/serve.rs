@@ -122,7 +122,7 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
         let mut st = self.backend.cycle(command, now, self.dt_s);
         if let Command::Track(t) = command {
             st.targets_received_ns = received;
-            self.applied_tick = t.header.tick;
+            self.applied_tick = self.backend.plant_tick().unwrap_or(t.header.tick);
         }
         // The tick of the targets last applied, held or not: a restarted planner learns from it
         // how far the robot has already gone (and refuses an older saved state).

@@ -6,7 +6,7 @@ use crate::run::Driver;
 use anyhow::anyhow;
 use pipesnake_runtime::{signals, Ipc};
 use pipesnake_supervisor::{load_units, sibling_bin_dir, Event, Supervisor};
-use pipesnake_types::config::StackConfig;
+use pipesnake_types::config::{PlantModel, StackConfig};
 use pipesnake_types::scenario::Scenario;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 /// The unit that `driver` leaves out (the simulator and the servo-driver conflict).
 pub fn skipped_unit(driver: Driver) -> &'static str {
     match driver {
-        Driver::Sim => "pipesnake-servo-driver.service",
+        Driver::Sim | Driver::Physics => "pipesnake-servo-driver.service",
         Driver::Serial => "pipesnake-simulator.service",
     }
 }
@@ -22,6 +22,25 @@ pub fn skipped_unit(driver: Driver) -> &'static str {
 /// Supervises the stack of `config` until interrupted; a unit that fails for good fails it.
 pub fn launch(config: &Path, units: Option<&Path>, driver: Driver) -> Result {
     let cfg = StackConfig::load(config).map_err(Failure::input)?;
+    // The processes read the config itself: the plant it names must be the one asked for.
+    let physics = cfg.simulator.model == PlantModel::Physics;
+    if (driver == Driver::Physics) != physics && driver != Driver::Serial {
+        return Err(Failure::input(format!(
+            "{}: --driver {} but [simulator] model = \"{}\"; set model = \"{}\" in the config",
+            config.display(),
+            if driver == Driver::Physics {
+                "physics"
+            } else {
+                "sim"
+            },
+            if physics { "physics" } else { "kinematic" },
+            if driver == Driver::Physics {
+                "physics"
+            } else {
+                "kinematic"
+            },
+        )));
+    }
     if let Some(s) = &cfg.scenario {
         Scenario::load(s, &cfg.robot).map_err(Failure::input)?;
     }

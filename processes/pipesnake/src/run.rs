@@ -11,7 +11,7 @@ use pipesnake_runtime::{signals, Ipc};
 use pipesnake_supervisor::{load_units, sibling_bin_dir, Event, Supervisor};
 use pipesnake_types::codes::HoldReason;
 use pipesnake_types::codes::ProcessKind;
-use pipesnake_types::config::{InputSource, StackConfig};
+use pipesnake_types::config::{InputSource, PlantModel, StackConfig};
 use pipesnake_types::messages::{GroundTruth, Health, Plan};
 use pipesnake_types::scenario::Scenario;
 use serde::Serialize;
@@ -24,6 +24,8 @@ use std::time::{Duration, Instant};
 pub enum Driver {
     /// The kinematic simulator.
     Sim,
+    /// The physics plant (MuJoCo): the simulator process with `[simulator] model = "physics"`.
+    Physics,
     /// The Dynamixel servo-driver on a serial port.
     Serial,
 }
@@ -93,6 +95,19 @@ pub struct Summary {
     pub config: PathBuf,
     /// The fit kinematics computed joint angles by (`[kinematics] fit`).
     pub fit: &'static str,
+    /// The plant (`kinematic`, `physics`), or `none` on hardware.
+    pub plant: String,
+    /// How far the robot's head was behind the plan's at the end, m (the plant's ground
+    /// truth against the plan of the same tick; negative: ahead).
+    pub final_head_lag_m: f64,
+    /// The worst of that over the run, m.
+    pub worst_head_lag_m: f64,
+    /// Ticks in which some joint's torque was at its limit (physics).
+    pub saturated_ticks: u64,
+    /// The wall's largest normal force on one axle's wheels, N (physics).
+    pub worst_contact_force_n: f64,
+    /// Simulated seconds per wall second of the run.
+    pub real_time_factor: f64,
 }
 
 fn modes_string(p: &Plan) -> String {
@@ -147,6 +162,9 @@ pub fn prepare(
             .validate()
             .map_err(|e| Failure::input(format!("--driver options: {e}")))?;
     }
+    if opts.driver == Driver::Physics {
+        config.simulator.model = PlantModel::Physics;
+    }
     if let Some(ts) = opts.time_scale {
         if !(ts.is_finite() && ts > 0.0 && ts <= 50.0) {
             return Err(Failure::input(format!(
@@ -191,13 +209,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     let (config, config_path, log_dir, loaded) = prepare(opts)?;
     let units: Vec<_> = load_units(opts.units.as_deref())?
         .into_iter()
-        .filter(|u| {
-            u.name
-                != match opts.driver {
-                    Driver::Sim => "pipesnake-servo-driver.service",
-                    Driver::Serial => "pipesnake-simulator.service",
-                }
-        })
+        .filter(|u| u.name != crate::launch::skipped_unit(opts.driver))
         .collect();
     let bin_dir = sibling_bin_dir()?;
     let env: HashMap<String, String> = [(
@@ -240,7 +252,21 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         log: log.clone(),
         config: config_path.clone(),
         fit: config.kinematics.fit.name(),
+        plant: match opts.driver {
+            Driver::Serial => "none".into(),
+            _ => match config.simulator.model {
+                PlantModel::Kinematic => "kinematic".into(),
+                PlantModel::Physics => "physics".into(),
+            },
+        },
+        final_head_lag_m: 0.0,
+        worst_head_lag_m: 0.0,
+        saturated_ticks: 0,
+        worst_contact_force_n: 0.0,
+        real_time_factor: 0.0,
     };
+    // The recent plans, to judge each ground truth against the plan of its own tick.
+    let mut recent = pipesnake_servo::PlanRing::default();
     let wall_limit =
         Duration::from_secs_f64(loaded.scenario.time_limit_s / config.time_scale * 2.0 + 60.0);
     let mut last_progress = Instant::now();
@@ -277,6 +303,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
                 s.fault_hold_ticks += 1;
                 first_fault.get_or_insert((p.header.tick, h));
             }
+            recent.observe(p);
             last = Some(*p)
         })?;
         if let (Some((tick, h)), true) = (first_fault, fault_since.is_none()) {
@@ -299,6 +326,17 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
                 s.worst_slip_m_s = s.worst_slip_m_s.max(t.slip_m_s[a].abs());
             }
             s.safe_state_ticks += t.safe_state as u64;
+            s.saturated_ticks += (t.saturated_joints > 0) as u64;
+            for f in &t.contact_force_n[..t.units as usize] {
+                s.worst_contact_force_n = s.worst_contact_force_n.max(*f);
+            }
+            if let Some(p) = recent
+                .of(t.header.tick)
+                .filter(|p| p.header.tick == t.header.tick)
+            {
+                s.final_head_lag_m = p.head_s_m - t.head_s_m;
+                s.worst_head_lag_m = s.worst_head_lag_m.max(s.final_head_lag_m);
+            }
         })?;
         if let Some(p) = &last {
             let t0 = *start_tick.get_or_insert(p.header.tick);
@@ -349,6 +387,14 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
             s.fault_hold_ticks
         ));
     }
+    let lag_bound = config.simulator.max_head_lag_m;
+    if s.final_head_lag_m > lag_bound {
+        s.finished = false;
+        s.reason.get_or_insert(format!(
+            "the robot's head ended {:.3} m behind the plan's, more than [simulator] max_head_lag_m = {:.3} m: the plan reached the end, the robot did not (it slipped or stalled)",
+            s.final_head_lag_m, lag_bound
+        ));
+    }
     let bound = config.simulator.max_penetration_m;
     if s.worst_penetration_m > bound {
         s.finished = false;
@@ -374,6 +420,9 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     s.restarts = sup.restarts.clone();
     sup.stop_all();
     s.wall_duration_s = wall0.elapsed().as_secs_f64();
+    if s.wall_duration_s > 0.0 {
+        s.real_time_factor = s.sim_duration_s / s.wall_duration_s;
+    }
     let _ = std::fs::write(
         log_dir.join("summary.json"),
         serde_json::to_string_pretty(&s).unwrap_or_default(),
@@ -414,6 +463,24 @@ pub fn print_summary(s: &Summary) {
         println!("penetration     n/a (no simulator ground truth with the servo-driver)");
     }
     println!("slip            {:.4} m/s worst", s.worst_slip_m_s);
+    if s.plant != "none" {
+        println!(
+            "head lag        {:.1} mm at the end, {:.1} mm worst (the {} plant's head behind the plan's)",
+            s.final_head_lag_m * 1e3,
+            s.worst_head_lag_m * 1e3,
+            s.plant
+        );
+    }
+    if s.plant == "physics" {
+        println!(
+            "forces          {:.0} N worst on one axle's wheels; a joint at its torque limit in {} ticks",
+            s.worst_contact_force_n, s.saturated_ticks
+        );
+    }
+    println!(
+        "real time       {:.2}x (simulated seconds per wall second)",
+        s.real_time_factor
+    );
     println!("safe state      {} ticks", s.safe_state_ticks);
     println!(
         "fault holds     {} ticks (blind or a servo shut down)",

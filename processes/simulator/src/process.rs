@@ -1,20 +1,87 @@
-//! The simulator process: the servo loop (`pipesnake_servo::serve`) around the kinematic
-//! simulator, on its own fixed-rate clock (it is the plant), placing the body on the scenario's
-//! pipe — at the scenario's start, or, restarted mid-run, where the stack's newest plan has it
-//! (a plant that jumped back to the start would be a robot teleported).
+//! The simulator process: the servo loop (`pipesnake_servo::serve`) around the plant
+//! `[simulator] model` names — the kinematic simulator or the physics plant
+//! (`pipesnake_physics`) — on its own fixed-rate clock (it is the plant), placing the body on
+//! the scenario's pipe — at the scenario's start, or, restarted mid-run, where the stack's
+//! newest plan has it (a plant that jumped back to the start would be a robot teleported; a
+//! restarted physics plant is rebuilt standing braced there, its velocities lost).
 
 use crate::Sim;
 use iceoryx2::service::Service;
 use pipesnake_control::scheduler::{Plan as SchedPlan, SchedulerParams};
+use pipesnake_physics::Physics;
 use pipesnake_runtime::{Context, Error, Process, Vitals};
 use pipesnake_servo::serve::{Pacing, ServoLoop};
 use pipesnake_servo::ServoLimits;
+use pipesnake_servo::{BackendError, Command, ServoBackend};
+use pipesnake_types::codes::Backend;
 use pipesnake_types::codes::ProcessKind;
+use pipesnake_types::config::PlantModel;
+use pipesnake_types::messages::{GroundTruth, Plan, ServoState};
 use pipesnake_types::scenario::{LoadedScenario, Scenario};
+
+/// Either plant.
+pub enum Plant {
+    /// The kinematic simulator.
+    Kinematic(Box<Sim>),
+    /// The physics plant.
+    Physics(Box<Physics>),
+}
+
+impl Plant {
+    fn inner(&self) -> &dyn ServoBackend {
+        match self {
+            Plant::Kinematic(s) => s.as_ref(),
+            Plant::Physics(p) => p.as_ref(),
+        }
+    }
+
+    fn inner_mut(&mut self) -> &mut dyn ServoBackend {
+        match self {
+            Plant::Kinematic(s) => s.as_mut(),
+            Plant::Physics(p) => p.as_mut(),
+        }
+    }
+
+    /// The plan the body was last placed with or driven by (what a restarted plant resumes
+    /// from).
+    pub fn placed_with(&self) -> Option<Plan> {
+        match self {
+            Plant::Kinematic(s) => s.placed_with().copied(),
+            Plant::Physics(p) => p.applied_plan(),
+        }
+    }
+}
+
+impl ServoBackend for Plant {
+    fn backend(&self) -> Backend {
+        self.inner().backend()
+    }
+    fn start(&mut self) -> Result<(), BackendError> {
+        self.inner_mut().start()
+    }
+    fn cycle(&mut self, command: Command<'_>, now_ns: u64, dt_s: f64) -> ServoState {
+        self.inner_mut().cycle(command, now_ns, dt_s)
+    }
+    fn observe_plan(&mut self, plan: &Plan) {
+        self.inner_mut().observe_plan(plan)
+    }
+    fn ground_truth(&self) -> Option<GroundTruth> {
+        self.inner().ground_truth()
+    }
+    fn faults(&self) -> u64 {
+        self.inner().faults()
+    }
+    fn failure(&self) -> Option<String> {
+        self.inner().failure()
+    }
+    fn plant_tick(&self) -> Option<u64> {
+        self.inner().plant_tick()
+    }
+}
 
 /// The simulator process.
 pub struct Simulator<S: Service> {
-    servo: ServoLoop<Sim, S>,
+    servo: ServoLoop<Plant, S>,
     scenario: String,
     state_file: Option<std::path::PathBuf>,
     saved_tick: Option<u64>,
@@ -127,14 +194,29 @@ impl<S: Service> Process<S> for Simulator<S> {
             },
             None => initial,
         };
-        let sim = Sim::new(
-            robot,
-            d.clone(),
-            c.simulator.clone(),
-            c.kinematics.fit,
-            &start,
-            c.wall_ns(c.driver.stale_after_s),
-        );
+        let sim = match c.simulator.model {
+            PlantModel::Kinematic => Plant::Kinematic(Box::new(Sim::new(
+                robot,
+                d.clone(),
+                c.simulator.clone(),
+                c.kinematics.fit,
+                &start,
+                c.wall_ns(c.driver.stale_after_s),
+            ))),
+            // A model that cannot be built is the user's input (the robot does not fit the
+            // pipe; MuJoCo's own message): exit 2, not restarted.
+            PlantModel::Physics => Plant::Physics(Box::new(
+                Physics::new(
+                    robot,
+                    d.clone(),
+                    c.physics.clone(),
+                    c.simulator.ticks_per_turn,
+                    c.kinematics.fit,
+                    &start,
+                )
+                .map_err(Error::config)?,
+            )),
+        };
         let limits = ServoLimits::for_robot(&robot, c.servo.joint_speed_limit_rad_s);
         Ok(Simulator {
             servo: ServoLoop::new(ctx, sim, limits, Pacing::Ticker)?,
@@ -154,7 +236,7 @@ impl<S: Service> Process<S> for Simulator<S> {
         if let (Some(path), Some(p)) = (&self.state_file, self.servo.backend().placed_with()) {
             if self.saved_tick != Some(p.header.tick) {
                 self.saved_tick = Some(p.header.tick);
-                if let Err(e) = save_plan(path, p) {
+                if let Err(e) = save_plan(path, &p) {
                     // The plant's memory, not the robot's safety: said once per stretch.
                     if !self.save_failing {
                         tracing::error!("the plant state is no longer saved: {e}");
@@ -173,13 +255,22 @@ impl<S: Service> Process<S> for Simulator<S> {
     }
 
     fn stop(&mut self, _: &Context<S>) -> Result<(), Error> {
-        let sim = self.servo.backend();
-        tracing::info!(
-            safe_ticks = sim.safe_ticks,
-            worst_penetration_mm = sim.worst_penetration_m * 1e3,
-            worst_tracking_mm = sim.worst_tracking_m * 1e3,
-            "simulator stopping"
-        );
+        match self.servo.backend() {
+            Plant::Kinematic(sim) => tracing::info!(
+                safe_ticks = sim.safe_ticks,
+                worst_penetration_mm = sim.worst_penetration_m * 1e3,
+                worst_tracking_mm = sim.worst_tracking_m * 1e3,
+                "simulator stopping"
+            ),
+            Plant::Physics(p) => tracing::info!(
+                safe_ticks = p.safe_ticks,
+                worst_penetration_mm = p.worst_penetration_m * 1e3,
+                worst_slip_m_s = p.worst_slip_m_s,
+                worst_joint_load = p.worst_joint_load,
+                real_time_factor = p.real_time_factor(),
+                "physics plant stopping"
+            ),
+        }
         self.servo.stop()
     }
 }
