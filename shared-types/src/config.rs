@@ -878,6 +878,10 @@ pub struct PhysicsConfig {
     pub gravity_ramp_s: f64,
     /// MuJoCo's `noslip_iterations`: without them friction creeps at any joint torque.
     pub noslip_iterations: u32,
+    /// Time constant of the contacts (MuJoCo `solref`, critically damped), s: the softer, the
+    /// deeper a wheel sinks into the wall under load (at 0.02 s, MuJoCo's default, a lone
+    /// 0.8 kg ball pressed with 100 N sinks 9 mm); at least two timesteps.
+    pub contact_time_constant_s: f64,
 }
 
 impl Default for PhysicsConfig {
@@ -896,9 +900,10 @@ impl Default for PhysicsConfig {
             wheel_gain_nm_s_per_rad: 3.0,
             wall_boxes: 24,
             wall_ring_angle_rad: 5f64.to_radians(),
-            wall_thickness_m: 0.01,
+            wall_thickness_m: 0.03,
             gravity_ramp_s: 1.0,
             noslip_iterations: 10,
+            contact_time_constant_s: 0.02,
         }
     }
 }
@@ -968,6 +973,14 @@ impl PhysicsConfig {
             0.1,
         )?;
         in_range(at, "gravity_ramp_s", self.gravity_ramp_s, 0.0, false, 60.0)?;
+        in_range(
+            at,
+            "contact_time_constant_s",
+            self.contact_time_constant_s,
+            2.0 * self.timestep_s,
+            false,
+            1.0,
+        )?;
         if self.noslip_iterations > 1000 {
             return Err(FieldError::new(
                 join(at, "noslip_iterations"),

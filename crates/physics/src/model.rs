@@ -32,9 +32,12 @@
 //!
 //! # Contact
 //!
-//! Elliptic friction cones, condim 3, `solimp` (0.99, 0.999, 0.001) and `solref` (0.02, 1), and
-//! `noslip_iterations` (see `../shared/reference/mujoco-notes.md`: with MuJoCo's default
-//! softness and no noslip pass friction creeps at 4–8 mm/s at any joint torque). The robot does
+//! Elliptic friction cones, condim 3, `solimp` (0.99, 0.999, 0.001), `solref`
+//! (`contact_time_constant_s`, 1; MuJoCo's default 0.02 s) and `noslip_iterations` (MuJoCo's
+//! default softness with no noslip pass lets friction creep at 4–8 mm/s at any joint torque).
+//! The contacts are soft: a lone wheel-sized ball of 0.8 kg pressed on the wall with 100 N
+//! sinks 9 mm into it (`tests/plant.rs`), hence walls 30 mm thick; the braced robot's wheels,
+//! pressed by their joints, sink about 0.1–0.7 mm beyond the 3 mm press margin. The robot does
 //! not collide with itself (contype 1 / conaffinity 2; the walls 2 / 1).
 
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
@@ -212,7 +215,8 @@ pub fn generate(
     let _ = writeln!(w, "  <default>");
     let _ = writeln!(
         w,
-        "    <geom contype=\"1\" conaffinity=\"2\" condim=\"3\" friction=\"{mu} 0.005 0.0001\" solimp=\"0.99 0.999 0.001\" solref=\"0.02 1\"/>"
+        "    <geom contype=\"1\" conaffinity=\"2\" condim=\"3\" friction=\"{mu} 0.005 0.0001\" solimp=\"0.99 0.999 0.001\" solref=\"{} 1\"/>",
+        physics.contact_time_constant_s
     );
     let _ = writeln!(
         w,
@@ -380,6 +384,17 @@ pub fn generate(
         wall_boxes,
         start_qpos: qpos,
     })
+}
+
+/// The wall boxes of `designed`'s bore as MJCF `<geom>` elements (for `<worldbody>`), and how
+/// many there are.
+pub fn pipe_geoms(
+    designed: &DesignedRoute,
+    physics: &PhysicsConfig,
+) -> Result<(String, usize), ModelError> {
+    let mut w = String::new();
+    let n = write_pipe(&mut w, designed, physics)?;
+    Ok((w, n))
 }
 
 /// Writes the wall boxes of `designed`'s bore; returns how many.

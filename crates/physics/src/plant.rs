@@ -212,12 +212,19 @@ impl Plant {
             self.data.step();
         }
         let warnings = self.data.warning();
-        let bad = warnings[MjtWarning::mjWARN_BADQACC as usize].number;
-        if bad > 0 {
-            return Err(format!(
-                "the physics step went unstable at t = {:.3} s (MuJoCo: bad acceleration, {bad} times)",
-                self.data.time()
-            ));
+        for (kind, what) in [
+            (MjtWarning::mjWARN_BADQACC, "acceleration"),
+            (MjtWarning::mjWARN_BADQVEL, "velocity"),
+            (MjtWarning::mjWARN_BADQPOS, "position"),
+            (MjtWarning::mjWARN_BADCTRL, "control"),
+        ] {
+            let bad = warnings[kind as usize].number;
+            if bad > 0 {
+                return Err(format!(
+                    "the physics step went unstable at t = {:.3} s (MuJoCo: NaN, Inf or huge {what}, {bad} times)",
+                    self.data.time()
+                ));
+            }
         }
         if let Some(k) = self.data.qpos().iter().position(|v| !v.is_finite()) {
             return Err(format!(

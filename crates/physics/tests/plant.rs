@@ -119,3 +119,205 @@ fn the_wheels_drive_the_braced_robot_along_a_straight_pipe() {
         x1 - x0
     );
 }
+
+/// Two plants driven with the same targets at the same steps: bit-identical states and ground
+/// truth, tick by tick.
+#[test]
+fn the_same_targets_give_bit_identical_ground_truth() {
+    let (robot, d, start) = case1();
+    let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
+    let mut a = Physics::new(
+        robot,
+        d.clone(),
+        PhysicsConfig::default(),
+        4096,
+        Fit::Paper,
+        &start,
+    )
+    .unwrap();
+    let mut b = Physics::new(
+        robot,
+        d.clone(),
+        PhysicsConfig::default(),
+        4096,
+        Fit::Paper,
+        &start,
+    )
+    .unwrap();
+    let op = scheduler::Operator {
+        head_speed_m_s: 0.05,
+        omega_add_rad_s: 0.0,
+    };
+    let mut plan = start;
+    for k in 0..600u64 {
+        plan = scheduler::step(&plan, &op, &d.regions, &p);
+        let mut t = pipesnake_types::messages::JointTargets::default();
+        t.set_from_control(&pipesnake_control::joints::joint_targets(
+            &d.curve, &plan, &robot,
+        ));
+        t.header.tick = k + 1;
+        let sa = a.cycle(Command::Track(&t), k * 10_000_000, 0.01);
+        let sb = b.cycle(Command::Track(&t), k * 10_000_000, 0.01);
+        assert_eq!(sa, sb, "servo state at tick {}", k + 1);
+        assert_eq!(
+            a.ground_truth(),
+            b.ground_truth(),
+            "ground truth at tick {}",
+            k + 1
+        );
+        let (xa, xb) = (a.plant().state(), b.plant().state());
+        assert!(
+            xa.iter().zip(&xb).all(|(x, y)| x.to_bits() == y.to_bits()),
+            "state at tick {}",
+            k + 1
+        );
+    }
+    assert!(a.ground_truth().unwrap().head_m[0] > 1.97, "it moved");
+}
+
+/// The load a wheel-sized ball is pressed on the wall with in the containment test, N.
+const PUSH_N: f64 = 100.0;
+
+/// Wheel-sized balls sent at the wall in every direction, along the straights and through the
+/// elbow, and pressed on it with 100 N — more than any axle of the
+/// braced robot bears (its joints' stall torque over a link: 7.3 N·m / 0.088 m ≈ 83 N per joint,
+/// a few hundred newtons at the most loaded axle): none leaves the pipe.
+#[test]
+fn a_wheel_cannot_leave_the_pipe_through_its_wall() {
+    let (robot, d, _) = case1();
+    let physics = PhysicsConfig::default();
+    let (walls, _) = pipesnake_physics::model::pipe_geoms(&d, &physics).unwrap();
+    let tc = physics.contact_time_constant_s;
+    let r = robot.wheel_radius_m;
+    let mut balls = String::new();
+    let mut at = vec![];
+    for (k, s) in [0.5, 1.9, 2.05, 2.12, 2.2, 2.3, 3.0].iter().enumerate() {
+        let pose = d.centre_curve.pose_at(*s);
+        for q in 0..12 {
+            let th = q as f64 * std::f64::consts::TAU / 12.0 + 0.1 * k as f64;
+            let m = pose.rotation.matrix();
+            let dir = m.column(1) * th.cos() + m.column(2) * th.sin();
+            // Starting 5 mm from the wall, moving at it at 0.1 m/s (twice the robot's speed).
+            let v = dir * 0.1;
+            let p = pose.position_m + dir * (d.bore.radius_m - r - 0.005);
+            balls.push_str(&format!(
+                "<body name=\"b{k}_{q}\" pos=\"{} {} {}\"><freejoint/><geom type=\"sphere\" size=\"{r}\" mass=\"0.8\" contype=\"1\" conaffinity=\"2\"/></body>\n",
+                p.x, p.y, p.z
+            ));
+            at.push(v);
+        }
+    }
+    let xml = format!(
+        "<mujoco><option timestep=\"0.001\" gravity=\"0 0 -9.81\" cone=\"elliptic\"/><default><geom solimp=\"0.99 0.999 0.001\" solref=\"{tc} 1\"/><default class=\"wall\"><geom type=\"box\" contype=\"2\" conaffinity=\"1\"/></default></default><worldbody>{walls}{balls}</worldbody></mujoco>"
+    );
+    let model = mujoco_rs::prelude::MjModel::from_xml_string(&xml).unwrap();
+    let mut data = mujoco_rs::prelude::MjData::new(&model);
+    for (b, v) in at.iter().enumerate() {
+        let qv = &mut data.qvel_mut()[b * 6..b * 6 + 3];
+        qv.copy_from_slice(v.as_slice());
+    }
+    let mut worst: f64 = f64::NEG_INFINITY;
+    let top_z = d
+        .centre_curve
+        .pose_at(d.centre_curve.length_m())
+        .position_m
+        .z;
+    for _ in 0..1000 {
+        // Each ball pressed outward from the centre line, where it now is.
+        for b in 0..at.len() {
+            let q = &data.qpos()[b * 7..b * 7 + 3];
+            let (_, dir) = d.bore.radial(&nalgebra::Vector3::new(q[0], q[1], q[2]));
+            let f = dir * PUSH_N;
+            data.xfrc_applied_mut()[b + 1][..3].copy_from_slice(f.as_slice());
+        }
+        data.step();
+        for b in 0..at.len() {
+            let q = &data.qpos()[b * 7..b * 7 + 3];
+            let c = nalgebra::Vector3::new(q[0], q[1], q[2]);
+            let out = d.bore.radial(&c).0 + r - d.bore.radius_m;
+            // A ball the push drove along the pipe and out of one of its open ends (before the
+            // entrance, x < 0, or above the vertical pipe's top) has not gone through a wall.
+            if c.x < 0.0 || c.z > top_z {
+                continue;
+            }
+            worst = worst.max(out);
+        }
+    }
+    // The contacts are soft (MuJoCo's default time constant, 0.02 s): under this load a ball
+    // sinks a few millimetres into the wall, never through it.
+    assert!(
+        worst < physics.wall_thickness_m / 2.0,
+        "a ball reached {:.2} mm beyond the wall",
+        worst * 1e3
+    );
+    eprintln!(
+        "worst reach beyond the wall {:.2} mm under {PUSH_N} N",
+        worst * 1e3
+    );
+}
+
+/// The wheels are spheres standing for discs of the wheel's width: in a VU 200 bore the sphere
+/// reaches the wall within a millimetre of where the disc's rim edge does.
+#[test]
+fn a_sphere_wheel_reaches_the_wall_where_the_disc_would() {
+    let robot = RobotParams::default();
+    let physics = PhysicsConfig::default();
+    let rim = pipesnake_physics::model::rim_offset_m(&robot, &physics);
+    let c = rim - physics.wheel_width_m / 2.0;
+    // A wheel pressed against a 203 mm bore: its centre at the height where the disc touches.
+    let h = (0.1015f64.powi(2) - rim * rim).sqrt() - robot.wheel_radius_m;
+    let diff = pipesnake_physics::model::reach_difference_m(
+        robot.wheel_radius_m,
+        physics.wheel_width_m,
+        c,
+        h,
+    );
+    assert!(diff.abs() < 0.001, "{} mm", diff * 1e3);
+}
+
+#[test]
+fn a_robot_that_cannot_be_built_is_named_and_mujocos_own_refusal_passed_on() {
+    let (robot, d, start) = case1();
+    let physics = PhysicsConfig {
+        link_height_m: 0.08,
+        ..Default::default()
+    };
+    let e = start_model(&robot, &d, &physics, Fit::Paper, &start).unwrap_err();
+    assert!(e.to_string().contains("physics.link_height_m"), "{e}");
+    let physics = PhysicsConfig {
+        wheel_mass_kg: 0.5,
+        ..Default::default()
+    };
+    let e = start_model(&robot, &d, &physics, Fit::Paper, &start).unwrap_err();
+    assert!(e.to_string().contains("physics.wheel_mass_kg"), "{e}");
+    let physics = PhysicsConfig::default();
+    let mut model = start_model(&robot, &d, &physics, Fit::Paper, &start).unwrap();
+    model.xml = model.xml.replace("joint=\"yaw3\"", "joint=\"yaw99\"");
+    let e = Plant::new(&model, &physics)
+        .err()
+        .expect("MuJoCo must refuse it");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("MuJoCo rejected the model") && msg.contains("yaw99"),
+        "{msg}"
+    );
+}
+
+/// A step that goes unstable (here: a NaN target) is the backend's failure, with the servos
+/// reported stale, never a hang or a robot silently reset.
+#[test]
+fn an_unstable_step_fails_the_plant_with_the_reason() {
+    let (robot, d, start) = case1();
+    let mut sim =
+        Physics::new(robot, d, PhysicsConfig::default(), 4096, Fit::Paper, &start).unwrap();
+    sim.cycle(Command::Hold(HoldCause::Stale), 0, 0.01);
+    assert_eq!(sim.failure(), None);
+    let mut t = pipesnake_types::messages::JointTargets::default();
+    t.units = 11;
+    t.yaw_rad[3] = f64::NAN;
+    t.header.tick = 2;
+    let st = sim.cycle(Command::Track(&t), 10_000_000, 0.01);
+    let why = sim.failure().expect("unstable");
+    assert!(why.contains("unstable"), "{why}");
+    assert!(st.blind(), "servos reported stale");
+}

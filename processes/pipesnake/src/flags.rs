@@ -262,4 +262,27 @@ pub enum Command {
     /// Static forces (eqs. 9–14) and anti-slip geometry.
     #[command(subcommand)]
     Analyze(crate::analyze::Analyze),
+    /// The physics plant's model.
+    #[command(subcommand)]
+    Sim(Sim),
+}
+
+/// `pipesnake sim`.
+#[derive(Debug, Subcommand)]
+pub enum Sim {
+    /// Write the MuJoCo model (MJCF) of a scenario's robot and pipe, standing at its start, to
+    /// open in MuJoCo's own viewer (`python -m mujoco.viewer --mjcf model.xml`); MuJoCo loads
+    /// it here first, so a model it rejects is an error with its message.
+    Export {
+        /// The scenario (route and start).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// A stack config for the robot, `[physics]` and `[kinematics] fit` (defaults
+        /// otherwise).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Where to write the MJCF.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }

@@ -13,6 +13,7 @@ mod loginfo;
 mod plot;
 mod replay;
 mod run;
+mod sim;
 
 use anyhow::Context;
 use clap::Parser;
@@ -78,6 +79,21 @@ fn dispatch(command: Command) -> Result {
             driver,
         } => launch::launch(&config, units.as_deref(), driver),
         Command::Analyze(a) => analyze::run(&a).map_err(Failure::Input),
+        Command::Sim(flags::Sim::Export {
+            scenario,
+            config,
+            out,
+        }) => {
+            let m = sim::export(&scenario, config.as_deref(), &out)?;
+            println!(
+                "{}: {} units, {} wall boxes, wheel rims {:.1} mm from the mid-plane",
+                out.display(),
+                m.units,
+                m.wall_boxes,
+                m.rim_offset_m * 1e3
+            );
+            Ok(())
+        }
         Command::Replay { log, verify: _ } => {
             let v = replay::verify(&log)?;
             println!("{} joint-target messages recomputed bit for bit by the {} fit ({} without their plan in the log)", v.identical, v.fit.name(), v.without_plan);
