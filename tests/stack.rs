@@ -474,13 +474,6 @@ fn figures_show_what_they_claim(log: &std::path::Path, plans: &[Plan], out: &std
     }
 }
 
-fn pipesnake(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(bin_dir().join("pipesnake"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
 /// The official MCAP reader's view of a log (tests/mcap_check.py, PyPI `mcap`).
 fn mcap_check(path: &std::path::Path) -> serde_json::Value {
     let out = std::process::Command::new("python3")

@@ -39,6 +39,14 @@ pub fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
+/// `pipesnake ARGS`, waited for.
+pub fn pipesnake(args: &[&str]) -> Output {
+    Command::new(bin_dir().join("pipesnake"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
 /// `pipesnake run` for `scenario` into `log_dir`, started (not waited for).
 pub fn start_run(scenario: &Path, log_dir: &Path, time_scale: f64) -> Child {
     Command::new(bin_dir().join("pipesnake"))

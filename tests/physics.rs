@@ -1,0 +1,130 @@
+//! The stack on the physics plant: `pipesnake run --driver physics` through case 1 in real
+//! time (the plant runs at about 3× real time on one core; faster time scales starve it on 2
+//! cores shared with the rest of the stack), and `pipesnake sim export`.
+
+use pipesnake_e2e::*;
+use pipesnake_log::messages;
+use pipesnake_types::messages::{GroundTruth, Plan};
+use std::process::{Command, Stdio};
+
+#[test]
+fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its_ground_truth() {
+    let dir = temp_dir("physics-case1");
+    let out = Command::new(bin_dir().join("pipesnake"))
+        .args([
+            "run",
+            "--driver",
+            "physics",
+            "--time-scale",
+            "1",
+            "--scenario",
+        ])
+        .arg(scenario("case1"))
+        .arg("--log-dir")
+        .arg(&dir)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let s = summary(&dir);
+    assert_eq!(s["plant"], "physics", "{s}");
+    // The plan went all the way through the elbow.
+    assert_eq!(s["regions_passed"], s["regions_total"], "{stdout}");
+    assert_eq!(s["transitions"], 10, "{stdout}");
+    assert_eq!(s["fault_hold_ticks"], 0, "{s}");
+    let records = log(&dir);
+    let truth: Vec<GroundTruth> = messages(&records, "ground_truth");
+    let plans: Vec<Plan> = messages(&records, "plan");
+    assert!(
+        truth.iter().all(|t| t.plant == 2),
+        "ground truth from the physics plant"
+    );
+    // Forces: the braced wheels bear on the wall, the joints reach their torque limit at times.
+    let last = truth.last().unwrap();
+    assert!(
+        last.contact_force_n[..11]
+            .iter()
+            .filter(|f| **f > 1.0)
+            .count()
+            >= 8,
+        "{last:?}"
+    );
+    assert!(s["worst_contact_force_n"].as_f64().unwrap() > 50.0, "{s}");
+    // The body itself climbed: the head is well up the vertical pipe (it starts at z = -0.064).
+    assert!(last.head_m[2] > 1.5, "head at {:?}", last.head_m);
+    assert!(s["worst_penetration_m"].as_f64().unwrap() < 0.01, "{s}");
+    // Judged by the ground truth: the verdict follows the head's lag behind the plan at the end,
+    // which the log shows.
+    let plan_at = |tick: u64| {
+        plans
+            .iter()
+            .rev()
+            .find(|p| p.header.tick == tick)
+            .map(|p| p.head_s_m)
+    };
+    let lag = plan_at(last.header.tick).map(|p| p - last.head_s_m);
+    let reported = s["final_head_lag_m"].as_f64().unwrap();
+    if let Some(lag) = lag {
+        assert!(
+            (lag - reported).abs() < 0.02,
+            "log {lag} m, summary {reported} m"
+        );
+    }
+    let bound = 0.05;
+    assert_eq!(s["finished"], reported <= bound, "{s}");
+    assert_eq!(out.status.success(), reported <= bound, "{stdout}");
+    if reported > bound {
+        assert!(stdout.contains("max_head_lag_m"), "{stdout}");
+    }
+    assert!(stdout.contains("real time"), "{stdout}");
+    // Kinematics was deterministic on the physics run too.
+    let out = pipesnake(&["replay", "--verify", s["log"].as_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+}
+
+#[test]
+fn sim_export_writes_the_model_mujoco_loads_and_names_a_robot_that_does_not_fit() {
+    let dir = temp_dir("sim-export");
+    let xml = dir.join("case2.xml");
+    let out = pipesnake(&[
+        "sim",
+        "export",
+        "--scenario",
+        scenario("case2").to_str().unwrap(),
+        "--out",
+        xml.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&xml).unwrap();
+    assert!(text.starts_with("<mujoco model=\"pipesnake\">"));
+    assert_eq!(text.matches("<position ").count(), 21, "21 joint servos");
+    assert_eq!(text.matches("<velocity ").count(), 10, "10 wheel servos");
+    // A config whose links are as tall as the wheels: exit 2, the field named, no file.
+    let cfg = dir.join("tall.toml");
+    std::fs::write(&cfg, "[physics]\nlink_height_m = 0.08\n").unwrap();
+    let bad = dir.join("bad.xml");
+    let out = pipesnake(&[
+        "sim",
+        "export",
+        "--scenario",
+        scenario("case2").to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        bad.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("physics.link_height_m"), "{err}");
+    assert!(!bad.exists());
+}
