@@ -127,4 +127,21 @@ fn sim_export_writes_the_model_mujoco_loads_and_names_a_robot_that_does_not_fit(
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("physics.link_height_m"), "{err}");
     assert!(!bad.exists());
+    // A robot planned for wheels in the mid-plane on a plant whose wheels sit beside the links:
+    // refused, both fields named.
+    let out = pipesnake(&[
+        "run",
+        "--driver",
+        "physics",
+        "--scenario",
+        scenario("case1").to_str().unwrap(),
+        "--log-dir",
+        dir.join("refused").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("robot.wheel_rim_offset_m") && err.contains("physics.link_width_m"),
+        "{err}"
+    );
 }

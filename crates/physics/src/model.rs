@@ -10,11 +10,10 @@
 //! the crate's joint angles. Axle i sits at the rear end of link 2i (the link ahead of it), with
 //! two wheels on it: the active wheel (driven through its belt; unit 1's has no servo, so both of
 //! its wheels are passive) on the +y side for odd units and the −y side for even ones, a passive
-//! wheel opposite. Each wheel is a sphere of radius r at the wheel's centre, half a wheel width
-//! inside [`Model::rim_offset_m`] (where its outer rim edge is): MuJoCo collides a sphere with a
-//! box analytically, a cylinder through its general convex solver at about 1.5× the cost of the
-//! whole step, and in a VU 200 bore the sphere's reach differs from the rim edge's by well under
-//! a millimetre ([`reach_difference_m`]). Masses: each wheel `[physics] wheel_mass_kg`, the
+//! wheel opposite. Each wheel is a cylinder of radius r and `wheel_width_m`, its outer rim edge
+//! [`Model::rim_offset_m`] from the mid-plane. (A sphere collides faster, but touches a round
+//! wall off its rolling circle: with rims at 30 mm it rolls on 0.94 r and the robot drove 4 %
+//! slower than commanded; a cylinder touches at its rim edge and rolls on r.) Masses: each wheel `[physics] wheel_mass_kg`, the
 //! links sharing the rest of `robot.mass_kg` equally.
 //!
 //! Servos: every joint a position actuator (stiffness `joint_stiffness_nm_per_rad`, torque
@@ -127,21 +126,26 @@ fn v3(v: &Vector3<f64>) -> String {
 }
 
 /// The rim offset the plant's wheels have: their outer rim edges at `robot.wheel_rim_offset_m`,
-/// or, where that leaves no room for two wheels of `wheel_width_m` (the control's 0: a disc in
-/// the mid-plane), side by side at the mid-plane (rims at one wheel width).
+/// or, where that would put a wheel inside its link (the control's default 0 treats the wheels
+/// as discs in the mid-plane), beside the link box: rims at half the link's width plus a wheel's
+/// width. Narrower, the pair rolls the body over onto one wheel (the active wheels of a body
+/// with rims at 15 mm lost the wall and drove at 74 % of the commanded speed).
 pub fn rim_offset_m(robot: &RobotParams, physics: &PhysicsConfig) -> f64 {
-    robot.wheel_rim_offset_m.max(physics.wheel_width_m)
+    robot
+        .wheel_rim_offset_m
+        .max(physics.link_width_m / 2.0 + physics.wheel_width_m)
 }
 
-/// How much further a wheel's sphere reaches toward the wall than the rim edge of the disc it
-/// stands for, m (negative: less far), for a wheel whose centre is `lateral_m` from the
-/// mid-plane and `height_m` from the pipe's axis along the press direction: the sphere reaches
-/// √(h² + c²) + r, the rim edge (at c + w/2 from the mid-plane, r further along the press
-/// direction) √((c + w/2)² + (h + r)²).
-pub fn reach_difference_m(radius_m: f64, width_m: f64, lateral_m: f64, height_m: f64) -> f64 {
-    let sphere = lateral_m.hypot(height_m) + radius_m;
-    let rim = (lateral_m + width_m / 2.0).hypot(height_m + radius_m);
-    sphere - rim
+/// Why the control's robot and the plant's disagree on where the wheels touch, if they do by
+/// more than a millimetre: the zigzag is planned for rims at `robot.wheel_rim_offset_m`.
+pub fn rim_mismatch(robot: &RobotParams, physics: &PhysicsConfig) -> Option<String> {
+    let plant = rim_offset_m(robot, physics);
+    ((plant - robot.wheel_rim_offset_m).abs() > 0.001).then(|| {
+        format!(
+            "robot.wheel_rim_offset_m = {} m, but the physics plant's wheel rims are {plant} m from the mid-plane (beside links of physics.link_width_m = {} m, wheels of physics.wheel_width_m = {} m): set robot.wheel_rim_offset_m = {plant} (deploy/physics.toml does)",
+            robot.wheel_rim_offset_m, physics.link_width_m, physics.wheel_width_m
+        )
+    })
 }
 
 /// Generates the model of `robot` in `designed`'s pipe, standing at `start`.
@@ -229,7 +233,7 @@ pub fn generate(
     );
     let _ = writeln!(
         w,
-        "    <default class=\"wheel\"><joint armature=\"0.0001\" damping=\"0.001\"/><geom type=\"sphere\" rgba=\"0.15 0.15 0.15 1\"/></default>"
+        "    <default class=\"wheel\"><joint armature=\"0.0001\" damping=\"0.001\"/><geom type=\"cylinder\" rgba=\"0.15 0.15 0.15 1\"/></default>"
     );
     let _ = writeln!(w, "  </default>");
     let _ = writeln!(w, "  <worldbody>");
@@ -321,7 +325,8 @@ pub fn generate(
                 );
                 let _ = writeln!(
                     w,
-                    "{pad}    <geom name=\"{name}\" size=\"{r}\" mass=\"{}\"/>",
+                    "{pad}    <geom name=\"{name}\" size=\"{r} {}\" zaxis=\"0 1 0\" mass=\"{}\"/>",
+                    ww / 2.0,
                     physics.wheel_mass_kg
                 );
                 let _ = writeln!(w, "{pad}  </body>");

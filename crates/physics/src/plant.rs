@@ -297,6 +297,22 @@ impl Plant {
         body
     }
 
+    /// How many contacts of the last step are between a link (not a wheel) and the wall: a
+    /// body whose zigzag gave way jams on its links.
+    pub fn link_contacts(&self) -> usize {
+        let geom_body = self.data.model().geom_bodyid();
+        self.data
+            .contact()
+            .iter()
+            .filter(|c| {
+                [c.geom1, c.geom2].iter().any(|g| {
+                    let b = geom_body[*g as usize] as usize;
+                    self.ids.link_b.contains(&b)
+                })
+            })
+            .count()
+    }
+
     /// Which of axle `u`'s two wheels (active, passive) touch the wall in the last step.
     pub fn wheels_touching(&self, u: usize) -> [bool; 2] {
         let mut touching = [false; 2];
@@ -488,17 +504,15 @@ impl Physics {
         truth.header.tick = tick;
         truth.head_m = body.head_m.into();
         let r = self.robot.wheel_radius_m;
-        let bore_r = self.designed.bore.radius_m;
         for a in 0..n {
             truth.axle_m[a] = body.axle_m[a].into();
-            // Each wheel is a sphere: its reach beyond the wall is its centre's distance from
-            // the axis plus r, less the bore's radius.
-            let pen = self
-                .plant
-                .wheel_centres(a)
-                .iter()
-                .map(|c| self.designed.bore.radial(c).0 + r - bore_r)
-                .fold(f64::NEG_INFINITY, f64::max);
+            // The pair's outer rim edges, as the kinematic plant measures them.
+            let pen = self.designed.bore.wheel_penetration_m(
+                &body.axle_m[a],
+                &body.axle_direction(a),
+                r,
+                self.model.rim_offset_m,
+            );
             truth.penetration_m[a] = pen;
             self.worst_penetration_m = self.worst_penetration_m.max(pen);
         }

@@ -9,8 +9,16 @@ use pipesnake_physics::plant::{start_model, Physics, Plant};
 use pipesnake_servo::{Command, HoldCause, ServoBackend};
 use pipesnake_types::config::PhysicsConfig;
 
+/// The robot of the paper with its wheels' rims where the plant has them (beside the links).
+fn robot() -> RobotParams {
+    RobotParams {
+        wheel_rim_offset_m: 0.03,
+        ..Default::default()
+    }
+}
+
 fn case1() -> (RobotParams, DesignedRoute, scheduler::Plan) {
-    let robot = RobotParams::default();
+    let robot = robot();
     let d = Route::paper_case1().design(&robot).unwrap();
     let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
     let start = scheduler::Plan::initial(&p, &d.regions, 1.95).unwrap();
@@ -70,7 +78,7 @@ fn held_in_the_horizontal_pipe_the_robot_stays_braced() {
 }
 
 fn straight(length_m: f64) -> (RobotParams, DesignedRoute, SchedulerParams, scheduler::Plan) {
-    let robot = RobotParams::default();
+    let robot = robot();
     let mut route = Route::paper_case1();
     route.fittings = vec![pipesnake_control::route::Fitting::Straight { length_m }];
     let d = route.design(&robot).unwrap();
@@ -112,7 +120,8 @@ fn the_wheels_drive_the_braced_robot_along_a_straight_pipe() {
         t.header.tick = k + 1;
         sim.cycle(Command::Track(&t), k * 10_000_000, 0.01);
     }
-    let x1 = sim.ground_truth().unwrap().head_m[0];
+    let g = sim.ground_truth().unwrap();
+    let x1 = g.head_m[0];
     assert!(
         ((x1 - x0) - 0.175).abs() < 0.005,
         "moved {} m in 3.5 s at 0.05 m/s",
@@ -254,25 +263,6 @@ fn a_wheel_cannot_leave_the_pipe_through_its_wall() {
         "worst reach beyond the wall {:.2} mm under {PUSH_N} N",
         worst * 1e3
     );
-}
-
-/// The wheels are spheres standing for discs of the wheel's width: in a VU 200 bore the sphere
-/// reaches the wall within a millimetre of where the disc's rim edge does.
-#[test]
-fn a_sphere_wheel_reaches_the_wall_where_the_disc_would() {
-    let robot = RobotParams::default();
-    let physics = PhysicsConfig::default();
-    let rim = pipesnake_physics::model::rim_offset_m(&robot, &physics);
-    let c = rim - physics.wheel_width_m / 2.0;
-    // A wheel pressed against a 203 mm bore: its centre at the height where the disc touches.
-    let h = (0.1015f64.powi(2) - rim * rim).sqrt() - robot.wheel_radius_m;
-    let diff = pipesnake_physics::model::reach_difference_m(
-        robot.wheel_radius_m,
-        physics.wheel_width_m,
-        c,
-        h,
-    );
-    assert!(diff.abs() < 0.001, "{} mm", diff * 1e3);
 }
 
 #[test]

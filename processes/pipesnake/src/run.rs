@@ -165,6 +165,11 @@ pub fn prepare(
     if opts.driver == Driver::Physics {
         config.simulator.model = PlantModel::Physics;
     }
+    if config.simulator.model == PlantModel::Physics && opts.driver != Driver::Serial {
+        if let Some(why) = pipesnake_physics::model::rim_mismatch(&loaded.robot, &config.physics) {
+            return Err(Failure::input(why));
+        }
+    }
     if let Some(ts) = opts.time_scale {
         if !(ts.is_finite() && ts > 0.0 && ts <= 50.0) {
             return Err(Failure::input(format!(

@@ -1,0 +1,136 @@
+//! The paper's central claim on the physics plant: modules in the anti-slip zigzag hold the
+//! robot in a vertical pipe where eq. (13) says their friction bears its weight, and it slides
+//! where eq. (13) says it cannot (weaker joints).
+
+use pipesnake_control::fit::Fit;
+use pipesnake_control::forces::{analyze, ForceInput};
+use pipesnake_control::robot::RobotParams;
+use pipesnake_control::route::{DesignedRoute, Fitting, Route};
+use pipesnake_control::scheduler::{self, SchedulerParams};
+use pipesnake_physics::plant::Physics;
+use pipesnake_servo::{Command, ServoBackend};
+use pipesnake_types::config::PhysicsConfig;
+use pipesnake_types::messages::JointTargets;
+
+/// A pipe whose vertical part holds the whole body: 2 m along the ground, the elbow up, 3 m up.
+/// `press_margin_m` large enough that every pitch joint of the zigzag pushes at its torque
+/// limit, as eqs. (9)–(13) assume.
+fn vertical(robot: &RobotParams, press_margin_m: f64) -> (DesignedRoute, scheduler::Plan) {
+    let mut route = Route::paper_case1();
+    route.press_margin_m = press_margin_m;
+    route.fittings = vec![
+        Fitting::Straight { length_m: 2.0 },
+        Fitting::Elbow {
+            angle_rad: std::f64::consts::FRAC_PI_2,
+            radius_m: 0.15,
+            direction_rad: 0.0,
+        },
+        Fitting::Straight { length_m: 3.0 },
+    ];
+    let d = route.design(robot).unwrap();
+    let p = SchedulerParams::for_route(robot, &d, 0.02, 0.01);
+    let start = scheduler::Plan::initial(&p, &d.regions, 4.6).unwrap();
+    (d, start)
+}
+
+/// How far the braced robot slides down in `seconds` after gravity is on, m, and how many of
+/// its links then touch the wall.
+fn slide_m(joint_torque_nm: f64, friction: f64, seconds: f64) -> (f64, usize) {
+    let robot = RobotParams {
+        joint_torque_nm,
+        wheel_rim_offset_m: RIM_M,
+        ..Default::default()
+    };
+    let (d, start) = vertical(&robot, 0.02);
+    let physics = PhysicsConfig {
+        friction,
+        ..Default::default()
+    };
+    let mut sim = Physics::new(robot, d.clone(), physics, 4096, Fit::Paper, &start).unwrap();
+    let mut t = JointTargets::default();
+    t.set_from_control(&pipesnake_control::joints::joint_targets(
+        &d.curve, &start, &robot,
+    ));
+    t.wheel_rad_s = [0.0; pipesnake_control::MAX_UNITS];
+    let mut tick = 0;
+    let mut cycle = |sim: &mut Physics| {
+        tick += 1;
+        t.header.tick = tick;
+        sim.cycle(Command::Track(&t), tick * 10_000_000, 0.01);
+        sim.ground_truth().unwrap().head_m[2]
+    };
+    // Gravity ramps up over the first second; let the zigzag settle for two.
+    for _ in 0..200 {
+        cycle(&mut sim);
+    }
+    let z0 = cycle(&mut sim);
+    let mut z = z0;
+    for _ in 0..(seconds / 0.01) as usize {
+        z = cycle(&mut sim);
+    }
+    (z0 - z, sim.plant().link_contacts())
+}
+
+/// The wheels' rim offset, the plant's (rims beside the 30 mm links) and the control's alike.
+const RIM_M: f64 = 0.03;
+
+fn eq13(joint_torque_nm: f64, friction: f64) -> (bool, f64) {
+    let robot = RobotParams::default();
+    // The zigzag's pitch angle θ in the 203 mm bore as its wheels' rims see it
+    // (sin Ψ_c = (D_eff − 2r)/2l, θ = Ψ_c).
+    let d_eff = 2.0 * (0.1015f64.powi(2) - RIM_M * RIM_M).sqrt();
+    let theta = ((d_eff - 2.0 * robot.wheel_radius_m) / (2.0 * robot.link_length_m)).asin();
+    let r = analyze(&ForceInput {
+        modules: 5,
+        anti_slip_modules: 5,
+        joint_torque_nm,
+        wheel_torque_nm: robot.wheel_torque_nm,
+        friction_coefficient: friction,
+        mass_kg: robot.mass_kg,
+        link_length_m: robot.link_length_m,
+        wheel_radius_m: robot.wheel_radius_m,
+        theta_rad: theta,
+    })
+    .unwrap();
+    (r.no_slip, r.friction_force_n / r.weight_n)
+}
+
+#[test]
+fn the_zigzag_holds_where_eq13_says_and_slides_where_it_does_not() {
+    let mut rows = vec![];
+    for (tau, mu) in [
+        (7.3, 0.8),
+        (7.3, 0.6),
+        (2.0, 0.6),
+        (1.0, 0.6),
+        (0.5, 0.8),
+        (0.2, 0.6),
+    ] {
+        let (holds, margin) = eq13(tau, mu);
+        let (slide, jammed) = slide_m(tau, mu, 10.0);
+        eprintln!(
+            "τ {tau} N·m, μ {mu}: eq. 13 friction/weight {margin:.2} ({}), physics slid {:.1} mm in 10 s, {jammed} link contacts",
+            if holds { "holds" } else { "slips" },
+            slide * 1e3
+        );
+        rows.push((tau, mu, holds, margin, slide, jammed));
+    }
+    // Clear of eq. 13's threshold (friction at least 1.5× the weight, or at most 2/3 of it) the
+    // plant agrees with it: it holds (slides under 5 mm in 10 s) where eq. 13 holds and slides
+    // where it does not. Measured: 1.4 and 1.2 mm at ×4.60 and ×3.45; 0.53–0.75 m at ×0.47,
+    // ×0.31 and ×0.09; at the threshold (×0.94) 5.8 mm.
+    for &(tau, mu, holds, margin, slide, jammed) in &rows {
+        if holds && margin >= 1.5 {
+            assert!(
+                slide < 0.005,
+                "τ {tau}, μ {mu}: eq. 13 holds ×{margin:.2}, slid {slide} m"
+            );
+        }
+        if !holds && margin <= 0.67 {
+            assert!(
+                slide > 0.005,
+                "τ {tau}, μ {mu}: eq. 13 slips ×{margin:.2}, held ({slide} m, {jammed} link contacts)"
+            );
+        }
+    }
+}
