@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Installs pipesnake under systemd: binaries to $PREFIX/bin (/usr/local/bin), config to
+# Installs pipesnake under systemd: binaries to $PREFIX/bin (/usr/local/bin), MuJoCo's library
+# to $PREFIX/lib/pipesnake, config to
 # /etc/pipesnake, units and their shared sandboxing drop-in to /etc/systemd/system, and the
 # `pipesnake` system user the units run as. Run from the repository after
 # `cargo build --release --workspace`.
@@ -12,7 +13,7 @@ cd "$(dirname "$0")/.."
 prefix=${PREFIX:-/usr/local}
 root=${DESTDIR:-}
 units="$root/etc/systemd/system"
-install -d "$prefix/bin" "$root/etc/pipesnake/scenarios" "$units/pipesnake-.service.d"
+install -d "$prefix/bin" "$prefix/lib/pipesnake" "$root/etc/pipesnake/scenarios" "$units/pipesnake-.service.d"
 if [ -z "$root" ]; then
   # The units' user: in dialout for the serial port, in input for the gamepad.
   getent group pipesnake >/dev/null || groupadd --system pipesnake
@@ -25,6 +26,9 @@ fi
 for b in pipesnake pipesnake-input pipesnake-planner pipesnake-kinematics pipesnake-simulator pipesnake-servo-driver pipesnake-logger; do
   install -m 0755 "target/release/$b" "$prefix/bin/$b"
 done
+# MuJoCo for the physics plant, where the binaries' rpath looks for it ($ORIGIN/../lib/pipesnake).
+install -m 0644 .deps/mujoco/lib/libmujoco.so.3.17.0 "$prefix/lib/pipesnake/"
+ln -sf libmujoco.so.3.17.0 "$prefix/lib/pipesnake/libmujoco.so"
 [ -e "$root/etc/pipesnake/stack.toml" ] || install -m 0644 deploy/stack.toml "$root/etc/pipesnake/stack.toml"
 install -m 0644 deploy/scenarios/*.toml "$root/etc/pipesnake/scenarios/"
 printf 'PIPESNAKE_CONFIG=/etc/pipesnake/stack.toml\n' > "$root/etc/pipesnake/env"

@@ -122,3 +122,44 @@ fn every_unit_is_sandboxed_and_only_kinematics_holds_privileges() {
         );
     }
 }
+
+/// The installed binaries find MuJoCo where install.sh put it, through their own rpath
+/// (`$ORIGIN/../lib/pipesnake`), with no variable set and the build tree's copy out of reach.
+#[test]
+fn the_installed_plant_loads_mujoco_from_the_install() {
+    let dir = temp_dir("deploy-mujoco");
+    install(&dir);
+    let bin = dir.join("usr/bin/pipesnake-simulator");
+    let out = Command::new("ldd")
+        .arg(&bin)
+        .env_remove("LD_LIBRARY_PATH")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .find(|l| l.contains("libmujoco"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(
+        line.contains(&format!(
+            "{}",
+            dir.join("usr/bin/../lib/pipesnake").display()
+        )),
+        "{line}"
+    );
+    // And it runs: the installed CLI exports a model (MuJoCo loads it).
+    let xml = dir.join("case1.xml");
+    let out = Command::new(dir.join("usr/bin/pipesnake"))
+        .args(["sim", "export", "--scenario"])
+        .arg(root().join("deploy/scenarios/case1.toml"))
+        .arg("--out")
+        .arg(&xml)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(xml.exists());
+}

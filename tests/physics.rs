@@ -17,8 +17,10 @@ fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its
             "physics",
             "--time-scale",
             "1",
-            "--scenario",
+            "--config",
         ])
+        .arg(root().join("deploy/physics.toml"))
+        .arg("--scenario")
         .arg(scenario("case1"))
         .arg("--log-dir")
         .arg(&dir)
@@ -28,6 +30,12 @@ fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_ne!(
+        out.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let s = summary(&dir);
     assert_eq!(s["plant"], "physics", "{s}");
     // The plan went all the way through the elbow.

@@ -865,9 +865,11 @@ pub struct PhysicsConfig {
     pub joint_damping_nm_s_per_rad: f64,
     /// Reflected rotor inertia of a servo (200:1 gear), kg·m².
     pub joint_armature_kg_m2: f64,
-    /// Velocity gain of a wheel servo, N·m·s/rad: a wheel commanded to speed 0 holds its share
-    /// of a braced robot's weight with it (at 100 the braced robot of `tests/hold.rs` slides
-    /// 1.3 mm in 10 s; at 3 it creeps 3.3 mm/s on turning wheels).
+    /// Velocity gain of a wheel servo, N·m·s/rad. Compliant (3): wheels on opposite walls whose
+    /// speeds disagree a little give way instead of fighting at full torque (at 100, case 1's
+    /// wheels fought, lost the wall and the robot slid back out of the elbow). A velocity servo
+    /// at speed 0 does not hold a load, though: braced in a vertical pipe on wheels commanded
+    /// to 0 the robot creeps down about 3.3 mm/s (at 100: 1.3 mm in 10 s).
     pub wheel_gain_nm_s_per_rad: f64,
     /// Boxes around the pipe's circumference in its wall model.
     pub wall_boxes: u32,
@@ -899,7 +901,7 @@ impl Default for PhysicsConfig {
             joint_stiffness_nm_per_rad: 60.0,
             joint_damping_nm_s_per_rad: 1.0,
             joint_armature_kg_m2: 0.01,
-            wheel_gain_nm_s_per_rad: 100.0,
+            wheel_gain_nm_s_per_rad: 3.0,
             wall_boxes: 24,
             wall_ring_angle_rad: 5f64.to_radians(),
             wall_thickness_m: 0.03,

@@ -4,8 +4,8 @@
 //!   joints, actuators, bodies and geoms by name once, and steps it. Not on the stack's per-tick
 //!   hot path (that is kinematics); it allocates nothing per step either.
 //! * [`Physics`] is the backend: a cycle applies the command (joint targets to the position
-//!   servos, wheel speeds through the belts to the active wheels; the safe state holds every
-//!   joint where it is with torque on and brakes the wheels), steps the plant, and reads the
+//!   servos, wheel speeds through the belts to the active wheels; the safe state keeps every
+//!   joint's last goal with torque on — a braced zigzag keeps pressing — and stops the wheels), steps the plant, and reads the
 //!   servos back the way a Dynamixel reports them (positions quantised to the resolution,
 //!   measured speeds, load as a fraction of stall torque; a wheel servo reports its motor's
 //!   side of the belt).
@@ -173,6 +173,13 @@ impl Plant {
             if u > 0 {
                 self.data.ctrl_mut()[self.ids.wheel_a[u]] = 0.0;
             }
+        }
+    }
+
+    /// Sets every wheel's speed to 0; the joints keep their goals.
+    pub fn stop_wheels(&mut self) {
+        for u in 1..self.units {
+            self.data.ctrl_mut()[self.ids.wheel_a[u]] = 0.0;
         }
     }
 
@@ -624,8 +631,10 @@ impl ServoBackend for Physics {
             }
             Command::Hold(_) => {
                 self.safe_ticks += 1;
+                // The joints keep their last goals (a braced zigzag keeps pressing, as the
+                // Dynamixel driver's hold does); the wheels stop.
                 if !self.holding {
-                    self.plant.hold_here();
+                    self.plant.stop_wheels();
                     self.holding = true;
                 }
                 if let Some(at) = &mut self.plant_tick {

@@ -42,8 +42,11 @@ fn slide_m(joint_torque_nm: f64, friction: f64, seconds: f64) -> (f64, usize) {
         ..Default::default()
     };
     let (d, start) = vertical(&robot, 0.02);
+    // Eq. (13) is about the wall's friction on wheels that do not turn: the wheels are braked
+    // (a stiff wheel servo at speed 0; the default, compliant one creeps about 3.3 mm/s).
     let physics = PhysicsConfig {
         friction,
+        wheel_gain_nm_s_per_rad: 100.0,
         ..Default::default()
     };
     let mut sim = Physics::new(robot, d.clone(), physics, 4096, Fit::Paper, &start).unwrap();

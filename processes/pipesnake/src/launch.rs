@@ -42,7 +42,12 @@ pub fn launch(config: &Path, units: Option<&Path>, driver: Driver) -> Result {
         )));
     }
     if let Some(s) = &cfg.scenario {
-        Scenario::load(s, &cfg.robot).map_err(Failure::input)?;
+        let loaded = Scenario::load(s, &cfg.robot).map_err(Failure::input)?;
+        if physics && driver == Driver::Physics {
+            if let Some(why) = pipesnake_physics::model::rim_mismatch(&loaded.robot, &cfg.physics) {
+                return Err(Failure::input(format!("{}: {why}", config.display())));
+            }
+        }
     }
     let units: Vec<_> = load_units(units)?
         .into_iter()
