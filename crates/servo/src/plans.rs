@@ -78,7 +78,17 @@ mod tests {
         for t in 7..(7 + PLAN_RING as u64) {
             r.observe(&plan(t));
         }
-        assert_eq!(r.of(3).unwrap().header.tick, 7 + PLAN_RING as u64 - 1);
-        assert_eq!(r.of(40).unwrap().header.tick, 40);
+        let newest = 7 + PLAN_RING as u64 - 1;
+        assert_eq!(
+            r.of(3).unwrap().header.tick,
+            newest,
+            "3 is gone: the newest"
+        );
+        assert_eq!(r.of(newest).unwrap().header.tick, newest);
+        assert_eq!(
+            r.of(newest + 2).unwrap().header.tick,
+            newest,
+            "not yet seen"
+        );
     }
 }
