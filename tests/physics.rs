@@ -72,12 +72,26 @@ fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its
             .find(|p| p.header.tick == tick)
             .map(|p| p.head_s_m)
     };
-    let lag = plan_at(last.header.tick).map(|p| p - last.head_s_m);
+    // `run` judges the last ground truth it saw when the plan finished (the logger records a
+    // little more after that, while the robot keeps losing ground): the log's ground truth at
+    // that tick shows the same lag.
+    let finished_tick = plans
+        .iter()
+        .find(|p| p.finished == 1)
+        .map(|p| p.header.tick)
+        .expect("the plan finished");
+    let at_end = truth
+        .iter()
+        .rev()
+        .find(|t| t.header.tick <= finished_tick)
+        .unwrap();
     let reported = s["final_head_lag_m"].as_f64().unwrap();
-    if let Some(lag) = lag {
+    if let Some(plan_s) = plan_at(at_end.header.tick) {
+        let lag = plan_s - at_end.head_s_m;
         assert!(
             (lag - reported).abs() < 0.02,
-            "log {lag} m, summary {reported} m"
+            "log {lag} m at tick {}, summary {reported} m",
+            at_end.header.tick
         );
     }
     let bound = 0.05;
