@@ -344,25 +344,19 @@ pub fn generate(
     let _ = writeln!(w, "  <actuator>");
     let kp = physics.joint_stiffness_nm_per_rad;
     let tj = robot.joint_torque_nm;
-    for i in 1..=n {
+    let position = |w: &mut String, joint: String, limit_rad: f64| {
         let _ = writeln!(
             w,
-            "    <position name=\"{0}\" joint=\"{0}\" kp=\"{kp}\" forcerange=\"{1} {tj}\" ctrlrange=\"{2} {3}\"/>",
-            names::yaw(i),
+            "    <position name=\"{joint}\" joint=\"{joint}\" kp=\"{kp}\" forcerange=\"{} {tj}\" ctrlrange=\"{} {limit_rad}\"/>",
             -tj,
-            -robot.yaw_limit_rad,
-            robot.yaw_limit_rad
+            -limit_rad
         );
+    };
+    for i in 1..=n {
+        position(w, names::yaw(i), robot.yaw_limit_rad);
     }
     for i in 1..n {
-        let _ = writeln!(
-            w,
-            "    <position name=\"{0}\" joint=\"{0}\" kp=\"{kp}\" forcerange=\"{1} {tj}\" ctrlrange=\"{2} {3}\"/>",
-            names::pitch(i),
-            -tj,
-            -robot.pitch_limit_rad,
-            robot.pitch_limit_rad
-        );
+        position(w, names::pitch(i), robot.pitch_limit_rad);
     }
     for i in 2..=n {
         let _ = writeln!(

@@ -135,24 +135,18 @@ fn the_wheels_drive_the_braced_robot_along_a_straight_pipe() {
 fn the_same_targets_give_bit_identical_ground_truth() {
     let (robot, d, start) = case1();
     let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
-    let mut a = Physics::new(
-        robot,
-        d.clone(),
-        PhysicsConfig::default(),
-        4096,
-        Fit::Paper,
-        &start,
-    )
-    .unwrap();
-    let mut b = Physics::new(
-        robot,
-        d.clone(),
-        PhysicsConfig::default(),
-        4096,
-        Fit::Paper,
-        &start,
-    )
-    .unwrap();
+    let new = || {
+        Physics::new(
+            robot,
+            d.clone(),
+            PhysicsConfig::default(),
+            4096,
+            Fit::Paper,
+            &start,
+        )
+        .unwrap()
+    };
+    let (mut a, mut b) = (new(), new());
     let op = scheduler::Operator {
         head_speed_m_s: 0.05,
         omega_add_rad_s: 0.0,
