@@ -136,3 +136,34 @@ fn dxl_scan_and_set_against_the_emulator() {
     pipesnake_e2e::kill(emu.id() as i32, libc::SIGTERM);
     let _ = emu.wait();
 }
+
+#[test]
+fn dxl_scan_asks_again_when_a_reply_is_lost() {
+    // Servo 7 drops every second reply: a scan that asked once would miss it or its model.
+    let dir = pipesnake_e2e::temp_dir("dxl-lossy");
+    let (mut emu, link) = pipesnake_e2e::start_emulator_with(2, &dir, &["--fault", "7:drop=2"]);
+    let out = Command::new(bin_dir().join("pipesnake"))
+        .args([
+            "dxl",
+            "scan",
+            "--baud",
+            "1000000",
+            "--protocol",
+            "2",
+            "--max-id",
+            "12",
+        ])
+        .arg("--port")
+        .arg(&link)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("12 servo(s) found"), "{text}");
+    assert!(
+        text.contains("id   7  model  311 (MX-64)  protocol 2"),
+        "{text}"
+    );
+    pipesnake_e2e::kill(emu.id() as i32, libc::SIGTERM);
+    let _ = emu.wait();
+}

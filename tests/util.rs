@@ -151,7 +151,12 @@ pub fn kill(pid: i32, signal: i32) {
 
 /// Starts `pipesnake dxl emulate` for `protocol` with its pty linked at `<dir>/ttyDXL`; returns
 /// it once the link exists (or panics after 2 s). Its stdin takes fault commands (`cut`, ...).
-pub fn start_emulator(protocol: u8, dir: &Path) -> (Child, PathBuf) {
+pub fn start_emulator(protocol: u8, dir: &Path) -> (Emulator, PathBuf) {
+    start_emulator_with(protocol, dir, &[])
+}
+
+/// As [`start_emulator`], with more `dxl emulate` flags (e.g. `--fault 7:drop=2`).
+pub fn start_emulator_with(protocol: u8, dir: &Path, extra: &[&str]) -> (Emulator, PathBuf) {
     let link = dir.join("ttyDXL");
     let emu = std::process::Command::new(bin_dir().join("pipesnake"))
         .args([
@@ -162,10 +167,12 @@ pub fn start_emulator(protocol: u8, dir: &Path) -> (Child, PathBuf) {
             "--link",
         ])
         .arg(&link)
+        .args(extra)
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .spawn()
         .unwrap();
+    let emu = Emulator(emu);
     for _ in 0..200 {
         if link.exists() {
             return (emu, link);
@@ -173,4 +180,30 @@ pub fn start_emulator(protocol: u8, dir: &Path) -> (Child, PathBuf) {
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
     panic!("the emulator did not create {} within 2 s", link.display());
+}
+
+/// A running `pipesnake dxl emulate`, stopped when dropped: a failing test must not leave an
+/// emulator behind holding the test harness's output pipe open.
+pub struct Emulator(pub Child);
+
+impl std::ops::Deref for Emulator {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Emulator {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        if matches!(self.0.try_wait(), Ok(None)) {
+            let _ = self.0.kill();
+        }
+        let _ = self.0.wait();
+    }
 }

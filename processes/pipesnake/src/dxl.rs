@@ -28,6 +28,22 @@ fn open(port: &Path, baud: u32, protocol: u8) -> Result<Bus<Box<dyn serialport::
     Ok(Bus::new(sp, p, baud))
 }
 
+/// Times a scan asks an id before it counts it absent: one reply lost to noise or a late
+/// reply on a busy host must not hide a servo (a late reply is discarded by id, never misread).
+const SCAN_TRIES: usize = 3;
+
+/// The first success of up to `tries` calls of `f`, or the last failure.
+fn retried<T, E>(tries: usize, mut f: impl FnMut() -> Result<T, E>) -> Result<T, E> {
+    let mut last = f();
+    for _ in 1..tries {
+        if last.is_ok() {
+            break;
+        }
+        last = f();
+    }
+    last
+}
+
 /// Pings ids 0..=max_id at each baud and protocol; prints what answers.
 pub fn scan(port: &Path, bauds: &[u32], protocols: &[u8], max_id: u8) -> Result<()> {
     let mut found = 0;
@@ -36,18 +52,20 @@ pub fn scan(port: &Path, bauds: &[u32], protocols: &[u8], max_id: u8) -> Result<
             let mut bus = open(port, baud, protocol)?;
             bus.margin_us = 1_500;
             for id in 0..=max_id.min(252) {
-                if bus.ping(id).is_ok() {
-                    let model = bus
-                        .read(id, 0, 2)
-                        .map(|s| u16::from_le_bytes([s.params[0], s.params[1]]))
-                        .unwrap_or(0);
-                    let name = match model {
-                        table::MODEL_MX64_V1 | table::MODEL_MX64_V2 => "MX-64",
-                        _ => "unknown model",
+                if retried(SCAN_TRIES, || bus.ping(id)).is_ok() {
+                    let model = match retried(SCAN_TRIES, || bus.read(id, 0, 2)) {
+                        Ok(s) if s.params.len() == 2 => {
+                            let m = u16::from_le_bytes([s.params[0], s.params[1]]);
+                            let name = match m {
+                                table::MODEL_MX64_V1 | table::MODEL_MX64_V2 => "MX-64",
+                                _ => "unknown model",
+                            };
+                            format!("model {m:4} ({name})")
+                        }
+                        Ok(s) => format!("model unreadable ({} bytes)", s.params.len()),
+                        Err(f) => format!("model unreadable ({f:?})"),
                     };
-                    println!(
-                        "id {id:3}  model {model:4} ({name})  protocol {protocol}  {baud} bps"
-                    );
+                    println!("id {id:3}  {model}  protocol {protocol}  {baud} bps");
                     found += 1;
                 }
             }
