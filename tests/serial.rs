@@ -24,13 +24,22 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
 
 /// `pipesnake run` of case 1 through the servo-driver on protocol 1.0 at `link`, started.
 fn start_serial_run(link: &std::path::Path, logs: &std::path::Path) -> std::process::Child {
+    start_serial_run_on(1, link, logs)
+}
+
+/// As [`start_serial_run`], on Dynamixel protocol `protocol`.
+fn start_serial_run_on(
+    protocol: u8,
+    link: &std::path::Path,
+    logs: &std::path::Path,
+) -> std::process::Child {
     std::process::Command::new(bin_dir().join("pipesnake"))
         .args([
             "run",
             "--driver",
             "serial",
             "--protocol",
-            "1",
+            &protocol.to_string(),
             "--time-scale",
             "2",
             "--scenario",
@@ -57,11 +66,21 @@ fn assert_finished(out: &std::process::Output) {
 
 #[test]
 fn a_bus_cut_mid_run_holds_the_robot_and_fails_the_run() {
+    bus_cut(1);
+}
+
+#[test]
+fn a_bus_cut_on_protocol_2_holds_the_robot_and_fails_the_run() {
+    bus_cut(2);
+}
+
+/// The bus cut for 2 s of wall time mid-climb, then restored, on `protocol`.
+fn bus_cut(protocol: u8) {
     let _one = one_at_a_time();
-    let dir = temp_dir("bus-cut");
-    let (mut emu, link) = start_emulator(1, &dir);
+    let dir = temp_dir(&format!("bus-cut-{protocol}"));
+    let (mut emu, link) = start_emulator(protocol, &dir);
     let logs = dir.join("logs");
-    let child = start_serial_run(&link, &logs);
+    let child = start_serial_run_on(protocol, &link, &logs);
     let prefix = prefix(&logs);
     wait_for_head(&prefix, 2.05, Duration::from_secs(120));
     let control = emu.stdin.as_mut().unwrap();
@@ -117,6 +136,63 @@ fn a_bus_cut_mid_run_holds_the_robot_and_fails_the_run() {
     let last = servos.last().unwrap();
     assert!(last.servos().all(|(_, r)| r.faults >= 50), "{last:?}");
     assert!(!last.blind() && last.safe_state == 0 || plans.last().unwrap().finished == 1);
+}
+
+#[test]
+fn a_servo_that_shuts_itself_down_is_named_held_on_and_ends_the_run() {
+    let _one = one_at_a_time();
+    let dir = temp_dir("shutdown");
+    let (mut emu, link) = start_emulator(2, &dir);
+    let logs = dir.join("logs");
+    let child = start_serial_run_on(2, &link, &logs);
+    let prefix = prefix(&logs);
+    wait_for_head(&prefix, 2.05, Duration::from_secs(120));
+    // Servo id 15 is pitch 4 (default ids: yaw i -> i, pitch i -> 11 + i, wheel i -> 20 + i),
+    // bending the body into the climb: its overload alarm switches its torque off.
+    writeln!(emu.stdin.as_mut().unwrap(), "shutdown 15").unwrap();
+    let out = finish(child);
+    assert_eq!(out.status.code(), Some(1), "the run must fail");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let s = summary(&logs);
+    let reason = s["reason"].as_str().unwrap();
+    assert!(
+        stdout.contains("NOT finished") && reason.contains("shut itself down"),
+        "{stdout}"
+    );
+    let records = log(&logs);
+    let servos: Vec<ServoState> = messages(&records, "servo_state");
+    let first_down = servos
+        .iter()
+        .position(|st| st.shut_down().is_some())
+        .expect("no servo state reports the shutdown");
+    let name = servos[first_down].shut_down().unwrap().to_string();
+    assert_eq!(name, "pitch 4");
+    assert!(
+        reason.contains(&format!("servo {name}")),
+        "{reason} vs {name}"
+    );
+    // Only that servo is off: every other joint keeps its torque (never limp).
+    for st in &servos[first_down..] {
+        let off: Vec<String> = st
+            .servos()
+            .filter(|(_, r)| r.present != 0 && r.torque_on == 0)
+            .map(|(n, _)| n.to_string())
+            .collect();
+        assert_eq!(off, vec![name.clone()], "tick {}", st.header.tick);
+    }
+    // The planner held from the shutdown on, the head still, for the record's second.
+    let plans: Vec<Plan> = messages(&records, "plan");
+    let held: Vec<&Plan> = plans
+        .iter()
+        .skip_while(|p| p.hold != HoldReason::ServoShutdown as u8)
+        .collect();
+    assert!(held.len() >= 100, "{} plans held", held.len());
+    assert!(held
+        .iter()
+        .all(|p| p.hold == HoldReason::ServoShutdown as u8 && p.head_s_m == held[0].head_s_m));
+    assert!(plans.last().unwrap().finished == 0);
+    kill(emu.id() as i32, libc::SIGTERM);
+    let _ = emu.wait();
 }
 
 #[test]

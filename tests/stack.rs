@@ -500,7 +500,19 @@ fn killed_logger_leaves_a_readable_file_and_its_successor_a_new_one() {
     let pid = pid_of("pipesnake-logger", &dir).expect("the logger is not running");
     kill(pid, libc::SIGKILL);
     let out = finish(child);
-    let s = assert_finished(&out, &dir);
+    // The robot got to the end, but what came while no logger ran is in no file: the run is not
+    // on record, and says so.
+    assert_eq!(out.status.code(), Some(1));
+    let s = summary(&dir);
+    assert_eq!(s["finished"], false, "{s}");
+    assert_eq!(s["regions_passed"], s["regions_total"], "{s}");
+    assert!(
+        s["reason"]
+            .as_str()
+            .unwrap()
+            .contains("the logger restarted 1 time"),
+        "{s}"
+    );
     let first = std::path::PathBuf::from(s["log"].as_str().unwrap());
     // Our reader: everything up to the last synced chunk, the tear named.
     let (records, torn) = pipesnake_log::read(&first).unwrap();
@@ -524,6 +536,173 @@ fn killed_logger_leaves_a_readable_file_and_its_successor_a_new_one() {
     assert!(matches!(records.last(), Some(Record::Summary { .. })));
     let later: Vec<Plan> = messages(&records, "plan");
     assert!(later.first().unwrap().header.tick > plans.last().unwrap().header.tick);
+    // The two files verify as one log, across the hole between them.
+    let out = pipesnake_e2e::pipesnake(&["replay", "--verify", first.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("2 files, 1 hole(s) between them"), "{text}");
+    let verified: usize = text
+        .lines()
+        .find(|l| l.contains("plans re-planned"))
+        .and_then(|l| l.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    assert_eq!(verified, plans.len() + later.len() - 1, "{text}");
+}
+
+/// A file system of `size`, mounted at `at` for as long as it lives (tmpfs: needs root, which the
+/// CI machine and this one give the tests). A real full disk, not a mock of one.
+struct Tmpfs(std::path::PathBuf);
+
+impl Tmpfs {
+    fn mount(at: &std::path::Path, size: &str) -> Tmpfs {
+        std::fs::create_dir_all(at).unwrap();
+        let out = std::process::Command::new("mount")
+            .args([
+                "-t",
+                "tmpfs",
+                "-o",
+                &format!("size={size}"),
+                "pipesnake-e2e",
+            ])
+            .arg(at)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "mounting a tmpfs at {} (the test needs root): {}",
+            at.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Tmpfs(at.to_path_buf())
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount")
+            .arg("-l")
+            .arg(&self.0)
+            .status();
+    }
+}
+
+/// The logger's newest `Health` that satisfies `pred`, waited for.
+fn wait_for_logger(
+    prefix: &str,
+    timeout: Duration,
+    pred: impl Fn(&pipesnake_types::messages::Health) -> bool,
+) -> pipesnake_types::messages::Health {
+    use pipesnake_types::codes::ProcessKind;
+    let ipc = pipesnake_runtime::Ipc::new(prefix, "e2e-health").unwrap();
+    let mut health = ipc
+        .subscriber::<pipesnake_types::messages::Health>(64)
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    loop {
+        let mut found = None;
+        health
+            .drain(|h| {
+                if h.process() == Ok(ProcessKind::Logger) && pred(h) {
+                    found = Some(*h);
+                }
+            })
+            .unwrap();
+        if let Some(h) = found {
+            return h;
+        }
+        assert!(t0.elapsed() < timeout, "the logger never reported that");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_full_disk_degrades_the_logger_never_the_robot_and_fails_the_run() {
+    use pipesnake_types::codes::ProcessState;
+    let dir = temp_dir("disk-full");
+    let logs = dir.join("disk");
+    let _disk = Tmpfs::mount(&logs, "12m");
+    // 11 MiB of ballast leaves about 1 MiB for the log: full a few seconds into case 1.
+    let ballast = logs.join("ballast");
+    std::fs::write(&ballast, vec![0u8; 11 << 20]).unwrap();
+    let base = dir.join("base.toml");
+    std::fs::write(&base, "[logger]\nresume_free_bytes = 2097152\n").unwrap();
+    let child = std::process::Command::new(bin_dir().join("pipesnake"))
+        .args(["run", "--scenario"])
+        .arg(scenario("case1"))
+        .arg("--log-dir")
+        .arg(&logs)
+        .arg("--config")
+        .arg(&base)
+        .args(["--time-scale", &SCALE.to_string()])
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let prefix = prefix(&logs);
+    // The disk fills: the logger says it is degraded, counting what it cannot write.
+    let down = wait_for_logger(&prefix, Duration::from_secs(60), |h| {
+        h.state() == Ok(ProcessState::Degraded) && h.faults > 0
+    });
+    // Room again: it goes on in a new file, and stops counting.
+    std::fs::remove_file(&ballast).unwrap();
+    let up = wait_for_logger(&prefix, Duration::from_secs(10), |h| {
+        h.state() == Ok(ProcessState::Running) && h.faults > down.faults
+    });
+    let out = finish(child);
+    let s = summary(&logs);
+    // The robot was never held for it: it reached the end, every fitting passed, within bounds.
+    assert_eq!(s["regions_passed"], s["regions_total"], "{s}");
+    assert_eq!(s["fault_hold_ticks"], 0, "{s}");
+    assert!(s["sim_duration_s"].as_f64().unwrap() < 120.0, "{s}");
+    assert!(s["worst_penetration_m"].as_f64().unwrap() < 0.05, "{s}");
+    // No crash loop, and a run whose log has a hole is not reported as finished.
+    assert!(
+        s["restarts"].get("pipesnake-logger.service").is_none(),
+        "{s}"
+    );
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(s["finished"], false, "{s}");
+    // Every cause named: the logger's hole, and the planner's state file, on the same disk.
+    let reason = s["reason"].as_str().unwrap();
+    assert!(reason.contains("the logger could not write"), "{s}");
+    assert!(reason.contains("the planner counted"), "{s}");
+    // The first file reads to its last whole chunk; the second is complete, and its summary
+    // counts what was not written.
+    let first = std::path::PathBuf::from(s["log"].as_str().unwrap());
+    let (records, _torn) = pipesnake_log::read(&first).unwrap();
+    let plans: Vec<Plan> = messages(&records, "plan");
+    assert!(plans.len() > 50, "{} plans in the first file", plans.len());
+    let second = first.with_extension("1.mcap");
+    let (records, torn) = pipesnake_log::read(&second).unwrap();
+    assert_eq!(torn, None);
+    let Some(Record::Summary { topics }) = records.last() else {
+        panic!("the second file has no summary");
+    };
+    let unrecorded: u64 = topics.iter().map(|t| t.unrecorded).sum();
+    assert!(unrecorded >= up.faults, "{topics:?}");
+    let plan = topics.iter().find(|t| t.topic == "plan").unwrap();
+    assert!(plan.unrecorded > 0, "{topics:?}");
+    // Each plan was written or counted: none vanished unaccounted.
+    let later: Vec<Plan> = messages(&records, "plan");
+    let out = pipesnake_e2e::pipesnake(&["replay", "--verify", first.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("2 files, 1 hole(s) between them"), "{text}");
+    assert_eq!(
+        plans.len() as u64 + later.len() as u64 + plan.unrecorded,
+        plan.messages,
+        "{topics:?}"
+    );
 }
 
 #[test]

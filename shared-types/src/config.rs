@@ -814,6 +814,9 @@ pub struct LoggerConfig {
     pub dir: PathBuf,
     /// Flush to disk at this interval, s.
     pub sync_interval_s: f64,
+    /// After a write failed (a full disk), the logger starts a new file only once the log's
+    /// file system has this many bytes free again, B (checked every second).
+    pub resume_free_bytes: u64,
 }
 
 impl Default for LoggerConfig {
@@ -821,6 +824,7 @@ impl Default for LoggerConfig {
         LoggerConfig {
             dir: PathBuf::from("logs"),
             sync_interval_s: 1.0,
+            resume_free_bytes: 16 << 20,
         }
     }
 }
@@ -835,7 +839,17 @@ impl LoggerConfig {
             0.0,
             true,
             3600.0,
-        )
+        )?;
+        if self.resume_free_bytes < 1 << 20 {
+            return Err(FieldError::new(
+                join(at, "resume_free_bytes"),
+                format!(
+                    "{} is invalid: at least 1048576 (1 MiB), or a logger that resumes writes the disk full again at once",
+                    self.resume_free_bytes
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -68,6 +68,10 @@ pub struct TopicStats {
     pub gaps: u64,
     /// Times a publisher started its sequence again (a restarted process).
     pub restarts: u64,
+    /// Messages received but not written: the log could not be written (a full disk) when they
+    /// came. Counted over the logger's life, so a later file's summary covers earlier files.
+    #[serde(default)]
+    pub unrecorded: u64,
 }
 
 impl PartialEq for Record {
@@ -116,11 +120,20 @@ pub fn header_of(msg: &RawValue) -> Option<(Header, Option<u8>)> {
 /// A logging error.
 pub type Error = mcap::McapError;
 
-/// Writes a run's MCAP file.
+/// Uncompressed bytes at which the writer closes a chunk on its own.
+pub const CHUNK_BYTES: u64 = 1 << 20;
+
+/// Writes a run's MCAP file. It closes chunks itself (at [`CHUNK_BYTES`] and at each
+/// [`Writer::flush`]), so it knows which messages are only in the open chunk: those a file that
+/// ends now (a full disk, a kill) loses ([`Writer::unwritten`]).
 pub struct Writer<W: Write + Seek> {
     mcap: mcap::Writer<W>,
     channels: HashMap<String, u16>,
     sequence: u32,
+    /// Messages per channel in the open chunk.
+    open: HashMap<u16, u64>,
+    /// Their JSON bytes.
+    open_bytes: u64,
 }
 
 impl<W: Write + Seek> Writer<W> {
@@ -128,7 +141,7 @@ impl<W: Write + Seek> Writer<W> {
     pub fn new(out: W, prefix: &str, config: &str, scenario: &str) -> Result<Self, Error> {
         let mut mcap = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
-            .chunk_size(Some(1 << 20))
+            .chunk_size(None)
             .profile("")
             .library(concat!("pipesnake-logger ", env!("CARGO_PKG_VERSION")))
             .create(out)?;
@@ -160,6 +173,8 @@ impl<W: Write + Seek> Writer<W> {
             mcap,
             channels: HashMap::new(),
             sequence: 0,
+            open: HashMap::new(),
+            open_bytes: 0,
         })
     }
 
@@ -190,6 +205,10 @@ impl<W: Write + Seek> Writer<W> {
         publish_ns: u64,
         json: &[u8],
     ) -> Result<(), Error> {
+        // Closed before, not after: an error then means this message is not in the file.
+        if self.open_bytes >= CHUNK_BYTES {
+            self.flush()?;
+        }
         self.sequence = self.sequence.wrapping_add(1);
         self.mcap.write_to_known_channel(
             &mcap::records::MessageHeader {
@@ -199,12 +218,24 @@ impl<W: Write + Seek> Writer<W> {
                 publish_time: publish_ns,
             },
             json,
-        )
+        )?;
+        *self.open.entry(channel).or_default() += 1;
+        self.open_bytes += json.len() as u64;
+        Ok(())
     }
 
     /// Closes the current chunk and flushes it to the file.
     pub fn flush(&mut self) -> Result<(), Error> {
-        self.mcap.flush()
+        self.mcap.flush()?;
+        self.open.clear();
+        self.open_bytes = 0;
+        Ok(())
+    }
+
+    /// Messages on `channel` accepted since the last chunk was closed: in no closed chunk, so
+    /// lost if the file ends before the next [`Writer::flush`].
+    pub fn unwritten(&self, channel: u16) -> u64 {
+        self.open.get(&channel).copied().unwrap_or(0)
     }
 
     /// Writes the summary of a clean stop, the MCAP summary section and footer.
@@ -214,8 +245,8 @@ impl<W: Write + Seek> Writer<W> {
             metadata.insert(
                 t.topic.clone(),
                 format!(
-                    "{{\"messages\":{},\"gaps\":{},\"restarts\":{}}}",
-                    t.messages, t.gaps, t.restarts
+                    "{{\"messages\":{},\"gaps\":{},\"restarts\":{},\"unrecorded\":{}}}",
+                    t.messages, t.gaps, t.restarts, t.unrecorded
                 ),
             );
         }
@@ -313,21 +344,38 @@ pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
                 meta_at.get_or_insert(out.len());
             }
             Ok(mcap::records::Record::Metadata(m)) if m.name == "pipesnake.summary" => {
-                let topics = m
+                // `unrecorded` is absent from logs written before it existed.
+                #[derive(Deserialize)]
+                struct Counts {
+                    messages: u64,
+                    gaps: u64,
+                    restarts: u64,
+                    #[serde(default)]
+                    unrecorded: u64,
+                }
+                let topics: Result<Vec<TopicStats>, String> = m
                     .metadata
                     .iter()
                     .map(|(t, v)| {
-                        let v: serde_json::Value = serde_json::from_str(v).unwrap_or_default();
-                        let n = |k: &str| v[k].as_u64().unwrap_or(0);
-                        TopicStats {
+                        let c: Counts = serde_json::from_str(v).map_err(|e| {
+                            format!("{}: the summary of topic {t}: {e}", path.display())
+                        })?;
+                        Ok(TopicStats {
                             topic: t.clone(),
-                            messages: n("messages"),
-                            gaps: n("gaps"),
-                            restarts: n("restarts"),
-                        }
+                            messages: c.messages,
+                            gaps: c.gaps,
+                            restarts: c.restarts,
+                            unrecorded: c.unrecorded,
+                        })
                     })
                     .collect();
-                out.push(Record::Summary { topics });
+                match topics {
+                    Ok(topics) => out.push(Record::Summary { topics }),
+                    Err(e) => {
+                        torn = Some(e);
+                        break;
+                    }
+                }
             }
             Ok(mcap::records::Record::Attachment { header, data, .. }) => {
                 let text = String::from_utf8_lossy(&data).into_owned();
@@ -488,6 +536,7 @@ mod tests {
             messages: 4,
             gaps: 0,
             restarts: 0,
+            unrecorded: 7,
         }])
         .unwrap();
         let (records, torn) = read(&path).unwrap();
@@ -514,7 +563,8 @@ mod tests {
                     topic: "plan".into(),
                     messages: 4,
                     gaps: 0,
-                    restarts: 0
+                    restarts: 0,
+                    unrecorded: 7
                 }]
             })
         );

@@ -1,7 +1,9 @@
 //! The logger process: subscribes to every topic with deep buffers (publishers never block: safe
 //! overflow) and writes each message to one MCAP file per run (`pipesnake_log`), chunks closed
 //! and synced at intervals. A restarted logger never overwrites its predecessor's file: it writes
-//! `<prefix>.1.mcap`, `.2`, … beside it.
+//! `<prefix>.1.mcap`, `.2`, … beside it. A full disk does not end it (a logger that exits on a
+//! full disk only crash-loops): it counts what it cannot write, reports itself degraded with those
+//! messages as its faults, and goes on in the next file once there is room.
 
 #![warn(missing_docs)]
 
@@ -22,11 +24,16 @@ fn log_err(e: impl std::fmt::Display) -> Error {
     Error::Failed(format!("writing the log: {e}"))
 }
 
+/// How often a logger that could not write checks whether it can again.
+const RETRY_NS: u64 = 1_000_000_000;
+
 /// One topic's subscription and channel.
 struct Channel<T: Message + serde::Serialize, S: Service> {
     sub: Sub<T, S>,
     channel: u16,
     json: Vec<u8>,
+    /// Messages received while the log could not be written.
+    unrecorded: u64,
 }
 
 impl<T, S> Channel<T, S>
@@ -34,36 +41,47 @@ where
     T: Message + serde::Serialize + pipesnake_types::docs::JsonSchema,
     S: Service,
 {
-    fn new(ipc: &Ipc<S>, w: &mut Writer<Out>) -> Result<Self, Error> {
-        let schema = pipesnake_types::docs::schema::<T>();
+    fn new(ipc: &Ipc<S>) -> Result<Self, Error> {
         Ok(Channel {
             sub: ipc.subscriber::<T>(1024)?,
-            channel: w
-                .channel(T::TOPIC.leaf(), <T as Message>::type_name(), &schema)
-                .map_err(log_err)?,
+            channel: 0,
             json: Vec::with_capacity(4096),
+            unrecorded: 0,
         })
     }
 
-    fn drain(&mut self, w: &mut Writer<Out>) -> Result<usize, Error> {
+    /// Declares the topic's channel in a new file.
+    fn declare(&mut self, w: &mut Writer<Out>) -> Result<(), String> {
+        let schema = pipesnake_types::docs::schema::<T>();
+        self.channel = w
+            .channel(T::TOPIC.leaf(), <T as Message>::type_name(), &schema)
+            .map_err(|e| e.to_string())?;
+        Ok(())
+    }
+
+    /// Writes every message waiting into `w`; with no file, counts them as unrecorded. The
+    /// first write error leaves the rest of this drain unrecorded too.
+    fn drain(&mut self, file: &mut Option<File>) -> Result<Option<String>, Error> {
         let mut err = None;
-        let (json, channel) = (&mut self.json, self.channel);
-        let n = self.sub.drain(|m| {
+        let (json, channel, unrecorded) = (&mut self.json, self.channel, &mut self.unrecorded);
+        self.sub.drain(|m| {
+            let Some(out) = file.as_mut().map(|f| &mut f.w).filter(|_| err.is_none()) else {
+                *unrecorded += 1;
+                return;
+            };
             json.clear();
             let r = serde_json::to_writer(&mut *json, m)
-                .map_err(log_err)
+                .map_err(|e| e.to_string())
                 .and_then(|()| {
-                    w.message(channel, monotonic_ns(), m.header().stamp_ns, json)
-                        .map_err(log_err)
+                    out.message(channel, monotonic_ns(), m.header().stamp_ns, json)
+                        .map_err(|e| e.to_string())
                 });
             if let Err(e) = r {
-                err.get_or_insert(e);
+                *unrecorded += 1;
+                err = Some(e);
             }
         })?;
-        match err {
-            Some(e) => Err(e),
-            None => Ok(n),
-        }
+        Ok(err)
     }
 
     fn stats(&self) -> TopicStats {
@@ -72,6 +90,7 @@ where
             messages: self.sub.received,
             gaps: self.sub.gaps,
             restarts: self.sub.restarts,
+            unrecorded: self.unrecorded,
         }
     }
 }
@@ -84,11 +103,35 @@ pub struct LoggerArgs {
     pub out: Option<PathBuf>,
 }
 
-/// The logger process.
-pub struct Logger<S: Service> {
-    w: Option<Writer<Out>>,
+/// The file being written.
+struct File {
+    w: Writer<Out>,
     sync: std::fs::File,
+}
+
+/// Why the logger is not writing, and since when.
+struct Down {
+    reason: String,
+    since_ns: u64,
+    last_try_ns: u64,
+}
+
+/// The logger process. A write that fails (a full disk, an I/O error) does not end it: the file
+/// is left as far as it got (readable to its last closed chunk), every message from then on is
+/// counted as unrecorded (its `faults`, state degraded, so `run` fails), and once the file
+/// system has `[logger] resume_free_bytes` free again it goes on in the next file
+/// (`<prefix>.k.mcap`) — never crash-looping against a full disk.
+pub struct Logger<S: Service> {
+    /// None while the log cannot be written.
+    file: Option<File>,
+    /// The file written last (or tried).
     path: PathBuf,
+    first: PathBuf,
+    prefix: String,
+    config_text: String,
+    scenario_text: String,
+    resume_free_bytes: u64,
+    down: Option<Down>,
     sync_ns: u64,
     last_sync: u64,
     operator: Channel<OperatorCommand, S>,
@@ -101,10 +144,6 @@ pub struct Logger<S: Service> {
 }
 
 impl<S: Service> Logger<S> {
-    fn writer(&mut self) -> &mut Writer<Out> {
-        self.w.as_mut().expect("the writer lives until stop")
-    }
-
     fn stats(&self) -> Vec<TopicStats> {
         vec![
             self.operator.stats(),
@@ -121,6 +160,94 @@ impl<S: Service> Logger<S> {
     pub fn path(&self) -> &Path {
         &self.path
     }
+
+    fn unrecorded(&self) -> u64 {
+        self.stats().iter().map(|t| t.unrecorded).sum()
+    }
+
+    /// Starts the next file: header, attachments, every channel, synced.
+    fn open(&mut self, path: &Path) -> Result<(), String> {
+        let (file, path) = create_new(path)?;
+        self.path = path;
+        let sync = file.try_clone().map_err(|e| e.to_string())?;
+        let mut w = Writer::new(
+            std::io::BufWriter::with_capacity(1 << 16, file),
+            &self.prefix,
+            &self.config_text,
+            &self.scenario_text,
+        )
+        .map_err(|e| e.to_string())?;
+        self.operator.declare(&mut w)?;
+        self.plan.declare(&mut w)?;
+        self.curve.declare(&mut w)?;
+        self.targets.declare(&mut w)?;
+        self.servo.declare(&mut w)?;
+        self.truth.declare(&mut w)?;
+        self.health.declare(&mut w)?;
+        w.flush().map_err(|e| e.to_string())?;
+        sync.sync_data().map_err(|e| e.to_string())?;
+        self.file = Some(File { w, sync });
+        Ok(())
+    }
+
+    /// Stops writing after a failed write; the file keeps what reached it.
+    fn fail(&mut self, reason: String) {
+        // The messages of the open chunk are lost with it: unrecorded too. Dropped, the writer
+        // tries to end the file with whatever the disk still takes; the file reads to its last
+        // whole chunk, the tear named.
+        if let Some(f) = self.file.take() {
+            self.operator.unrecorded += f.w.unwritten(self.operator.channel);
+            self.plan.unrecorded += f.w.unwritten(self.plan.channel);
+            self.curve.unrecorded += f.w.unwritten(self.curve.channel);
+            self.targets.unrecorded += f.w.unwritten(self.targets.channel);
+            self.servo.unrecorded += f.w.unwritten(self.servo.channel);
+            self.truth.unrecorded += f.w.unwritten(self.truth.channel);
+            self.health.unrecorded += f.w.unwritten(self.health.channel);
+        }
+        let now = monotonic_ns();
+        tracing::error!(path = %self.path.display(), %reason, "the log cannot be written: counting messages as unrecorded until the disk has room");
+        self.down = Some(Down {
+            reason,
+            since_ns: now,
+            last_try_ns: now,
+        });
+    }
+
+    /// While down: once a second, if the disk has room again, the next file.
+    fn retry(&mut self) {
+        let now = monotonic_ns();
+        let Some(down) = self.down.as_mut() else {
+            return;
+        };
+        if now.saturating_sub(down.last_try_ns) < RETRY_NS {
+            return;
+        }
+        down.last_try_ns = now;
+        let dir = self.first.parent().unwrap_or(Path::new("."));
+        match free_bytes(dir) {
+            Ok(free) if free >= self.resume_free_bytes => {}
+            Ok(_) | Err(_) => return,
+        }
+        let first = self.first.clone();
+        match self.open(&first) {
+            Ok(()) => {
+                let down = self.down.take().expect("down");
+                tracing::warn!(
+                    path = %self.path.display(),
+                    unrecorded = self.unrecorded(),
+                    down_s = now.saturating_sub(down.since_ns) as f64 * 1e-9,
+                    reason = %down.reason,
+                    "logging again, in a new file"
+                );
+            }
+            Err(e) => {
+                // Still no room (or no file): stay down, try again in a second.
+                if let Some(d) = self.down.as_mut() {
+                    d.reason = e;
+                }
+            }
+        }
+    }
 }
 
 impl<S: Service> Process<S> for Logger<S> {
@@ -136,61 +263,78 @@ impl<S: Service> Process<S> for Logger<S> {
             std::fs::create_dir_all(dir)
                 .map_err(|e| Error::Failed(format!("creating {}: {e}", dir.display())))?;
         }
-        let (file, path) = create_new(&path)?;
-        let sync = file.try_clone().map_err(log_err)?;
         let config_text = pipesnake_types::config::read_text(&ctx.config_path)?;
         let scenario_text = match &c.scenario {
             Some(p) => pipesnake_types::config::read_text(p)?,
             None => String::new(),
         };
-        let mut w = Writer::new(
-            std::io::BufWriter::with_capacity(1 << 16, file),
-            &c.prefix,
-            &config_text,
-            &scenario_text,
-        )
-        .map_err(log_err)?;
         let ipc = &ctx.ipc;
         let mut logger = Logger {
-            operator: Channel::new(ipc, &mut w)?,
-            plan: Channel::new(ipc, &mut w)?,
-            curve: Channel::new(ipc, &mut w)?,
-            targets: Channel::new(ipc, &mut w)?,
-            servo: Channel::new(ipc, &mut w)?,
-            truth: Channel::new(ipc, &mut w)?,
-            health: Channel::new(ipc, &mut w)?,
-            w: Some(w),
-            sync,
-            path,
+            file: None,
+            path: path.clone(),
+            first: path.clone(),
+            prefix: c.prefix.clone(),
+            config_text,
+            scenario_text,
+            resume_free_bytes: c.logger.resume_free_bytes,
+            down: None,
+            operator: Channel::new(ipc)?,
+            plan: Channel::new(ipc)?,
+            curve: Channel::new(ipc)?,
+            targets: Channel::new(ipc)?,
+            servo: Channel::new(ipc)?,
+            truth: Channel::new(ipc)?,
+            health: Channel::new(ipc)?,
             sync_ns: (c.logger.sync_interval_s * 1e9) as u64,
             last_sync: monotonic_ns(),
         };
-        logger.writer().flush().map_err(log_err)?;
-        logger.sync.sync_data().map_err(log_err)?;
-        tracing::info!(path = %logger.path.display(), "logging every topic");
+        // A disk already full at start is the same fault as one that fills: not a restart loop.
+        match logger.open(&path) {
+            Ok(()) => tracing::info!(path = %logger.path.display(), "logging every topic"),
+            Err(e) => logger.fail(e),
+        }
         Ok(logger)
     }
 
     fn ready(&self) -> String {
-        format!("logging to {}", self.path.display())
+        match &self.down {
+            None => format!("logging to {}", self.path.display()),
+            Some(d) => format!("NOT logging ({}): waiting for room", d.reason),
+        }
     }
 
     fn step(&mut self, _: &Context<S>) -> Result<(), Error> {
         std::thread::sleep(Duration::from_millis(2));
-        let w = self.w.as_mut().expect("the writer lives until stop");
-        self.operator.drain(w)?;
-        self.plan.drain(w)?;
-        self.curve.drain(w)?;
-        self.targets.drain(w)?;
-        self.servo.drain(w)?;
-        self.truth.drain(w)?;
-        self.health.drain(w)?;
+        self.retry();
+        let w = &mut self.file;
+        let errors = [
+            self.operator.drain(w)?,
+            self.plan.drain(w)?,
+            self.curve.drain(w)?,
+            self.targets.drain(w)?,
+            self.servo.drain(w)?,
+            self.truth.drain(w)?,
+            self.health.drain(w)?,
+        ];
+        if let Some(e) = errors.into_iter().flatten().next() {
+            self.fail(e);
+            return Ok(());
+        }
         let now = monotonic_ns();
-        if now.saturating_sub(self.last_sync) >= self.sync_ns {
+        if let Some(f) = self
+            .file
+            .as_mut()
+            .filter(|_| now.saturating_sub(self.last_sync) >= self.sync_ns)
+        {
             // Close the chunk so that everything so far is readable even if we are killed.
-            self.writer().flush().map_err(log_err)?;
-            self.sync.sync_data().map_err(log_err)?;
+            let synced =
+                f.w.flush()
+                    .map_err(|e| e.to_string())
+                    .and_then(|()| f.sync.sync_data().map_err(|e| e.to_string()));
             self.last_sync = now;
+            if let Err(e) = synced {
+                self.fail(e);
+            }
         }
         Ok(())
     }
@@ -198,7 +342,12 @@ impl<S: Service> Process<S> for Logger<S> {
     fn vitals(&self) -> Vitals {
         let stats = self.stats();
         Vitals {
-            state: ProcessState::Running,
+            state: match self.down {
+                None => ProcessState::Running,
+                Some(_) => ProcessState::Degraded,
+            },
+            // Every message it could not write is a fault: `run` fails a run with any.
+            faults: stats.iter().map(|t| t.unrecorded).sum(),
             input_gaps: stats.iter().map(|t| t.gaps).sum(),
             input_received: stats.iter().map(|t| t.messages).sum(),
             ..Default::default()
@@ -208,19 +357,41 @@ impl<S: Service> Process<S> for Logger<S> {
     fn stop(&mut self, _: &Context<S>) -> Result<(), Error> {
         let topics = self.stats();
         for t in &topics {
-            if t.gaps > 0 {
-                tracing::warn!(topic = %t.topic, messages = t.messages, gaps = t.gaps, restarts = t.restarts, "messages lost");
+            if t.gaps > 0 || t.unrecorded > 0 {
+                tracing::warn!(topic = %t.topic, messages = t.messages, gaps = t.gaps, restarts = t.restarts, unrecorded = t.unrecorded, "messages lost");
             }
         }
-        let w = self.w.take().expect("stopped once");
+        let Some(File { w, sync }) = self.file.take() else {
+            return Err(Error::Failed(format!(
+                "stopped without a log file: {} messages not recorded ({})",
+                self.unrecorded(),
+                self.down.as_ref().map_or("", |d| d.reason.as_str())
+            )));
+        };
         let mut out = w.finish(&topics).map_err(log_err)?;
         out.flush().map_err(log_err)?;
-        self.sync.sync_data().map_err(log_err)?;
+        sync.sync_data().map_err(log_err)?;
         Ok(())
     }
 }
 
-fn create_new(path: &Path) -> Result<(std::fs::File, PathBuf), Error> {
+/// Bytes free to an unprivileged writer on the file system holding `dir`.
+fn free_bytes(dir: &Path) -> Result<u64, String> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).map_err(|e| e.to_string())?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a NUL-terminated path and `st` a properly sized out-parameter.
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return Err(format!(
+            "statvfs {}: {}",
+            dir.display(),
+            std::io::Error::last_os_error()
+        ));
+    }
+    Ok(st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+fn create_new(path: &Path) -> Result<(std::fs::File, PathBuf), String> {
     let stem = path.with_extension("");
     for k in 0..1000 {
         let p = if k == 0 {
@@ -235,11 +406,11 @@ fn create_new(path: &Path) -> Result<(std::fs::File, PathBuf), Error> {
         {
             Ok(f) => return Ok((f, p)),
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-            Err(e) => return Err(Error::Failed(format!("creating {}: {e}", p.display()))),
+            Err(e) => return Err(format!("creating {}: {e}", p.display())),
         }
     }
-    Err(Error::Failed(format!(
+    Err(format!(
         "{}: 1000 logs of this run already exist",
         path.display()
-    )))
+    ))
 }

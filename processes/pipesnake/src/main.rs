@@ -96,6 +96,13 @@ fn dispatch(command: Command) -> Result {
         }
         Command::Replay { log, verify: _ } => {
             let v = replay::verify(&log)?;
+            if v.files.len() > 1 {
+                println!(
+                    "{} files, {} hole(s) between them re-seeded across",
+                    v.files.len(),
+                    v.holes
+                );
+            }
             println!("{} joint-target messages recomputed bit for bit by the {} fit ({} without their plan in the log)", v.identical, v.fit.name(), v.without_plan);
             println!("{} plans re-planned from the logged operator commands bit for bit ({} planner restarts followed)", v.plans_identical, v.planner_restarts);
             Ok(())

@@ -3,7 +3,10 @@
 //! whole input) and the kinematics from the logged curve, with the libraries the processes run,
 //! and compares every plan and every joint target bit for bit. The first difference is reported
 //! by tick and field. A planner restart (the tick sequence resuming from the state file) is
-//! followed by re-seeding from the logged plan it resumed from, as the process did.
+//! followed by re-seeding from the logged plan it resumed from, as the process did. A log split
+//! into several files (`<prefix>.mcap`, `<prefix>.1.mcap`, … by a restarted logger or one that
+//! lost its disk) is verified as one: across the hole between two files the planner is re-seeded
+//! from the first plan of the later file, which is then the one plan not verified.
 
 use anyhow::{anyhow, bail, Result};
 use pipesnake_kinematics::Kinematics;
@@ -14,7 +17,8 @@ use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{JointTargets, OperatorCommand, Plan, TargetCurve};
 use pipesnake_types::scenario::Scenario;
 use std::collections::HashMap;
-use std::path::Path;
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
 
 /// What a verification found.
 #[derive(Debug, Clone, PartialEq)]
@@ -23,6 +27,10 @@ pub struct Verified {
     pub plans_identical: usize,
     /// Planner restarts followed (re-seeded from the logged plan).
     pub planner_restarts: usize,
+    /// The files of the log, in order.
+    pub files: Vec<PathBuf>,
+    /// Holes between files the planner was re-seeded across (their first plan not verified).
+    pub holes: usize,
     /// Joint-target messages recomputed and identical.
     pub identical: usize,
     /// Targets whose plan is not in the log (not verified).
@@ -56,12 +64,61 @@ fn first_difference(a: &JointTargets, b: &JointTargets) -> Option<String> {
     (a.hold != b.hold).then(|| format!("hold: logged {} recomputed {}", a.hold, b.hold))
 }
 
-/// Verifies the log at `path`; an error names the first diverging tick and field.
-pub fn verify(path: &Path) -> Result<Verified> {
-    let (records, torn) = read(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
-    if let Some(t) = torn {
-        eprintln!("warning: {t} (verifying what precedes it)");
+/// The files of the run whose log begins at `path`: it, then `<stem>.1.mcap`, `<stem>.2.mcap`, …
+/// as long as they exist.
+pub fn files_of(path: &Path) -> Vec<PathBuf> {
+    let stem = path.with_extension("");
+    let mut out = vec![path.to_path_buf()];
+    for k in 1.. {
+        let next = PathBuf::from(format!("{}.{k}.mcap", stem.display()));
+        if !next.is_file() {
+            break;
+        }
+        out.push(next);
     }
+    out
+}
+
+/// The records of every file of the log, one metadata record first; the tick of each later
+/// file's first plan (where a hole in the log may be).
+fn read_all(files: &[PathBuf]) -> Result<(Vec<Record>, HashSet<u64>)> {
+    let mut all: Vec<Record> = Vec::new();
+    let mut starts = HashSet::new();
+    let mut prefix0 = None;
+    for f in files {
+        let (records, torn) = read(f).map_err(|e| anyhow!("{}: {e}", f.display()))?;
+        if let Some(t) = torn {
+            eprintln!("warning: {t} (verifying what precedes it)");
+        }
+        let Some(Record::Meta { prefix, .. }) = records.first() else {
+            bail!("{}: no metadata record", f.display())
+        };
+        match &prefix0 {
+            None => prefix0 = Some(prefix.clone()),
+            Some(p) if p != prefix => bail!(
+                "{}: a log of stack {prefix:?}, not of {p:?} like {}",
+                f.display(),
+                files[0].display()
+            ),
+            Some(_) => {
+                let first: Vec<Plan> =
+                    decode(&records, "plan").map_err(|e| anyhow!("{}: {e}", f.display()))?;
+                if let Some(p) = first.first() {
+                    starts.insert(p.header.tick);
+                }
+            }
+        }
+        let skip = usize::from(!all.is_empty());
+        all.extend(records.into_iter().skip(skip));
+    }
+    Ok((all, starts))
+}
+
+/// Verifies the log at `path` (and the files that continue it); an error names the first
+/// diverging tick and field.
+pub fn verify(path: &Path) -> Result<Verified> {
+    let files = files_of(path);
+    let (records, starts) = read_all(&files)?;
     let Some(Record::Meta {
         config, scenario, ..
     }) = records.first()
@@ -92,11 +149,13 @@ pub fn verify(path: &Path) -> Result<Verified> {
     let mut v = Verified {
         plans_identical: 0,
         planner_restarts: 0,
+        files,
+        holes: 0,
         identical: 0,
         without_plan: 0,
         fit: cfg.kinematics.fit,
     };
-    replan(&cfg, scenario, &records, &plans, &mut v)?;
+    replan(&cfg, scenario, &records, &plans, &starts, &mut v)?;
     for t in &targets {
         let Some(candidates) = by_tick.get(&t.header.tick) else {
             v.without_plan += 1;
@@ -170,6 +229,7 @@ fn replan(
     scenario_text: &str,
     records: &[Record],
     plans: &[Plan],
+    file_starts: &HashSet<u64>,
     v: &mut Verified,
 ) -> Result<()> {
     if plans.is_empty() {
@@ -197,16 +257,24 @@ fn replan(
         if planner.is_none() || !follows || restarted {
             // The start of the log, or a restarted planner resuming from its state file (the
             // plan of the tick before): re-seed from that plan as the process did.
+            let seed = plans[..k].iter().rev().find(|p| p.header.tick + 1 == tick);
+            if seed.is_none() && previous.is_some() && file_starts.contains(&tick) {
+                // The first plan after a hole between two files: the plans before it are in
+                // no file. It seeds the planner, as a state file would; the next is verified.
+                let at = logged
+                    .to_control()
+                    .map_err(|e| anyhow!("tick {tick}: {e}"))?;
+                planner = Some(Planner::new(cfg, &loaded, Some(at))?);
+                v.holes += 1;
+                previous = Some(logged);
+                continue;
+            }
             let resume = match previous {
                 None if tick <= 1 => None,
                 _ => {
-                    let seed = plans[..k]
-                        .iter()
-                        .rev()
-                        .find(|p| p.header.tick + 1 == tick)
-                        .ok_or_else(|| {
-                            anyhow!("tick {tick}: the plan it resumed from is not in the log")
-                        })?;
+                    let seed = seed.ok_or_else(|| {
+                        anyhow!("tick {tick}: the plan it resumed from is not in the log")
+                    })?;
                     v.planner_restarts += restarted as usize;
                     Some(
                         seed.to_control()

@@ -12,12 +12,16 @@ use pipesnake_supervisor::{load_units, sibling_bin_dir, Event, Supervisor};
 use pipesnake_types::codes::HoldReason;
 use pipesnake_types::codes::ProcessKind;
 use pipesnake_types::config::{InputSource, PlantModel, StackConfig};
-use pipesnake_types::messages::{GroundTruth, Health, Plan};
+use pipesnake_types::messages::{GroundTruth, Health, Plan, ServoState};
 use pipesnake_types::scenario::Scenario;
 use serde::Serialize;
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+
+/// How long `run` records the hold on a servo that shut itself down before it ends the run, s
+/// of robot time.
+const SHUTDOWN_RECORD_S: f64 = 1.0;
 
 /// Which process talks to the servos.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -226,6 +230,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     let mut plans = ipc.subscriber::<Plan>(64)?;
     let mut truths = ipc.subscriber::<GroundTruth>(256)?;
     let mut health = ipc.subscriber::<Health>(256)?;
+    let mut servos = ipc.subscriber::<ServoState>(16)?;
     let log = log_dir.join(format!("{}.mcap", config.prefix));
     let wall0 = Instant::now();
     if opts.progress {
@@ -277,6 +282,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     let mut last_progress = Instant::now();
     let mut start_tick = None;
     let mut fault_since: Option<(u64, HoldReason)> = None;
+    let mut shutdown_since: Option<u64> = None;
     loop {
         if signals::terminating() {
             s.reason = Some("interrupted".into());
@@ -307,6 +313,9 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
             {
                 s.fault_hold_ticks += 1;
                 first_fault.get_or_insert((p.header.tick, h));
+                if h == HoldReason::ServoShutdown {
+                    shutdown_since.get_or_insert(p.header.tick);
+                }
             }
             recent.observe(p);
             last = Some(*p)
@@ -315,6 +324,21 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
             fault_since = Some((tick, h));
             if opts.progress {
                 println!("  tick {tick}: the planner holds: {h}");
+            }
+        }
+        // A servo that shut itself down stays off until it is rebooted: the run cannot go on.
+        // It ends once the hold has been on record for a while (the log shows the safe state).
+        if let (Some(p), Some(since)) = (&last, shutdown_since) {
+            let held_s = p.header.tick.saturating_sub(since) as f64 * p.dt_s;
+            if held_s >= SHUTDOWN_RECORD_S {
+                let who = servos
+                    .latest()?
+                    .and_then(|st| st.shut_down())
+                    .map_or("a servo".to_string(), |n| format!("servo {n}"));
+                s.reason = Some(format!(
+                    "{who} shut itself down at tick {since} (torque off: overload, heat or voltage; it needs a reboot)"
+                ));
+                break;
             }
         }
         health.drain(|h| {
@@ -387,15 +411,18 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     if let Some((tick, h)) = fault_since {
         // Reaching the end does not make up for having been blind on the way.
         s.finished = false;
-        s.reason.get_or_insert(format!(
-            "the planner held {} ticks on servo faults, the first at tick {tick}: {h}",
-            s.fault_hold_ticks
-        ));
+        also(
+            &mut s.reason,
+            format!(
+                "the planner held {} ticks on servo faults, the first at tick {tick}: {h}",
+                s.fault_hold_ticks
+            ),
+        );
     }
     let lag_bound = config.simulator.max_head_lag_m;
     if s.final_head_lag_m > lag_bound {
         s.finished = false;
-        s.reason.get_or_insert(format!(
+        also(&mut s.reason, format!(
             "the robot's head ended {:.3} m behind the plan's, more than [simulator] max_head_lag_m = {:.3} m: the plan reached the end, the robot did not (it slipped or stalled)",
             s.final_head_lag_m, lag_bound
         ));
@@ -403,7 +430,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     let bound = config.simulator.max_penetration_m;
     if s.worst_penetration_m > bound {
         s.finished = false;
-        s.reason.get_or_insert(format!(
+        also(&mut s.reason, format!(
             "a wheel went {:.1} mm beyond the wall, more than [simulator] max_penetration_m = {:.1} mm",
             s.worst_penetration_m * 1e3,
             bound * 1e3
@@ -416,23 +443,62 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     {
         // Its faults: state that was not saved (a full disk), servo faults it held on.
         s.finished = false;
-        s.reason.get_or_insert(format!(
+        also(&mut s.reason, format!(
             "the planner counted {n} faults (state not saved, or servo faults it held on): see its log"
+        ));
+    }
+    if let Some(&n) = s
+        .faults
+        .get(&ProcessKind::Logger.to_string())
+        .filter(|n| **n > 0)
+    {
+        s.finished = false;
+        also(&mut s.reason, format!(
+            "the logger could not write {n} messages (a full disk, or a failed write): the log has a hole; see its log"
         ));
     }
     // Let the logger catch the last messages, then stop everything.
     std::thread::sleep(Duration::from_millis(100));
     s.restarts = sup.restarts.clone();
     sup.stop_all();
+    if let Some(&n) = s
+        .restarts
+        .get("pipesnake-logger.service")
+        .filter(|n| **n > 0)
+    {
+        // What came while it was down is in no file: the run is not on record.
+        s.finished = false;
+        also(
+            &mut s.reason,
+            format!(
+                "the logger restarted {n} time(s): what came between its files is not in the log"
+            ),
+        );
+    }
     s.wall_duration_s = wall0.elapsed().as_secs_f64();
     if s.wall_duration_s > 0.0 {
         s.real_time_factor = s.sim_duration_s / s.wall_duration_s;
     }
-    let _ = std::fs::write(
-        log_dir.join("summary.json"),
-        serde_json::to_string_pretty(&s).unwrap_or_default(),
-    );
+    let at = log_dir.join("summary.json");
+    let text = serde_json::to_string_pretty(&s).map_err(|e| anyhow!("the summary: {e}"))?;
+    if let Err(e) = std::fs::write(&at, text) {
+        // The verdict is printed either way; a run without its summary on disk is not on record.
+        s.finished = false;
+        also(&mut s.reason, format!("writing {}: {e}", at.display()));
+    }
     Ok(s)
+}
+
+/// Adds a reason the run failed to those found before it (every cause is named, the first
+/// first).
+fn also(reason: &mut Option<String>, why: String) {
+    match reason {
+        Some(r) => {
+            r.push_str("; ");
+            r.push_str(&why);
+        }
+        None => *reason = Some(why),
+    }
 }
 
 /// Prints the summary.
