@@ -194,6 +194,8 @@ fn case1_runs_to_completion() {
         vec!["replay", "--verify", bad],
         vec!["plot", bad, "--out", figures.to_str().unwrap()],
         vec!["view", "--log", bad, "--port", "0"],
+        vec!["log", "info", bad],
+        vec!["log", "echo", bad, "plan"],
     ] {
         let out = pipesnake(&args);
         let err = String::from_utf8_lossy(&out.stderr);

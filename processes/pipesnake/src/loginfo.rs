@@ -1,9 +1,15 @@
 //! `pipesnake log info|echo LOG`: what a recorded run holds — topics, counts, rates, duration and
 //! gaps (recounted from sequence numbers, so a torn log without the logger's summary is covered
-//! too) — and one topic's messages as JSON lines, for `jq` and the like.
+//! too) — and one topic's messages as JSON lines, for `jq` and the like. Both decode every
+//! message of the stack's topics by its type and check it (ranges, codes) first: a bad one is an
+//! error naming topic, message and tick, never a silent count or a line passed on.
 
 use anyhow::{anyhow, bail, Result};
-use pipesnake_log::{read, Record};
+use pipesnake_log::{decode, read, Record};
+use pipesnake_types::messages::{
+    Checked, GroundTruth, Health, JointTargets, OperatorCommand, Plan, ServoState, TargetCurve,
+};
+use pipesnake_types::names::Topic;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -39,9 +45,41 @@ pub struct Info {
     pub torn: Option<String>,
 }
 
+/// Decodes and checks every message on `topic` by the type of this stack's topic of that name.
+fn check_topic(records: &[Record], topic: &str, path: &Path) -> Result<()> {
+    fn all<T: serde::de::DeserializeOwned + Checked>(
+        records: &[Record],
+        topic: &str,
+    ) -> Result<(), String> {
+        decode::<T>(records, topic).map(|_| ())
+    }
+    let r = match Topic::ALL.iter().find(|t| t.leaf() == topic) {
+        Some(Topic::Operator) => all::<OperatorCommand>(records, topic),
+        Some(Topic::Plan) => all::<Plan>(records, topic),
+        Some(Topic::Curve) => all::<TargetCurve>(records, topic),
+        Some(Topic::JointTargets) => all::<JointTargets>(records, topic),
+        Some(Topic::ServoState) => all::<ServoState>(records, topic),
+        Some(Topic::GroundTruth) => all::<GroundTruth>(records, topic),
+        Some(Topic::Health) => all::<Health>(records, topic),
+        None => Err(format!(
+            "topic `{topic}` is not one of this stack's: {}",
+            Topic::ALL.map(|t| t.leaf()).join(", ")
+        )),
+    };
+    r.map_err(|e| anyhow!("{}: {e}", path.display()))
+}
+
 /// Reads the log at `path` and summarises it.
 pub fn info(path: &Path) -> Result<Info> {
     let (records, torn) = read(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let mut seen = std::collections::BTreeSet::new();
+    for r in &records {
+        if let Record::Message { topic, .. } = r {
+            if seen.insert(topic.as_str()) {
+                check_topic(&records, topic, path)?;
+            }
+        }
+    }
     let mut prefix = String::new();
     let mut clean_stop = false;
     // (topic) -> (count, first, last, per-source last seq, gaps, restarts)
@@ -71,7 +109,10 @@ pub fn info(path: &Path) -> Result<Info> {
                 a.first = a.first.min(*log_ns);
                 a.last = a.last.max(*log_ns);
                 // Health comes from every process, each with its own sequence.
-                let (header, process) = pipesnake_log::header_of(msg).unwrap_or_default();
+                // Checked above: every message has its header.
+                let (header, process) = pipesnake_log::header_of(msg).ok_or_else(|| {
+                    anyhow!("{}: a {topic} message without a header", path.display())
+                })?;
                 let source = process.unwrap_or(0) as u64;
                 let seq = header.seq;
                 let last = a.seq.entry(source).or_insert(0);
@@ -138,6 +179,10 @@ pub fn print_info(path: &Path, i: &Info) {
 /// Prints the messages of `topic` as JSON lines (at most `limit`).
 pub fn echo(path: &Path, topic: &str, limit: Option<usize>) -> Result<()> {
     let (records, torn) = read(path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    if Topic::ALL.iter().any(|t| t.leaf() == topic) {
+        // Nothing is printed from a log with a bad message on the topic.
+        check_topic(&records, topic, path)?;
+    }
     let mut known = std::collections::BTreeSet::new();
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
