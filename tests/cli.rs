@@ -167,3 +167,207 @@ fn dxl_scan_asks_again_when_a_reply_is_lost() {
     pipesnake_e2e::kill(emu.id() as i32, libc::SIGTERM);
     let _ = emu.wait();
 }
+
+/// A stack config for the emulator at `link` on `protocol`, in `dir`.
+fn bus_config(dir: &std::path::Path, link: &std::path::Path, protocol: u8) -> std::path::PathBuf {
+    let path = dir.join("stack.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "# the robot on its stand\n[driver]\nport = \"{}\"\nprotocol = {protocol}\n",
+            link.display()
+        ),
+    )
+    .unwrap();
+    path
+}
+
+fn dxl(args: &[&str], config: &std::path::Path, stdin: &str) -> (Option<i32>, String) {
+    use std::io::Write;
+    let mut child = Command::new(bin_dir().join("pipesnake"))
+        .arg("dxl")
+        .args(args)
+        .arg("--config")
+        .arg(config)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!text.contains("panicked"), "{text}");
+    (out.status.code(), text)
+}
+
+#[test]
+fn dxl_check_finds_and_names_each_misconfiguration_and_how_to_fix_it() {
+    let dir = pipesnake_e2e::temp_dir("dxl-check");
+    // Yaw 9 missing, yaw 5 left at 57600 bps, pitch 3 (id 14) in velocity mode.
+    let (_emu, link) = pipesnake_e2e::start_emulator_with(
+        2,
+        &dir,
+        &[
+            "--missing",
+            "9",
+            "--servo-baud",
+            "5=57600",
+            "--mode",
+            "14=1",
+        ],
+    );
+    let config = bus_config(&dir, &link, 2);
+    let (code, text) = dxl(&["check"], &config, "");
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("3 difference(s)"), "{text}");
+    assert!(
+        text.contains("yaw 9 (id 9): no answer at any common rate on either protocol"),
+        "{text}"
+    );
+    let fix_baud = "pipesnake dxl set --port";
+    assert!(
+        text.contains("yaw 5 (id 5): no answer at 1000000 bps on protocol 2, but it answers at 57600 bps on protocol 2")
+            && text.contains("--baud 57600 --protocol 2 --id 5 --baud-register 3"),
+        "{text}"
+    );
+    assert!(
+        text.contains("pitch 3 (id 14): operating mode 1 (velocity), a joint needs 3 (position)")
+            && text.contains("--id 14 --mode 3"),
+        "{text}"
+    );
+    assert!(text.contains("Hz wire-limited"), "{text}");
+    // The fixes it names, run as it names them, leave only the missing servo.
+    let port = link.to_str().unwrap();
+    for args in [
+        vec!["--baud", "57600", "--id", "5", "--baud-register", "3"],
+        vec!["--baud", "1000000", "--id", "14", "--mode", "3"],
+    ] {
+        let out = Command::new(bin_dir().join("pipesnake"))
+            .args(["dxl", "set", "--port", port, "--protocol", "2"])
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{fix_baud} {args:?}: {out:?}");
+    }
+    let (code, text) = dxl(&["check"], &config, "");
+    assert_eq!(code, Some(1), "{text}");
+    assert!(
+        text.contains("1 difference(s)") && text.contains("yaw 9"),
+        "{text}"
+    );
+}
+
+#[test]
+fn dxl_check_passes_a_robot_that_matches_its_config() {
+    let dir = pipesnake_e2e::temp_dir("dxl-check-ok");
+    let (_emu, link) = pipesnake_e2e::start_emulator(1, &dir);
+    let config = bus_config(&dir, &link, 1);
+    let (code, text) = dxl(&["check"], &config, "");
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("every servo matches the config"), "{text}");
+    assert_eq!(text.matches("  ok").count(), 31, "{text}");
+}
+
+#[test]
+fn dxl_wiggle_moves_a_servo_and_writes_the_operators_correction() {
+    let dir = pipesnake_e2e::temp_dir("dxl-wiggle");
+    let (_emu, link) = pipesnake_e2e::start_emulator(1, &dir);
+    let config = bus_config(&dir, &link, 1);
+    let before = std::fs::read_to_string(&config).unwrap();
+    // The person watching sees pitch 3 go the wrong way: it is mounted reversed.
+    let (code, text) = dxl(&["wiggle", "--joint", "pitch 3"], &config, "n\n");
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("asked +57 ticks, measured +5"), "{text}");
+    assert!(
+        text.contains("pitch 3 (id 14): reversed: its sign must be -1"),
+        "{text}"
+    );
+    assert!(text.contains("run again with --write"), "{text}");
+    assert_eq!(std::fs::read_to_string(&config).unwrap(), before);
+    let (code, text) = dxl(&["wiggle", "--joint", "pitch 3", "--write"], &config, "n\n");
+    assert_eq!(code, Some(0), "{text}");
+    let after = std::fs::read_to_string(&config).unwrap();
+    assert!(
+        after.starts_with("# the robot on its stand"),
+        "comments kept: {after}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("stack.toml.bak")).unwrap(),
+        before
+    );
+    let c = pipesnake_types::config::StackConfig::load(&config).unwrap();
+    let specs = c.driver.resolved("driver", 11).unwrap();
+    for s in &specs {
+        let want = if s.role.to_string() == "pitch 3" {
+            -1.0
+        } else {
+            1.0
+        };
+        assert_eq!(s.sign, want, "{}", s.role);
+    }
+    // A wheel turns a quarter turn forward; no answer on stdin is an error naming the servo.
+    let (code, text) = dxl(&["wiggle", "--joint", "wheel 7"], &config, "");
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("no answer for wheel 7 on stdin"), "{text}");
+    let (code, text) = dxl(&["wiggle", "--joint", "wheel 7"], &config, "y\n");
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("asked +1024 ticks"), "{text}");
+    let (code, text) = dxl(&["wiggle", "--joint", "elbow 1"], &config, "");
+    assert_eq!(code, Some(2), "{text}");
+}
+
+#[test]
+fn dxl_calibrate_records_zeros_and_refuses_a_bent_joint_or_a_servo_in_error() {
+    use pipesnake_types::config::StackConfig;
+    let dir = pipesnake_e2e::temp_dir("dxl-calibrate");
+    {
+        // Yaw 3's horn sits 52 ticks off centre with the robot laid straight.
+        let (_emu, link) = pipesnake_e2e::start_emulator_with(2, &dir, &["--position", "3=2100"]);
+        let config = bus_config(&dir, &link, 2);
+        let (code, text) = dxl(&["calibrate"], &config, "");
+        assert_eq!(code, Some(0), "{text}");
+        let specs = StackConfig::load(&config)
+            .unwrap()
+            .driver
+            .resolved("driver", 11)
+            .unwrap();
+        let yaw3 = specs
+            .iter()
+            .find(|s| s.role.to_string() == "yaw 3")
+            .unwrap();
+        let want = -52.0 * std::f64::consts::TAU / 4096.0;
+        assert!((yaw3.zero_offset_rad - want).abs() < 1e-12, "{text}");
+        // Read with its new zero, the straight joint is at 0.
+        let (code, text) = dxl(&["check"], &config, "");
+        assert_eq!(code, Some(0), "{text}");
+        assert!(!text.contains("0.080"), "{text}");
+    }
+    for (flag, value, named) in [
+        (
+            "--position",
+            "15=2600",
+            "pitch 4 (id 15): 48.5° from straight",
+        ),
+        ("--fault", "12:error=0x04", "pitch 1 (id 12): in error"),
+    ] {
+        let sub = dir.join(flag.trim_start_matches('-'));
+        std::fs::create_dir_all(&sub).unwrap();
+        let (_emu, link) = pipesnake_e2e::start_emulator_with(2, &sub, &[flag, value]);
+        let config = bus_config(&sub, &link, 2);
+        let before = std::fs::read_to_string(&config).unwrap();
+        let (code, text) = dxl(&["calibrate"], &config, "");
+        assert_eq!(code, Some(1), "{text}");
+        assert!(text.contains(named) && text.contains("unchanged"), "{text}");
+        assert_eq!(std::fs::read_to_string(&config).unwrap(), before);
+    }
+}

@@ -62,6 +62,14 @@ pub struct Emulator {
     pub pending_delay_us: u64,
     /// The cable is cut: packets are lost, nobody answers.
     pub cut: bool,
+    /// The bit rate the line is driven at, when the port knows it (the pty reads it from the
+    /// terminal settings the driver made): a servo whose baud-rate register selects another rate
+    /// hears only noise and answers nothing, as on a real bus. None: every servo hears.
+    pub line_baud: Option<u32>,
+    /// The instruction being handled (what a status return level allows an answer to).
+    instruction: u8,
+    /// The servo the packet being handled is addressed to, if it heard it.
+    heard: Option<u8>,
     renamed: Vec<(u8, u8, Servo)>,
 }
 
@@ -82,6 +90,10 @@ impl Emulator {
             match protocol {
                 Protocol::V1 => {
                     t[..2].copy_from_slice(&table::MODEL_MX64_V1.to_le_bytes());
+                    t[table::v1::FIRMWARE as usize] = 41;
+                    t[table::v1::PRESENT_VOLTAGE as usize] = 148;
+                    t[table::v1::PRESENT_TEMPERATURE as usize] = 34;
+                    t[table::v1::STATUS_RETURN_LEVEL as usize] = 2;
                     t[table::v1::ID as usize] = id;
                     t[table::v1::BAUD_RATE as usize] = 1;
                     t[table::v1::RETURN_DELAY as usize] = 250;
@@ -94,8 +106,19 @@ impl Emulator {
                 }
                 Protocol::V2 => {
                     t[..2].copy_from_slice(&table::MODEL_MX64_V2.to_le_bytes());
+                    t[table::v2::FIRMWARE as usize] = 45;
                     t[table::v2::ID as usize] = id;
+                    // 1 Mbps: a robot already set up (the factory's is 57600, register 1).
+                    t[table::v2::BAUD_RATE as usize] = 3;
                     t[table::v2::OPERATING_MODE as usize] = 3;
+                    t[table::v2::STATUS_RETURN_LEVEL as usize] = 2;
+                    t[table::v2::VELOCITY_LIMIT as usize..][..4]
+                        .copy_from_slice(&285i32.to_le_bytes());
+                    t[table::v2::MAX_POSITION_LIMIT as usize..][..4]
+                        .copy_from_slice(&4095i32.to_le_bytes());
+                    t[table::v2::PRESENT_VOLTAGE as usize..][..2]
+                        .copy_from_slice(&148u16.to_le_bytes());
+                    t[table::v2::PRESENT_TEMPERATURE as usize] = 34;
                     t[table::v2::GOAL_POSITION as usize..][..4]
                         .copy_from_slice(&2048i32.to_le_bytes());
                     t[table::v2::PRESENT_POSITION as usize..][..4]
@@ -122,6 +145,9 @@ impl Emulator {
             wire_baud: None,
             pending_delay_us: 0,
             cut: false,
+            line_baud: None,
+            instruction: 0,
+            heard: None,
             renamed: vec![],
         }
     }
@@ -206,8 +232,39 @@ impl Emulator {
         }
     }
 
+    /// Whether servo `id` can hear the line: its baud-rate register selects the line's rate.
+    pub fn hears(&self, id: u8) -> bool {
+        let (Some(line), Some(s)) = (self.line_baud, self.servos.get(&id)) else {
+            return true;
+        };
+        let reg = match self.protocol {
+            Protocol::V1 => s.table[table::v1::BAUD_RATE as usize],
+            Protocol::V2 => s.table[table::v2::BAUD_RATE as usize],
+        };
+        table::baud_of_register(self.protocol, reg).is_some_and(|b| table::same_rate(b, line))
+    }
+
+    /// Servo `id`'s status return level lets it answer `instruction`.
+    fn answers(&self, id: u8, instruction: u8) -> bool {
+        let Some(s) = self.servos.get(&id) else {
+            return false;
+        };
+        let level = match self.protocol {
+            Protocol::V1 => s.table[table::v1::STATUS_RETURN_LEVEL as usize],
+            Protocol::V2 => s.table[table::v2::STATUS_RETURN_LEVEL as usize],
+        };
+        match instruction {
+            inst::PING => true,
+            inst::READ | inst::SYNC_READ | inst::BULK_READ => level >= 1,
+            _ => level >= 2,
+        }
+    }
+
     fn reply(&mut self, id: u8, params: &[u8], out: &mut Vec<u8>) {
         let protocol = self.protocol;
+        if !(self.hears(id) || self.heard == Some(id)) || !self.answers(id, self.instruction) {
+            return;
+        }
         let Some(s) = self.servos.get_mut(&id) else {
             return;
         };
@@ -243,6 +300,9 @@ impl Emulator {
                 Some(table::v2::BUS_WATCHDOG as usize),
             ),
         };
+        if !self.hears(id) {
+            return;
+        }
         if let Some(s) = self.servos.get_mut(&id) {
             s.since_packet_s = 0.0;
             if addr + data.len() <= 256 {
@@ -336,6 +396,10 @@ impl Emulator {
 
     /// Handles one instruction packet; appends the replies (in bus order) to `out`.
     pub fn handle(&mut self, id: u8, instruction: u8, params: &[u8], out: &mut Vec<u8>) {
+        self.instruction = instruction;
+        // A servo that heard the packet answers it, at the rate it heard it at, even when the
+        // packet changed its rate.
+        self.heard = (id != BROADCAST_ID && self.hears(id)).then_some(id);
         self.handle_inner(id, instruction, params, out);
         for (old, new, s) in self.renamed.drain(..) {
             if instruction == inst::WRITE && old == id {

@@ -6,10 +6,12 @@
 //! transaction with computed timeouts and per-servo faults, over any [`bus::Port`]),
 //! [`emulator`] (a robot's worth of MX-64s), and two ports to it: [`pty`] (a pseudo-terminal,
 //! opened by the real driver like a device; `pipesnake dxl emulate`) and [`mem`] (in memory,
-//! for tests that step the bus cycle by cycle).
+//! for tests that step the bus cycle by cycle); [`bringup`] is what the `pipesnake dxl` bring-up
+//! tools do on a bus.
 
 #![warn(missing_docs)]
 
+pub mod bringup;
 pub mod bus;
 pub mod emulator;
 pub mod mem;

@@ -99,8 +99,13 @@ pub fn serve_with(
             rx.extend_from_slice(&buf[..n]);
             let mut out = Vec::new();
             let hold_us;
+            let line = line_baud(&f);
             {
                 let Ok(mut e) = emu.lock() else { return };
+                if e.line_baud.is_some() {
+                    // What the driver's side of the pty is set to: a real line's rate.
+                    e.line_baud = line.or(e.line_baud);
+                }
                 let now = std::time::Instant::now();
                 if clock == Clock::RealTime {
                     e.advance((now - last).as_secs_f64());
@@ -133,4 +138,14 @@ pub fn serve_with(
         }
     });
     Ok(path)
+}
+
+/// The bit rate the slave side of the pty is set to (the master shares its terminal settings),
+/// from `TCGETS2` so that rates without a `Bxxx` constant read right too.
+fn line_baud(master: &std::fs::File) -> Option<u32> {
+    use std::os::fd::AsRawFd;
+    // SAFETY: TCGETS2 fills a termios2 of the right size for this fd.
+    let mut t: libc::termios2 = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::ioctl(master.as_raw_fd(), libc::TCGETS2 as _, &mut t) };
+    (rc == 0 && t.c_ospeed > 0).then_some(t.c_ospeed)
 }

@@ -55,6 +55,14 @@ pub mod v1 {
     pub const PRESENT_SPEED: u8 = 38;
     /// Present load (2 bytes).
     pub const PRESENT_LOAD: u8 = 40;
+    /// Firmware version.
+    pub const FIRMWARE: u8 = 2;
+    /// Present input voltage (0.1 V).
+    pub const PRESENT_VOLTAGE: u8 = 42;
+    /// Present temperature (°C).
+    pub const PRESENT_TEMPERATURE: u8 = 43;
+    /// Status return level (0: PING only, 1: READ too, 2: all).
+    pub const STATUS_RETURN_LEVEL: u8 = 16;
     /// Error bits: input voltage.
     pub const ERR_VOLTAGE: u8 = 0x01;
     /// Error bits: angle limit.
@@ -81,8 +89,24 @@ pub mod v2 {
     pub const BAUD_RATE: u16 = 8;
     /// Return delay time.
     pub const RETURN_DELAY: u16 = 9;
+    /// Firmware version.
+    pub const FIRMWARE: u16 = 6;
     /// Operating mode (1 velocity, 3 position, 4 extended position).
     pub const OPERATING_MODE: u16 = 11;
+    /// Velocity limit (4 bytes, 0.229 rpm units).
+    pub const VELOCITY_LIMIT: u16 = 44;
+    /// Max position limit (4 bytes, ticks).
+    pub const MAX_POSITION_LIMIT: u16 = 48;
+    /// Min position limit (4 bytes, ticks).
+    pub const MIN_POSITION_LIMIT: u16 = 52;
+    /// Status return level (0: PING only, 1: READ too, 2: all).
+    pub const STATUS_RETURN_LEVEL: u16 = 68;
+    /// Profile velocity (4 bytes, 0.229 rpm units; 0: as fast as it goes).
+    pub const PROFILE_VELOCITY: u16 = 112;
+    /// Present input voltage (2 bytes, 0.1 V).
+    pub const PRESENT_VOLTAGE: u16 = 144;
+    /// Present temperature (°C).
+    pub const PRESENT_TEMPERATURE: u16 = 146;
     /// Torque enable.
     pub const TORQUE_ENABLE: u16 = 64;
     /// Hardware error status.
@@ -112,6 +136,41 @@ pub mod v2 {
     /// Present position (4 bytes).
     pub const PRESENT_POSITION: u16 = 132;
 }
+
+/// The bit rate a servo's baud-rate register selects (None: not a rate of that protocol).
+pub fn baud_of_register(protocol: Protocol, value: u8) -> Option<u32> {
+    match protocol {
+        // bps = 2 000 000 / (value + 1); 250–252 are the fast rates.
+        Protocol::V1 => match value {
+            250 => Some(2_250_000),
+            251 => Some(2_500_000),
+            252 => Some(3_000_000),
+            253..=255 => None,
+            v => Some(2_000_000 / (v as u32 + 1)),
+        },
+        Protocol::V2 => [
+            9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
+        ]
+        .get(value as usize)
+        .copied(),
+    }
+}
+
+/// The register value that selects `baud` on `protocol` (within 3 %, as the servo's clock
+/// allows), if there is one.
+pub fn register_of_baud(protocol: Protocol, baud: u32) -> Option<u8> {
+    (0..=255u8).find(|&v| baud_of_register(protocol, v).is_some_and(|b| same_rate(b, baud)))
+}
+
+/// Two bit rates a UART pair can talk at (within 3 %).
+pub fn same_rate(a: u32, b: u32) -> bool {
+    (a as f64 - b as f64).abs() <= 0.03 * a.max(b) as f64
+}
+
+/// The rates a servo can be set to that `pipesnake dxl` tries when it looks for a lost servo.
+pub const COMMON_BAUDS: [u32; 7] = [
+    57_600, 1_000_000, 115_200, 9_600, 2_000_000, 3_000_000, 4_000_000,
+];
 
 /// rad/s per protocol 1.0 speed unit.
 pub const V1_SPEED_RAD_S: f64 = 0.114 * TAU / 60.0;
@@ -187,6 +246,20 @@ impl Calibration {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn baud_registers_decode_as_the_e_manual_lists() {
+        assert_eq!(baud_of_register(Protocol::V1, 1), Some(1_000_000));
+        assert_eq!(baud_of_register(Protocol::V1, 34), Some(57_142));
+        assert_eq!(baud_of_register(Protocol::V1, 252), Some(3_000_000));
+        assert_eq!(baud_of_register(Protocol::V2, 1), Some(57_600));
+        assert_eq!(baud_of_register(Protocol::V2, 3), Some(1_000_000));
+        assert_eq!(baud_of_register(Protocol::V2, 8), None);
+        assert_eq!(register_of_baud(Protocol::V1, 57_600), Some(34));
+        assert_eq!(register_of_baud(Protocol::V2, 57_600), Some(1));
+        assert_eq!(register_of_baud(Protocol::V2, 1_000_000), Some(3));
+        assert_eq!(register_of_baud(Protocol::V2, 500_000), None);
+    }
 
     #[test]
     fn conversions_round_trip_with_sign_and_offset() {

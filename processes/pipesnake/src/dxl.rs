@@ -75,16 +75,28 @@ pub fn scan(port: &Path, bauds: &[u32], protocols: &[u8], max_id: u8) -> Result<
     Ok(())
 }
 
-/// Writes a servo's id, baud-rate register and return delay.
-pub fn set(
-    port: &Path,
-    baud: u32,
-    protocol: u8,
-    id: u8,
-    new_id: Option<u8>,
-    baud_register: Option<u8>,
-    return_delay: Option<u8>,
-) -> Result<()> {
+/// What `dxl set` writes (None: left as it is).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NewValues {
+    /// Id.
+    pub id: Option<u8>,
+    /// Baud-rate register.
+    pub baud_register: Option<u8>,
+    /// Return delay register.
+    pub return_delay: Option<u8>,
+    /// Operating mode (2.0).
+    pub mode: Option<u8>,
+}
+
+/// Writes a servo's operating mode, return delay, baud-rate register and id (in that order: the
+/// id and the rate last, as the servo answers by them).
+pub fn set(port: &Path, baud: u32, protocol: u8, id: u8, new: NewValues) -> Result<()> {
+    let NewValues {
+        id: new_id,
+        baud_register,
+        return_delay,
+        mode,
+    } = new;
     let mut bus = open(port, baud, protocol)?;
     bus.ping(id).map_err(|f| {
         anyhow!("servo {id} does not answer at {baud} bps, protocol {protocol}: {f:?}")
@@ -97,6 +109,20 @@ pub fn set(
         ),
         Protocol::V2 => (table::v2::ID, table::v2::BAUD_RATE, table::v2::RETURN_DELAY),
     };
+    if let Some(m) = mode {
+        if bus.protocol != Protocol::V2 {
+            bail!("--mode: protocol 1.0 has no operating mode (the angle limits make a wheel; the driver sets them)");
+        }
+        if ![1, 3, 4].contains(&m) {
+            bail!("--mode {m}: expected 1 (velocity, wheels), 3 (position, joints) or 4 (extended position)");
+        }
+        // EEPROM: the servo takes it only with torque off.
+        bus.write(id, table::v2::TORQUE_ENABLE, &[0])
+            .map_err(|f| anyhow!("torque off: {f:?}"))?;
+        bus.write(id, table::v2::OPERATING_MODE, &[m])
+            .map_err(|f| anyhow!("operating mode: {f:?}"))?;
+        println!("id {id}: operating mode = {m} (torque off)");
+    }
     if let Some(d) = return_delay {
         bus.write(id, a_delay, &[d])
             .map_err(|f| anyhow!("return delay: {f:?}"))?;
@@ -146,39 +172,133 @@ fn parse_fault(spec: &str) -> Result<(u8, pipesnake_dynamixel::emulator::Faults)
 /// `pipesnake dxl emulate`: a robot's worth of MX-64s on a pty linked at `link`, with `faults`
 /// (`ID:drop=N,...`) injected, until interrupted; lines on stdin cut and restore the bus
 /// (`cut`, `restore`) or shut a servo down (`shutdown ID`).
+/// What is wrong with an emulated robot, as `dxl emulate` flags give it.
+#[derive(Debug, Clone, Default)]
+pub struct Misconfig {
+    /// `ID:drop=N,...` faults.
+    pub faults: Vec<String>,
+    /// Servos it lacks.
+    pub missing: Vec<u8>,
+    /// `ID=BPS`: servos set to another rate.
+    pub servo_baud: Vec<String>,
+    /// `ID=MODE`: servos in another operating mode.
+    pub mode: Vec<String>,
+    /// `ID=TICKS`: servos not at their centre.
+    pub position: Vec<String>,
+}
+
+/// Parses `ID=VALUE` of flag `flag`.
+fn id_value<T: std::str::FromStr>(flag: &str, spec: &str) -> Result<(u8, T), String> {
+    let bad = || format!("--{flag} {spec:?}: expected ID=VALUE");
+    let (id, v) = spec.split_once('=').ok_or_else(bad)?;
+    Ok((
+        id.parse().map_err(|_| bad())?,
+        v.parse().map_err(|_| bad())?,
+    ))
+}
+
 pub fn emulate(
     link: &Path,
     protocol: u8,
     modules: usize,
     wire_baud: Option<u32>,
-    faults: &[String],
+    mis: &Misconfig,
 ) -> crate::failure::Result {
     use crate::failure::Failure;
     use pipesnake_dynamixel::emulator::Emulator;
-    let parsed = faults
+    let parsed = mis
+        .faults
         .iter()
         .map(|f| parse_fault(f))
+        .collect::<Result<Vec<_>, String>>()
+        .map_err(Failure::input)?;
+    let bauds = mis
+        .servo_baud
+        .iter()
+        .map(|s| id_value::<u32>("servo-baud", s))
+        .collect::<Result<Vec<_>, String>>()
+        .map_err(Failure::input)?;
+    let modes = mis
+        .mode
+        .iter()
+        .map(|s| id_value::<u8>("mode", s))
+        .collect::<Result<Vec<_>, String>>()
+        .map_err(Failure::input)?;
+    let positions = mis
+        .position
+        .iter()
+        .map(|s| id_value::<i32>("position", s))
         .collect::<Result<Vec<_>, String>>()
         .map_err(Failure::input)?;
     let protocol = protocol_of(protocol).map_err(Failure::input)?;
     let mut cfg = StackConfig::default();
     cfg.robot.modules = modules;
     cfg.robot.validate("--modules").map_err(Failure::input)?;
-    let ids: Vec<u8> = cfg
+    let specs = cfg
         .driver
         .resolved("driver", cfg.robot.units())
-        .map_err(Failure::input)?
+        .map_err(Failure::input)?;
+    let ids: Vec<u8> = specs
         .iter()
         .map(|s| s.id)
+        .filter(|id| !mis.missing.contains(id))
         .collect();
     let mut emulator = Emulator::new(protocol, &ids);
+    // A robot set up before: wheels in velocity (wheel) mode, as the driver leaves them.
+    for s in specs.iter().filter(|s| s.role.is_wheel()) {
+        if let Some(servo) = emulator.servos.get_mut(&s.id) {
+            match protocol {
+                Protocol::V1 => {
+                    servo.table[table::v1::CCW_ANGLE_LIMIT as usize..][..2].copy_from_slice(&[0, 0])
+                }
+                Protocol::V2 => servo.table[table::v2::OPERATING_MODE as usize] = 1,
+            }
+        }
+    }
     emulator.wire_baud = wire_baud;
+    // A servo hears the line only at its own rate; 1 Mbps until the driver's side sets one.
+    emulator.line_baud = Some(1_000_000);
+    let no_servo =
+        |flag: &str, id: u8| Failure::input(format!("--{flag}: no servo {id} on this robot"));
     for (id, f) in parsed {
         let servo = emulator
             .servos
             .get_mut(&id)
-            .ok_or_else(|| Failure::input(format!("--fault: no servo {id} on this robot")))?;
+            .ok_or_else(|| no_servo("fault", id))?;
         servo.faults = f;
+    }
+    for (id, bps) in bauds {
+        let reg = table::register_of_baud(protocol, bps).ok_or_else(|| {
+            Failure::input(format!(
+                "--servo-baud {id}={bps}: not a rate an MX-64 can be set to"
+            ))
+        })?;
+        let addr = match protocol {
+            Protocol::V1 => table::v1::BAUD_RATE as usize,
+            Protocol::V2 => table::v2::BAUD_RATE as usize,
+        };
+        emulator
+            .servos
+            .get_mut(&id)
+            .ok_or_else(|| no_servo("servo-baud", id))?
+            .table[addr] = reg;
+    }
+    for (id, m) in modes {
+        if protocol != Protocol::V2 {
+            return Err(Failure::input("--mode: protocol 2.0 only"));
+        }
+        emulator
+            .servos
+            .get_mut(&id)
+            .ok_or_else(|| no_servo("mode", id))?
+            .table[table::v2::OPERATING_MODE as usize] = m;
+    }
+    for (id, ticks) in positions {
+        if !(0..4096).contains(&ticks) || !emulator.place(id, ticks, false) {
+            return Err(Failure::input(format!(
+                "--position {id}={ticks}: no such servo, or not 0..4095 ticks"
+            )));
+        }
     }
     let emu = std::sync::Arc::new(std::sync::Mutex::new(emulator));
     let dev = pipesnake_dynamixel::pty::serve(emu.clone(), Some(link))

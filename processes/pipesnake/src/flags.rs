@@ -152,6 +152,48 @@ pub enum Dxl {
         /// New return delay register value (2 µs units on 1.0; 0 for the bus-limited rate).
         #[arg(long)]
         return_delay: Option<u8>,
+        /// New operating mode (2.0 only: 1 velocity for wheels, 3 position for joints).
+        #[arg(long)]
+        mode: Option<u8>,
+    },
+    /// Check every configured servo against the config, robot on its stand: one table by servo
+    /// name, what differs and how to fix it, and the bus's timing. Exit 0 only if all match.
+    Check {
+        /// The stack config whose `[driver]` lists the servos.
+        #[arg(long)]
+        config: PathBuf,
+        /// The bus (default: the config's `[driver]`).
+        #[command(flatten)]
+        bus: BusFlags,
+        /// Control cycles to time.
+        #[arg(long, default_value_t = 50)]
+        rounds: usize,
+    },
+    /// Move each joint a few degrees and back, each wheel a quarter turn, slowly and at low
+    /// output, and ask (on stdin) whether it went the way the stack counts positive.
+    Wiggle {
+        /// The stack config.
+        #[arg(long)]
+        config: PathBuf,
+        /// The bus (default: the config's `[driver]`).
+        #[command(flatten)]
+        bus: BusFlags,
+        /// Only this servo (`yaw 3`, `pitch 1`, `wheel 7`).
+        #[arg(long)]
+        joint: Option<String>,
+        /// Write the corrected signs into the config (the old one kept as CONFIG.bak).
+        #[arg(long)]
+        write: bool,
+    },
+    /// Record each joint's zero offset with the robot laid straight, into the config (the old
+    /// one kept as CONFIG.bak).
+    Calibrate {
+        /// The stack config.
+        #[arg(long)]
+        config: PathBuf,
+        /// The bus (default: the config's `[driver]`).
+        #[command(flatten)]
+        bus: BusFlags,
     },
     /// Emulate a robot's worth of MX-64s on a pty linked at PATH.
     Emulate {
@@ -171,6 +213,18 @@ pub enum Dxl {
         /// lines on stdin inject more: `cut`, `restore` (the bus cable), `shutdown ID`.
         #[arg(long)]
         fault: Vec<String>,
+        /// A servo the robot lacks (repeatable).
+        #[arg(long)]
+        missing: Vec<u8>,
+        /// A servo set to another rate, ID=BPS (repeatable): it hears only noise at the line's.
+        #[arg(long)]
+        servo_baud: Vec<String>,
+        /// A servo in another operating mode, ID=MODE (repeatable; 2.0).
+        #[arg(long)]
+        mode: Vec<String>,
+        /// A servo's present position, ID=TICKS (repeatable): a joint not at its centre.
+        #[arg(long)]
+        position: Vec<String>,
     },
 }
 

@@ -5,6 +5,7 @@
 //! (0 success, 1 failure while working, 2 bad input — nothing started).
 
 mod analyze;
+mod bringup;
 mod dxl;
 mod failure;
 mod flags;
@@ -209,14 +210,18 @@ fn dispatch(command: Command) -> Result {
             new_id,
             baud_register,
             return_delay,
+            mode,
         }) => Ok(dxl::set(
             &port,
             baud,
             protocol,
             id,
-            new_id,
-            baud_register,
-            return_delay,
+            dxl::NewValues {
+                id: new_id,
+                baud_register,
+                return_delay,
+                mode,
+            },
         )?),
         Command::Dxl(Dxl::Emulate {
             link,
@@ -224,7 +229,35 @@ fn dispatch(command: Command) -> Result {
             modules,
             wire_baud,
             fault,
-        }) => dxl::emulate(&link, protocol, modules, wire_baud, &fault),
+            missing,
+            servo_baud,
+            mode,
+            position,
+        }) => dxl::emulate(
+            &link,
+            protocol,
+            modules,
+            wire_baud,
+            &dxl::Misconfig {
+                faults: fault,
+                missing,
+                servo_baud,
+                mode,
+                position,
+            },
+        ),
+        Command::Dxl(Dxl::Check {
+            config,
+            bus,
+            rounds,
+        }) => bringup::check(&config, &bus, rounds),
+        Command::Dxl(Dxl::Wiggle {
+            config,
+            bus,
+            joint,
+            write,
+        }) => bringup::wiggle(&config, &bus, joint.as_deref(), write),
+        Command::Dxl(Dxl::Calibrate { config, bus }) => bringup::calibrate(&config, &bus),
     }
 }
 
