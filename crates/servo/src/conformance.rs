@@ -406,32 +406,45 @@ pub fn stop_leaves_the_safe_state(mut rig: impl Rig) {
 /// Instantiates every assertion of the suite as a `#[test]` for the rig `$make` builds.
 #[macro_export]
 macro_rules! conformance_tests {
+    (ignore = $reason:literal, $make:expr) => {
+        $crate::conformance_tests!(@with [#[ignore = $reason]] $make);
+    };
     ($make:expr) => {
+        $crate::conformance_tests!(@with [] $make);
+    };
+    (@with [$($attr:tt)*] $make:expr) => {
         #[test]
+        $($attr)*
         fn starts_and_holds_with_torque_on() {
             $crate::conformance::starts_and_holds_with_torque_on($make)
         }
         #[test]
+        $($attr)*
         fn tracks_without_a_jump() {
             $crate::conformance::tracks_without_a_jump($make)
         }
         #[test]
+        $($attr)*
         fn stale_targets_hold_joints_and_stop_wheels() {
             $crate::conformance::stale_targets_hold_joints_and_stop_wheels($make)
         }
         #[test]
+        $($attr)*
         fn limits_clamp_and_are_counted() {
             $crate::conformance::limits_clamp_and_are_counted($make)
         }
         #[test]
+        $($attr)*
         fn fields_mean_what_the_contract_says() {
             $crate::conformance::fields_mean_what_the_contract_says($make)
         }
         #[test]
+        $($attr)*
         fn a_silent_servo_is_stale_with_its_age() {
             $crate::conformance::a_silent_servo_is_stale_with_its_age($make)
         }
         #[test]
+        $($attr)*
         fn stop_leaves_the_safe_state() {
             $crate::conformance::stop_leaves_the_safe_state($make)
         }

@@ -139,6 +139,12 @@ fn retry<P: Port, T>(
 }
 
 impl<P: Port> Driver<P> {
+    /// The bus, for a raw transaction between cycles (a hardware test silencing a servo by its
+    /// status return level). The driver's cycles assume nothing else changed a goal.
+    pub fn bus_mut(&mut self) -> &mut Bus<P> {
+        &mut self.bus
+    }
+
     /// A driver for `servos` (id, role, sign, zero offset) of a robot of `units` units; a servo
     /// silent for `stale_after` is stale.
     pub fn new(bus: Bus<P>, servos: &[ServoSpec], units: usize, stale_after: Duration) -> Self {
