@@ -281,7 +281,7 @@ fn dxl_check_passes_a_robot_that_matches_its_config() {
 #[test]
 fn dxl_wiggle_moves_a_servo_and_writes_the_operators_correction() {
     let dir = pipesnake_e2e::temp_dir("dxl-wiggle");
-    let (_emu, link) = pipesnake_e2e::start_emulator(1, &dir);
+    let (mut emu, link) = pipesnake_e2e::start_emulator(1, &dir);
     let config = bus_config(&dir, &link, 1);
     let before = std::fs::read_to_string(&config).unwrap();
     // The person watching sees pitch 3 go the wrong way: it is mounted reversed.
@@ -324,6 +324,19 @@ fn dxl_wiggle_moves_a_servo_and_writes_the_operators_correction() {
     assert!(text.contains("asked +1024 ticks"), "{text}");
     let (code, text) = dxl(&["wiggle", "--joint", "elbow 1"], &config, "");
     assert_eq!(code, Some(2), "{text}");
+    // A servo that does not move (here its overload alarm holds its torque off) is named.
+    {
+        use std::io::Write;
+        writeln!(emu.stdin.as_mut().unwrap(), "shutdown 12").unwrap();
+    }
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let (code, text) = dxl(&["wiggle", "--joint", "pitch 1"], &config, "y\n");
+    assert_eq!(code, Some(1), "{text}");
+    assert!(
+        text.contains("pitch 1 (id 12): asked +57 ticks, moved +0")
+            && text.contains("1 did not move"),
+        "{text}"
+    );
 }
 
 #[test]
