@@ -278,23 +278,84 @@ fn dxl_check_passes_a_robot_that_matches_its_config() {
     assert_eq!(text.matches("  ok").count(), 31, "{text}");
 }
 
+/// `dxl wiggle` with the person watching played by the emulator: at each question, it is asked
+/// (`watch ID`) which way the joint went, and the answer given is what it saw.
+fn wiggle_watched(
+    config: &std::path::Path,
+    args: &[&str],
+    emu: &mut pipesnake_e2e::Emulator,
+    emu_out: &mut impl std::io::BufRead,
+) -> (Option<i32>, String) {
+    use std::io::{BufRead, Write};
+    let mut child = Command::new(bin_dir().join("pipesnake"))
+        .args(["dxl", "wiggle"])
+        .args(args)
+        .arg("--config")
+        .arg(config)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut answers = child.stdin.take().unwrap();
+    let mut text = String::new();
+    let mut id = None;
+    for line in std::io::BufReader::new(child.stdout.take().unwrap()).lines() {
+        let line = line.unwrap();
+        text.push_str(&line);
+        text.push('\n');
+        if let Some(rest) = line.split("(id ").nth(1) {
+            id = rest.split(')').next().map(str::to_string);
+        }
+        if line.contains("did it turn the positive way?") {
+            let id = id.clone().expect("a servo was named before the question");
+            writeln!(emu.stdin.as_mut().unwrap(), "watch {id}").unwrap();
+            let mut seen = String::new();
+            emu_out.read_line(&mut seen).unwrap();
+            text.push_str(&format!("[watching: {seen}]"));
+            let answer = if seen.contains("turned positive") {
+                "y"
+            } else {
+                "n"
+            };
+            writeln!(answers, "{answer}").unwrap();
+        }
+    }
+    drop(answers);
+    let out = child.wait_with_output().unwrap();
+    text.push_str(&String::from_utf8_lossy(&out.stderr));
+    assert!(!text.contains("panicked"), "{text}");
+    (out.status.code(), text)
+}
+
 #[test]
-fn dxl_wiggle_moves_a_servo_and_writes_the_operators_correction() {
+fn dxl_wiggle_finds_a_reversed_servo_and_writes_its_sign() {
+    use std::io::BufRead;
     let dir = pipesnake_e2e::temp_dir("dxl-wiggle");
-    let (mut emu, link) = pipesnake_e2e::start_emulator(1, &dir);
+    // Pitch 3 (id 14) is mounted the other way round.
+    let (mut emu, link) = pipesnake_e2e::start_emulator_with(1, &dir, &["--reversed", "14"]);
+    let mut emu_out = std::io::BufReader::new(emu.stdout.take().unwrap());
+    let mut banner = String::new();
+    emu_out.read_line(&mut banner).unwrap();
     let config = bus_config(&dir, &link, 1);
     let before = std::fs::read_to_string(&config).unwrap();
-    // The person watching sees pitch 3 go the wrong way: it is mounted reversed.
-    let (code, text) = dxl(&["wiggle", "--joint", "pitch 3"], &config, "n\n");
+    let pitch3 = ["--joint", "pitch 3"];
+    let (code, text) = wiggle_watched(&config, &pitch3, &mut emu, &mut emu_out);
     assert_eq!(code, Some(1), "{text}");
     assert!(text.contains("asked +57 ticks, measured +5"), "{text}");
+    assert!(text.contains("servo 14 turned negative"), "{text}");
     assert!(
         text.contains("pitch 3 (id 14): reversed: its sign must be -1"),
         "{text}"
     );
     assert!(text.contains("run again with --write"), "{text}");
     assert_eq!(std::fs::read_to_string(&config).unwrap(), before);
-    let (code, text) = dxl(&["wiggle", "--joint", "pitch 3", "--write"], &config, "n\n");
+    let (code, text) = wiggle_watched(
+        &config,
+        &["--joint", "pitch 3", "--write"],
+        &mut emu,
+        &mut emu_out,
+    );
     assert_eq!(code, Some(0), "{text}");
     let after = std::fs::read_to_string(&config).unwrap();
     assert!(
@@ -306,8 +367,7 @@ fn dxl_wiggle_moves_a_servo_and_writes_the_operators_correction() {
         before
     );
     let c = pipesnake_types::config::StackConfig::load(&config).unwrap();
-    let specs = c.driver.resolved("driver", 11).unwrap();
-    for s in &specs {
+    for s in &c.driver.resolved("driver", 11).unwrap() {
         let want = if s.role.to_string() == "pitch 3" {
             -1.0
         } else {
@@ -315,21 +375,33 @@ fn dxl_wiggle_moves_a_servo_and_writes_the_operators_correction() {
         };
         assert_eq!(s.sign, want, "{}", s.role);
     }
+    // With its sign corrected it turns the positive way, seen from outside.
+    let (code, text) = wiggle_watched(&config, &pitch3, &mut emu, &mut emu_out);
+    assert_eq!(code, Some(0), "{text}");
+    assert!(
+        text.contains("asked -57 ticks") && text.contains("servo 14 turned positive"),
+        "{text}"
+    );
     // A wheel turns a quarter turn forward; no answer on stdin is an error naming the servo.
     let (code, text) = dxl(&["wiggle", "--joint", "wheel 7"], &config, "");
     assert_eq!(code, Some(1), "{text}");
     assert!(text.contains("no answer for wheel 7 on stdin"), "{text}");
-    let (code, text) = dxl(&["wiggle", "--joint", "wheel 7"], &config, "y\n");
+    let (code, text) = wiggle_watched(&config, &["--joint", "wheel 7"], &mut emu, &mut emu_out);
     assert_eq!(code, Some(0), "{text}");
-    assert!(text.contains("asked +1024 ticks"), "{text}");
+    assert!(
+        text.contains("asked +1024 ticks") && text.contains("turned positive"),
+        "{text}"
+    );
     let (code, text) = dxl(&["wiggle", "--joint", "elbow 1"], &config, "");
     assert_eq!(code, Some(2), "{text}");
     // A servo that does not move (here its overload alarm holds its torque off) is named.
     {
         use std::io::Write;
         writeln!(emu.stdin.as_mut().unwrap(), "shutdown 12").unwrap();
+        let mut said = String::new();
+        emu_out.read_line(&mut said).unwrap();
+        assert!(said.contains("servo 12 shut down"), "{said}");
     }
-    std::thread::sleep(std::time::Duration::from_millis(200));
     let (code, text) = dxl(&["wiggle", "--joint", "pitch 1"], &config, "y\n");
     assert_eq!(code, Some(1), "{text}");
     assert!(

@@ -44,6 +44,35 @@ pub struct Servo {
     pub shut_down: bool,
     /// Writes of torque off it received.
     pub torque_off_writes: u32,
+    /// Mounted the other way round: its joint turns opposite to its ticks (what the person
+    /// watching a wiggle sees, [`Servo::watched`]).
+    pub reversed: bool,
+    /// Signed ticks it has turned since it was last watched.
+    turned_ticks: f64,
+    /// The direction of its first clear motion since it was last watched (+1 / −1 in ticks).
+    first_motion: f64,
+}
+
+/// Ticks a servo must turn before the person watching sees which way it went.
+const VISIBLE_TICKS: f64 = 10.0;
+
+impl Servo {
+    fn turn(&mut self, ticks: f64) {
+        self.turned_ticks += ticks;
+        if self.first_motion == 0.0 && self.turned_ticks.abs() > VISIBLE_TICKS {
+            self.first_motion = self.turned_ticks.signum();
+        }
+    }
+
+    /// What a person watching the joint saw since they last looked: +1 it turned the way its
+    /// ticks count up (the joint's positive way when it is mounted as the default map assumes),
+    /// −1 the other way (also what a reversed servo counting up shows), 0 no visible motion.
+    pub fn watched(&mut self) -> i8 {
+        let seen = self.first_motion * if self.reversed { -1.0 } else { 1.0 };
+        self.turned_ticks = 0.0;
+        self.first_motion = 0.0;
+        seen as i8
+    }
 }
 
 /// The emulated bus.
@@ -135,6 +164,9 @@ impl Emulator {
                     since_packet_s: 0.0,
                     shut_down: false,
                     torque_off_writes: 0,
+                    reversed: false,
+                    turned_ticks: 0.0,
+                    first_motion: 0.0,
                 },
             );
         }
@@ -164,6 +196,7 @@ impl Emulator {
         let protocol = self.protocol;
         for s in self.servos.values_mut() {
             s.since_packet_s += dt_s;
+            let before = s.position;
             let t = &mut s.table;
             if protocol == Protocol::V2 {
                 let wd = t[table::v2::BUS_WATCHDOG as usize];
@@ -229,6 +262,9 @@ impl Emulator {
                     t[128..132].copy_from_slice(&v.to_le_bytes());
                 }
             }
+            // What it turned, across the wrap of a 1.0 wheel's 4096 ticks.
+            let d = s.position - before;
+            s.turn(d - 4096.0 * (d / 4096.0).round());
         }
     }
 

@@ -185,6 +185,8 @@ pub struct Misconfig {
     pub mode: Vec<String>,
     /// `ID=TICKS`: servos not at their centre.
     pub position: Vec<String>,
+    /// Servos mounted the other way round.
+    pub reversed: Vec<u8>,
 }
 
 /// Parses `ID=VALUE` of flag `flag`.
@@ -293,6 +295,13 @@ pub fn emulate(
             .ok_or_else(|| no_servo("mode", id))?
             .table[table::v2::OPERATING_MODE as usize] = m;
     }
+    for &id in &mis.reversed {
+        emulator
+            .servos
+            .get_mut(&id)
+            .ok_or_else(|| no_servo("reversed", id))?
+            .reversed = true;
+    }
     for (id, ticks) in positions {
         if !(0..4096).contains(&ticks) || !emulator.place(id, ticks, false) {
             return Err(Failure::input(format!(
@@ -332,11 +341,22 @@ pub fn emulate(
                     "torque_off_writes {}",
                     e.servos.values().map(|s| s.torque_off_writes).sum::<u32>()
                 ),
+                ["watch", id] => match id.parse::<u8>().ok().and_then(|i| e.servos.get_mut(&i)) {
+                    Some(s) => format!(
+                        "servo {id} turned {}",
+                        match s.watched() {
+                            1 => "positive",
+                            -1 => "negative",
+                            _ => "not at all",
+                        }
+                    ),
+                    None => format!("watch {id}: no such servo"),
+                },
                 ["shutdown", id] => match id.parse::<u8>() {
                     Ok(id) if e.shut_down(id) => format!("servo {id} shut down"),
                     _ => format!("shutdown {id}: no such servo"),
                 },
-                _ => format!("{line:?}: expected cut, restore, shutdown ID or stats"),
+                _ => format!("{line:?}: expected cut, restore, shutdown ID, watch ID or stats"),
             };
             println!("{said}");
         }

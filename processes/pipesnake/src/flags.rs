@@ -210,7 +210,8 @@ pub enum Dxl {
         #[arg(long)]
         wire_baud: Option<u32>,
         /// Inject faults: ID:drop=N,corrupt=N,error=BITS,delay_us=N (repeatable). While it runs,
-        /// lines on stdin inject more: `cut`, `restore` (the bus cable), `shutdown ID`.
+        /// lines on stdin inject more: `cut`, `restore` (the bus cable), `shutdown ID`; `watch ID`
+        /// says which way the joint of servo ID turned since it was last watched.
         #[arg(long)]
         fault: Vec<String>,
         /// A servo the robot lacks (repeatable).
@@ -225,6 +226,10 @@ pub enum Dxl {
         /// A servo's present position, ID=TICKS (repeatable): a joint not at its centre.
         #[arg(long)]
         position: Vec<String>,
+        /// A servo mounted the other way round (repeatable): `watch ID` on stdin then says its
+        /// joint turned the other way.
+        #[arg(long)]
+        reversed: Vec<u8>,
     },
 }
 

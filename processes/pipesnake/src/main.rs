@@ -233,6 +233,7 @@ fn dispatch(command: Command) -> Result {
             servo_baud,
             mode,
             position,
+            reversed,
         }) => dxl::emulate(
             &link,
             protocol,
@@ -244,6 +245,7 @@ fn dispatch(command: Command) -> Result {
                 servo_baud,
                 mode,
                 position,
+                reversed,
             },
         ),
         Command::Dxl(Dxl::Check {
