@@ -1,5 +1,7 @@
 //! The per-tick path (scheduler step + joint targets) allocates nothing: counted by a global
-//! allocator over a whole traverse of case 1, after the set-up that may allocate.
+//! allocator over a whole traverse of case 1, after the set-up that may allocate. Only the test's
+//! own thread is counted: the test harness allocates on its threads meanwhile (seen: 4 in one
+//! run of 100).
 
 use pipesnake_control::joints::joint_targets;
 use pipesnake_control::robot::RobotParams;
@@ -11,16 +13,27 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Set on the thread under test (const-initialised: reading it allocates nothing).
+    static COUNTED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+fn count() {
+    if COUNTED.with(|c| c.get()) {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -42,6 +55,7 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
     let mut checksum = 0.0;
     let mut seen = [false; 4];
     let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTED.with(|c| c.set(true));
     for _ in 0..12_000 {
         plan = step(&plan, &op, &d.regions, &p);
         let jt = joint_targets(&d.curve, &plan, &robot);
@@ -51,6 +65,7 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
             seen[*m as usize] = true;
         }
     }
+    COUNTED.with(|c| c.set(false));
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(checksum.is_finite());
     assert_eq!(seen, [true; 4], "the loop must pass through every mode");

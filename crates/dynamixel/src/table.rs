@@ -156,10 +156,14 @@ pub fn baud_of_register(protocol: Protocol, value: u8) -> Option<u32> {
     }
 }
 
-/// The register value that selects `baud` on `protocol` (within 3 %, as the servo's clock
-/// allows), if there is one.
+/// The register value that selects the rate nearest `baud` on `protocol`, if one is within 3 %
+/// (as the servo's clock allows).
 pub fn register_of_baud(protocol: Protocol, baud: u32) -> Option<u8> {
-    (0..=255u8).find(|&v| baud_of_register(protocol, v).is_some_and(|b| same_rate(b, baud)))
+    (0..=255u8)
+        .filter_map(|v| baud_of_register(protocol, v).map(|b| (v, b)))
+        .filter(|&(_, b)| same_rate(b, baud))
+        .min_by_key(|&(_, b)| b.abs_diff(baud))
+        .map(|(v, _)| v)
 }
 
 /// Two bit rates a UART pair can talk at (within 3 %).
