@@ -95,9 +95,9 @@ fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its
         );
     }
     let bound = 0.05;
-    assert_eq!(s["finished"], reported <= bound, "{s}");
-    assert_eq!(out.status.success(), reported <= bound, "{stdout}");
-    if reported > bound {
+    assert_eq!(s["finished"], reported.abs() <= bound, "{s}");
+    assert_eq!(out.status.success(), reported.abs() <= bound, "{stdout}");
+    if reported.abs() > bound {
         assert!(stdout.contains("max_head_lag_m"), "{stdout}");
     }
     assert!(stdout.contains("real time"), "{stdout}");

@@ -104,7 +104,7 @@ pub struct Summary {
     /// How far the robot's head was behind the plan's at the end, m (the plant's ground
     /// truth against the plan of the same tick; negative: ahead).
     pub final_head_lag_m: f64,
-    /// The worst of that over the run, m.
+    /// The worst of that over the run, either way (its magnitude), m.
     pub worst_head_lag_m: f64,
     /// Ticks in which some joint's torque was at its limit (physics).
     pub saturated_ticks: u64,
@@ -364,7 +364,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
                 .filter(|p| p.header.tick == t.header.tick)
             {
                 s.final_head_lag_m = p.head_s_m - t.head_s_m;
-                s.worst_head_lag_m = s.worst_head_lag_m.max(s.final_head_lag_m);
+                s.worst_head_lag_m = s.worst_head_lag_m.max(s.final_head_lag_m.abs());
             }
         })?;
         if let Some(p) = &last {
@@ -425,6 +425,13 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         also(&mut s.reason, format!(
             "the robot's head ended {:.3} m behind the plan's, more than [simulator] max_head_lag_m = {:.3} m: the plan reached the end, the robot did not (it slipped or stalled)",
             s.final_head_lag_m, lag_bound
+        ));
+    } else if -s.final_head_lag_m > lag_bound {
+        // Ahead is no better: the body is not where the plan, and the curve, think it is.
+        s.finished = false;
+        also(&mut s.reason, format!(
+            "the robot's head ended {:.3} m ahead of the plan's, more than [simulator] max_head_lag_m = {:.3} m: the body is not where the plan thinks it is",
+            -s.final_head_lag_m, lag_bound
         ));
     }
     let bound = config.simulator.max_penetration_m;
@@ -536,7 +543,7 @@ pub fn print_summary(s: &Summary) {
     println!("slip            {:.4} m/s worst", s.worst_slip_m_s);
     if s.plant != "none" {
         println!(
-            "head lag        {:.1} mm at the end, {:.1} mm worst (the {} plant's head behind the plan's)",
+            "head lag        {:.1} mm at the end, {:.1} mm worst either way (the {} plant's head behind the plan's; negative: ahead)",
             s.final_head_lag_m * 1e3,
             s.worst_head_lag_m * 1e3,
             s.plant
