@@ -456,3 +456,20 @@ fn dxl_calibrate_records_zeros_and_refuses_a_bent_joint_or_a_servo_in_error() {
         assert_eq!(std::fs::read_to_string(&config).unwrap(), before);
     }
 }
+
+#[test]
+fn dxl_check_names_a_bus_that_loses_replies() {
+    // Servo 1 loses every second reply: each register is still read (asked again), but the
+    // bus timing sees the losses, and a bus losing more than one in ten is a difference.
+    let dir = pipesnake_e2e::temp_dir("dxl-check-lossy");
+    let (_emu, link) = pipesnake_e2e::start_emulator_with(1, &dir, &["--fault", "1:drop=2"]);
+    let config = bus_config(&dir, &link, 1);
+    let (code, text) = dxl(&["check"], &config, "");
+    assert_eq!(code, Some(1), "{text}");
+    assert!(text.contains("yaw 1       1   310"), "{text}");
+    assert!(
+        text.contains("1 difference(s)")
+            && text.contains("transactions lost a reply: check the cable"),
+        "{text}"
+    );
+}

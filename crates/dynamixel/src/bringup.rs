@@ -291,11 +291,16 @@ pub struct BusTiming {
     pub achievable_hz: f64,
     /// Control rate the wire alone allows, Hz.
     pub wire_limited_hz: f64,
+    /// Transactions timed (pings and cycles).
+    pub transactions: usize,
+    /// Of those, how many lost a reply (left out of the medians).
+    pub lost: usize,
 }
 
 /// Times `rounds` PINGs of `ids[0]` and `rounds` cycles of the driver's shape: a SYNC_WRITE of
 /// goals that changes nothing (the goals are the present positions just read, wheels 0) and a
-/// read of every servo's present position.
+/// read of every servo's present position. A transaction that loses a reply is counted in
+/// [`BusTiming::lost`] and left out of the medians; an error only when none got through.
 pub fn time_bus<P: Port>(
     bus: &mut Bus<P>,
     ids: &[(u8, bool)],
@@ -309,11 +314,18 @@ pub fn time_bus<P: Port>(
         v[v.len() / 2]
     };
     let mut pings = vec![];
+    let mut lost = 0;
     for _ in 0..rounds {
         let t = Instant::now();
-        bus.ping(first)
-            .map_err(|f| format!("timing: servo {first} stopped answering ({f:?})"))?;
-        pings.push(t.elapsed().as_secs_f64() * 1e6);
+        match bus.ping(first) {
+            Ok(_) => pings.push(t.elapsed().as_secs_f64() * 1e6),
+            Err(_) => lost += 1,
+        }
+    }
+    if pings.is_empty() {
+        return Err(format!(
+            "timing: servo {first} answered none of {rounds} pings"
+        ));
     }
     let (addr, len) = match bus.protocol {
         Protocol::V1 => (table::v1::PRESENT_POSITION as u16, 2u16),
@@ -325,6 +337,10 @@ pub fn time_bus<P: Port>(
     for _ in 0..rounds {
         let t = Instant::now();
         let replies = bus.read_many(addr, len, &only);
+        if replies.iter().any(|r| r.is_err()) {
+            lost += 1;
+            continue;
+        }
         let mut goals = vec![];
         for ((id, wheel), r) in ids.iter().zip(&replies) {
             let Ok(s) = r else {
@@ -344,6 +360,11 @@ pub fn time_bus<P: Port>(
         let request = read_request(bus.protocol, addr, len, &only).len();
         wire_bytes = sync.len() + request + only.len() * status_bytes(bus.protocol, len as usize);
     }
+    if cycles.is_empty() {
+        return Err(format!(
+            "timing: none of {rounds} control cycles got every reply"
+        ));
+    }
     let wire_cycle_us = bus.wire_us(wire_bytes) as f64;
     let cycle_us = median(cycles);
     Ok(BusTiming {
@@ -352,6 +373,8 @@ pub fn time_bus<P: Port>(
         wire_cycle_us,
         achievable_hz: 1e6 / cycle_us,
         wire_limited_hz: 1e6 / wire_cycle_us,
+        transactions: 2 * rounds,
+        lost,
     })
 }
 

@@ -165,6 +165,20 @@ pub fn check(config: &Path, flags: &BusFlags, rounds: usize) -> Result {
                     t.wire_limited_hz,
                     s.config.rate_hz
                 );
+                if t.lost > 0 {
+                    println!(
+                        "bus: {} of {} timed transactions lost a reply",
+                        t.lost, t.transactions
+                    );
+                }
+                // One in ten is no bus a robot can run on (the driver marks a servo stale after
+                // `stale_after_s` of lost replies); a rare loss is counted by the driver anyway.
+                if t.lost * 10 > t.transactions {
+                    problems.push(format!(
+                        "the bus: {} of {} transactions lost a reply: check the cable, its termination and the adapter (a noisy bus), and that every servo has its own id",
+                        t.lost, t.transactions
+                    ));
+                }
                 if t.achievable_hz < s.config.rate_hz {
                     problems.push(format!(
                         "the bus: a cycle takes {:.0} µs, too slow for rate_hz = {}: raise the baud rate, set every return delay to 0, or set the adapter's latency timer to 1 ms (FTDI: /sys/bus/usb-serial/devices/*/latency_timer)",
