@@ -233,17 +233,12 @@ fn case1_with_the_on_curve_fit() {
     std::fs::create_dir_all(&dir).unwrap();
     let config = dir.join("base.toml");
     std::fs::write(&config, "[kinematics]\nfit = \"on-curve\"\n").unwrap();
-    let out = std::process::Command::new(bin_dir().join("pipesnake"))
-        .args(["run", "--scenario"])
-        .arg(scenario("case1"))
-        .arg("--config")
-        .arg(&config)
-        .arg("--log-dir")
-        .arg(&dir)
-        .args(["--time-scale", &SCALE.to_string()])
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
+    let out = finish(start_run_with(
+        &scenario("case1"),
+        &dir,
+        SCALE,
+        Some(&config),
+    ));
     let s = assert_finished(&out, &dir);
     let robot = pipesnake_control::robot::RobotParams::default();
     let loaded = pipesnake_types::scenario::Scenario::load(&scenario("case1"), &robot).unwrap();
@@ -547,13 +542,23 @@ fn killed_logger_leaves_a_readable_file_and_its_successor_a_new_one() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(text.contains("2 files, 1 hole(s) between them"), "{text}");
-    let verified: usize = text
-        .lines()
-        .find(|l| l.contains("plans re-planned"))
-        .and_then(|l| l.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("{text}"));
-    assert_eq!(verified, plans.len() + later.len() - 1, "{text}");
+    let number = |line: &str, word: usize| -> usize {
+        text.lines()
+            .find(|l| l.contains(line))
+            .and_then(|l| l.split_whitespace().nth(word))
+            .and_then(|n| n.trim_start_matches('(').parse().ok())
+            .unwrap_or_else(|| panic!("{text}"))
+    };
+    let verified = number("plans re-planned", 0);
+    // Every plan verified but the seed after the hole and those whose operator command came
+    // while no logger ran (a few ticks: the next command replaces it).
+    let unverified = number("hole(s) between them", 8);
+    assert!(unverified < 20, "{text}");
+    assert_eq!(
+        verified + 1 + unverified,
+        plans.len() + later.len(),
+        "{text}"
+    );
 }
 
 /// A file system of `size`, mounted at `at` for as long as it lives (tmpfs: needs root, which the
@@ -633,19 +638,7 @@ fn a_full_disk_degrades_the_logger_never_the_robot_and_fails_the_run() {
     std::fs::write(&ballast, vec![0u8; 11 << 20]).unwrap();
     let base = dir.join("base.toml");
     std::fs::write(&base, "[logger]\nresume_free_bytes = 2097152\n").unwrap();
-    let child = std::process::Command::new(bin_dir().join("pipesnake"))
-        .args(["run", "--scenario"])
-        .arg(scenario("case1"))
-        .arg("--log-dir")
-        .arg(&logs)
-        .arg("--config")
-        .arg(&base)
-        .args(["--time-scale", &SCALE.to_string()])
-        .env("RUST_LOG", "warn")
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = start_run_with(&scenario("case1"), &logs, SCALE, Some(&base));
     let prefix = prefix(&logs);
     // The disk fills: the logger says it is degraded, counting what it cannot write.
     let down = wait_for_logger(&prefix, Duration::from_secs(60), |h| {

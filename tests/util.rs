@@ -49,11 +49,26 @@ pub fn pipesnake(args: &[&str]) -> Output {
 
 /// `pipesnake run` for `scenario` into `log_dir`, started (not waited for).
 pub fn start_run(scenario: &Path, log_dir: &Path, time_scale: f64) -> Child {
+    start_run_with(scenario, log_dir, time_scale, None)
+}
+
+/// As [`start_run`], on the base stack config `config` if given (`--config`).
+pub fn start_run_with(
+    scenario: &Path,
+    log_dir: &Path,
+    time_scale: f64,
+    config: Option<&Path>,
+) -> Child {
     Command::new(bin_dir().join("pipesnake"))
         .args(["run", "--scenario"])
         .arg(scenario)
         .arg("--log-dir")
         .arg(log_dir)
+        .args(
+            config
+                .map(|c| vec![std::ffi::OsStr::new("--config"), c.as_os_str()])
+                .unwrap_or_default(),
+        )
         .args(["--time-scale", &time_scale.to_string()])
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())

@@ -99,9 +99,10 @@ fn dispatch(command: Command) -> Result {
             let v = replay::verify(&log)?;
             if v.files.len() > 1 {
                 println!(
-                    "{} files, {} hole(s) between them re-seeded across",
+                    "{} files, {} hole(s) between them re-seeded across ({} plans after them not verified: their operator command came during a hole)",
                     v.files.len(),
-                    v.holes
+                    v.holes,
+                    v.input_in_hole
                 );
             }
             println!("{} joint-target messages recomputed bit for bit by the {} fit ({} without their plan in the log)", v.identical, v.fit.name(), v.without_plan);

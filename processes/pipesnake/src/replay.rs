@@ -31,6 +31,9 @@ pub struct Verified {
     pub files: Vec<PathBuf>,
     /// Holes between files the planner was re-seeded across (their first plan not verified).
     pub holes: usize,
+    /// Plans after a hole whose operator command came during it (not in the log): re-seeded
+    /// from, not verified.
+    pub input_in_hole: usize,
     /// Joint-target messages recomputed and identical.
     pub identical: usize,
     /// Targets whose plan is not in the log (not verified).
@@ -151,6 +154,7 @@ pub fn verify(path: &Path) -> Result<Verified> {
         planner_restarts: 0,
         files,
         holes: 0,
+        input_in_hole: 0,
         identical: 0,
         without_plan: 0,
         fit: cfg.kinematics.fit,
@@ -283,6 +287,18 @@ fn replan(
                 }
             };
             planner = Some(Planner::new(cfg, &loaded, resume)?);
+        }
+        let missing = logged.operator_seq != 0 && !ops.contains_key(&logged.header.origin_stamp_ns);
+        if missing && v.holes > 0 {
+            // Its operator command came while no file was written (a hole just before): the
+            // plan's input is gone, so it seeds the planner instead of being verified.
+            let at = logged
+                .to_control()
+                .map_err(|e| anyhow!("tick {tick}: {e}"))?;
+            planner = Some(Planner::new(cfg, &loaded, Some(at))?);
+            v.input_in_hole += 1;
+            previous = Some(logged);
+            continue;
         }
         let p = planner.as_mut().expect("set above");
         let op = match logged.operator_seq {
