@@ -927,6 +927,18 @@ impl Default for PhysicsConfig {
 }
 
 impl PhysicsConfig {
+    /// Where the plant's wheels have their outer rim edges, m from the mid-plane: at
+    /// `robot.wheel_rim_offset_m`, or, where that would put a wheel inside its link (the
+    /// control's default 0 treats the wheels as discs in the mid-plane), beside the link box: at
+    /// half the link's width plus a wheel's width. Narrower, the pair rolls the body over onto
+    /// one wheel (the active wheels of a body with rims at 15 mm lost the wall and drove at 74 %
+    /// of the commanded speed). The physics model, the Foxglove scene and the URDF use it.
+    pub fn rim_offset_m(&self, robot: &RobotParams) -> f64 {
+        robot
+            .wheel_rim_offset_m
+            .max(self.link_width_m / 2.0 + self.wheel_width_m)
+    }
+
     /// Checks the section `at`.
     pub fn validate(&self, at: &str) -> Result<(), FieldError> {
         in_range(at, "timestep_s", self.timestep_s, 0.0, true, 0.01)?;

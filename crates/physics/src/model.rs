@@ -125,15 +125,9 @@ fn v3(v: &Vector3<f64>) -> String {
     format!("{:.9} {:.9} {:.9}", v.x, v.y, v.z)
 }
 
-/// The rim offset the plant's wheels have: their outer rim edges at `robot.wheel_rim_offset_m`,
-/// or, where that would put a wheel inside its link (the control's default 0 treats the wheels
-/// as discs in the mid-plane), beside the link box: rims at half the link's width plus a wheel's
-/// width. Narrower, the pair rolls the body over onto one wheel (the active wheels of a body
-/// with rims at 15 mm lost the wall and drove at 74 % of the commanded speed).
+/// The rim offset the plant's wheels have ([`PhysicsConfig::rim_offset_m`]).
 pub fn rim_offset_m(robot: &RobotParams, physics: &PhysicsConfig) -> f64 {
-    robot
-        .wheel_rim_offset_m
-        .max(physics.link_width_m / 2.0 + physics.wheel_width_m)
+    physics.rim_offset_m(robot)
 }
 
 /// Why the control's robot and the plant's disagree on where the wheels touch, if they do by
