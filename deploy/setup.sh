@@ -21,11 +21,13 @@ if [ ${#need[@]} -gt 0 ]; then
   $sudo apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${need[@]}"
 fi
-if [ "${1:-}" = "--test" ] && ! python3 -c "import mcap" 2>/dev/null; then
-  echo "installing Python's mcap reader (for the tests)"
-  # A Debian-managed python3 refuses plain pip installs (PEP 668); the reader is test-only.
-  python3 -m pip install --quiet --disable-pip-version-check mcap ||
-    python3 -m pip install --quiet --disable-pip-version-check --break-system-packages mcap
+if [ "${1:-}" = "--test" ] && ! python3 -c "import mcap, google.protobuf, websockets" 2>/dev/null; then
+  echo "installing Python's mcap reader, protobuf and websockets (for the tests)"
+  # A Debian-managed python3 refuses plain pip installs (PEP 668); these are test-only: the
+  # official MCAP reader, protobuf to decode the Foxglove channels by the schemas in the log,
+  # and a WebSocket client for the live Foxglove server.
+  python3 -m pip install --quiet --disable-pip-version-check mcap protobuf websockets ||
+    python3 -m pip install --quiet --disable-pip-version-check --break-system-packages mcap protobuf websockets
 fi
 
 mujoco_version=3.17.0

@@ -24,7 +24,8 @@ with open(path, "rb") as f:
                 out["schemas"][rec.topic] = [s.name, s.encoding, rec.message_encoding]
             elif isinstance(rec, Message):
                 topic = channels[rec.channel_id].topic
-                json.loads(rec.data)  # every message is JSON
+                if channels[rec.channel_id].message_encoding == "json":
+                    json.loads(rec.data)  # every message of a JSON channel is JSON
                 out["topics"][topic] = out["topics"].get(topic, 0) + 1
             elif isinstance(rec, Attachment):
                 out["attachments"].append(rec.name)

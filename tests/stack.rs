@@ -73,6 +73,28 @@ fn case1_runs_to_completion() {
         c["attachments"],
         serde_json::json!(["stack.toml", "scenario.toml"])
     );
+    // Foxglove's view of the same log: its channels decoded by the schemas in the file.
+    let f = foxglove_check(&log_path);
+    assert_eq!(f["problems"], serde_json::json!([]), "{f}");
+    let targets = c["topics"]["joint_targets"].as_u64().unwrap();
+    assert_eq!(
+        f["tf"].as_u64(),
+        Some(targets),
+        "a /tf message every tick: {f}"
+    );
+    assert!(
+        f["present_ticks"].as_u64().unwrap() as f64 > 0.95 * targets as f64,
+        "the present tree from the first servo states on (the script checks every tick): {f}"
+    );
+    assert_eq!(
+        f["pipe_entities"],
+        serde_json::json!(["curve", "pipe/fitting1", "pipe/fitting2", "pipe/fitting3"]),
+        "{f}"
+    );
+    for (topic, schema) in pipesnake_scene::TOPICS {
+        assert_eq!(c["schemas"][topic][0], schema, "{c}");
+        assert_eq!(c["schemas"][topic][1], "protobuf", "{c}");
+    }
     figures_show_what_they_claim(&log_path, &plans, &dir.join("figures"));
     // log info agrees, and log echo prints the topic.
     let out = pipesnake(&["log", "info", "--json", log_path.to_str().unwrap()]);
@@ -481,6 +503,22 @@ fn mcap_check(path: &std::path::Path) -> serde_json::Value {
     assert!(
         out.status.success(),
         "tests/mcap_check.py needs Python's mcap package (pip install mcap; .ci/run installs it): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// The Foxglove channels of a log, decoded by their own schemas and checked against the stack's
+/// channels (tests/foxglove_check.py, PyPI `mcap` and `protobuf`).
+fn foxglove_check(path: &std::path::Path) -> serde_json::Value {
+    let out = std::process::Command::new("python3")
+        .arg(root().join("tests/foxglove_check.py"))
+        .arg(path)
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "tests/foxglove_check.py needs Python's mcap and protobuf packages (deploy/setup.sh --test installs them): {}",
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).unwrap()

@@ -197,6 +197,27 @@ impl<W: Write + Seek> Writer<W> {
         Ok(id)
     }
 
+    /// Declares a channel of another encoding: the Foxglove scene (`pipesnake_scene`), protobuf
+    /// messages of Foxglove's own schemas. [`read`] does not return its messages (they are not
+    /// the stack's); [`channels`] lists it.
+    pub fn raw_channel(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema_encoding: &str,
+        schema_data: &[u8],
+        message_encoding: &str,
+    ) -> Result<u16, Error> {
+        let schema_id = self
+            .mcap
+            .add_schema(schema_name, schema_encoding, schema_data)?;
+        let id = self
+            .mcap
+            .add_channel(schema_id, topic, message_encoding, &BTreeMap::new())?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
     /// Appends one message (its JSON) on a declared channel.
     pub fn message(
         &mut self,
@@ -305,6 +326,8 @@ pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
     let bytes = std::fs::read(path)?;
     let mut out = Vec::new();
     let mut topics: HashMap<u16, String> = HashMap::new();
+    // Channels of another encoding (the Foxglove scene): their messages are skipped.
+    let mut foreign: std::collections::HashSet<u16> = std::collections::HashSet::new();
     let (mut prefix, mut config, mut scenario) = (String::new(), String::new(), String::new());
     let mut meta_at = None;
     let mut torn = None;
@@ -312,8 +335,13 @@ pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
     for rec in bounded_records(&bytes) {
         match rec {
             Ok(mcap::records::Record::Channel(c)) => {
+                if c.message_encoding != "json" {
+                    foreign.insert(c.id);
+                }
                 topics.insert(c.id, c.topic);
             }
+            Ok(mcap::records::Record::Message { header, .. })
+                if foreign.contains(&header.channel_id) => {}
             Ok(mcap::records::Record::Message { header, data }) => {
                 let Some(topic) = topics.get(&header.channel_id) else {
                     torn = Some(format!(
@@ -417,6 +445,59 @@ pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
     Ok((out, torn))
 }
 
+/// One channel of a log, whatever its encoding.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ChannelInfo {
+    /// Its topic.
+    pub topic: String,
+    /// Its schema's name (`pipesnake/Plan/v2`, `foxglove.FrameTransforms`).
+    pub schema: String,
+    /// Its schema's encoding (`jsonschema`, `protobuf`).
+    pub schema_encoding: String,
+    /// Its messages' encoding (`json`, `protobuf`).
+    pub message_encoding: String,
+    /// Messages on it (in the file as far as it reads).
+    pub messages: u64,
+}
+
+/// Every channel of a log with its schema and message count, in the order declared (a torn
+/// file: as far as it reads).
+pub fn channels(path: &Path) -> std::io::Result<Vec<ChannelInfo>> {
+    let bytes = std::fs::read(path)?;
+    let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
+    let mut out: Vec<ChannelInfo> = Vec::new();
+    let mut index: HashMap<u16, usize> = HashMap::new();
+    for rec in bounded_records(&bytes) {
+        match rec {
+            Ok(mcap::records::Record::Schema { header, .. }) => {
+                schemas.insert(header.id, (header.name, header.encoding));
+            }
+            Ok(mcap::records::Record::Channel(c)) => {
+                let (schema, schema_encoding) =
+                    schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                index.entry(c.id).or_insert_with(|| {
+                    out.push(ChannelInfo {
+                        topic: c.topic,
+                        schema,
+                        schema_encoding,
+                        message_encoding: c.message_encoding,
+                        messages: 0,
+                    });
+                    out.len() - 1
+                });
+            }
+            Ok(mcap::records::Record::Message { header, .. }) => {
+                if let Some(&i) = index.get(&header.channel_id) {
+                    out[i].messages += 1;
+                }
+            }
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    Ok(out)
+}
+
 /// Writes `records` as a new log at `path` (for tools that derive a log from another, and tests
 /// that tamper with one). Schemas are not carried by [`Record`]: each channel gets an empty one.
 pub fn write(path: &Path, records: &[Record]) -> Result<(), Error> {
@@ -502,6 +583,59 @@ mod tests {
         p.head_s_m = s;
         p.header.seq = seq;
         p
+    }
+
+    #[test]
+    fn channels_of_another_encoding_are_listed_not_read_as_the_stacks() {
+        let dir = std::env::temp_dir().join(format!("pipesnake-log-raw-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("log.mcap");
+        let f = std::fs::File::create(&path).unwrap();
+        let mut w = Writer::new(std::io::BufWriter::new(f), "p", "", "").unwrap();
+        let plan_ch = w
+            .channel("plan", "pipesnake/Plan/v2", &serde_json::json!({}))
+            .unwrap();
+        let tf = w
+            .raw_channel(
+                "/tf",
+                "foxglove.FrameTransforms",
+                "protobuf",
+                b"\x0a\x00",
+                "protobuf",
+            )
+            .unwrap();
+        // Not JSON: read as the stack's, it would tear the log here.
+        w.message(tf, 1, 1, &[0x0a, 0x02, 0xff, 0x00]).unwrap();
+        w.message(plan_ch, 2, 2, &serde_json::to_vec(&plan(1, 0.5)).unwrap())
+            .unwrap();
+        w.message(tf, 3, 3, &[0x0a, 0x00]).unwrap();
+        w.finish(&[]).unwrap();
+        let (records, torn) = read(&path).unwrap();
+        assert_eq!(torn, None);
+        assert_eq!(messages::<Plan>(&records, "plan"), vec![plan(1, 0.5)]);
+        assert_eq!(
+            records
+                .iter()
+                .filter(|r| matches!(r, Record::Message { .. }))
+                .count(),
+            1
+        );
+        let chans = channels(&path).unwrap();
+        assert_eq!(
+            chans
+                .iter()
+                .map(|c| (
+                    c.topic.as_str(),
+                    c.schema.as_str(),
+                    c.message_encoding.as_str(),
+                    c.messages
+                ))
+                .collect::<Vec<_>>(),
+            vec![
+                ("plan", "pipesnake/Plan/v2", "json", 1),
+                ("/tf", "foxglove.FrameTransforms", "protobuf", 2)
+            ]
+        );
     }
 
     #[test]

@@ -195,6 +195,17 @@ impl Out {
         }
     }
 
+    /// Its stamp (the stamp of the message it was made from), ns.
+    pub fn stamp_ns(&self) -> u64 {
+        let t = match self {
+            Out::Frames(f) => f.transforms.first().and_then(|t| t.timestamp),
+            Out::Robot(u) | Out::Pipe(u) | Out::Truth(u) => {
+                u.entities.first().and_then(|e| e.timestamp)
+            }
+        };
+        t.map_or(0, |t| t.total_nanos())
+    }
+
     /// Appends its protobuf encoding to `buf`.
     pub fn encode(&self, buf: &mut Vec<u8>) -> Result<(), String> {
         let r = match self {

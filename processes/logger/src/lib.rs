@@ -11,6 +11,7 @@ use iceoryx2::service::Service;
 use pipesnake_log::{TopicStats, Writer};
 use pipesnake_runtime::ipc::Message;
 use pipesnake_runtime::{Context, Error, Ipc, Process, Sub, Vitals};
+use pipesnake_scene::Scene;
 use pipesnake_types::codes::{ProcessKind, ProcessState};
 use pipesnake_types::messages::*;
 use pipesnake_types::monotonic_ns;
@@ -60,11 +61,17 @@ where
     }
 
     /// Writes every message waiting into `w`; with no file, counts them as unrecorded. The
-    /// first write error leaves the rest of this drain unrecorded too.
-    fn drain(&mut self, file: &mut Option<File>) -> Result<Option<String>, Error> {
+    /// first write error leaves the rest of this drain unrecorded too. `seen` sees every
+    /// message, written or not.
+    fn drain(
+        &mut self,
+        file: &mut Option<File>,
+        mut seen: impl FnMut(&T),
+    ) -> Result<Option<String>, Error> {
         let mut err = None;
         let (json, channel, unrecorded) = (&mut self.json, self.channel, &mut self.unrecorded);
         self.sub.drain(|m| {
+            seen(m);
             let Some(out) = file.as_mut().map(|f| &mut f.w).filter(|_| err.is_none()) else {
                 *unrecorded += 1;
                 return;
@@ -141,6 +148,13 @@ pub struct Logger<S: Service> {
     servo: Channel<ServoState, S>,
     truth: Channel<GroundTruth, S>,
     health: Channel<Health, S>,
+    /// The Foxglove scene computed from what is recorded, written on its own channels
+    /// (`pipesnake_scene::TOPICS`). It is derived data: what a full disk keeps from the file is
+    /// not counted as unrecorded (the stack's topics it comes from are).
+    scene: Scene,
+    scene_channels: [u16; pipesnake_scene::TOPICS.len()],
+    scene_out: Vec<pipesnake_scene::Out>,
+    scene_buf: Vec<u8>,
 }
 
 impl<S: Service> Logger<S> {
@@ -184,9 +198,46 @@ impl<S: Service> Logger<S> {
         self.servo.declare(&mut w)?;
         self.truth.declare(&mut w)?;
         self.health.declare(&mut w)?;
+        for (k, (topic, _)) in pipesnake_scene::TOPICS.iter().enumerate() {
+            let schema = pipesnake_scene::schema_of(topic)
+                .ok_or_else(|| format!("no schema for {topic}"))?;
+            self.scene_channels[k] = w
+                .raw_channel(
+                    topic,
+                    &schema.name,
+                    &schema.encoding,
+                    &schema.data,
+                    &schema.encoding,
+                )
+                .map_err(|e| e.to_string())?;
+        }
         w.flush().map_err(|e| e.to_string())?;
         sync.sync_data().map_err(|e| e.to_string())?;
         self.file = Some(File { w, sync });
+        Ok(())
+    }
+
+    /// Writes the scene's messages of this step (dropped while the log cannot be written).
+    fn write_scene(&mut self) -> Result<(), String> {
+        let Some(f) = self.file.as_mut() else {
+            self.scene_out.clear();
+            return Ok(());
+        };
+        for o in self.scene_out.drain(..) {
+            let k = pipesnake_scene::TOPICS
+                .iter()
+                .position(|(t, _)| *t == o.topic())
+                .ok_or_else(|| format!("no channel for {}", o.topic()))?;
+            self.scene_buf.clear();
+            o.encode(&mut self.scene_buf)?;
+            f.w.message(
+                self.scene_channels[k],
+                monotonic_ns(),
+                o.stamp_ns(),
+                &self.scene_buf,
+            )
+            .map_err(|e| e.to_string())?;
+        }
         Ok(())
     }
 
@@ -285,6 +336,17 @@ impl<S: Service> Process<S> for Logger<S> {
             servo: Channel::new(ipc)?,
             truth: Channel::new(ipc)?,
             health: Channel::new(ipc)?,
+            scene: match Scene::of(c) {
+                Ok(scene) => scene,
+                Err(e) => {
+                    // The planner refuses such a scenario; the log must still be written.
+                    tracing::warn!(error = %e, "the Foxglove scene has no pipe: its scenario does not load");
+                    Scene::new(c.robot.clone(), &c.physics, None, Vec::new())
+                }
+            },
+            scene_channels: [0; pipesnake_scene::TOPICS.len()],
+            scene_out: Vec::new(),
+            scene_buf: Vec::with_capacity(1 << 14),
             sync_ns: (c.logger.sync_interval_s * 1e9) as u64,
             last_sync: monotonic_ns(),
         };
@@ -307,16 +369,22 @@ impl<S: Service> Process<S> for Logger<S> {
         std::thread::sleep(Duration::from_millis(2));
         self.retry();
         let w = &mut self.file;
+        let (scene, out) = (&mut self.scene, &mut self.scene_out);
         let errors = [
-            self.operator.drain(w)?,
-            self.plan.drain(w)?,
-            self.curve.drain(w)?,
-            self.targets.drain(w)?,
-            self.servo.drain(w)?,
-            self.truth.drain(w)?,
-            self.health.drain(w)?,
+            self.operator.drain(w, |_| {})?,
+            self.plan.drain(w, |p| scene.take_plan(p))?,
+            self.curve.drain(w, |c| scene.take_curve(c))?,
+            self.targets.drain(w, |t| scene.take_targets(t, out))?,
+            self.servo.drain(w, |s| scene.take_servo(s))?,
+            self.truth.drain(w, |t| scene.take_truth(t, out))?,
+            self.health.drain(w, |_| {})?,
         ];
         if let Some(e) = errors.into_iter().flatten().next() {
+            self.scene_out.clear();
+            self.fail(e);
+            return Ok(());
+        }
+        if let Err(e) = self.write_scene() {
             self.fail(e);
             return Ok(());
         }

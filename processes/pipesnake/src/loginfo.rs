@@ -43,6 +43,9 @@ pub struct Info {
     pub clean_stop: bool,
     /// Where the file was torn, if it was.
     pub torn: Option<String>,
+    /// Channels that are not the stack's topics (the Foxglove scene: `pipesnake_scene`), with
+    /// their schemas and counts.
+    pub other_channels: Vec<pipesnake_log::ChannelInfo>,
 }
 
 /// Decodes and checks every message on `topic` by the type of this stack's topic of that name.
@@ -142,12 +145,18 @@ pub fn info(path: &Path) -> Result<Info> {
             restarts: a.restarts,
         })
         .collect();
+    let other_channels = pipesnake_log::channels(path)
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?
+        .into_iter()
+        .filter(|c| c.message_encoding != "json")
+        .collect();
     Ok(Info {
         prefix,
         duration_s,
         topics,
         clean_stop,
         torn,
+        other_channels,
     })
 }
 
@@ -172,6 +181,12 @@ pub fn print_info(path: &Path, i: &Info) {
         println!(
             "{:<16} {:>10} {:>10.1} {:>8} {:>9}",
             t.topic, t.messages, t.rate_hz, t.gaps, t.restarts
+        );
+    }
+    for c in &i.other_channels {
+        println!(
+            "{:<16} {:>10}   {} ({})",
+            c.topic, c.messages, c.schema, c.message_encoding
         );
     }
 }
