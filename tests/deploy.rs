@@ -7,13 +7,14 @@ use pipesnake_e2e::{root, temp_dir};
 use std::path::Path;
 use std::process::Command;
 
-const UNITS: [&str; 6] = [
+const UNITS: [&str; 7] = [
     "pipesnake-logger.service",
     "pipesnake-input.service",
     "pipesnake-planner.service",
     "pipesnake-kinematics.service",
     "pipesnake-simulator.service",
     "pipesnake-servo-driver.service",
+    "pipesnake-foxglove.service",
 ];
 
 /// Installs into `dir` with DESTDIR (the units' programs really installed under `dir/usr`).

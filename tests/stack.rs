@@ -508,6 +508,80 @@ fn mcap_check(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// `run --foxglove`: a Foxglove WebSocket client (tests/foxglove_client.py) connects to the
+/// live run, subscribes, and receives the scene and the stack's topics; its attempt to publish
+/// an operator command is refused, and the run goes on to the end unaffected.
+#[test]
+fn a_live_foxglove_client_sees_the_robot_and_cannot_command_it() {
+    let dir = temp_dir("foxglove-live");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let child = start_run_args(&scenario("case1"), &dir, 4.0, None, &["--foxglove", &addr]);
+    wait_for_head(&prefix(&dir), 0.3, Duration::from_secs(60));
+    let out = std::process::Command::new("python3")
+        .arg(root().join("tests/foxglove_client.py"))
+        .arg(format!("ws://{addr}"))
+        .arg("30")
+        .output()
+        .expect("python3");
+    assert!(
+        out.status.success(),
+        "tests/foxglove_client.py needs Python's websockets and protobuf (deploy/setup.sh --test): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let c: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(c["subprotocol"], "foxglove.sdk.v1", "{c}");
+    assert_eq!(
+        c["server_info"]["capabilities"],
+        serde_json::json!([]),
+        "{c}"
+    );
+    for (topic, schema) in pipesnake_scene::TOPICS {
+        assert_eq!(c["channels"][topic][0], schema, "{c}");
+    }
+    assert_eq!(c["channels"]["plan"][0], "pipesnake/Plan/v2", "{c}");
+    for topic in [
+        "/tf",
+        "/scene/pipe",
+        "/scene/robot",
+        "plan",
+        "joint_targets",
+    ] {
+        assert!(
+            c["received"][topic].as_u64().unwrap_or(0) > 0,
+            "{topic}: {c}"
+        );
+    }
+    assert_eq!(c["tf_frames"], 44, "both trees of 22 links: {c}");
+    assert_eq!(
+        c["pipe_entities"],
+        serde_json::json!(["curve", "pipe/fitting1", "pipe/fitting2", "pipe/fitting3"])
+    );
+    // Live: the plans it got are the robot's current ones, moving.
+    let ticks = c["plan_ticks"].as_array().unwrap();
+    assert!(ticks[1].as_u64() > ticks[0].as_u64(), "{c}");
+    // Publishing is refused, and nothing reached the stack: the robot finishes as scripted.
+    let statuses: Vec<&str> = c["statuses"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["message"].as_str().unwrap())
+        .collect();
+    assert!(
+        statuses.contains(&"Server does not support clientPublish capability"),
+        "{c}"
+    );
+    let out = finish(child);
+    let s = assert_finished(&out, &dir);
+    assert_eq!(s["restarts"], serde_json::json!({}), "{s}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains(&format!("ws://{addr}")), "{stdout}");
+    let ops: Vec<pipesnake_types::messages::OperatorCommand> = messages(&log(&dir), "operator");
+    assert!(
+        ops.iter().all(|o| o.source == 1),
+        "every operator command is the scripted operator's"
+    );
+}
+
 /// The Foxglove channels of a log, decoded by their own schemas and checked against the stack's
 /// channels (tests/foxglove_check.py, PyPI `mcap` and `protobuf`).
 fn foxglove_check(path: &std::path::Path) -> serde_json::Value {

@@ -59,6 +59,17 @@ pub fn start_run_with(
     time_scale: f64,
     config: Option<&Path>,
 ) -> Child {
+    start_run_args(scenario, log_dir, time_scale, config, &[])
+}
+
+/// As [`start_run_with`], with more flags of `pipesnake run` (`--foxglove ADDR`).
+pub fn start_run_args(
+    scenario: &Path,
+    log_dir: &Path,
+    time_scale: f64,
+    config: Option<&Path>,
+    extra: &[&str],
+) -> Child {
     Command::new(bin_dir().join("pipesnake"))
         .args(["run", "--scenario"])
         .arg(scenario)
@@ -70,6 +81,7 @@ pub fn start_run_with(
                 .unwrap_or_default(),
         )
         .args(["--time-scale", &time_scale.to_string()])
+        .args(extra)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -221,4 +233,12 @@ impl Drop for Emulator {
         }
         let _ = self.0.wait();
     }
+}
+
+/// A TCP port on loopback that was free a moment ago (for a server a test starts).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap()
 }

@@ -128,6 +128,8 @@ code! {
         Simulator = 4 => "simulator",
         /// Logger.
         Logger = 5 => "logger",
+        /// The live Foxglove server (optional; outside the control loop).
+        Foxglove = 6 => "foxglove",
     }
 }
 

@@ -386,7 +386,7 @@ impl Unit {
 
 /// The unit files shipped in `deploy/systemd/`, compiled in so that `pipesnake` works from any
 /// directory; `--units DIR` reads another set.
-pub const SHIPPED_UNITS: [(&str, &str); 6] = [
+pub const SHIPPED_UNITS: [(&str, &str); 7] = [
     (
         "pipesnake-logger.service",
         include_str!("../../../deploy/systemd/pipesnake-logger.service"),
@@ -410,6 +410,10 @@ pub const SHIPPED_UNITS: [(&str, &str); 6] = [
     (
         "pipesnake-servo-driver.service",
         include_str!("../../../deploy/systemd/pipesnake-servo-driver.service"),
+    ),
+    (
+        "pipesnake-foxglove.service",
+        include_str!("../../../deploy/systemd/pipesnake-foxglove.service"),
     ),
 ];
 

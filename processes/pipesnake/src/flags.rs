@@ -255,6 +255,10 @@ pub enum Command {
         /// Simulator or the Dynamixel driver.
         #[arg(long, value_enum, default_value = "sim")]
         driver: Driver,
+        /// Serve the stack live to Foxglove (its WebSocket protocol, read-only) from the
+        /// pipesnake-foxglove unit, at ADDR (default 127.0.0.1:8765, loopback).
+        #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8765", value_name = "ADDR")]
+        foxglove: Option<std::net::SocketAddr>,
         /// The Dynamixel bus (with --driver serial).
         #[command(flatten)]
         bus: BusFlags,
@@ -317,6 +321,10 @@ pub enum Command {
         /// Simulator or the Dynamixel driver.
         #[arg(long, value_enum, default_value = "sim")]
         driver: Driver,
+        /// Serve the stack live to Foxglove (its WebSocket protocol, read-only) from the
+        /// pipesnake-foxglove unit, at ADDR (default 127.0.0.1:8765, loopback).
+        #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8765", value_name = "ADDR")]
+        foxglove: Option<std::net::SocketAddr>,
     },
     /// Static forces (eqs. 9–14) and anti-slip geometry.
     #[command(subcommand)]

@@ -5,10 +5,11 @@ use crate::failure::{Failure, Result};
 use crate::run::Driver;
 use anyhow::anyhow;
 use pipesnake_runtime::{signals, Ipc};
-use pipesnake_supervisor::{load_units, sibling_bin_dir, Event, Supervisor};
+use pipesnake_supervisor::{load_units, sibling_bin_dir, Event, Supervisor, Unit};
 use pipesnake_types::config::{PlantModel, StackConfig};
 use pipesnake_types::scenario::Scenario;
 use std::collections::HashMap;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 /// The unit that `driver` leaves out (the simulator and the servo-driver conflict).
@@ -19,8 +20,34 @@ pub fn skipped_unit(driver: Driver) -> &'static str {
     }
 }
 
+/// The unit of the live Foxglove server, started only when asked for.
+pub const FOXGLOVE_UNIT: &str = "pipesnake-foxglove.service";
+
+/// The units of a stack on `driver`, with the Foxglove server when `foxglove` gives its address
+/// (then set in `env` as `PIPESNAKE_FOXGLOVE_LISTEN`, which its unit passes to `--listen`).
+pub fn stack_units(
+    units: Vec<Unit>,
+    driver: Driver,
+    foxglove: Option<SocketAddr>,
+    env: &mut HashMap<String, String>,
+) -> Vec<Unit> {
+    if let Some(addr) = foxglove {
+        env.insert("PIPESNAKE_FOXGLOVE_LISTEN".into(), addr.to_string());
+    }
+    units
+        .into_iter()
+        .filter(|u| u.name != skipped_unit(driver))
+        .filter(|u| foxglove.is_some() || u.name != FOXGLOVE_UNIT)
+        .collect()
+}
+
 /// Supervises the stack of `config` until interrupted; a unit that fails for good fails it.
-pub fn launch(config: &Path, units: Option<&Path>, driver: Driver) -> Result {
+pub fn launch(
+    config: &Path,
+    units: Option<&Path>,
+    driver: Driver,
+    foxglove: Option<SocketAddr>,
+) -> Result {
     let cfg = StackConfig::load(config).map_err(Failure::input)?;
     // The processes read the config itself: the plant it names must be the one asked for.
     let physics = cfg.simulator.model == PlantModel::Physics;
@@ -49,16 +76,13 @@ pub fn launch(config: &Path, units: Option<&Path>, driver: Driver) -> Result {
             }
         }
     }
-    let units: Vec<_> = load_units(units)?
-        .into_iter()
-        .filter(|u| u.name != skipped_unit(driver))
-        .collect();
     let config_abs = std::fs::canonicalize(config).unwrap_or_else(|_| PathBuf::from(config));
-    let env: HashMap<String, String> = [(
+    let mut env: HashMap<String, String> = [(
         "PIPESNAKE_CONFIG".to_string(),
         config_abs.display().to_string(),
     )]
     .into();
+    let units = stack_units(load_units(units)?, driver, foxglove, &mut env);
     // The notify sockets and the stack's lock: in the user's own runtime directory where there
     // is one, else in /tmp (created private and checked by the supervisor).
     let base = std::env::var_os("XDG_RUNTIME_DIR")
@@ -80,6 +104,9 @@ pub fn launch(config: &Path, units: Option<&Path>, driver: Driver) -> Result {
         "pipesnake stack up (prefix {}); Ctrl-C stops it",
         cfg.prefix
     );
+    if let Some(addr) = foxglove {
+        println!("Foxglove: open a connection to ws://{addr} (read-only)");
+    }
     let mut failed = None;
     while !signals::terminating() && failed.is_none() {
         std::thread::sleep(std::time::Duration::from_millis(20));

@@ -48,6 +48,7 @@ fn dispatch(command: Command) -> Result {
             time_scale,
             units,
             driver,
+            foxglove,
             bus:
                 BusFlags {
                     port,
@@ -62,6 +63,7 @@ fn dispatch(command: Command) -> Result {
                 time_scale,
                 units,
                 driver,
+                foxglove,
                 progress: true,
                 port,
                 baud,
@@ -78,7 +80,8 @@ fn dispatch(command: Command) -> Result {
             config,
             units,
             driver,
-        } => launch::launch(&config, units.as_deref(), driver),
+            foxglove,
+        } => launch::launch(&config, units.as_deref(), driver, foxglove),
         Command::Analyze(a) => analyze::run(&a).map_err(Failure::Input),
         Command::Sim(flags::Sim::Export {
             scenario,

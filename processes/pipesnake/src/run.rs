@@ -57,6 +57,8 @@ pub struct RunOptions {
     pub baud: Option<u32>,
     /// Dynamixel protocol for `--driver serial`.
     pub protocol: Option<u8>,
+    /// Serve the run live to Foxglove at this address.
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 /// How a run went (also written as `summary.json` in the log directory).
@@ -216,16 +218,18 @@ pub fn prepare(
 /// Runs a scenario to its end.
 pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     let (config, config_path, log_dir, loaded) = prepare(opts)?;
-    let units: Vec<_> = load_units(opts.units.as_deref())?
-        .into_iter()
-        .filter(|u| u.name != crate::launch::skipped_unit(opts.driver))
-        .collect();
     let bin_dir = sibling_bin_dir()?;
-    let env: HashMap<String, String> = [(
+    let mut env: HashMap<String, String> = [(
         "PIPESNAKE_CONFIG".to_string(),
         config_path.display().to_string(),
     )]
     .into();
+    let units = crate::launch::stack_units(
+        load_units(opts.units.as_deref())?,
+        opts.driver,
+        opts.foxglove,
+        &mut env,
+    );
     let ipc = Ipc::of(&config, "run")?;
     let mut plans = ipc.subscriber::<Plan>(64)?;
     let mut truths = ipc.subscriber::<GroundTruth>(256)?;
@@ -240,6 +244,9 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
             config.prefix,
             log.display()
         );
+        if let Some(addr) = opts.foxglove {
+            println!("Foxglove: open a connection to ws://{addr} (read-only)");
+        }
     }
     let mut sup = Supervisor::start(&units, env, Some(&bin_dir), &log_dir.join("run"))?;
     let mut last = None::<Plan>;
