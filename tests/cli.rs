@@ -473,3 +473,73 @@ fn dxl_check_names_a_bus_that_loses_replies() {
         "{text}"
     );
 }
+
+/// `log export-urdf`: the robot of a stack config as URDF that a real XML parser reads, with the
+/// physics model's link and joint names and the config's limits; a log and --config together
+/// are refused.
+#[test]
+fn export_urdf_writes_the_configs_robot() {
+    let dir = pipesnake_e2e::temp_dir("urdf");
+    let out = dir.join("robot.urdf");
+    let config = pipesnake_e2e::root().join("deploy/stack.toml");
+    let o = pipesnake_e2e::pipesnake(&[
+        "log",
+        "export-urdf",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let py = Command::new("python3")
+        .arg("-c")
+        .arg(
+            "import sys, json, xml.etree.ElementTree as E\n\
+             r = E.parse(sys.argv[1]).getroot()\n\
+             j = {x.get('name'): [x.get('type'), x.find('parent').get('link'), x.find('child').get('link'),\n\
+                  (x.find('limit').get('upper') if x.find('limit') is not None else None)] for x in r.findall('joint')}\n\
+             m = sum(float(x.get('value')) for x in r.iter('mass'))\n\
+             print(json.dumps({'links': len(r.findall('link')), 'joints': j, 'mass': m}))",
+        )
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let u: serde_json::Value = serde_json::from_slice(&py.stdout).unwrap();
+    let cfg = pipesnake_types::config::StackConfig::load(&config).unwrap();
+    let n = cfg.robot.units();
+    assert_eq!(u["links"], 4 * n, "{u}");
+    assert_eq!(u["joints"]["yaw1"][0], "revolute");
+    assert_eq!(
+        u["joints"]["yaw1"],
+        serde_json::json!([
+            "revolute",
+            "link1",
+            "link2",
+            cfg.robot.yaw_limit_rad.to_string()
+        ])
+    );
+    assert_eq!(u["joints"]["pitch1"][1], "link2");
+    assert_eq!(u["joints"][format!("wheel{n}a")][0], "continuous");
+    assert_eq!(
+        u["joints"][format!("wheel{n}a")][1],
+        format!("link{}", 2 * n)
+    );
+    let mass = u["mass"].as_f64().unwrap();
+    assert!((mass - cfg.robot.mass_kg).abs() < 1e-3, "{mass}");
+    let o = pipesnake_e2e::pipesnake(&[
+        "log",
+        "export-urdf",
+        "some.mcap",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not both"));
+}

@@ -48,6 +48,18 @@ pub enum Log {
         #[arg(long)]
         limit: Option<usize>,
     },
+    /// The robot as URDF (links, joints with the servos' limits, wheels, masses), from a log's
+    /// recorded config, a stack config, or the defaults; for ROS and Foxglove's URDF layer.
+    ExportUrdf {
+        /// A log (.mcap): the robot of the config it recorded.
+        log: Option<PathBuf>,
+        /// A stack config instead of a log.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Where to write it.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Per-hop and end-to-end latency from the stamps in a log.
     Latency {
         /// The log (.mcap).

@@ -15,6 +15,7 @@ mod plot;
 mod replay;
 mod run;
 mod sim;
+mod urdf;
 
 use anyhow::Context;
 use clap::Parser;
@@ -195,6 +196,13 @@ fn dispatch(command: Command) -> Result {
             Ok(loginfo::print_info(&log, &loginfo::info(&log)?))
         }
         Command::Log(Log::Echo { log, topic, limit }) => Ok(loginfo::echo(&log, &topic, limit)?),
+        Command::Log(Log::ExportUrdf { log, config, out }) => {
+            let text = urdf::export(log.as_deref(), config.as_deref())?;
+            std::fs::write(&out, text)
+                .map_err(|e| Failure::input(format!("{}: cannot write: {e}", out.display())))?;
+            println!("{}: the robot as URDF", out.display());
+            Ok(())
+        }
         Command::Log(Log::Latency { log, json }) => {
             let rows = latency::analyse(&log).map_err(Failure::input)?;
             latency::print(&rows);
