@@ -113,3 +113,60 @@ fn bench_latency_measures_every_hop_of_every_variant() {
     }
     assert!(stdout.contains("machine: "), "{stdout}");
 }
+
+/// `bench latency --foxglove`: each iceoryx2 variant again beside the live Foxglove server, whose
+/// client (in the bench) subscribed to every channel and received them; both measured alike.
+#[test]
+fn bench_latency_runs_beside_the_live_foxglove_server() {
+    let dir = temp_dir("benchfx");
+    let json = dir.join("bench.json");
+    let out = std::process::Command::new(bin_dir().join("pipesnake"))
+        .current_dir(root())
+        .args([
+            "bench",
+            "latency",
+            "--duration",
+            "2",
+            "--rate",
+            "500",
+            "--transport",
+            "iox",
+            "--wait",
+            "event",
+            "--pinning",
+            "pinned",
+            "--foxglove",
+            "--json",
+        ])
+        .arg(&json)
+        .arg("--work-dir")
+        .arg(dir.join("w"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let v = r["variants"].as_array().unwrap();
+    let names: Vec<&str> = v.iter().map(|v| v["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["iox-event-pinned", "iox-event-pinned+foxglove"]);
+    assert_eq!(v[0]["foxglove"], serde_json::Value::Null);
+    let f = &v[1]["foxglove"];
+    // Seven stack topics and four scene topics, and a stream of them.
+    assert_eq!(f["channels"], 11, "{f}");
+    assert!(f["messages"].as_u64().unwrap() > 1000, "{f}");
+    for v in v {
+        let kin = v["hops"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|h| h["hop"] == "kinematics: plan in -> targets out")
+            .unwrap();
+        let plans = v["loss"]["plans"].as_u64().unwrap();
+        assert!(kin["count"].as_u64().unwrap() + 10 >= plans, "{v}");
+    }
+}

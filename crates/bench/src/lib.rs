@@ -100,6 +100,10 @@ pub struct Options {
     /// CPU hogs run beside the stack the whole time (busy threads, unpinned, normal priority):
     /// what a loaded robot computer does to latency and to losses.
     pub hogs: usize,
+    /// Also run each iceoryx2 variant with the live Foxglove server (`pipesnake-foxglove`) and
+    /// a client subscribed to every channel it offers, side by side with the same variant
+    /// without it.
+    pub foxglove: bool,
 }
 
 /// `n` threads that keep a CPU busy until dropped.
@@ -188,6 +192,20 @@ pub struct Variant {
     pub hops: Vec<HopStats>,
     /// Losses.
     pub loss: Loss,
+    /// What the Foxglove client got, when the live server ran beside the stack.
+    #[serde(default)]
+    pub foxglove: Option<FoxgloveLoad>,
+}
+
+/// The load the live Foxglove server carried during a variant: what its client received.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+pub struct FoxgloveLoad {
+    /// Channels the client subscribed to.
+    pub channels: u64,
+    /// Messages it received.
+    pub messages: u64,
+    /// Bytes it received.
+    pub bytes: u64,
 }
 
 /// The whole report (`--json`).
@@ -317,15 +335,23 @@ pub fn latency(opts: &Options) -> Result<Report> {
         }
     }
     if all(&opts.transports, "iox") {
+        let foxglove: &[bool] = if opts.foxglove {
+            &[false, true]
+        } else {
+            &[false]
+        };
         for &w in &waits {
             for &p in &pinnings {
-                let name = format!(
-                    "iox-{}-{}",
-                    if w == WaitMode::Spin { "spin" } else { "event" },
-                    pin_name(p)
-                );
-                eprintln!("bench: {name}");
-                out.push(iox(opts, &config, &name, w, p)?);
+                for &fx in foxglove {
+                    let name = format!(
+                        "iox-{}-{}{}",
+                        if w == WaitMode::Spin { "spin" } else { "event" },
+                        pin_name(p),
+                        if fx { "+foxglove" } else { "" }
+                    );
+                    eprintln!("bench: {name}");
+                    out.push(iox(opts, &config, &name, w, p, fx)?);
+                }
             }
             if signals::terminating() {
                 return Err(Error::failed(format!("interrupted")));
@@ -476,6 +502,7 @@ fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Resu
         rate_hz: opts.rate_hz,
         hops: rec.stats(),
         loss,
+        foxglove: None,
     })
 }
 
@@ -662,6 +689,7 @@ fn uds(
         rate_hz: opts.rate_hz,
         hops: rec.stats(),
         loss,
+        foxglove: None,
     })
 }
 
@@ -672,6 +700,7 @@ fn iox(
     name: &str,
     wait: WaitMode,
     pin: bool,
+    foxglove: bool,
 ) -> Result<Variant> {
     let dir = opts.work_dir.join(name);
     std::fs::create_dir_all(&dir).ctx(dir.display())?;
@@ -705,7 +734,11 @@ fn iox(
         std::thread::sleep(Duration::from_millis(20));
     }
     let mut config = base.clone();
-    config.prefix = format!("bench{}{}", std::process::id(), name.replace('-', ""));
+    config.prefix = format!(
+        "bench{}{}",
+        std::process::id(),
+        name.replace(['-', '+'], "")
+    );
     if opts.port.is_none() {
         config.driver.port = link.clone();
     }
@@ -732,7 +765,7 @@ fn iox(
             !matches!(
                 u.name.as_str(),
                 "pipesnake-simulator.service" | "pipesnake-logger.service"
-            )
+            ) && (foxglove || u.name != "pipesnake-foxglove.service")
         })
         .collect();
     if !pin {
@@ -740,7 +773,16 @@ fn iox(
             u.cpu_affinity.clear();
         }
     }
-    let env: HashMap<String, String> = [
+    let foxglove_addr = if foxglove {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .ctx("finding a free port for the Foxglove server")?
+            .port();
+        Some(std::net::SocketAddr::from(([127, 0, 0, 1], port)))
+    } else {
+        None
+    };
+    let mut env: HashMap<String, String> = [
         (
             "PIPESNAKE_CONFIG".to_string(),
             cfg_path.display().to_string(),
@@ -748,6 +790,9 @@ fn iox(
         ("RUST_LOG".to_string(), "warn".to_string()),
     ]
     .into();
+    if let Some(a) = foxglove_addr {
+        env.insert("PIPESNAKE_FOXGLOVE_LISTEN".into(), a.to_string());
+    }
     let bin_dir = sibling_bin_dir()?;
     let ipc = Ipc::of(&config, "bench")?;
     let mut plans = ipc.subscriber::<Plan>(1024)?;
@@ -755,6 +800,11 @@ fn iox(
     let mut servos = ipc.subscriber::<ServoState>(1024)?;
     let mut health = ipc.subscriber::<Health>(64)?;
     let mut sup = Supervisor::start(&units, env, Some(&bin_dir), &dir.join("processes"))?;
+    let client_stop = Arc::new(AtomicBool::new(false));
+    let client = foxglove_addr.map(|a| {
+        let stop = client_stop.clone();
+        std::thread::spawn(move || foxglove_client(a, &stop))
+    });
     let (warm_up, end) = deadlines(opts);
     let mut rec = Recorder::new();
     let mut loss = Loss::default();
@@ -808,6 +858,26 @@ fn iox(
         })?;
     }
     loss.bench_gaps = plans.gaps + targets.gaps + servos.gaps;
+    client_stop.store(true, Ordering::Relaxed);
+    let foxglove = match client.map(|c| c.join()) {
+        None => None,
+        Some(Ok(Ok(load))) if load.messages > 0 => Some(load),
+        Some(Ok(Ok(_))) => {
+            failure.get_or_insert(format!(
+                "the Foxglove client received nothing from ws://{}",
+                foxglove_addr.map(|a| a.to_string()).unwrap_or_default()
+            ));
+            None
+        }
+        Some(Ok(Err(e))) => {
+            failure.get_or_insert(format!("the Foxglove client: {e}"));
+            None
+        }
+        Some(Err(_)) => {
+            failure.get_or_insert("the Foxglove client panicked".into());
+            None
+        }
+    };
     sup.stop_all();
     drop(guard);
     set_affinity(None);
@@ -834,7 +904,74 @@ fn iox(
         rate_hz: opts.rate_hz,
         hops: rec.stats(),
         loss,
+        foxglove,
     })
+}
+
+/// A Foxglove client (protocol `foxglove.sdk.v1`) on `addr`: connects (the server may still be
+/// starting: 10 s of tries), subscribes to every channel advertised, and counts what it gets
+/// until `stop`.
+fn foxglove_client(addr: std::net::SocketAddr, stop: &AtomicBool) -> Result<FoxgloveLoad> {
+    use tungstenite::client::IntoClientRequest;
+    let t0 = Instant::now();
+    let stream = loop {
+        match std::net::TcpStream::connect(addr) {
+            Ok(s) => break s,
+            Err(e) if t0.elapsed() > Duration::from_secs(10) => {
+                return Err(Error::failed(format!("connecting to ws://{addr}: {e}")))
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    };
+    stream
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .ctx("setting the client's read timeout")?;
+    let mut req = format!("ws://{addr}")
+        .into_client_request()
+        .ctx("the client's request")?;
+    req.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        tungstenite::http::HeaderValue::from_static("foxglove.sdk.v1"),
+    );
+    let (mut ws, _) = tungstenite::client::client(req, stream)
+        .map_err(|e| Error::failed(format!("the WebSocket handshake with ws://{addr}: {e}")))?;
+    let mut load = FoxgloveLoad::default();
+    while !stop.load(Ordering::Relaxed) {
+        match ws.read() {
+            Ok(tungstenite::Message::Text(t)) => {
+                let v: serde_json::Value =
+                    serde_json::from_str(t.as_str()).ctx("a text message from the server")?;
+                if v["op"] == "advertise" {
+                    let subs: Vec<serde_json::Value> = v["channels"]
+                        .as_array()
+                        .into_iter()
+                        .flatten()
+                        .map(|c| {
+                            load.channels += 1;
+                            serde_json::json!({"id": load.channels, "channelId": c["id"]})
+                        })
+                        .collect();
+                    ws.send(tungstenite::Message::text(
+                        serde_json::json!({"op": "subscribe", "subscriptions": subs}).to_string(),
+                    ))
+                    .ctx("subscribing")?;
+                }
+            }
+            Ok(tungstenite::Message::Binary(b)) => {
+                load.messages += 1;
+                load.bytes += b.len() as u64;
+            }
+            Ok(_) => {}
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => return Err(Error::failed(format!("reading from ws://{addr}: {e}"))),
+        }
+    }
+    let _ = ws.close(None);
+    Ok(load)
 }
 
 /// Pins the calling thread (and what it spawns from now on) to `cpu`, or lets it run anywhere.
@@ -878,6 +1015,14 @@ pub fn print(r: &Report) {
             println!(
                 "  {:<44} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
                 h.hop, h.count, h.p50_us, h.p90_us, h.p99_us, h.p999_us, h.max_us
+            );
+        }
+        if let Some(f) = &v.foxglove {
+            println!(
+                "  Foxglove server on: its client got {} messages ({:.1} MB) on {} channels",
+                f.messages,
+                f.bytes as f64 / 1e6,
+                f.channels
             );
         }
         let l = &v.loss;

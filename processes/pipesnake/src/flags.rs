@@ -107,6 +107,10 @@ pub enum Bench {
         /// Run this many CPU hogs (busy threads) beside the stack the whole time.
         #[arg(long, default_value_t = 0)]
         hogs: usize,
+        /// Run each iceoryx2 variant twice, side by side: without, then with the live Foxglove
+        /// server and a client subscribed to everything it serves.
+        #[arg(long)]
+        foxglove: bool,
     },
     /// The kinematics stage of the Unix-socket variant (started by `bench latency`).
     #[command(hide = true)]

@@ -155,6 +155,7 @@ fn dispatch(command: Command) -> Result {
                 },
             live_servos,
             hogs,
+            foxglove,
         }) => {
             if port.is_some() && !live_servos {
                 return Err(Failure::input("--port drives real servos through the scenario: put the robot on a stand and add --live-servos"));
@@ -179,6 +180,7 @@ fn dispatch(command: Command) -> Result {
                 baud,
                 protocol,
                 hogs,
+                foxglove,
             };
             let report = pipesnake_bench::latency(&opts)?;
             pipesnake_bench::print(&report);
