@@ -339,3 +339,68 @@ fn the_urdf_has_every_link_and_joint_where_the_scene_has_them() {
     assert_eq!(count("<link "), count("</link>"));
     assert_eq!(count("<joint "), count("</joint>"));
 }
+
+/// docs/foxglove-layout.json refers to what a log has: its 3-D panel to the scene's topics and
+/// a frame the scene writes, its plots to numeric fields of the stack's messages (Foxglove's
+/// message paths: `topic.field[index].field`).
+#[test]
+fn the_shipped_foxglove_layout_refers_to_fields_that_exist() {
+    use pipesnake_types::messages::{Health, OperatorCommand};
+    let layout: serde_json::Value =
+        serde_json::from_str(include_str!("../../../docs/foxglove-layout.json")).unwrap();
+    let panels = layout["configById"].as_object().unwrap();
+    let three_d = &panels["3D!pipesnake"];
+    for topic in three_d["topics"].as_object().unwrap().keys() {
+        assert!(TOPICS.iter().any(|(t, _)| t == topic), "{topic}");
+    }
+    let follow = three_d["followTf"].as_str().unwrap();
+    let n = RobotParams::default().units();
+    assert!(
+        (1..=2 * n).any(|k| link_frame(Tree::Present, k) == follow),
+        "{follow}"
+    );
+    let example = |topic: &str| -> serde_json::Value {
+        match topic {
+            "plan" => serde_json::to_value(Plan::default()),
+            "joint_targets" => serde_json::to_value(JointTargets::default()),
+            "servo_state" => serde_json::to_value(ServoState::default()),
+            "ground_truth" => serde_json::to_value(GroundTruth::default()),
+            "operator" => serde_json::to_value(OperatorCommand::default()),
+            "health" => serde_json::to_value(Health::default()),
+            t => panic!("the layout plots topic {t}, which the stack does not have"),
+        }
+        .unwrap()
+    };
+    let mut paths = 0;
+    for (id, panel) in panels {
+        // The panels a layout's tiles name exist.
+        assert!(layout.to_string().contains(&format!("\"{id}\"")));
+        for p in panel["paths"].as_array().into_iter().flatten() {
+            let path = p["value"].as_str().unwrap();
+            let (topic, rest) = path.split_once('.').unwrap();
+            let mut v = example(topic);
+            for part in rest.split('.') {
+                let (name, index) = match part.split_once('[') {
+                    Some((name, i)) => (
+                        name,
+                        Some(i.trim_end_matches(']').parse::<usize>().unwrap()),
+                    ),
+                    None => (part, None),
+                };
+                v = v
+                    .get(name)
+                    .unwrap_or_else(|| panic!("{path}: no field {name}"))
+                    .clone();
+                if let Some(i) = index {
+                    v = v
+                        .get(i)
+                        .unwrap_or_else(|| panic!("{path}: no element {i}"))
+                        .clone();
+                }
+            }
+            assert!(v.is_number(), "{path} is not a number: {v}");
+            paths += 1;
+        }
+    }
+    assert!(paths >= 10, "{paths}");
+}
