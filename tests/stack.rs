@@ -744,10 +744,11 @@ fn a_full_disk_degrades_the_logger_never_the_robot_and_fails_the_run() {
     use pipesnake_types::codes::ProcessState;
     let dir = temp_dir("disk-full");
     let logs = dir.join("disk");
-    let _disk = Tmpfs::mount(&logs, "12m");
-    // 11 MiB of ballast leaves about 1 MiB for the log: full a few seconds into case 1.
+    // A whole case-1 log (with its Foxglove channels) is about 15 MB.
+    let _disk = Tmpfs::mount(&logs, "32m");
+    // 31 MiB of ballast leaves about 1 MiB for the log: full a few seconds into case 1.
     let ballast = logs.join("ballast");
-    std::fs::write(&ballast, vec![0u8; 11 << 20]).unwrap();
+    std::fs::write(&ballast, vec![0u8; 31 << 20]).unwrap();
     let base = dir.join("base.toml");
     std::fs::write(&base, "[logger]\nresume_free_bytes = 2097152\n").unwrap();
     let child = start_run_with(&scenario("case1"), &logs, SCALE, Some(&base));
