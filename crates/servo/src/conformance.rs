@@ -294,14 +294,17 @@ pub fn fields_mean_what_the_contract_says(mut rig: impl Rig) {
     // One joint ramps at 1 rad/s.
     let rate = 1.0;
     let cycles = 300;
-    let mut mid = None;
+    // The speeds reported mid-ramp: their median is judged, since one reading of a real bus is
+    // one sample of the servo's own speed measurement (CI saw a single 0 from the emulator when a
+    // late cycle put two of its updates between a goal and the read).
+    let mut mid = Vec::new();
     let mut st = start;
     for k in 0..cycles {
         t.header.tick = 2 + k as u64;
         t.pitch_rad[1] = start.pitch[1].position_rad + rate * DT_S * (k as f64 + 1.0).min(80.0);
         st = run.cycle(Command::Track(&t));
-        if k == 40 {
-            mid = Some(st);
+        if (30..=50).contains(&k) {
+            mid.push(st.pitch[1].speed_rad_s);
         }
         for (role, r) in readings(&st) {
             assert_eq!(r.age_ns, 0, "{role}: a reading taken this cycle has age 0");
@@ -316,11 +319,11 @@ pub fn fields_mean_what_the_contract_says(mut rig: impl Rig) {
             );
         }
     }
-    let mid = mid.expect("cycle 40");
+    mid.sort_by(f64::total_cmp);
+    let median = mid[mid.len() / 2];
     assert!(
-        (mid.pitch[1].speed_rad_s - rate).abs() <= 0.15 * rate,
-        "pitch 2 ramping at {rate} rad/s reports {}",
-        mid.pitch[1].speed_rad_s
+        (median - rate).abs() <= 0.15 * rate,
+        "pitch 2 ramping at {rate} rad/s reports {median} (median of cycles 30–50: {mid:?})"
     );
     for u in 1..n {
         let w = if u % 2 == 0 { omega } else { -omega };
