@@ -799,7 +799,8 @@ fn iox(
     let mut targets = ipc.subscriber::<JointTargets>(1024)?;
     let mut servos = ipc.subscriber::<ServoState>(1024)?;
     let mut health = ipc.subscriber::<Health>(64)?;
-    let mut sup = Supervisor::start(&units, env, Some(&bin_dir), &dir.join("processes"))?;
+    // Short: the units' notify sockets live here, and a socket path has at most 107 bytes.
+    let mut sup = Supervisor::start(&units, env, Some(&bin_dir), &dir.join("p"))?;
     let client_stop = Arc::new(AtomicBool::new(false));
     let client = foxglove_addr.map(|a| {
         let stop = client_stop.clone();
@@ -884,7 +885,7 @@ fn iox(
     if let Some(f) = failure {
         return Err(Error::failed(format!(
             "{name}: {f} (process output in {})",
-            dir.join("processes").display()
+            dir.join("p").display()
         )));
     }
     loss.plans = planned.len() as u64;
@@ -895,7 +896,7 @@ fn iox(
     if loss.plans == 0 {
         return Err(Error::failed(format!(
             "{name}: no plans were published (process output in {})",
-            dir.join("processes").display()
+            dir.join("p").display()
         )));
     }
     Ok(Variant {
