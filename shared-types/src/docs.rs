@@ -14,6 +14,48 @@ pub fn schema<T: JsonSchema>() -> Value {
     serde_json::to_value(schemars::schema_for!(T)).unwrap_or_default()
 }
 
+/// The JSON Schema of `T` with every local `$ref` (`#/$defs/Header`) replaced by the definition it
+/// names and `$defs` dropped: the schema a log's channel carries. Lichtblick's (and older
+/// Foxglove's) JSON Schema reader takes a field's `type` and follows no reference, so a channel
+/// whose schema refers to `Header` could not be read at all there (seen: "Received message on
+/// channel without prior channel info" for every such channel).
+pub fn inline_schema<T: JsonSchema>() -> Value {
+    let mut s = schema::<T>();
+    let defs = s
+        .as_object_mut()
+        .and_then(|o| o.remove("$defs"))
+        .unwrap_or(Value::Null);
+    fn resolve(v: &mut Value, defs: &Value, depth: usize) {
+        match v {
+            Value::Object(o) => {
+                let target = o
+                    .get("$ref")
+                    .and_then(|r| r.as_str())
+                    .and_then(|r| r.strip_prefix("#/$defs/"))
+                    .and_then(|name| defs.get(name))
+                    .cloned();
+                if let (Some(mut def), true) = (target, depth < 16) {
+                    o.remove("$ref");
+                    resolve(&mut def, defs, depth + 1);
+                    if let Value::Object(d) = def {
+                        for (k, val) in d {
+                            // The field's own description stays.
+                            o.entry(k).or_insert(val);
+                        }
+                    }
+                }
+                for val in o.values_mut() {
+                    resolve(val, defs, depth);
+                }
+            }
+            Value::Array(a) => a.iter_mut().for_each(|val| resolve(val, defs, depth)),
+            _ => {}
+        }
+    }
+    resolve(&mut s, &defs, 0);
+    s
+}
+
 /// Every topic with its message type name (as iceoryx2 and the MCAP schema name it), its size
 /// and its schema.
 pub fn topics() -> Vec<(Topic, &'static str, usize, Value)> {
@@ -119,6 +161,42 @@ pub fn topics_markdown() -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_channels_schema_refers_to_nothing_and_keeps_every_field() {
+        use crate::messages::{Plan, ServoState};
+        fn refs(v: &serde_json::Value) -> usize {
+            match v {
+                serde_json::Value::Object(o) => {
+                    o.contains_key("$ref") as usize + o.values().map(refs).sum::<usize>()
+                }
+                serde_json::Value::Array(a) => a.iter().map(refs).sum(),
+                _ => 0,
+            }
+        }
+        let full = super::schema::<ServoState>();
+        assert!(refs(&full) > 0, "schemars refers to its definitions");
+        let s = super::inline_schema::<ServoState>();
+        assert_eq!(refs(&s), 0, "{s}");
+        assert!(s.get("$defs").is_none());
+        // Header and ServoReading are inline, typed, with their fields and the field's own doc.
+        assert_eq!(s["properties"]["header"]["type"], "object");
+        assert!(s["properties"]["header"]["properties"]["stamp_ns"].is_object());
+        assert_eq!(
+            s["properties"]["header"]["description"],
+            full["properties"]["header"]["description"]
+        );
+        assert_eq!(s["properties"]["yaw"]["items"]["type"], "object");
+        assert!(s["properties"]["yaw"]["items"]["properties"]["position_rad"].is_object());
+        let p = super::inline_schema::<Plan>();
+        assert_eq!(
+            p["properties"].as_object().unwrap().len(),
+            super::schema::<Plan>()["properties"]
+                .as_object()
+                .unwrap()
+                .len()
+        );
+    }
+
     #[test]
     fn docs_topics_md_is_up_to_date() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/topics.md");

@@ -160,10 +160,13 @@ impl<W: Write + Seek> Writer<W> {
                 ),
             ]),
         })?;
+        // Stamped when the file starts, like its messages (CLOCK_MONOTONIC): at 0 they made
+        // Lichtblick's timeline start at 0 and squeezed the run into its last pixels.
+        let start_ns = pipesnake_types::monotonic_ns();
         for (name, text) in [("stack.toml", config), ("scenario.toml", scenario)] {
             mcap.attach(&mcap::Attachment {
-                log_time: 0,
-                create_time: 0,
+                log_time: start_ns,
+                create_time: start_ns,
                 name: name.into(),
                 media_type: "application/toml".into(),
                 data: std::borrow::Cow::Borrowed(text.as_bytes()),
@@ -245,8 +248,14 @@ impl<W: Write + Seek> Writer<W> {
         Ok(())
     }
 
-    /// Closes the current chunk and flushes it to the file.
+    /// Closes the current chunk and flushes it to the file. With no message in it, there is
+    /// nothing to close: a chunk of only schemas and channels would be indexed as spanning
+    /// times 0 to 0, and viewers that take the earliest chunk as the log's start (Lichtblick)
+    /// would put the run at the end of a timeline starting in 1970.
     pub fn flush(&mut self) -> Result<(), Error> {
+        if self.open.is_empty() {
+            return Ok(());
+        }
         self.mcap.flush()?;
         self.open.clear();
         self.open_bytes = 0;
@@ -308,6 +317,10 @@ fn bounded_records(
                     buf = &buf[len..];
                 }
                 Ok(LinearReadEvent::Record { data, opcode }) => {
+                    if opcode == mcap::records::op::ATTACHMENT && !attachment_fits(data) {
+                        done = true;
+                        return Some(Err(mcap::McapError::UnexpectedEoc));
+                    }
                     return Some(mcap::parse_record(opcode, data).map(|r| r.into_owned()));
                 }
                 Err(e) => {
@@ -318,6 +331,31 @@ fn bounded_records(
         }
         None
     })
+}
+
+/// Whether an attachment record's fields fit its body: the mcap crate slices the body by the
+/// lengths it claims and panics when they do not (a damaged log, found by tests/fuzz.rs).
+fn attachment_fits(body: &[u8]) -> bool {
+    let u32_at = |at: usize| {
+        body.get(at..at + 4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+    };
+    // log_time, create_time (16 bytes), name and media type (u32 length + bytes each), the data
+    // length (u64), the data, the CRC (u32).
+    let Some(name) = u32_at(16) else { return false };
+    let media_at = 20usize.saturating_add(name);
+    let Some(media) = u32_at(media_at) else {
+        return false;
+    };
+    let data_len_at = media_at.saturating_add(4).saturating_add(media);
+    let Some(len) = body.get(data_len_at..data_len_at.saturating_add(8)) else {
+        return false;
+    };
+    let data = u64::from_le_bytes(len.try_into().unwrap_or([0xff; 8]));
+    (data_len_at as u64 + 8)
+        .checked_add(data)
+        .and_then(|v| v.checked_add(4))
+        .is_some_and(|end| end <= body.len() as u64)
 }
 
 /// Reads every complete record of a log. A file cut short (a killed logger) yields everything

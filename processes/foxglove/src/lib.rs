@@ -54,7 +54,7 @@ where
     S: Service,
 {
     fn new(ipc: &Ipc<S>, ctx: &Arc<foxglove::Context>) -> Result<Self, Error> {
-        let schema = serde_json::to_vec(&pipesnake_types::docs::schema::<T>())
+        let schema = serde_json::to_vec(&pipesnake_types::docs::inline_schema::<T>())
             .map_err(|e| Error::Failed(format!("the schema of {}: {e}", T::TOPIC.leaf())))?;
         let channel = ctx
             .channel_builder(T::TOPIC.leaf())

@@ -53,7 +53,7 @@ where
 
     /// Declares the topic's channel in a new file.
     fn declare(&mut self, w: &mut Writer<Out>) -> Result<(), String> {
-        let schema = pipesnake_types::docs::schema::<T>();
+        let schema = pipesnake_types::docs::inline_schema::<T>();
         self.channel = w
             .channel(T::TOPIC.leaf(), <T as Message>::type_name(), &schema)
             .map_err(|e| e.to_string())?;
