@@ -676,6 +676,38 @@ mod tests {
         );
     }
 
+    /// A viewer that takes the earliest chunk or attachment as the log's start (Lichtblick)
+    /// must find the run's own time there: no chunk without messages (indexed as 0..0), no
+    /// attachment at 0.
+    #[test]
+    fn every_indexed_time_is_the_runs() {
+        let mut w = Writer::new(std::io::Cursor::new(Vec::new()), "p", "a = 1", "b = 2").unwrap();
+        let ch = w
+            .channel("plan", "pipesnake/Plan/v2", &serde_json::json!({}))
+            .unwrap();
+        // As the logger does: declare, flush (nothing to close yet), then messages and syncs.
+        w.flush().unwrap();
+        let t0 = 5_000_000_000;
+        for k in 0..3 {
+            let json = serde_json::to_vec(&plan(k + 1, 0.1)).unwrap();
+            w.message(ch, t0 + k, t0 + k, &json).unwrap();
+            w.flush().unwrap();
+        }
+        let bytes = w.finish(&[]).unwrap().into_inner();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert_eq!(
+            summary.chunk_indexes.len(),
+            3,
+            "one chunk per flush with messages"
+        );
+        for c in &summary.chunk_indexes {
+            assert!(c.message_start_time >= t0, "{c:?}");
+        }
+        for a in &summary.attachment_indexes {
+            assert!(a.log_time > 0, "{a:?}");
+        }
+    }
+
     #[test]
     fn round_trip_summary_and_a_torn_tail() {
         let dir = std::env::temp_dir().join(format!("pipesnake-logger-{}", std::process::id()));
