@@ -33,12 +33,14 @@
 //!   (φ = 0); in a yaw bend the link pair through each axle is tangent to the line there; at any
 //!   roll both joints share the turn.
 //! * **A step across a module that does not follow the curve** (anti-slip or changing length)
-//!   keeps its zigzag (eq. 6: ψ_middle = −2Ψ, the front inner yaw joint 0) and uses the pitch
-//!   joint at its rear end and its rear inner yaw joint to put its far end axle on the line
-//!   (F4: the same solve as a normal step, with the rest of the zigzag as the rigid part, see
-//!   [`reach_step`]). Where the chain behind arrives straight (every pitch-plane route) the yaw
-//!   joint stays 0 and the end joint gets ψ_c + Ψ_j, eq. 4's +Ψ on the chord's elevation; the
-//!   yaw joint takes up a sideways error of a yaw-bent chain behind, as far as one joint can.
+//!   keeps its zigzag's fold (eq. 6: ψ_middle = −2Ψ) and uses the pitch joint at its rear end
+//!   and its rear inner yaw joint to put its far end axle on the line (F4: the same solve as a
+//!   normal step, with the rest of the zigzag as the rigid part, see [`reach_step`]), and its
+//!   front inner yaw joint to keep its middle axle across the pipe's diameter from the line,
+//!   not beside it (F6, [`fold_step`]). Where the chain behind arrives straight (every
+//!   pitch-plane route) both yaw joints stay 0, as eq. 6 has them, and the end joint gets
+//!   ψ_c + Ψ_j, eq. 4's +Ψ on the chord's elevation. As Ψ → 0, F6 is "the middle axle on the
+//!   line": the fit is continuous across the switch between the two models.
 //! * The head unit is walked like a normal step with the head tip as its "axle".
 //!
 //! Everything is explicit and bounded: no allocation, at most [`MAX_ITERATIONS`] evaluations per step,
@@ -222,7 +224,8 @@ fn reach_step(
     chord: f64,
 ) -> Step {
     let gt = g.inverse();
-    let (c0, ww, two_l_wx) = (l * l + w.norm_squared(), w.x, 2.0 * l * w.x);
+    let (c0, w_xy2) = (l * l + w.norm_squared(), w.x * w.x + w.y * w.y);
+    let four_l2 = 4.0 * l * l;
     let (s, u) = solve(
         from_s + chord,
         from_s + 0.5 * chord,
@@ -232,19 +235,22 @@ fn reach_step(
             let u = gt * (p - a);
             let du = gt * dp;
             let e = u.norm_squared() - c0;
-            let h = e * e + 4.0 * l * l * u.y * u.y - two_l_wx * two_l_wx;
-            let dh = 4.0 * e * u.dot(&du) + 8.0 * l * l * u.y * du.y;
+            let h = e * e + four_l2 * (u.y * u.y - w_xy2);
+            let dh = 4.0 * e * u.dot(&du) + 2.0 * four_l2 * u.y * du.y;
             (h, dh, u)
         },
     );
-    let (cos, sin) = ((u.norm_squared() - c0) / two_l_wx, -u.y / ww);
+    // Rz(−φ) turns (w_x, w_y) onto (A, u_p), A = (|u|² − l² − |w|²)/2l: φ is the angle from
+    // (A, u_p) back to (w_x, w_y) (with w_y = 0: cos φ = A/w_x, sin φ = −u_p/w_x, F5).
+    let a_x = (u.norm_squared() - c0) / (2.0 * l);
+    let (cos, sin) = (a_x * w.x + u.y * w.y, a_x * w.y - u.y * w.x);
     let r = (cos * cos + sin * sin).sqrt();
     let phi = Turn {
         rad: sin.atan2(cos),
         cos: cos / r,
         sin: sin / r,
     };
-    let q = Vector3::new(l + w.x * phi.cos - w.y * phi.sin, 0.0, w.z);
+    let q = Vector3::new(l + w.x * phi.cos + w.y * phi.sin, 0.0, w.z);
     let (uq, qq) = (Turn::of(u.x, u.z), Turn::of(q.x, q.z));
     let psi = Turn {
         rad: uq.rad - qq.rad,
@@ -252,6 +258,150 @@ fn reach_step(
         sin: uq.sin * qq.cos - uq.cos * qq.sin,
     };
     Step { s, psi, phi }
+}
+
+/// Evaluations of the front yaw joint's search at most ([`fold_step`]); it ends at its first
+/// where the chain arrives without a sideways turn (every pitch-plane route).
+pub const MAX_FRONT_YAW_ITERATIONS: usize = 24;
+
+/// A step across a folded module (F4, F6): its parts' frames and where its far end lands.
+struct FoldStep {
+    step: Step,
+    front_yaw: Turn,
+    /// The links ahead of the rear axle, ahead of the middle axle and ahead of the far axle's
+    /// yaw joint (the one ending at the far axle), world.
+    second_half: Rotation,
+    middle_link: Rotation,
+    front_link: Rotation,
+    far_axle: Vector3<f64>,
+}
+
+/// The step across a folded module from axle `a` (frame `g` behind it): the zigzag of eq. 6 in
+/// its pitch plane (middle joint −2Ψ, `fold2` = (cos 2Ψ, sin 2Ψ)), its far end on the line by
+/// the rear pitch and yaw joints ([`reach_step`]), and its *front* yaw joint φ_f turning the
+/// zigzag about its chord until the middle axle M has no sideways (e_p) offset from the line:
+///
+/// ```text
+///   (Rᵀ(s_M) · (M − P(s_M))) · e_p = 0,   s_M the foot of M on the line                  (F6)
+/// ```
+///
+/// so the middle wheel presses the opposite wall across the pipe's diameter. Eq. 6 keeps
+/// φ_f = 0; that is where the chain behind arrives without a sideways turn (every pitch-plane
+/// route), and this search ends at its first evaluation. Where a yaw bend behind has turned the
+/// chain, φ_f = 0 would put the middle wheel beside the diameter; and as Ψ → 0 (a module
+/// starting to contract, or ending its extension) F6 becomes "the middle axle on the line",
+/// which is what a module that follows the curve does: the fit is continuous across the mode
+/// switch. φ_f is bracketed on the branch that continues from 0 and found by regula falsi, at
+/// most [`MAX_FRONT_YAW_ITERATIONS`] evaluations; the foot s_M is one Newton step from the mean
+/// of the ends' arcs.
+fn fold_step(
+    line: ContactLine,
+    a: &Vector3<f64>,
+    g: &Rotation,
+    from_s: f64,
+    l: f64,
+    fold2: (f64, f64),
+    chord: f64,
+) -> FoldStep {
+    let (cos2, sin2) = fold2;
+    let eval = |phi_f: f64| {
+        let (cf, sf) = (phi_f.cos(), phi_f.sin());
+        // After the rear yaw joint: one link, the middle pitch joint (−2Ψ), one link, the front
+        // yaw joint, one link: w = l·x̂ + l·Ry(2Ψ)·(x̂ + Rz(−φ_f)·x̂).
+        let (bx, by) = (1.0 + cf, -sf);
+        let w = Vector3::new(l + l * bx * cos2, l * by, -l * bx * sin2);
+        let step = reach_step(line, a, g, from_s, l, &w, chord);
+        let second_half = g * ry_neg(step.psi.cos, step.psi.sin);
+        let after_yaw = second_half * rz_neg(step.phi.cos, step.phi.sin);
+        let middle_link = after_yaw * ry_neg(cos2, -sin2);
+        let front_link = middle_link * rz_neg(cf, sf);
+        let middle = a + (second_half * Vector3::x() + after_yaw * Vector3::x()) * l;
+        let far_axle = middle + (middle_link * Vector3::x() + front_link * Vector3::x()) * l;
+        let s_mean = 0.5 * (from_s + step.s);
+        let (p, dp, _) = line.point(s_mean);
+        let s_foot = s_mean + (middle - p).dot(&dp) / dp.norm_squared();
+        let (p, _, frame) = line.point(s_foot);
+        let sideways = (frame.inverse() * (middle - p)).y;
+        let fs = FoldStep {
+            step,
+            front_yaw: Turn {
+                rad: phi_f,
+                cos: cf,
+                sin: sf,
+            },
+            second_half,
+            middle_link,
+            front_link,
+            far_axle,
+        };
+        (sideways, fs)
+    };
+    let (f0, at_zero) = eval(0.0);
+    if f0.abs() < 1e-12 {
+        return at_zero;
+    }
+    // Bracket the root on the branch that continues from φ_f = 0: a probe gives the slope, then
+    // step from 0 downhill (Newton's estimate, at least 0.05 rad), doubling, until f turns sign.
+    // (Stepping both ways finds roots of other branches too, the zigzag turned over.)
+    const PROBE_RAD: f64 = 0.01;
+    let (lo, f_lo, mut best) = (0.0, f0, at_zero);
+    let mut best_err = f0.abs();
+    let (f_probe, at_probe) = eval(PROBE_RAD);
+    if f_probe.abs() < best_err {
+        (best, best_err) = (at_probe, f_probe.abs());
+    }
+    let slope = (f_probe - f0) / PROBE_RAD;
+    let newton = -f0 / slope;
+    let mut x = if newton.is_finite() {
+        newton.signum() * newton.abs().clamp(0.05, 1.0)
+    } else {
+        -f0.signum() * 0.05
+    };
+    let (mut hi, mut f_hi) = (f64::NAN, f64::NAN);
+    let mut evaluations = 2;
+    while evaluations < MAX_FRONT_YAW_ITERATIONS && x.abs() <= 2.0 {
+        let (f, fs) = eval(x);
+        evaluations += 1;
+        if f.abs() < best_err {
+            (best, best_err) = (fs, f.abs());
+        }
+        if f.signum() != f0.signum() {
+            (hi, f_hi) = (x, f);
+            break;
+        }
+        x *= 2.0;
+    }
+    let (mut lo, mut f_lo) = (lo, f_lo);
+    if hi.is_nan() {
+        return best;
+    }
+    // Regula falsi with the Illinois rule inside [lo, hi].
+    let mut side = 0;
+    while evaluations < MAX_FRONT_YAW_ITERATIONS && best_err >= 1e-12 {
+        let x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo);
+        if !x.is_finite() {
+            break;
+        }
+        let (f, fs) = eval(x);
+        evaluations += 1;
+        if f.abs() < best_err {
+            (best, best_err) = (fs, f.abs());
+        }
+        if f.signum() == f_lo.signum() {
+            (lo, f_lo) = (x, f);
+            if side == -1 {
+                f_hi *= 0.5;
+            }
+            side = -1;
+        } else {
+            (hi, f_hi) = (x, f);
+            if side == 1 {
+                f_lo *= 0.5;
+            }
+            side = 1;
+        }
+    }
+    best
 }
 
 /// The on-curve fit of `plan` on `curve`, whose contact line is `contact_offset_m` along −e_y
@@ -308,30 +458,23 @@ pub fn fit_on_curve(
                 cos: fold_cos,
                 sin: (1.0 - fold_cos * fold_cos).sqrt(),
             };
-            // The rest of the zigzag after the rear yaw joint: one link, then the middle pitch
-            // joint (−2Ψ, eq. 6) and two links: w = l·x̂ + 2l·Ry(2Ψ)·x̂.
             let (cos2, sin2) = (
                 fold.cos * fold.cos - fold.sin * fold.sin,
                 2.0 * fold.sin * fold.cos,
             );
-            let w = Vector3::new(l + 2.0 * l * cos2, 0.0, -2.0 * l * sin2);
-            let step = reach_step(line, &a, &g, s, l, &w, plan.length_m[j]);
+            let fs = fold_step(line, &a, &g, s, l, (cos2, sin2), plan.length_m[j]);
             if has_joint {
-                out.pitch_rad[rear] = step.psi.rad;
+                out.pitch_rad[rear] = fs.step.psi.rad;
             }
-            out.yaw_rad[rear] = step.phi.rad;
+            out.yaw_rad[rear] = fs.step.phi.rad;
             out.pitch_rad[rear - 1] = -2.0 * fold.rad;
-            out.yaw_rad[rear - 1] = 0.0;
-            let second_half = g * ry_neg(step.psi.cos, step.psi.sin);
-            let after_yaw = second_half * rz_neg(step.phi.cos, step.phi.sin);
-            let first_half = after_yaw * ry_neg(cos2, -sin2);
-            out.wheel_link[rear] = second_half;
-            out.wheel_link[rear - 1] = first_half;
-            let s_next = step.s;
-            out.axle_s_m[rear - 1] = 0.5 * (s + s_next);
-            a += second_half * Vector3::x() * l + after_yaw * w;
-            g = first_half;
-            s = s_next;
+            out.yaw_rad[rear - 1] = fs.front_yaw.rad;
+            out.wheel_link[rear] = fs.second_half;
+            out.wheel_link[rear - 1] = fs.middle_link;
+            out.axle_s_m[rear - 1] = 0.5 * (s + fs.step.s);
+            a = fs.far_axle;
+            g = fs.front_link;
+            s = fs.step.s;
             out.axle_s_m[rear - 2] = s;
         }
     }

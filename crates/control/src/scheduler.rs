@@ -22,6 +22,12 @@
 //!   route is designed (see [`crate::route`]), which is the gap at which no extension or
 //!   contraction can push an anti-slip module into a neighbouring region.
 //!
+//! * With a fit that places the body off the plan's arcs ([`step_with`], the on-curve fit), the
+//!   module ends are also taken where the fit puts them: a module contracts once both have left
+//!   the region, and a braced module extends, and the head is clamped, when either reaches the
+//!   region's edge, so no zigzag is braced inside a bend. `regions_passed` needs no such care:
+//!   the fit's walk starts at the plan's tail.
+//!
 //! [`step`] is a pure function of (plan, operator, regions, parameters): no allocation, no I/O.
 
 use crate::error::Error;
@@ -31,6 +37,11 @@ use crate::MAX_UNITS;
 
 /// Tolerance on arc positions, m.
 pub const ARC_EPS_M: f64 = 1e-9;
+
+/// How close to a region's edge a braced module's end must be, by the fit's arcs, for it to
+/// extend, m ([`step_with`]): the head's clamp moves the plan, and a fitted end follows it at
+/// its own rate, so it reaches the edge geometrically, not exactly.
+pub const FITTED_EDGE_M: f64 = 1e-6;
 /// `Plan::region` value of a module that is passing no region.
 pub const NO_REGION: u8 = u8::MAX;
 
@@ -402,18 +413,34 @@ pub fn step_with(
             return next;
         }
     }
-    // Extension: an anti-slip module standing at the edge of a region.
+    // Where a braced module's leading end (in the direction of travel) really is: the plan's
+    // arc, or the fit's where its walk puts the module further into a region (chords through a
+    // bend behind it cover more arc than the plan's straight-line lengths).
+    let leading = |j: usize| {
+        let (front, rear) = plan.module_ends(j, l);
+        match fitted {
+            Some(ends) if forward => (front, front.max(ends[j].0)),
+            Some(ends) => (rear, rear.min(ends[j].1)),
+            None if forward => (front, front),
+            None => (rear, rear),
+        }
+    };
+    // Extension: an anti-slip module standing at the edge of a region (by the plan's arcs, or by
+    // the fit's to within FITTED_EDGE_M: the head's clamp below brings those to the edge at the
+    // rate the fitted end moves, not exactly).
     for idx in 0..m {
         let j = if forward { idx } else { m - 1 - idx };
         if plan.mode[j] != Mode::AntiSlip {
             continue;
         }
-        let (front, rear) = plan.module_ends(j, l);
+        let (by_plan, by_fit) = leading(j);
         for (q, r) in regs.iter().enumerate() {
             let due = if forward {
-                (front - r.start_s_m).abs() <= ARC_EPS_M
+                (by_plan - r.start_s_m).abs() <= ARC_EPS_M
+                    || (by_plan < r.start_s_m && by_fit >= r.start_s_m - FITTED_EDGE_M)
             } else {
-                (rear - r.end_s_m).abs() <= ARC_EPS_M
+                (by_plan - r.end_s_m).abs() <= ARC_EPS_M
+                    || (by_plan > r.end_s_m && by_fit <= r.end_s_m + FITTED_EDGE_M)
             };
             if due {
                 let anchor = if forward { Anchor::Front } else { Anchor::Rear };
@@ -430,9 +457,9 @@ pub fn step_with(
             if plan.mode[j] != Mode::AntiSlip {
                 continue;
             }
-            let (front, _) = plan.module_ends(j, l);
+            let (front, fitted_front) = leading(j);
             if let Some(r) = regs.iter().find(|r| r.start_s_m >= front - ARC_EPS_M) {
-                delta = delta.min((r.start_s_m - front).max(0.0));
+                delta = delta.min((r.start_s_m - fitted_front).max(0.0));
             }
         }
         delta = delta.max(0.0);
@@ -442,9 +469,9 @@ pub fn step_with(
             if plan.mode[j] != Mode::AntiSlip {
                 continue;
             }
-            let (_, rear) = plan.module_ends(j, l);
+            let (rear, fitted_rear) = leading(j);
             if let Some(r) = regs.iter().rev().find(|r| r.end_s_m <= rear + ARC_EPS_M) {
-                delta = delta.max((r.end_s_m - rear).min(0.0));
+                delta = delta.max((r.end_s_m - fitted_rear).min(0.0));
             }
         }
         delta = delta.min(0.0);

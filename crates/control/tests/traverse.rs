@@ -55,6 +55,9 @@ struct Traverse {
     worst_off_line_m: f64,
     /// Largest change of any joint angle between consecutive ticks, rad.
     worst_joint_step_rad: f64,
+    /// Deepest a braced module's end axle (where the fit puts it) reached into a curved region,
+    /// m: a zigzag braced inside a bend.
+    worst_braced_in_bend_m: f64,
 }
 
 fn params(robot: &RobotParams, d: &DesignedRoute) -> SchedulerParams {
@@ -91,6 +94,7 @@ fn run(
         worst_bend_wheel_error_rad_s: 0.0,
         worst_off_line_m: 0.0,
         worst_joint_step_rad: 0.0,
+        worst_braced_in_bend_m: 0.0,
     };
     // The braced modules' arcs along the wall: the plan's for the paper's fit, the walk's for
     // the on-curve fit (it puts the modules ahead of a bend where the chords take them).
@@ -126,7 +130,15 @@ fn run(
             .count();
         t.max_simultaneous_transitions = t.max_simultaneous_transitions.max(busy);
         let jt = targets(fit, &d.curve, offset, &plan, &robot);
-        assert!(!jt.any_clamped(), "tick {}: clamped {jt:?}", plan.tick);
+        assert!(
+            !jt.any_clamped(),
+            "tick {}: clamped {jt:?} modes {:?} lengths {:?} head {} regions {:?}",
+            plan.tick,
+            &plan.mode[..plan.modules],
+            &plan.length_m[..plan.modules],
+            plan.head_s_m,
+            d.regions.as_slice()
+        );
         assert!(
             jt.yaw_rad
                 .iter()
@@ -137,6 +149,18 @@ fn run(
             plan.tick
         );
         let n = robot.units();
+        let fitted_arcs = braced_arcs(&plan);
+        for j in 0..robot.modules {
+            if plan.mode[j] != Mode::AntiSlip {
+                continue;
+            }
+            for s in [fitted_arcs[2 * j], fitted_arcs[2 * j + 2]] {
+                for r in d.regions.as_slice() {
+                    let depth = (s - r.start_s_m).min(r.end_s_m - s);
+                    t.worst_braced_in_bend_m = t.worst_braced_in_bend_m.max(depth);
+                }
+            }
+        }
         let body = place_on_curve_at(
             &jt.yaw_rad[..n],
             &jt.pitch_rad[..n - 1],
@@ -390,6 +414,12 @@ const ON_CURVE: Tolerances = Tolerances {
     bend_wheel_rad_s: 0.15,
 };
 
+/// How far a braced module's end may reach into a bend, where the fit puts it, m. The head's
+/// clamp moves the plan's arcs by the gap left to the bend; a fitted end moves at its own rate
+/// (measured up to 0.8 % faster backing out in centre mode), so the last clamped step, at most
+/// one head step of 0.5 mm, can overshoot by that fraction of it (measured 4.2 µm).
+const BRACED_IN_BEND_TOL_M: f64 = 1e-5;
+
 /// What an MX-64 travels in one tick at its no-load speed (78 rpm at 14.8 V, the servo
 /// contract's default joint speed limit), rad.
 const JOINT_STEP_LIMIT_RAD: f64 = 78.0 * 2.0 * PI / 60.0 * DT_S;
@@ -403,14 +433,15 @@ fn tolerances(fit: Fit) -> Tolerances {
 
 fn report(name: &str, fit: Fit, d: &DesignedRoute, t: &Traverse) {
     println!(
-        "| {name} | {} | {:.2} | {:.2} | {:.1e} | {:.3} | {:.4} | {} ticks |",
+        "| {name} | {} | {:.2} | {:.2} | {:.1e} | {:.3} | {:.4} | {} ticks | braced in a bend {:.2} mm |",
         fit.name(),
         (t.worst_penetration_m - d.anti_slip.press_margin_m) * 1e3,
         t.worst_off_line_m * 1e3,
         t.worst_wheel_error_rad_s,
         t.worst_bend_wheel_error_rad_s,
         t.worst_joint_step_rad,
-        t.ticks
+        t.ticks,
+        t.worst_braced_in_bend_m * 1e3
     );
 }
 
@@ -461,10 +492,15 @@ fn both(name: &str, r: Route, fittings: usize) {
 }
 
 /// Routes with a bend about the yaw axes (the robot rolled against the bend): only the paper's
-/// fit meets its bounds there. The on-curve walk has one yaw joint per axle step and spends it
-/// on putting the axle on the line, so a direction error made where the curvature steps is
-/// carried on and the braced module ahead (no yaw freedom) ends off the line; the head's yaw
-/// then runs to its limit. Issue 13 stays open on this.
+/// fit meets its bounds there. In a yaw bend the pitch joints at the axles cannot turn the chain
+/// sideways, so each step of a module that follows the curve spends both its joints on putting
+/// its axle on the line and has no freedom left for the chain's heading: a heading error made
+/// where the curvature steps alternates in sign from axle to axle and is carried through the
+/// bend (case 4: yaw joints 1.48 and 0.39 rad where the bend needs about 0.93 each). The folded
+/// modules' front yaw joint (F6) keeps their middle wheels across the diameter, which carries
+/// case 3 through (`case3_on_curve_keeps_the_wheels_on_the_wall`), but its wheel speeds are not
+/// yet the rolling ones, and case 4's braced module ahead of the bend meets a branch switch of
+/// the reach solve (tick 3482: a wheel clamped). Issue 13 stays open on this.
 fn paper_only(name: &str, r: Route, fittings: usize) {
     check(name, Fit::Paper, &r, fittings);
 }
@@ -543,12 +579,86 @@ fn two_elbows_in_different_directions() {
 }
 
 #[test]
+fn two_elbows_in_the_pitch_plane() {
+    // Up, then down again after a straight just long enough to keep the regions apart: the
+    // module that reaches the second elbow has modules behind it still in the first, so the
+    // on-curve walk puts it further along than the plan's arcs (the scheduler extends it, and
+    // clamps the head, by where the walk puts it).
+    let r = route(
+        0.0,
+        CurveMode::Wall,
+        vec![elbow(0.0), Fitting::Straight { length_m: 1.35 }, elbow(PI)],
+    );
+    // The paper's fit overhangs more here (an S-bend: 35.9 mm beyond the margin), beyond the
+    // bounds stated for single fittings; its figures are printed, not checked.
+    let (d, paper) = forward_traverse(Fit::Paper, &r);
+    report("two elbows, up and down", Fit::Paper, &d, &paper);
+    let t = check("two elbows, up and down", Fit::OnCurve, &r, 2);
+    assert!(
+        t.worst_braced_in_bend_m <= BRACED_IN_BEND_TOL_M,
+        "a braced module {} m inside a bend",
+        t.worst_braced_in_bend_m
+    );
+}
+
+#[test]
+fn backing_out_of_an_elbow_with_the_curve_on_the_centre_axis() {
+    // The contact line at the outer wall is longer than the centre axis, so the on-curve walk
+    // through the bend leaves the modules beyond it *behind* the plan's arcs: backing out, the
+    // braced module that next reaches the bend's end would, by the plan's arcs alone, brace
+    // inside the bend before it extends.
+    let r = route(0.0, CurveMode::Centre, vec![elbow(0.0)]);
+    let (d, forward) = forward_traverse(Fit::OnCurve, &r);
+    let head0 = d.regions.as_slice()[0].start_s_m - 0.05;
+    let back = run(Fit::OnCurve, &d, forward.final_plan, -0.05, move |plan| {
+        plan.head_s_m <= head0 + 1e-12
+            && plan.mode[..plan.modules]
+                .iter()
+                .all(|m| *m == Mode::AntiSlip)
+    });
+    report("centre axis, backing out", Fit::OnCurve, &d, &back);
+    assert!(
+        forward.worst_braced_in_bend_m <= BRACED_IN_BEND_TOL_M
+            && back.worst_braced_in_bend_m <= BRACED_IN_BEND_TOL_M,
+        "a braced module inside the bend: {} m forward, {} m backing",
+        forward.worst_braced_in_bend_m,
+        back.worst_braced_in_bend_m
+    );
+    let tol = tolerances(Fit::OnCurve);
+    assert!(back.worst_penetration_m - d.anti_slip.press_margin_m <= tol.penetration_m);
+    assert_eq!(back.extension_order, vec![4, 3, 2, 1, 0]);
+}
+
+#[test]
 fn case3_rolled_quarter_pi_centre_axis() {
     paper_only(
         "case 3 (roll -pi/4, centre)",
         route(-FRAC_PI_4, CurveMode::Centre, vec![elbow(0.0)]),
         1,
     );
+}
+
+#[test]
+fn case3_on_curve_keeps_the_wheels_on_the_wall() {
+    // What the on-curve fit reaches in case 3 so far (measured: 1.15 mm beyond the margin,
+    // normal-mode axles 2.63 mm off the line, against the paper fit's 26.2 and 49.6 mm): the
+    // traverse completes, every mode cycle once, no joint or wheel clamped, no joint stepping
+    // further than a servo can. Its wheel speeds are not bounded here: they are not yet the
+    // rolling ones (up to 2.9 rad/s off on the braced modules ahead of the bend while the tail
+    // modules are in it).
+    let r = route(-FRAC_PI_4, CurveMode::Centre, vec![elbow(0.0)]);
+    let (d, t) = forward_traverse(Fit::OnCurve, &r);
+    report("case 3 (roll -pi/4, centre)", Fit::OnCurve, &d, &t);
+    assert_cycles(&t, 1);
+    let over = t.worst_penetration_m - d.anti_slip.press_margin_m;
+    assert!(over <= 0.0012, "penetration {over}");
+    assert!(
+        t.worst_off_line_m <= 0.0027,
+        "off the line {}",
+        t.worst_off_line_m
+    );
+    assert!(t.worst_joint_step_rad <= JOINT_STEP_LIMIT_RAD);
+    assert!(t.worst_braced_in_bend_m <= BRACED_IN_BEND_TOL_M);
 }
 
 #[test]
