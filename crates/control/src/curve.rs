@@ -177,6 +177,12 @@ impl Curve {
         &self.segments[..self.count]
     }
 
+    /// True when every piece bends only about e_p (κ_y = 0): the whole curve then lies in one
+    /// plane, the one e_r and e_y span, and e_p is the same everywhere.
+    pub fn is_pitch_planar(&self) -> bool {
+        self.segments().iter().all(|seg| seg.kappa_y_per_m == 0.0)
+    }
+
     /// Arc at which piece `k` starts (k = count gives the length).
     pub fn segment_start_m(&self, k: usize) -> f64 {
         self.start_s[k]

@@ -264,6 +264,18 @@ fn reach_step(
 /// where the chain arrives without a sideways turn (every pitch-plane route).
 pub const MAX_FRONT_YAW_ITERATIONS: usize = 24;
 
+/// The folded module a [`fold_step`] crosses.
+#[derive(Clone, Copy)]
+struct Fold {
+    /// cos 2Ψ and sin 2Ψ of its fold (eq. 5).
+    cos2: f64,
+    sin2: f64,
+    /// Its length L_j, the reach at φ = 0 (the solve's guess), m.
+    chord_m: f64,
+    /// The curve lies in one plane (F6 holds at φ_f = 0).
+    planar: bool,
+}
+
 /// A step across a folded module (F4, F6): its parts' frames and where its far end lands.
 struct FoldStep {
     step: Step,
@@ -277,7 +289,7 @@ struct FoldStep {
 }
 
 /// The step across a folded module from axle `a` (frame `g` behind it): the zigzag of eq. 6 in
-/// its pitch plane (middle joint −2Ψ, `fold2` = (cos 2Ψ, sin 2Ψ)), its far end on the line by
+/// its pitch plane (middle joint −2Ψ, [`Fold`]), its far end on the line by
 /// the rear pitch and yaw joints ([`reach_step`]), and its *front* yaw joint φ_f turning the
 /// zigzag about its chord until the middle axle M has no sideways (e_p) offset from the line:
 ///
@@ -300,10 +312,14 @@ fn fold_step(
     g: &Rotation,
     from_s: f64,
     l: f64,
-    fold2: (f64, f64),
-    chord: f64,
+    fold: Fold,
 ) -> FoldStep {
-    let (cos2, sin2) = fold2;
+    let Fold {
+        cos2,
+        sin2,
+        chord_m: chord,
+        planar,
+    } = fold;
     let eval = |phi_f: f64| {
         let (cf, sf) = (phi_f.cos(), phi_f.sin());
         // After the rear yaw joint: one link, the middle pitch joint (−2Ψ), one link, the front
@@ -317,11 +333,15 @@ fn fold_step(
         let front_link = middle_link * rz_neg(cf, sf);
         let middle = a + (second_half * Vector3::x() + after_yaw * Vector3::x()) * l;
         let far_axle = middle + (middle_link * Vector3::x() + front_link * Vector3::x()) * l;
-        let s_mean = 0.5 * (from_s + step.s);
-        let (p, dp, _) = line.point(s_mean);
-        let s_foot = s_mean + (middle - p).dot(&dp) / dp.norm_squared();
-        let (p, _, frame) = line.point(s_foot);
-        let sideways = (frame.inverse() * (middle - p)).y;
+        let sideways = if planar {
+            0.0
+        } else {
+            let s_mean = 0.5 * (from_s + step.s);
+            let (p, dp, _) = line.point(s_mean);
+            let s_foot = s_mean + (middle - p).dot(&dp) / dp.norm_squared();
+            let (p, _, frame) = line.point(s_foot);
+            (frame.inverse() * (middle - p)).y
+        };
         let fs = FoldStep {
             step,
             front_yaw: Turn {
@@ -427,6 +447,9 @@ pub fn fit_on_curve(
         wheel_link: [Rotation::identity(); MAX_UNITS],
         head_s_m: 0.0,
     };
+    // On a curve in one plane the walk stays in it (every turn is about the one e_p): the middle
+    // axles of folded modules are across the diameter with φ_f = 0, F6 needs no evaluating.
+    let planar = curve.is_pitch_planar();
     // The tail end: at the plan's tail arc, in the curve frame there.
     let mut s = plan.tail_s_m(l);
     let (mut a, _, mut g) = line.point(s);
@@ -462,7 +485,13 @@ pub fn fit_on_curve(
                 fold.cos * fold.cos - fold.sin * fold.sin,
                 2.0 * fold.sin * fold.cos,
             );
-            let fs = fold_step(line, &a, &g, s, l, (cos2, sin2), plan.length_m[j]);
+            let folded = Fold {
+                cos2,
+                sin2,
+                chord_m: plan.length_m[j],
+                planar,
+            };
+            let fs = fold_step(line, &a, &g, s, l, folded);
             if has_joint {
                 out.pitch_rad[rear] = fs.step.psi.rad;
             }
