@@ -437,10 +437,14 @@ pub fn step_with(
         for (q, r) in regs.iter().enumerate() {
             let due = if forward {
                 (by_plan - r.start_s_m).abs() <= ARC_EPS_M
-                    || (by_plan < r.start_s_m && by_fit >= r.start_s_m - FITTED_EDGE_M)
+                    || (fitted.is_some()
+                        && by_plan < r.start_s_m
+                        && by_fit >= r.start_s_m - FITTED_EDGE_M)
             } else {
                 (by_plan - r.end_s_m).abs() <= ARC_EPS_M
-                    || (by_plan > r.end_s_m && by_fit <= r.end_s_m + FITTED_EDGE_M)
+                    || (fitted.is_some()
+                        && by_plan > r.end_s_m
+                        && by_fit <= r.end_s_m + FITTED_EDGE_M)
             };
             if due {
                 let anchor = if forward { Anchor::Front } else { Anchor::Rear };
