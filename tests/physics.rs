@@ -131,6 +131,11 @@ fn sim_export_writes_the_model_mujoco_loads_and_names_a_robot_that_does_not_fit(
     assert!(text.starts_with("<mujoco model=\"pipesnake\">"));
     assert_eq!(text.matches("<position ").count(), 21, "21 joint servos");
     assert_eq!(text.matches("<velocity ").count(), 10, "10 wheel servos");
+    assert_eq!(
+        text.matches("<motor ").count(),
+        10,
+        "10 wheel servos' integral terms"
+    );
     // A config whose links are as tall as the wheels: exit 2, the field named, no file.
     let cfg = dir.join("tall.toml");
     std::fs::write(&cfg, "[physics]\nlink_height_m = 0.08\n").unwrap();

@@ -885,6 +885,14 @@ pub struct PhysicsConfig {
     /// at speed 0 does not hold a load, though: braced in a vertical pipe on wheels commanded
     /// to 0 the robot creeps down about 3.3 mm/s (at 100: 1.3 mm in 10 s).
     pub wheel_gain_nm_s_per_rad: f64,
+    /// Integral gain of a wheel servo, N·m per rad of accumulated speed error (the I of the
+    /// MX-64's PI velocity loop): a wheel commanded to stand still then holds its angle under
+    /// load, so a braced robot does not creep. 0 turns the I term off.
+    pub wheel_integral_gain_nm_per_rad: f64,
+    /// Largest torque of that integral term, N·m (anti-windup: it stops accumulating there). The
+    /// velocity term gets the rest of `robot.wheel_torque_nm`, so the wheel's total stays within
+    /// it; small, so that wheels on opposite walls whose speeds disagree still give way.
+    pub wheel_integral_limit_nm: f64,
     /// Boxes around the pipe's circumference in its wall model.
     pub wall_boxes: u32,
     /// Largest bend of one wall ring in a curved fitting, rad.
@@ -916,6 +924,8 @@ impl Default for PhysicsConfig {
             joint_damping_nm_s_per_rad: 1.0,
             joint_armature_kg_m2: 0.01,
             wheel_gain_nm_s_per_rad: 3.0,
+            wheel_integral_gain_nm_per_rad: 20.0,
+            wheel_integral_limit_nm: 1.0,
             wall_boxes: 24,
             wall_ring_angle_rad: 5f64.to_radians(),
             wall_thickness_m: 0.03,
@@ -978,6 +988,22 @@ impl PhysicsConfig {
             self.wheel_gain_nm_s_per_rad,
             0.0,
             true,
+            1e3,
+        )?;
+        in_range(
+            at,
+            "wheel_integral_gain_nm_per_rad",
+            self.wheel_integral_gain_nm_per_rad,
+            0.0,
+            false,
+            1e3,
+        )?;
+        in_range(
+            at,
+            "wheel_integral_limit_nm",
+            self.wheel_integral_limit_nm,
+            0.0,
+            false,
             1e3,
         )?;
         if !(8..=128).contains(&self.wall_boxes) {

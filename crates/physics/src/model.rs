@@ -17,8 +17,9 @@
 //! links sharing the rest of `robot.mass_kg` equally.
 //!
 //! Servos: every joint a position actuator (stiffness `joint_stiffness_nm_per_rad`, torque
-//! limited to `robot.joint_torque_nm` — the MX-64's stall torque), every active wheel a velocity
-//! actuator limited to `robot.wheel_torque_nm`.
+//! limited to `robot.joint_torque_nm` — the MX-64's stall torque), every active wheel a PI
+//! velocity servo (a velocity actuator and a motor for its integral term, together limited to
+//! `robot.wheel_torque_nm`).
 //!
 //! # The pipe
 //!
@@ -119,6 +120,10 @@ pub mod names {
     pub fn wheel(i: usize, kind: char) -> String {
         format!("wheel{i}{kind}")
     }
+    /// The integral term's motor of axle i's wheel servo, 1-based.
+    pub fn wheel_integral(i: usize) -> String {
+        format!("wheel{i}i")
+    }
 }
 
 fn v3(v: &Vector3<f64>) -> String {
@@ -165,6 +170,16 @@ pub fn generate(
     let bore_r = designed.bore.radius_m;
     let rim = rim_offset_m(robot, physics);
     let ww = physics.wheel_width_m;
+    if physics.wheel_integral_limit_nm >= robot.wheel_torque_nm {
+        return Err(err(
+            "physics.wheel_integral_limit_nm",
+            format!(
+                "{} N·m: the wheel servo's integral term must stay below its torque, \
+                 robot.wheel_torque_nm = {} N·m",
+                physics.wheel_integral_limit_nm, robot.wheel_torque_nm
+            ),
+        ));
+    }
     // The robot must fit: the wheels must reach the wall before the links do.
     if physics.link_height_m / 2.0 >= r {
         return Err(err(
@@ -352,14 +367,36 @@ pub fn generate(
     for i in 1..n {
         position(w, names::pitch(i), robot.pitch_limit_rad);
     }
+    // Each wheel servo is a PI velocity loop: its P term MuJoCo's velocity actuator (implicit in
+    // the integrator, so stable at any gain), its I term a motor whose torque the plant
+    // integrates each step ([`crate::plant::Plant::step`]), within `wheel_integral_limit_nm`;
+    // the P term gets the rest of the wheel's torque.
+    // (With no integral gain there is no motor and the velocity term has all of it.)
+    let ti = if physics.wheel_integral_gain_nm_per_rad > 0.0 {
+        physics.wheel_integral_limit_nm
+    } else {
+        0.0
+    };
+    let tp = robot.wheel_torque_nm - ti;
     for i in 2..=n {
         let _ = writeln!(
             w,
             "    <velocity name=\"{0}\" joint=\"{0}\" kv=\"{1}\" forcerange=\"{2} {3}\"/>",
             names::wheel(i, 'a'),
             physics.wheel_gain_nm_s_per_rad,
-            -robot.wheel_torque_nm,
-            robot.wheel_torque_nm
+            -tp,
+            tp
+        );
+        if ti == 0.0 {
+            continue;
+        }
+        let _ = writeln!(
+            w,
+            "    <motor name=\"{0}\" joint=\"{1}\" gear=\"1\" ctrllimited=\"true\" ctrlrange=\"{2} {3}\"/>",
+            names::wheel_integral(i),
+            names::wheel(i, 'a'),
+            -ti,
+            ti
         );
     }
     let _ = writeln!(w, "  </actuator>");

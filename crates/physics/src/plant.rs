@@ -73,6 +73,8 @@ struct Ids {
     yaw_a: [usize; MAX_UNITS],
     pitch_a: [usize; MAX_UNITS],
     wheel_a: [usize; MAX_UNITS],
+    /// The integral-term motor of wheel u's servo (u ≥ 1).
+    wheel_i: [usize; MAX_UNITS],
     /// Bodies: link k (0-based), the two wheels of axle u.
     link_b: Vec<usize>,
     wheel_b: [[usize; 2]; MAX_UNITS],
@@ -87,6 +89,10 @@ pub struct Plant {
     units: usize,
     gravity_m_s2: f64,
     gravity_ramp_s: f64,
+    /// The wheel servos' integral terms: gain (N·m/rad), limit (N·m) and each one's torque.
+    wheel_ki: f64,
+    wheel_i_limit_nm: f64,
+    wheel_i_nm: [f64; MAX_UNITS],
 }
 
 fn id(model: &MjModel, kind: MjtObjBase, name: &str) -> Result<usize, PlantError> {
@@ -121,6 +127,10 @@ impl Plant {
                 (ids.wheel_q[u], ids.wheel_v[u]) = joint(&active)?;
                 if u > 0 {
                     ids.wheel_a[u] = id(m, MjtObjBase::mjOBJ_ACTUATOR, &active)?;
+                    if physics.wheel_integral_gain_nm_per_rad > 0.0 {
+                        ids.wheel_i[u] =
+                            id(m, MjtObjBase::mjOBJ_ACTUATOR, &names::wheel_integral(u + 1))?;
+                    }
                 }
                 for (k, kind) in ['a', 'p'].into_iter().enumerate() {
                     let w = names::wheel(u + 1, kind);
@@ -143,6 +153,9 @@ impl Plant {
             units: n,
             gravity_m_s2,
             gravity_ramp_s: physics.gravity_ramp_s,
+            wheel_ki: physics.wheel_integral_gain_nm_per_rad,
+            wheel_i_limit_nm: physics.wheel_integral_limit_nm,
+            wheel_i_nm: [0.0; MAX_UNITS],
         };
         plant.hold_here();
         plant.set_gravity();
@@ -197,6 +210,24 @@ impl Plant {
         }
     }
 
+    /// The wheel servos' integral terms, one step on: each accumulates ki·(ω_goal − ω)·dt
+    /// and stops at its limit (anti-windup), and drives its motor.
+    fn integrate_wheels(&mut self) {
+        if self.wheel_ki == 0.0 {
+            return;
+        }
+        let dt = self.data.model().opt().timestep;
+        for u in 1..self.units {
+            let goal = self.data.ctrl()[self.ids.wheel_a[u]];
+            let speed = self.data.qvel()[self.ids.wheel_v[u]];
+            let i = &mut self.wheel_i_nm[u];
+            *i = (*i + self.wheel_ki * (goal - speed) * dt)
+                .clamp(-self.wheel_i_limit_nm, self.wheel_i_limit_nm);
+            let torque = *i;
+            self.data.ctrl_mut()[self.ids.wheel_i[u]] = torque;
+        }
+    }
+
     fn set_gravity(&mut self) {
         let ramp = if self.gravity_ramp_s > 0.0 {
             (self.data.time() / self.gravity_ramp_s).min(1.0)
@@ -216,6 +247,7 @@ impl Plant {
     pub fn step(&mut self, steps: usize) -> Result<(), String> {
         for _ in 0..steps {
             self.set_gravity();
+            self.integrate_wheels();
             self.data.step();
         }
         let warnings = self.data.warning();
@@ -259,11 +291,17 @@ impl Plant {
     /// Angle, speed and torque of the active wheel of axle `u` (u ≥ 1), on the wheel's side of
     /// the belt.
     pub fn wheel(&self, u: usize) -> (f64, f64, f64) {
-        self.joint(
+        let (q, v, p_term) = self.joint(
             self.ids.wheel_q[u],
             self.ids.wheel_v[u],
             self.ids.wheel_a[u],
-        )
+        );
+        let i_term = if u > 0 && self.wheel_ki > 0.0 {
+            self.data.actuator_force()[self.ids.wheel_i[u]]
+        } else {
+            0.0
+        };
+        (q, v, p_term + i_term)
     }
 
     fn joint(&self, q: usize, v: usize, a: usize) -> (f64, f64, f64) {

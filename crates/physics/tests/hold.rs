@@ -36,19 +36,25 @@ fn vertical(robot: &RobotParams, press_margin_m: f64) -> (DesignedRoute, schedul
 /// How far the braced robot slides down in `seconds` after gravity is on, m, and how many of
 /// its links then touch the wall.
 fn slide_m(joint_torque_nm: f64, friction: f64, seconds: f64) -> (f64, usize) {
+    // Eq. (13) is about the wall's friction on wheels that do not turn: the wheels are braked
+    // (a stiff wheel servo at speed 0, no integral term: the brake is the P gain alone).
+    let physics = PhysicsConfig {
+        friction,
+        wheel_gain_nm_s_per_rad: 100.0,
+        wheel_integral_gain_nm_per_rad: 0.0,
+        ..Default::default()
+    };
+    slide_with(joint_torque_nm, physics, seconds)
+}
+
+/// [`slide_m`] with the plant's parameters `physics`, the wheels commanded to stand still.
+fn slide_with(joint_torque_nm: f64, physics: PhysicsConfig, seconds: f64) -> (f64, usize) {
     let robot = RobotParams {
         joint_torque_nm,
         wheel_rim_offset_m: RIM_M,
         ..Default::default()
     };
     let (d, start) = vertical(&robot, 0.02);
-    // Eq. (13) is about the wall's friction on wheels that do not turn: the wheels are braked
-    // (a stiff wheel servo at speed 0; the default, compliant one creeps about 3.3 mm/s).
-    let physics = PhysicsConfig {
-        friction,
-        wheel_gain_nm_s_per_rad: 100.0,
-        ..Default::default()
-    };
     let mut sim = Physics::new(robot, d.clone(), physics, 4096, Fit::Paper, &start).unwrap();
     let mut t = JointTargets::default();
     t.set_from_control(&pipesnake_control::joints::joint_targets(
@@ -136,4 +142,26 @@ fn the_zigzag_holds_where_eq13_says_and_slides_where_it_does_not() {
             );
         }
     }
+}
+
+#[test]
+fn the_wheel_servos_integral_term_stops_the_creep_of_a_braced_robot() {
+    // The default wheel servo (compliant P, 3 N·m·s/rad) holds no load at speed 0 by itself: a
+    // braced robot on wheels commanded to 0 creeps down while its wheels turn just fast enough
+    // for the P term to carry the weight. The PI servo's integral term (the MX-64's velocity
+    // loop has one) takes the load instead and the wheels stand. Measured (rims at 30 mm, press
+    // margin 20 mm): P alone 64 mm in 10 s, PI (20 N·m/rad, limit 1 N·m) 0.14 mm.
+    let p_only = PhysicsConfig {
+        wheel_integral_gain_nm_per_rad: 0.0,
+        ..Default::default()
+    };
+    let (creep, _) = slide_with(7.3, p_only, 10.0);
+    let (pi, _) = slide_with(7.3, PhysicsConfig::default(), 10.0);
+    eprintln!(
+        "braced, wheels at 0 for 10 s: P only slid {:.1} mm, PI {:.2} mm",
+        creep * 1e3,
+        pi * 1e3
+    );
+    assert!(creep > 0.02, "P alone should creep, slid {creep} m");
+    assert!(pi < 0.001, "PI slid {pi} m");
 }

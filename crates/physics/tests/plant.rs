@@ -274,6 +274,15 @@ fn a_robot_that_cannot_be_built_is_named_and_mujocos_own_refusal_passed_on() {
     };
     let e = start_model(&robot, &d, &physics, Fit::Paper, &start).unwrap_err();
     assert!(e.to_string().contains("physics.wheel_mass_kg"), "{e}");
+    let physics = PhysicsConfig {
+        wheel_integral_limit_nm: robot.wheel_torque_nm,
+        ..Default::default()
+    };
+    let e = start_model(&robot, &d, &physics, Fit::Paper, &start).unwrap_err();
+    assert!(
+        e.to_string().contains("physics.wheel_integral_limit_nm"),
+        "{e}"
+    );
     let physics = PhysicsConfig::default();
     let mut model = start_model(&robot, &d, &physics, Fit::Paper, &start).unwrap();
     model.xml = model.xml.replace("joint=\"yaw3\"", "joint=\"yaw99\"");
