@@ -908,6 +908,17 @@ pub struct PhysicsConfig {
     /// deeper a wheel sinks into the wall under load (at 0.02 s, MuJoCo's default, a lone
     /// 0.8 kg ball pressed with 100 N sinks 9 mm); at least two timesteps.
     pub contact_time_constant_s: f64,
+    /// How much smaller a fitting's bore (elbow, tee) is than the pipe's, in radius, m (the
+    /// hardware notes: "a few mm smaller"; negative: wider). A wheel rolling out of the pipe
+    /// into the fitting meets a step of this height.
+    pub fitting_bore_step_m: f64,
+    /// Length of the gap at each joint of pipe and fitting (between the pipe's end and the
+    /// socket's shoulder), m: a groove in the wall, `fitting_gap_depth_m` deep, where the
+    /// paper's case 4 caught a wheel. 0: no gap.
+    pub fitting_gap_m: f64,
+    /// How far the gap's floor lies outside the pipe's bore, m (the socket takes the pipe's
+    /// outside, so about the pipe's wall, 6.5 mm for VU 200).
+    pub fitting_gap_depth_m: f64,
 }
 
 impl Default for PhysicsConfig {
@@ -932,6 +943,9 @@ impl Default for PhysicsConfig {
             gravity_ramp_s: 1.0,
             noslip_iterations: 10,
             contact_time_constant_s: 0.02,
+            fitting_bore_step_m: 0.0,
+            fitting_gap_m: 0.0,
+            fitting_gap_depth_m: 0.0065,
         }
     }
 }
@@ -1036,6 +1050,23 @@ impl PhysicsConfig {
             2.0 * self.timestep_s,
             false,
             1.0,
+        )?;
+        in_range(
+            at,
+            "fitting_bore_step_m",
+            self.fitting_bore_step_m,
+            -0.02,
+            false,
+            0.02,
+        )?;
+        in_range(at, "fitting_gap_m", self.fitting_gap_m, 0.0, false, 0.1)?;
+        in_range(
+            at,
+            "fitting_gap_depth_m",
+            self.fitting_gap_depth_m,
+            0.0,
+            false,
+            0.05,
         )?;
         if self.noslip_iterations > 1000 {
             return Err(FieldError::new(

@@ -27,7 +27,10 @@
 //! convex hull, so the inside of a pipe cannot be one mesh): one ring along each straight and
 //! one per `wall_ring_angle_rad` of each bend, each box spanning the chord between the wall's
 //! points at the ring's two ends, its inner face on the bore. The boxes overlap at their sides
-//! and ends, so nothing the size of a wheel passes between them. The route is extended by
+//! and ends, so nothing the size of a wheel passes between them. Fittings (elbows, a tee's
+//! branch) can have a smaller bore than the pipe (`fitting_bore_step_m`) and a gap at each joint
+//! with a pipe (`fitting_gap_m` long, `fitting_gap_depth_m` deep), where the paper's case 4
+//! caught a wheel. The route is extended by
 //! [`ENTRY_EXTENSION_M`] behind its start and after its end.
 //!
 //! # Contact
@@ -439,29 +442,57 @@ fn write_pipe(
     let boxes = physics.wall_boxes as usize;
     // Every box covers its sector of the circle of the wall's outer face, with 2 % to spare.
     let half_sector = std::f64::consts::PI / boxes as f64;
-    let half_width = (bore_r + t) * half_sector.tan() * 1.02;
-    // The rings: [s0, s1] pieces of the centre line, straights whole, bends cut finely.
-    let mut rings: Vec<(f64, f64)> = vec![(-ENTRY_EXTENSION_M, 0.0)];
+    // The rings: [s0, s1] pieces of the centre line at a bore radius, straights whole, bends
+    // cut finely. The route has one centre-line piece per fitting; a curved one is a fitting
+    // (an elbow, a tee's branch) whose bore is `fitting_bore_step_m` smaller, and where it
+    // meets a straight pipe the pipe's last `fitting_gap_m` is the gap at the joint, its floor
+    // `fitting_gap_depth_m` outside the bore. (A tee's run is modelled as pipe.)
+    let segs = centre.segments();
+    let fitting_r = bore_r - physics.fitting_bore_step_m;
+    let gap_r = bore_r + physics.fitting_gap_depth_m;
+    let mut rings: Vec<(f64, f64, f64)> = vec![(-ENTRY_EXTENSION_M, 0.0, bore_r)];
     let mut s = 0.0;
-    for seg in centre.segments() {
+    for (k, seg) in segs.iter().enumerate() {
         let kappa = seg.kappa_p_per_m.hypot(seg.kappa_y_per_m);
-        let pieces = if seg.is_curved() {
-            ((seg.length_m * kappa) / physics.wall_ring_angle_rad)
+        if seg.is_curved() {
+            let pieces = ((seg.length_m * kappa) / physics.wall_ring_angle_rad)
                 .ceil()
-                .max(1.0) as usize
+                .max(1.0) as usize;
+            for q in 0..pieces {
+                let a = s + seg.length_m * q as f64 / pieces as f64;
+                let b = s + seg.length_m * (q + 1) as f64 / pieces as f64;
+                rings.push((a, b, fitting_r));
+            }
         } else {
-            1
-        };
-        for k in 0..pieces {
-            let a = s + seg.length_m * k as f64 / pieces as f64;
-            let b = s + seg.length_m * (k + 1) as f64 / pieces as f64;
-            rings.push((a, b));
+            let curved =
+                |j: Option<usize>| j.and_then(|j| segs.get(j)).is_some_and(|g| g.is_curved());
+            // The gaps at this pipe's ends that meet a fitting, no longer than a third of it.
+            let g = physics.fitting_gap_m.min(seg.length_m / 3.0);
+            let gap_before = if g > 0.0 && curved(k.checked_sub(1)) {
+                g
+            } else {
+                0.0
+            };
+            let gap_after = if g > 0.0 && curved(Some(k + 1)) {
+                g
+            } else {
+                0.0
+            };
+            let (a, b) = (s + gap_before, s + seg.length_m - gap_after);
+            if gap_before > 0.0 {
+                rings.push((s, a, gap_r));
+            }
+            rings.push((a, b, bore_r));
+            if gap_after > 0.0 {
+                rings.push((b, s + seg.length_m, gap_r));
+            }
         }
         s += seg.length_m;
     }
-    rings.push((s, s + ENTRY_EXTENSION_M));
+    rings.push((s, s + ENTRY_EXTENSION_M, bore_r));
     let mut count = 0;
-    for (ring, &(s0, s1)) in rings.iter().enumerate() {
+    for (ring, &(s0, s1, bore_r)) in rings.iter().enumerate() {
+        let half_width = (bore_r + t) * half_sector.tan() * 1.02;
         let p0 = pose_beyond(centre, s0);
         let p1 = pose_beyond(centre, s1);
         let pm = pose_beyond(centre, 0.5 * (s0 + s1));

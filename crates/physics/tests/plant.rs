@@ -260,6 +260,98 @@ fn a_wheel_cannot_leave_the_pipe_through_its_wall() {
 }
 
 #[test]
+fn a_fitting_has_its_bore_step_and_a_gap_at_each_joint() {
+    // Case 1's elbow (centre line 2.0–2.236 m) 3 mm narrower than the pipe, a 20 mm gap 6.5 mm
+    // deep at both of its joints. Small balls (5 mm, 50 g) pushed outward gently settle on the
+    // wall model where they are; where they rest, against the pipe's bore, shows the bore there.
+    // (The contacts are soft in proportion to the acceleration: pushed with 5 N, 100 m/s², such
+    // a ball sinks about as deep as a wheel pressed with 100 N, and slips through the seams of
+    // the bend's rings; with 0.2 N it sinks under a millimetre.)
+    const PROBE_PUSH_N: f64 = 0.2;
+    let (_, d, _) = case1();
+    let physics = PhysicsConfig {
+        fitting_bore_step_m: 0.003,
+        fitting_gap_m: 0.02,
+        fitting_gap_depth_m: 0.0065,
+        ..Default::default()
+    };
+    let (walls, boxes) = pipesnake_physics::model::pipe_geoms(&d, &physics).unwrap();
+    let (_, plain) = pipesnake_physics::model::pipe_geoms(&d, &PhysicsConfig::default()).unwrap();
+    // Two more rings (one gap at each joint), 24 boxes each.
+    assert_eq!(boxes, plain + 2 * physics.wall_boxes as usize);
+    let tc = physics.contact_time_constant_s;
+    let probe_r = 0.005;
+    let places = [
+        ("pipe before", 1.0),
+        ("gap before", 1.99),
+        ("elbow", 2.12),
+        ("gap after", 2.2456),
+        ("pipe after", 3.0),
+    ];
+    let mut balls = String::new();
+    let mut count = 0;
+    for (k, (_, s)) in places.iter().enumerate() {
+        let pose = d.centre_curve.pose_at(*s);
+        for q in 0..4 {
+            let th = q as f64 * std::f64::consts::FRAC_PI_2 + 0.3;
+            let m = pose.rotation.matrix();
+            let dir = m.column(1) * th.cos() + m.column(2) * th.sin();
+            let p = pose.position_m + dir * (d.bore.radius_m - 0.02);
+            balls.push_str(&format!(
+                "<body name=\"b{k}_{q}\" pos=\"{} {} {}\"><freejoint/><geom type=\"sphere\" size=\"{probe_r}\" mass=\"0.05\" contype=\"1\" conaffinity=\"2\"/></body>\n",
+                p.x, p.y, p.z
+            ));
+            count += 1;
+        }
+    }
+    let xml = format!(
+        "<mujoco><option timestep=\"0.001\" gravity=\"0 0 0\" cone=\"elliptic\"/><default><geom solimp=\"0.99 0.999 0.001\" solref=\"{tc} 1\"/><default class=\"wall\"><geom type=\"box\" contype=\"2\" conaffinity=\"1\"/></default></default><worldbody>{walls}{balls}</worldbody></mujoco>"
+    );
+    let model = mujoco_rs::prelude::MjModel::from_xml_string(&xml).unwrap();
+    let mut data = mujoco_rs::prelude::MjData::new(&model);
+    for _ in 0..1500 {
+        for b in 0..count {
+            let q = &data.qpos()[b * 7..b * 7 + 3];
+            let (_, dir) = d.bore.radial(&nalgebra::Vector3::new(q[0], q[1], q[2]));
+            let f = dir * PROBE_PUSH_N;
+            data.xfrc_applied_mut()[b + 1][..3].copy_from_slice(f.as_slice());
+        }
+        data.step();
+    }
+    // Where each place's balls rest: the wall's radius there, less the ball's sinking.
+    let rest: Vec<f64> = (0..places.len())
+        .map(|k| {
+            (0..4)
+                .map(|q| {
+                    let b = k * 4 + q;
+                    let c = &data.qpos()[b * 7..b * 7 + 3];
+                    d.bore.radial(&nalgebra::Vector3::new(c[0], c[1], c[2])).0 + probe_r
+                })
+                .sum::<f64>()
+                / 4.0
+        })
+        .collect();
+    for ((name, s), r) in places.iter().zip(&rest) {
+        eprintln!("{name} (s = {s} m): wall at {:.2} mm", r * 1e3);
+    }
+    let pipe = 0.5 * (rest[0] + rest[4]);
+    // The same push sinks the balls equally everywhere: the differences are the geometry's.
+    assert!(
+        (pipe - d.bore.radius_m).abs() < 0.002,
+        "pipe wall at {pipe}"
+    );
+    for (k, expected) in [(1, 0.0065), (2, -0.003), (3, 0.0065)] {
+        assert!(
+            (rest[k] - pipe - expected).abs() < 0.001,
+            "{}: {:.2} mm from the pipe's wall, expected {:.1}",
+            places[k].0,
+            (rest[k] - pipe) * 1e3,
+            expected * 1e3
+        );
+    }
+}
+
+#[test]
 fn a_robot_that_cannot_be_built_is_named_and_mujocos_own_refusal_passed_on() {
     let (robot, d, start) = case1();
     let physics = PhysicsConfig {
