@@ -172,3 +172,45 @@ fn sim_export_writes_the_model_mujoco_loads_and_names_a_robot_that_does_not_fit(
         "{err}"
     );
 }
+
+#[test]
+fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
+    // Three simulated seconds of case 1 (the robot starts driving at once): the report names
+    // the simulated and wall time and both real-time factors; the figures themselves are the
+    // benchmark's (README), not this test's.
+    let out = pipesnake(&[
+        "sim",
+        "bench",
+        "--scenario",
+        scenario("case1").to_str().unwrap(),
+        "--config",
+        root().join("deploy/physics.toml").to_str().unwrap(),
+        "--seconds",
+        "3",
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("3.0 s simulated (300 ticks, plan not at the end)"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("x real time") && stdout.contains("MuJoCo's steps alone"),
+        "{stdout}"
+    );
+    // A time that is no time: exit 2, the flag named.
+    let out = pipesnake(&[
+        "sim",
+        "bench",
+        "--scenario",
+        scenario("case1").to_str().unwrap(),
+        "--seconds",
+        "0",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--seconds"));
+}

@@ -368,4 +368,20 @@ pub enum Sim {
         #[arg(long)]
         out: PathBuf,
     },
+    /// The physics plant's speed: a scenario driven through the plant in this one thread as
+    /// fast as it steps (the scheduler and the configured fit in-process, the scripted
+    /// operator, no IPC), reporting the real-time factor on one core.
+    Bench {
+        /// The scenario (route, start and operator script).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// A stack config for the robot, `[physics]`, `[planner]` and `[kinematics] fit`
+        /// (defaults otherwise).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Stop after this much simulated time, s (default: the scenario's time limit, or when
+        /// the plan has reached the route's end with every module braced).
+        #[arg(long)]
+        seconds: Option<f64>,
+    },
 }

@@ -99,6 +99,27 @@ fn dispatch(command: Command) -> Result {
             );
             Ok(())
         }
+        Command::Sim(flags::Sim::Bench {
+            scenario,
+            config,
+            seconds,
+        }) => {
+            let r = sim::bench(&scenario, config.as_deref(), seconds)?;
+            println!(
+                "{}: {:.1} s simulated ({} ticks, plan {}) in {:.1} s wall on one core: {:.2}x real time; MuJoCo's steps alone {:.2}x",
+                scenario.display(),
+                r.simulated_s,
+                r.ticks,
+                if r.reached_end { "at the route's end" } else { "not at the end" },
+                r.wall_s,
+                r.simulated_s / r.wall_s,
+                r.plant_real_time_factor
+            );
+            if let Some(why) = r.failure {
+                return Err(Failure::Failed(anyhow::anyhow!("the plant failed: {why}")));
+            }
+            Ok(())
+        }
         Command::Replay { log, verify: _ } => {
             let v = replay::verify(&log)?;
             if v.files.len() > 1 {
