@@ -49,6 +49,11 @@ pub struct Servo {
     pub reversed: bool,
     /// Signed ticks it has turned since it was last watched.
     turned_ticks: f64,
+    /// A joint's speed measurement: ticks moved and time elapsed in the open window, and the
+    /// speed the last full window published ([`SPEED_WINDOW_S`]).
+    window_ticks: f64,
+    window_s: f64,
+    measured_ticks_s: f64,
     /// The direction of its first clear motion since it was last watched (+1 / −1 in ticks).
     first_motion: f64,
 }
@@ -166,6 +171,9 @@ impl Emulator {
                     torque_off_writes: 0,
                     reversed: false,
                     turned_ticks: 0.0,
+                    window_ticks: 0.0,
+                    window_s: 0.0,
+                    measured_ticks_s: 0.0,
                     first_motion: 0.0,
                 },
             );
@@ -190,7 +198,8 @@ impl Emulator {
             .map_or(0, |b| (bytes as u64 * 10 * 1_000_000).div_ceil(b as u64))
     }
 
-    /// Moves every servo by `dt_s`.
+    /// Moves every servo by `dt_s` (a joint's present speed is measured over
+    /// [`SPEED_WINDOW_S`], as a servo measures it, not per packet).
     pub fn advance(&mut self, dt_s: f64) {
         let max = self.max_speed_ticks_s * dt_s;
         let protocol = self.protocol;
@@ -231,7 +240,13 @@ impl Emulator {
                         };
                         let step = (goal - s.position).clamp(-lim, lim);
                         s.position += step;
-                        speed_ticks = step / dt_s;
+                        speed_ticks = measured(
+                            &mut s.window_ticks,
+                            &mut s.window_s,
+                            &mut s.measured_ticks_s,
+                            step,
+                            dt_s,
+                        );
                     }
                     let p = s.position.round() as u16 % 4096;
                     t[36..38].copy_from_slice(&p.to_le_bytes());
@@ -254,7 +269,13 @@ impl Emulator {
                         let goal = rd32(t, table::v2::GOAL_POSITION as usize) as f64;
                         let step = (goal - s.position).clamp(-max, max);
                         s.position += step;
-                        speed_ticks = step / dt_s;
+                        speed_ticks = measured(
+                            &mut s.window_ticks,
+                            &mut s.window_s,
+                            &mut s.measured_ticks_s,
+                            step,
+                            dt_s,
+                        );
                     }
                     t[132..136].copy_from_slice(&(s.position.round() as i32).to_le_bytes());
                     let v = (speed_ticks * table::RAD_PER_TICK / table::V2_VELOCITY_RAD_S).round()
@@ -605,4 +626,30 @@ impl Emulator {
             }
         }
     }
+}
+
+/// How long a joint's present speed is measured over, s. The emulator moves a joint at its
+/// speed limit toward each new goal, so within a control cycle it runs and then stands: the
+/// distance over the time since the previous packet (as it was) made the reading depend on
+/// where in the cycle the packets fell (a 1 rad/s ramp read 0.44–0.98 rad/s on one machine and
+/// 1.0 on another). Over at least this window it is the speed of the motion.
+pub const SPEED_WINDOW_S: f64 = 0.008;
+
+/// One step of a joint's speed measurement: `step` ticks in `dt_s`; returns the speed to
+/// report, ticks/s (the last full window's; a step as long as the window is its own window).
+fn measured(
+    window_ticks: &mut f64,
+    window_s: &mut f64,
+    measured_ticks_s: &mut f64,
+    step: f64,
+    dt_s: f64,
+) -> f64 {
+    *window_ticks += step;
+    *window_s += dt_s;
+    if *window_s >= SPEED_WINDOW_S {
+        *measured_ticks_s = *window_ticks / *window_s;
+        *window_ticks = 0.0;
+        *window_s = 0.0;
+    }
+    *measured_ticks_s
 }
