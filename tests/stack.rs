@@ -117,9 +117,12 @@ fn case1_runs_to_completion() {
         .unwrap()["rate_hz"]
         .as_f64()
         .unwrap();
+    // 100 Hz of simulated time at the pace the run achieved (8× asked; a loaded machine gives
+    // less: CI once ran this at 6.3×, and the check is of log info's rate, not of the machine).
+    let pace = s["sim_duration_s"].as_f64().unwrap() / s["wall_duration_s"].as_f64().unwrap();
     assert!(
-        (plan_rate - 800.0).abs() < 80.0,
-        "100 Hz at 8x real time: {plan_rate}"
+        (plan_rate - 100.0 * pace).abs() < 0.1 * 100.0 * pace,
+        "100 Hz at {pace:.2}x real time: {plan_rate}"
     );
     let out = pipesnake(&[
         "log",
