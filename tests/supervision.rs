@@ -187,7 +187,17 @@ fn a_planner_whose_state_writes_failed_refuses_to_resume_and_the_robot_holds() {
     wait_for_head(&prefix, 2.2, Duration::from_secs(60));
     // The state file can no longer be replaced (as on a full disk): a directory where the
     // planner writes its temporary file. Root ignores permissions, not this.
-    std::fs::create_dir(dir.join("planner.tmp")).unwrap();
+    // The planner may be writing that temporary file at this very moment (it renames it at
+    // once): CI once met it there (AlreadyExists); try again until the directory is made.
+    let mut tries = 0;
+    while let Err(e) = std::fs::create_dir(dir.join("planner.tmp")) {
+        assert!(
+            e.kind() == std::io::ErrorKind::AlreadyExists && tries < 1000,
+            "{e}"
+        );
+        tries += 1;
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let saved_then = std::fs::read_to_string(dir.join("planner.state")).unwrap();
     // Let the robot go on well past the last state that was saved, then kill the planner.
     std::thread::sleep(Duration::from_millis(1500));
