@@ -49,11 +49,8 @@ pub struct Servo {
     pub reversed: bool,
     /// Signed ticks it has turned since it was last watched.
     turned_ticks: f64,
-    /// A joint's speed measurement: ticks moved and time elapsed in the open window, and the
-    /// speed the last full window published ([`SPEED_WINDOW_S`]).
-    window_ticks: f64,
-    window_s: f64,
-    measured_ticks_s: f64,
+    /// Its joint's speed measurement ([`SPEED_WINDOW_S`]).
+    speed: SpeedWindow,
     /// The direction of its first clear motion since it was last watched (+1 / −1 in ticks).
     first_motion: f64,
 }
@@ -171,9 +168,7 @@ impl Emulator {
                     torque_off_writes: 0,
                     reversed: false,
                     turned_ticks: 0.0,
-                    window_ticks: 0.0,
-                    window_s: 0.0,
-                    measured_ticks_s: 0.0,
+                    speed: SpeedWindow::default(),
                     first_motion: 0.0,
                 },
             );
@@ -240,13 +235,7 @@ impl Emulator {
                         };
                         let step = (goal - s.position).clamp(-lim, lim);
                         s.position += step;
-                        speed_ticks = measured(
-                            &mut s.window_ticks,
-                            &mut s.window_s,
-                            &mut s.measured_ticks_s,
-                            step,
-                            dt_s,
-                        );
+                        speed_ticks = s.speed.measure(step, dt_s);
                     }
                     let p = s.position.round() as u16 % 4096;
                     t[36..38].copy_from_slice(&p.to_le_bytes());
@@ -269,13 +258,7 @@ impl Emulator {
                         let goal = rd32(t, table::v2::GOAL_POSITION as usize) as f64;
                         let step = (goal - s.position).clamp(-max, max);
                         s.position += step;
-                        speed_ticks = measured(
-                            &mut s.window_ticks,
-                            &mut s.window_s,
-                            &mut s.measured_ticks_s,
-                            step,
-                            dt_s,
-                        );
+                        speed_ticks = s.speed.measure(step, dt_s);
                     }
                     t[132..136].copy_from_slice(&(s.position.round() as i32).to_le_bytes());
                     let v = (speed_ticks * table::RAD_PER_TICK / table::V2_VELOCITY_RAD_S).round()
@@ -635,21 +618,26 @@ impl Emulator {
 /// 1.0 on another). Over at least this window it is the speed of the motion.
 pub const SPEED_WINDOW_S: f64 = 0.008;
 
-/// One step of a joint's speed measurement: `step` ticks in `dt_s`; returns the speed to
-/// report, ticks/s (the last full window's; a step as long as the window is its own window).
-fn measured(
-    window_ticks: &mut f64,
-    window_s: &mut f64,
-    measured_ticks_s: &mut f64,
-    step: f64,
-    dt_s: f64,
-) -> f64 {
-    *window_ticks += step;
-    *window_s += dt_s;
-    if *window_s >= SPEED_WINDOW_S {
-        *measured_ticks_s = *window_ticks / *window_s;
-        *window_ticks = 0.0;
-        *window_s = 0.0;
+/// A joint's speed measurement: ticks moved and time elapsed in the open window, and the
+/// speed the last full window published.
+#[derive(Debug, Clone, Copy, Default)]
+struct SpeedWindow {
+    ticks: f64,
+    s: f64,
+    measured_ticks_s: f64,
+}
+
+impl SpeedWindow {
+    /// One step: `step` ticks in `dt_s`; returns the speed to report, ticks/s (the last full
+    /// window's; a step as long as the window is its own window).
+    fn measure(&mut self, step: f64, dt_s: f64) -> f64 {
+        self.ticks += step;
+        self.s += dt_s;
+        if self.s >= SPEED_WINDOW_S {
+            self.measured_ticks_s = self.ticks / self.s;
+            self.ticks = 0.0;
+            self.s = 0.0;
+        }
+        self.measured_ticks_s
     }
-    *measured_ticks_s
 }
