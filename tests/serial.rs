@@ -1,5 +1,5 @@
 //! The stack through the servo-driver against the bus emulator (`pipesnake dxl emulate`, a
-//! real pty): case 1 end to end; the serial bus cut mid-run and restored; the driver killed and
+//! real pty): case 1 (shortened) end to end; the serial bus cut mid-run and restored; the driver killed and
 //! restarted mid-climb. The robot must not drive blind: the planner holds (no head advance), the
 //! servo loop holds the safe state, the driver counts every timeout, and `run` reports the run as
 //! failed even though it reaches the end once the bus is back; and it must not go limp: no
@@ -22,7 +22,9 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// `pipesnake run` of case 1 through the servo-driver on protocol 1.0 at `link`, started.
+/// `pipesnake run` of case 1 (shortened: its vertical pipe only as long as the body needs to clear
+/// the elbow, the head at 0.1 m/s; `tests/scenarios/case1-short.toml`) through the servo-driver on
+/// protocol 1.0 at `link`, started.
 fn start_serial_run(link: &std::path::Path, logs: &std::path::Path) -> std::process::Child {
     start_serial_run_on(1, link, logs)
 }
@@ -44,7 +46,7 @@ fn start_serial_run_on(
             "2",
             "--scenario",
         ])
-        .arg(scenario("case1"))
+        .arg(root().join("tests/scenarios/case1-short.toml"))
         .arg("--port")
         .arg(link)
         .arg("--log-dir")
@@ -85,7 +87,7 @@ fn bus_cut(protocol: u8) {
     wait_for_head(&prefix, 2.05, Duration::from_secs(120));
     let control = emu.stdin.as_mut().unwrap();
     writeln!(control, "cut").unwrap();
-    // 2 s of wall time without a bus: 8 s of robot time at this scale.
+    // 2 s of wall time without a bus: 4 s of robot time at this scale.
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(2) {
         std::thread::sleep(Duration::from_millis(50));

@@ -104,22 +104,24 @@ fn eq13(joint_torque_nm: f64, friction: f64) -> (bool, f64) {
     (r.no_slip, r.friction_force_n / r.weight_n)
 }
 
-#[test]
-fn the_zigzag_holds_where_eq13_says_and_slides_where_it_does_not() {
-    let mut rows = vec![];
-    // μ over 0.6–1.0 (urethane on PVC has no published value), the joint torque from the
-    // MX-64's stall torque down to where eq. 13 says the zigzag cannot hold.
-    for (tau, mu) in [
-        (7.3, 0.6),
-        (7.3, 0.8),
-        (7.3, 1.0),
-        (2.0, 0.6),
-        (2.0, 1.0),
-        (1.0, 0.6),
-        (1.0, 1.0),
-        (0.5, 0.8),
-        (0.2, 0.6),
-    ] {
+/// The sweep's rows (τ N·m, μ) the plant is judged on: μ over 0.6–0.8, the joint torque from
+/// the MX-64's stall torque down to where eq. 13 says the zigzag cannot hold.
+const JUDGED: [(f64, f64); 6] = [
+    (7.3, 0.6),
+    (7.3, 0.8),
+    (2.0, 0.6),
+    (1.0, 0.6),
+    (0.5, 0.8),
+    (0.2, 0.6),
+];
+
+/// The rows at μ 1.0 (the top of the 0.6–1.0 range: urethane on PVC has no published value).
+const AT_MU_1: [(f64, f64); 3] = [(7.3, 1.0), (2.0, 1.0), (1.0, 1.0)];
+
+/// Each row's eq. 13 verdict and friction/weight margin, and the plant's slide and link contacts.
+fn sweep(rows: &[(f64, f64)]) -> Vec<(f64, f64, bool, f64, f64, usize)> {
+    let mut out = vec![];
+    for &(tau, mu) in rows {
         let (holds, margin) = eq13(tau, mu);
         let (slide, jammed) = slide_m(tau, mu, 10.0);
         eprintln!(
@@ -127,19 +129,31 @@ fn the_zigzag_holds_where_eq13_says_and_slides_where_it_does_not() {
             if holds { "holds" } else { "slips" },
             slide * 1e3
         );
-        rows.push((tau, mu, holds, margin, slide, jammed));
+        out.push((tau, mu, holds, margin, slide, jammed));
     }
+    out
+}
+
+/// The μ 1.0 rows of the README's sweep, printed for the table: the braced robot moves *up* the
+/// pipe with its wheels braked there (measured 5.6 mm at 7.3 N·m and 90 mm at 2 N·m in 10 s), a
+/// defect of the plant not yet explained (issue 11), so they are not judged, and 30 s of plant
+/// time that judges nothing stays out of CI.
+#[test]
+#[ignore = "prints the unjudged mu 1.0 rows of the README's eq. 13 sweep (the plant's open climb defect); run with --ignored"]
+fn the_sweep_at_mu_1_for_the_readme_table() {
+    let rows = sweep(&AT_MU_1);
+    assert_eq!(rows.len(), AT_MU_1.len());
+}
+
+#[test]
+fn the_zigzag_holds_where_eq13_says_and_slides_where_it_does_not() {
+    let rows = sweep(&JUDGED);
     // Clear of eq. 13's threshold (friction at least 1.5× the weight, or at most 2/3 of it) the
     // plant agrees with it: it holds (slides under 5 mm in 10 s) where eq. 13 holds and slides
     // where it does not. Measured: 1.4 and 1.2 mm at ×4.60 and ×3.45; 0.53–0.75 m at ×0.47,
     // ×0.31 and ×0.09; at the threshold (×0.94) 5.8 mm.
-    // At μ 1.0 the braced robot moves *up* the pipe with its wheels braked (measured 5.6 mm at
-    // 7.3 N·m and 90 mm at 2 N·m in 10 s): a defect of the plant not yet explained, so those
-    // rows are printed and not judged.
+    // (The μ 1.0 rows: `the_sweep_at_mu_1_for_the_readme_table`.)
     for &(tau, mu, holds, margin, slide, jammed) in &rows {
-        if mu > 0.8 {
-            continue;
-        }
         if holds && margin >= 1.5 {
             assert!(
                 slide.abs() < 0.005,
