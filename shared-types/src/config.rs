@@ -495,6 +495,11 @@ pub struct SimulatorConfig {
     /// did not (it slipped or stalled). The kinematic plant moves in lockstep with the plan;
     /// the physics plant pushes back.
     pub max_head_lag_m: f64,
+    /// Belt slip of each active wheel, 0..0.9: the wheel turns at (1 − slip) of its motor's
+    /// speed, and the body advances by that (the paper's timing belts slipped in the vertical
+    /// pipe); the servos read their motors. 0 by default: the body moves with the plan. The
+    /// kinematic plant's; the physics plant's is `[physics] belt_slip`.
+    pub belt_slip: f64,
     /// Where the plant saves the plan it last placed the body with, every tick, so that a
     /// restarted simulator puts the body back where it was; none: a restart mid-run places it
     /// at the stack's newest plan (ahead by what the planner advanced before it held).
@@ -508,6 +513,7 @@ impl Default for SimulatorConfig {
             ticks_per_turn: 4096,
             max_penetration_m: 0.05,
             max_head_lag_m: 0.05,
+            belt_slip: 0.0,
             state_file: None,
         }
     }
@@ -531,6 +537,7 @@ impl SimulatorConfig {
             1.0,
         )?;
         in_range(at, "max_head_lag_m", self.max_head_lag_m, 0.0, true, 100.0)?;
+        in_range(at, "belt_slip", self.belt_slip, 0.0, false, 0.9)?;
         Ok(())
     }
 }

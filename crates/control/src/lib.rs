@@ -48,6 +48,7 @@ pub mod fk;
 pub mod forces;
 pub mod geometry;
 pub mod joints;
+pub mod position;
 pub mod robot;
 pub mod route;
 pub mod scheduler;

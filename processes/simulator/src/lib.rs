@@ -16,6 +16,15 @@
 //!   with no slip in this model ω_add makes the body run ahead of the plan); the body is placed
 //!   with the plan those targets came from and fitted to the curve by its braced modules (see
 //!   `pipesnake_control::fk`).
+//! * Belt slip (`[simulator] belt_slip`, 0 by default): each active wheel turns at (1 − slip) of
+//!   its motor's speed, so the body advances by (1 − slip) of what the wheels are commanded to
+//!   roll and falls behind the plan; the wheel servos read their motors (the commanded speed),
+//!   as a real robot's encoders sit before the belt: odometry does not see the slip.
+//! * A body off its plan (slipped behind it, or ahead by ω_add) meets the pipe where it is: the
+//!   wall bends its joints to the posture of the fit at the body's own head arc. The joints read
+//!   that posture back (present ≠ goal) and their load is the servo's stiffness
+//!   ([`JOINT_STIFFNESS_NM_PER_RAD`]) times the difference, as a fraction of the stall torque.
+//!   On its plan the posture is the goal and the load 0, as before.
 //! * Ground truth: each wheel's penetration into the wall, each driven wheel's slip (commanded
 //!   rim speed minus the no-slip rim speed), the worst tracking error of normal-mode joints.
 
@@ -35,6 +44,16 @@ use pipesnake_types::codes::Backend;
 use pipesnake_types::config::{Role, SimulatorConfig};
 use pipesnake_types::messages::{GroundTruth, Plan, ServoReading, ServoState};
 
+/// The joint servos' position stiffness, N·m/rad: the MX-64's P gain as the physics plant
+/// models it (`PhysicsConfig::joint_stiffness_nm_per_rad`'s default), for the load a joint
+/// reads when the pipe holds it off its goal.
+pub const JOINT_STIFFNESS_NM_PER_RAD: f64 = 60.0;
+
+/// A body closer to its plan than this, m, is on it (the plant's head arc accumulates the plan's
+/// motion in floating point and differs from the plan's by rounding): its joints are at their
+/// goals (rate-limited and clamped as applied), not re-fitted.
+pub const OFF_PLAN_M: f64 = 1e-6;
+
 /// A silenced servo: when it last answered, and what it said then.
 #[derive(Debug, Clone, Copy)]
 struct Silent {
@@ -48,8 +67,13 @@ pub struct Sim {
     designed: DesignedRoute,
     config: SimulatorConfig,
     stale_after_ns: u64,
+    /// Joint goals, rad (the targets applied).
     yaw_rad: [f64; MAX_UNITS],
     pitch_rad: [f64; MAX_UNITS],
+    /// Joint angles the pipe lets the joints reach, rad: the goals on the plan, the posture at
+    /// the body's own head arc off it.
+    present_yaw_rad: [f64; MAX_UNITS],
+    present_pitch_rad: [f64; MAX_UNITS],
     wheel_angle_rad: [f64; MAX_UNITS],
     wheel_speed_rad_s: [f64; MAX_UNITS],
     /// Silenced servos (yaw, pitch, wheel by index).
@@ -103,6 +127,8 @@ impl Sim {
             stale_after_ns,
             yaw_rad: jt.yaw_rad,
             pitch_rad: jt.pitch_rad,
+            present_yaw_rad: jt.yaw_rad,
+            present_pitch_rad: jt.pitch_rad,
             wheel_angle_rad: [0.0; MAX_UNITS],
             wheel_speed_rad_s: [0.0; MAX_UNITS],
             silent: [[None; MAX_UNITS]; 3],
@@ -180,8 +206,8 @@ impl Sim {
     /// Advances the model by `dt_s` with `command`.
     pub fn step(&mut self, command: Command<'_>, now_ns: u64, dt_s: f64) -> ServoState {
         let n = self.robot.units();
-        let before_yaw = self.yaw_rad;
-        let before_pitch = self.pitch_rad;
+        let before_yaw = self.present_yaw_rad;
+        let before_pitch = self.present_pitch_rad;
         let safe = match command {
             Command::Track(t) => {
                 for u in 0..n {
@@ -202,6 +228,9 @@ impl Sim {
         for u in 0..n {
             self.wheel_angle_rad[u] += self.wheel_speed_rad_s[u] * dt_s;
         }
+        // At their goals, unless the body is placed off its plan below.
+        self.present_yaw_rad = self.yaw_rad;
+        self.present_pitch_rad = self.pitch_rad;
 
         let mut servo = ServoState {
             units: n as u32,
@@ -214,35 +243,6 @@ impl Sim {
             servo.header.tick = t.header.tick;
             servo.header.origin_stamp_ns = t.header.origin_stamp_ns;
         }
-        let reading = |position_rad: f64, speed_rad_s: f64| ServoReading {
-            position_rad,
-            speed_rad_s,
-            torque_on: 1,
-            present: 1,
-            ..Default::default()
-        };
-        for u in 0..n {
-            let fresh = reading(
-                self.quantise(self.yaw_rad[u]),
-                (self.yaw_rad[u] - before_yaw[u]) / dt_s,
-            );
-            servo.yaw[u] = self.read(0, u, fresh, now_ns);
-            if u + 1 < n {
-                let fresh = reading(
-                    self.quantise(self.pitch_rad[u]),
-                    (self.pitch_rad[u] - before_pitch[u]) / dt_s,
-                );
-                servo.pitch[u] = self.read(1, u, fresh, now_ns);
-            }
-            if u > 0 {
-                let fresh = reading(
-                    self.quantise(self.wheel_angle_rad[u]),
-                    self.wheel_speed_rad_s[u],
-                );
-                servo.wheel[u] = self.read(2, u, fresh, now_ns);
-            }
-        }
-
         let mut truth = GroundTruth {
             units: n as u32,
             safe_state: safe as u8,
@@ -262,6 +262,43 @@ impl Sim {
                 self.truth = Some(truth);
             }
         }
+        let stall_nm = self.robot.joint_torque_nm;
+        let load = |goal_rad: f64, present_rad: f64| {
+            (JOINT_STIFFNESS_NM_PER_RAD * (goal_rad - present_rad) / stall_nm).clamp(-1.0, 1.0)
+        };
+        let reading = |position_rad: f64, speed_rad_s: f64, load: f64| ServoReading {
+            position_rad,
+            speed_rad_s,
+            load,
+            torque_on: 1,
+            present: 1,
+            ..Default::default()
+        };
+        for u in 0..n {
+            let fresh = reading(
+                self.quantise(self.present_yaw_rad[u]),
+                (self.present_yaw_rad[u] - before_yaw[u]) / dt_s,
+                load(self.yaw_rad[u], self.present_yaw_rad[u]),
+            );
+            servo.yaw[u] = self.read(0, u, fresh, now_ns);
+            if u + 1 < n {
+                let fresh = reading(
+                    self.quantise(self.present_pitch_rad[u]),
+                    (self.present_pitch_rad[u] - before_pitch[u]) / dt_s,
+                    load(self.pitch_rad[u], self.present_pitch_rad[u]),
+                );
+                servo.pitch[u] = self.read(1, u, fresh, now_ns);
+            }
+            if u > 0 {
+                let fresh = reading(
+                    self.quantise(self.wheel_angle_rad[u]),
+                    self.wheel_speed_rad_s[u],
+                    0.0,
+                );
+                servo.wheel[u] = self.read(2, u, fresh, now_ns);
+            }
+        }
+
         servo
     }
 
@@ -316,7 +353,9 @@ impl Sim {
         } else {
             0.0
         };
-        let head = head + plan_motion_m + rolled_beyond_m_s * dt_s * steps as f64;
+        // The belts pass on (1 − slip) of what the motors turn.
+        let rolled_m = plan_motion_m + rolled_beyond_m_s * dt_s * steps as f64;
+        let head = head + (1.0 - self.config.belt_slip) * rolled_m;
         self.head_s_m = Some(head);
         truth.head_s_m = head;
 
@@ -329,9 +368,15 @@ impl Sim {
             Fit::Paper => at.arcs(self.robot.link_length_m).axle_s_m,
             Fit::OnCurve => fit_on_curve(curve, offset, &at, &self.robot).axle_s_m,
         };
+        // Off its plan, the pipe bends the joints to the posture of where the body is.
+        if (at.head_s_m - plan.head_s_m).abs() > OFF_PLAN_M {
+            let conformed = targets(self.fit, curve, offset, &at, &self.robot);
+            self.present_yaw_rad = conformed.yaw_rad;
+            self.present_pitch_rad = conformed.pitch_rad;
+        }
         let body = place_on_curve_at(
-            &self.yaw_rad[..n],
-            &self.pitch_rad[..n - 1],
+            &self.present_yaw_rad[..n],
+            &self.present_pitch_rad[..n - 1],
             &at,
             &braced_arcs,
             curve,

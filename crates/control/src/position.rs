@@ -1,0 +1,506 @@
+//! Where the body really is on the curve, and the loop that makes it keep up with the plan: the
+//! closed loop the paper left as future work (its Section 8: "a method in which the operator
+//! does not need to adjust the input velocity"). The paper's control is feed-forward: the wheels
+//! turn at ṡ/r + ω_add and slip (its timing belts) leaves the body behind s_h, which its operator
+//! made up with ω_add by hand (Fig. 18). Here the robot measures its own lag and supplies ω_add.
+//!
+//! # The estimate
+//! The *lag* is Δ = s_h,plan − s_h,body, m: positive when the body is behind its plan. Two
+//! sources, in order of trust:
+//!
+//! * **Posture** ([`posture_lag`]). Inside a bend the shape of the body is a signature of where
+//!   it is: the joints the pipe bends follow the curve at the body's own arcs, not the plan's.
+//!   The present joint angles are fitted against the joint angles the fit gives with the plan's
+//!   head shifted back by Δ (the plan those angles were commanded from: same modes and lengths):
+//!
+//!   ```text
+//!     Δ̂ = argmin_Δ Σ_joints (q_measured − q(s_h − Δ))²,   Δ ∈ [−LAG_RANGE_M, LAG_RANGE_M]
+//!   ```
+//!
+//!   by a grid of `GRID_POINTS` then a golden-section search on the best cell (bounded work,
+//!   bit-identical for identical inputs). Its standard deviation from the readings' quantisation
+//!   (σ_q = resolution / √12 per joint) is σ_Δ = σ_q / √(Σ (∂q/∂Δ)²): where the curve is straight
+//!   under every joint ∂q/∂Δ = 0, σ_Δ = ∞ and the posture says nothing (honestly: no signature).
+//!   A fit is not used either when the grid has other lags more than a cell away whose cost is
+//!   within [`AMBIGUITY_STEPS2`] quantisation variances of the best (a flat stretch: the joints
+//!   that would show the shift sit on straight curve for a range of lags), nor when its residual
+//!   is larger than the readings can explain (the body is stuck or the model does not describe
+//!   it).
+//! * **Odometry** ([`Estimator`]). Without a posture fix the last lag is carried on by the plan's
+//!   head motion minus what the braced modules' rear-end wheels rolled (r Δθ plus the length
+//!   changes of the modules ahead). Encoders before a slipping belt count the motor, not the
+//!   wheel, so odometry alone cannot see belt slip: the estimator learns the slip ratio ŝ from
+//!   successive posture fixes (the body's motion between them against what odometry counted,
+//!   at least [`SLIP_BASELINE_M`] apart, smoothed by [`SLIP_SMOOTHING`]) and carries the lag on
+//!   by the plan's motion minus (1 − ŝ) of the odometry. Its σ grows by [`ODOMETRY_DRIFT`] of the
+//!   distance rolled (how far the slip may wander from what was learned), and past
+//!   [`MAX_SIGMA_M`] the estimate is lost.
+//!
+//! # The loop ([`PositionLoop`])
+//! A PI controller on the lag, in speed: v = k_p Δ + k_i ∫Δ dt, ω_auto = v / r, clamped to
+//! ±`max_omega_add_rad_s` (integration stops while clamped: no wind-up). With a posture fix both
+//! terms act; on odometry the P term acts on the carried lag and the integral is frozen (it has
+//! learned the belts' slip rate in the bends and keeps making it up on the straights); with no
+//! estimate the loop is off (ω_auto = 0, the reason reported). A lag beyond `hold_lag_m` holds s_h
+//! (the plan waits, the wheels still roll ω_add) until it is back under `resume_lag_m`. The
+//! operator's own ω_add is added on top by the caller.
+//!
+//! Everything here is a pure function of its inputs (the loop's state is explicit): the planner
+//! runs it, replay re-runs it from the logged servo state, and the kinematics hot path never sees
+//! it.
+
+use crate::curve::Curve;
+use crate::fit::Fit;
+use crate::joints::targets;
+use crate::robot::RobotParams;
+use crate::scheduler::{Mode, Plan};
+use crate::MAX_UNITS;
+
+/// The lags the posture search considers, ±m.
+pub const LAG_RANGE_M: f64 = 0.2;
+/// Points of the posture search's grid over ±[`LAG_RANGE_M`] (5 mm apart).
+pub const GRID_POINTS: usize = 81;
+/// Golden-section steps on the best grid cell (its 10 mm shrink to 10 mm × 0.618²⁸ ≈ 1.4 nm).
+pub const GOLDEN_ITERATIONS: usize = 28;
+/// A posture fix with σ above this, m, is not used (the curve under the joints is too straight
+/// to say where the body is).
+pub const MAX_POSTURE_SIGMA_M: f64 = 0.002;
+/// A posture fix whose RMS residual exceeds this many quantisation steps is not used (the joints
+/// are not where any shift of the plan puts them).
+pub const MAX_RESIDUAL_STEPS: f64 = 4.0;
+/// Grid lags whose cost is within this many σ_q² of the best are indistinguishable from it (a
+/// shift that moves one joint by 3σ_q is seen).
+pub const AMBIGUITY_STEPS2: f64 = 9.0;
+
+/// Odometry's σ grows by this fraction of the distance the wheels rolled: how far the belts'
+/// slip may wander from the ratio learned in the bends.
+pub const ODOMETRY_DRIFT: f64 = 0.02;
+/// The least odometry, m, between two posture fixes that a slip ratio is learned from.
+pub const SLIP_BASELINE_M: f64 = 0.02;
+/// Weight of each new slip-ratio sample in the learned ratio.
+pub const SLIP_SMOOTHING: f64 = 0.3;
+/// An estimate with σ above this, m, is lost.
+pub const MAX_SIGMA_M: f64 = 0.05;
+
+/// Where an estimate came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum Source {
+    /// None: no servo state yet, or the estimate was lost.
+    #[default]
+    None = 0,
+    /// The last posture fix carried on by wheel odometry.
+    Odometry = 1,
+    /// A posture fix this tick.
+    Posture = 2,
+}
+
+/// A posture fit ([`posture_lag`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PostureFit {
+    /// Δ̂, m (positive: the body behind its plan).
+    pub lag_m: f64,
+    /// σ of Δ̂ from the readings' quantisation, m (∞: no signature).
+    pub sigma_m: f64,
+    /// RMS of the joint residuals at Δ̂, rad.
+    pub residual_rad: f64,
+    /// Width of the span of grid lags indistinguishable from the best, m (0: the best alone; ∞:
+    /// the best at the edge of the range).
+    pub ambiguity_m: f64,
+}
+
+impl PostureFit {
+    /// Whether the fix is good enough to use, for readings of resolution `resolution_rad`.
+    pub fn usable(&self, resolution_rad: f64) -> bool {
+        self.sigma_m <= MAX_POSTURE_SIGMA_M
+            && self.ambiguity_m <= 2.0 * 2.0 * LAG_RANGE_M / (GRID_POINTS - 1) as f64
+            && self.residual_rad <= MAX_RESIDUAL_STEPS * resolution_rad
+    }
+}
+
+/// Σ (q_measured − q(s_h − Δ))² over the n yaw and n − 1 pitch joints.
+#[allow(clippy::too_many_arguments)]
+fn cost(
+    fit: Fit,
+    curve: &Curve,
+    offset_m: f64,
+    plan: &Plan,
+    robot: &RobotParams,
+    yaw_rad: &[f64],
+    pitch_rad: &[f64],
+    lag_m: f64,
+) -> f64 {
+    let q = model(fit, curve, offset_m, plan, robot, lag_m);
+    let n = robot.units();
+    let mut sum = 0.0;
+    for u in 0..n {
+        sum += (yaw_rad[u] - q.0[u]).powi(2);
+        if u + 1 < n {
+            sum += (pitch_rad[u] - q.1[u]).powi(2);
+        }
+    }
+    sum
+}
+
+/// The joint angles the fit gives `plan` with its head `lag_m` further back.
+fn model(
+    fit: Fit,
+    curve: &Curve,
+    offset_m: f64,
+    plan: &Plan,
+    robot: &RobotParams,
+    lag_m: f64,
+) -> ([f64; MAX_UNITS], [f64; MAX_UNITS]) {
+    let mut at = *plan;
+    at.head_s_m = plan.head_s_m - lag_m;
+    let t = targets(fit, curve, offset_m, &at, robot);
+    (t.yaw_rad, t.pitch_rad)
+}
+
+/// The posture fit of the present joint angles `yaw_rad` (n) and `pitch_rad` (n − 1), read with
+/// resolution `resolution_rad`, against the joint angles `fit` gives `plan` (the plan those
+/// readings' targets were computed from) shifted back by Δ (module docs). Bounded: GRID_POINTS +
+/// GOLDEN_ITERATIONS + 3 evaluations of the fit; allocates nothing.
+#[allow(clippy::too_many_arguments)]
+pub fn posture_lag(
+    fit: Fit,
+    curve: &Curve,
+    contact_offset_m: f64,
+    plan: &Plan,
+    robot: &RobotParams,
+    yaw_rad: &[f64],
+    pitch_rad: &[f64],
+    resolution_rad: f64,
+) -> PostureFit {
+    let j = |lag_m: f64| {
+        cost(
+            fit,
+            curve,
+            contact_offset_m,
+            plan,
+            robot,
+            yaw_rad,
+            pitch_rad,
+            lag_m,
+        )
+    };
+    let step = 2.0 * LAG_RANGE_M / (GRID_POINTS - 1) as f64;
+    let mut grid = [0.0f64; GRID_POINTS];
+    let (mut best, mut best_cost) = (0, f64::INFINITY);
+    for (k, g) in grid.iter_mut().enumerate() {
+        *g = j(-LAG_RANGE_M + k as f64 * step);
+        // Strictly better only: ties keep the first (deterministic).
+        if *g < best_cost {
+            (best, best_cost) = (k, *g);
+        }
+    }
+    let sigma_q = resolution_rad / 12f64.sqrt();
+    let level = best_cost + AMBIGUITY_STEPS2 * sigma_q * sigma_q;
+    let (mut lo, mut hi) = (best, best);
+    for (k, g) in grid.iter().enumerate() {
+        if *g <= level {
+            lo = lo.min(k);
+            hi = hi.max(k);
+        }
+    }
+    let centre = -LAG_RANGE_M + best as f64 * step;
+    // Golden section on [centre − step, centre + step].
+    let g = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut a, mut b) = (centre - step, centre + step);
+    let mut x1 = b - g * (b - a);
+    let mut x2 = a + g * (b - a);
+    let (mut f1, mut f2) = (j(x1), j(x2));
+    for _ in 0..GOLDEN_ITERATIONS {
+        if f1 <= f2 {
+            b = x2;
+            x2 = x1;
+            f2 = f1;
+            x1 = b - g * (b - a);
+            f1 = j(x1);
+        } else {
+            a = x1;
+            x1 = x2;
+            f1 = f2;
+            x2 = a + g * (b - a);
+            f2 = j(x2);
+        }
+    }
+    let (lag_m, c) = if f1 <= f2 { (x1, f1) } else { (x2, f2) };
+    let (lag_m, c) = if best_cost < c {
+        (centre, best_cost)
+    } else {
+        (lag_m, c)
+    };
+    // Sensitivity Σ (∂q/∂Δ)² by a central difference of 1 mm.
+    let h = 1e-3;
+    let (up, down) = (
+        model(fit, curve, contact_offset_m, plan, robot, lag_m + h),
+        model(fit, curve, contact_offset_m, plan, robot, lag_m - h),
+    );
+    let n = robot.units();
+    let mut s = 0.0;
+    for u in 0..n {
+        s += ((up.0[u] - down.0[u]) / (2.0 * h)).powi(2);
+        if u + 1 < n {
+            s += ((up.1[u] - down.1[u]) / (2.0 * h)).powi(2);
+        }
+    }
+    PostureFit {
+        // A best at the grid's edge is no minimum: the lag may lie beyond the range.
+        ambiguity_m: if best == 0 || best == GRID_POINTS - 1 {
+            f64::INFINITY
+        } else {
+            (hi - lo) as f64 * step
+        },
+        lag_m,
+        sigma_m: if s > 0.0 {
+            sigma_q / s.sqrt()
+        } else {
+            f64::INFINITY
+        },
+        residual_rad: (c / (2 * n - 1) as f64).sqrt(),
+    }
+}
+
+/// What the robot measured at one servo cycle, with the plan its targets came from.
+#[derive(Debug, Clone, Copy)]
+pub struct Measured<'a> {
+    /// The plan of the targets the servos applied (the servo state's tick).
+    pub plan: &'a Plan,
+    /// Present yaw angles, rad (n).
+    pub yaw_rad: &'a [f64],
+    /// Present pitch angles, rad (n − 1).
+    pub pitch_rad: &'a [f64],
+    /// Present wheel angles, rad (n; the motors' angles).
+    pub wheel_rad: &'a [f64],
+    /// Resolution of a joint reading, rad.
+    pub resolution_rad: f64,
+}
+
+/// One estimate of where the body is.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Estimate {
+    /// The plan's head arc at the measured tick, m.
+    pub plan_head_s_m: f64,
+    /// Δ, m (positive: the body behind its plan).
+    pub lag_m: f64,
+    /// σ of Δ, m.
+    pub sigma_m: f64,
+    /// RMS residual of this tick's posture fit, rad (0 when none was made).
+    pub residual_rad: f64,
+    /// Where it came from.
+    pub source: Source,
+    /// The learned belt-slip ratio ŝ odometry is corrected by, 0..0.9.
+    pub slip_ratio: f64,
+}
+
+impl Estimate {
+    /// The body's head arc, m.
+    pub fn head_s_m(&self) -> f64 {
+        self.plan_head_s_m - self.lag_m
+    }
+}
+
+/// The estimator's state between servo cycles: the last estimate and the readings odometry
+/// differences against.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Estimator {
+    last: Option<(Estimate, [f64; MAX_UNITS])>,
+    /// Odometry counted since the start, m.
+    odometry_m: f64,
+    /// The body's head arc and the odometry at the posture fix the slip ratio is learned from.
+    anchor: Option<(f64, f64)>,
+    slip_ratio: f64,
+}
+
+impl Estimator {
+    /// The estimate from `m`, the robot's geometry `robot`, on `curve` under `fit`. A posture
+    /// fix when the posture has one; else the last estimate carried on by odometry; else none.
+    pub fn update(
+        &mut self,
+        fit: Fit,
+        curve: &Curve,
+        contact_offset_m: f64,
+        robot: &RobotParams,
+        m: &Measured<'_>,
+    ) -> Estimate {
+        let fix = posture_lag(
+            fit,
+            curve,
+            contact_offset_m,
+            m.plan,
+            robot,
+            m.yaw_rad,
+            m.pitch_rad,
+            m.resolution_rad,
+        );
+        let n = robot.units();
+        let mut wheels = [0.0; MAX_UNITS];
+        wheels[..n].copy_from_slice(&m.wheel_rad[..n]);
+        let rolled_m = match self.last {
+            Some((_, prev_wheels)) => odometry_m(m.plan, robot, &wheels, &prev_wheels),
+            None => 0.0,
+        };
+        self.odometry_m += rolled_m;
+        let none = Estimate {
+            plan_head_s_m: m.plan.head_s_m,
+            residual_rad: fix.residual_rad,
+            slip_ratio: self.slip_ratio,
+            ..Default::default()
+        };
+        let est = if fix.usable(m.resolution_rad) {
+            let body_m = m.plan.head_s_m - fix.lag_m;
+            match self.anchor {
+                Some((body0, odo0)) if self.odometry_m - odo0 >= SLIP_BASELINE_M => {
+                    let ratio = (1.0 - (body_m - body0) / (self.odometry_m - odo0)).clamp(0.0, 0.9);
+                    self.slip_ratio += SLIP_SMOOTHING * (ratio - self.slip_ratio);
+                    self.anchor = Some((body_m, self.odometry_m));
+                }
+                Some(_) => {}
+                None => self.anchor = Some((body_m, self.odometry_m)),
+            }
+            Estimate {
+                plan_head_s_m: m.plan.head_s_m,
+                lag_m: fix.lag_m,
+                sigma_m: fix.sigma_m,
+                residual_rad: fix.residual_rad,
+                source: Source::Posture,
+                slip_ratio: self.slip_ratio,
+            }
+        } else if let Some((prev, _)) = self.last.filter(|(e, _)| e.source != Source::None) {
+            let plan_motion_m = m.plan.head_s_m - prev.plan_head_s_m;
+            let sigma_m = prev.sigma_m + ODOMETRY_DRIFT * rolled_m.abs();
+            if sigma_m > MAX_SIGMA_M {
+                none
+            } else {
+                Estimate {
+                    lag_m: prev.lag_m + plan_motion_m - (1.0 - self.slip_ratio) * rolled_m,
+                    sigma_m,
+                    source: Source::Odometry,
+                    ..none
+                }
+            }
+        } else {
+            none
+        };
+        self.last = Some((est, wheels));
+        est
+    }
+
+    /// Forgets the estimate (the servo state went stale: what follows is not continuous with
+    /// it); keeps the learned slip ratio.
+    pub fn reset(&mut self) {
+        self.last = None;
+        self.anchor = None;
+    }
+}
+
+/// How far the braced body rolled between two wheel readings, m: the mean over the modules in
+/// anti-slip mode of their rear-end wheel's r Δθ (it rides on the module's own still link), plus
+/// what the modules ahead of it changed in length over the tick (the plan's rates). 0 with no
+/// module braced.
+fn odometry_m(plan: &Plan, robot: &RobotParams, now: &[f64], before: &[f64]) -> f64 {
+    let (mut sum, mut count) = (0.0, 0);
+    for j in 0..plan.modules {
+        if plan.mode[j] != Mode::AntiSlip {
+            continue;
+        }
+        let a = 2 * j + 2;
+        let ahead: f64 = plan.length_rate_m_s[..=j].iter().sum();
+        sum += robot.wheel_radius_m * (now[a] - before[a]) + ahead * plan.dt_s;
+        count += 1;
+    }
+    if count == 0 {
+        0.0
+    } else {
+        sum / count as f64
+    }
+}
+
+/// The loop's gains and limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopParams {
+    /// k_p, 1/s: the speed added per metre of lag.
+    pub proportional_per_s: f64,
+    /// k_i, 1/s²: the speed added per metre-second of lag.
+    pub integral_per_s2: f64,
+    /// |ω_auto| at most, rad/s.
+    pub max_omega_add_rad_s: f64,
+    /// A lag beyond this holds s_h, m.
+    pub hold_lag_m: f64,
+    /// A held s_h moves again once the lag is back under this, m.
+    pub resume_lag_m: f64,
+    /// Wheel radius r, m.
+    pub wheel_radius_m: f64,
+}
+
+/// What the loop is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum LoopState {
+    /// Switched off (by config or the operator).
+    #[default]
+    Off = 0,
+    /// Supplying ω_add from a posture fix or odometry.
+    Tracking = 1,
+    /// The lag is too large to roll out while the plan moves: s_h waits for the body.
+    Holding = 2,
+    /// On, but with no estimate: ω_auto = 0.
+    Lost = 3,
+}
+
+/// The loop's output for one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LoopOutput {
+    /// ω_auto, rad/s (the operator's ω_add goes on top).
+    pub omega_add_rad_s: f64,
+    /// Whether s_h must wait for the body this tick.
+    pub hold_head: bool,
+    /// What the loop did.
+    pub state: LoopState,
+}
+
+/// The PI loop's state (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PositionLoop {
+    /// ∫Δ dt, m·s.
+    pub integral_m_s: f64,
+    /// Whether s_h is held.
+    pub holding: bool,
+}
+
+impl PositionLoop {
+    /// One control tick of length `dt_s` on `estimate`.
+    pub fn step(&mut self, p: &LoopParams, estimate: &Estimate, dt_s: f64) -> LoopOutput {
+        if estimate.source == Source::None {
+            self.holding = false;
+            return LoopOutput {
+                state: LoopState::Lost,
+                ..Default::default()
+            };
+        }
+        let e = estimate.lag_m;
+        let v = p.proportional_per_s * e + p.integral_per_s2 * self.integral_m_s;
+        let limit = p.max_omega_add_rad_s;
+        let raw = v / p.wheel_radius_m;
+        let omega = raw.clamp(-limit, limit);
+        // Integrate on posture fixes only, and not further into a clamp.
+        if estimate.source == Source::Posture && (omega == raw || raw.signum() != e.signum()) {
+            self.integral_m_s += e * dt_s;
+        }
+        if e > p.hold_lag_m {
+            self.holding = true;
+        } else if e < p.resume_lag_m {
+            self.holding = false;
+        }
+        LoopOutput {
+            omega_add_rad_s: omega,
+            hold_head: self.holding,
+            state: if self.holding {
+                LoopState::Holding
+            } else {
+                LoopState::Tracking
+            },
+        }
+    }
+}
