@@ -327,6 +327,9 @@ pub struct PlannerConfig {
     /// Where the planner saves its state every tick so that a restart resumes where it was;
     /// none: a restart starts the scenario over.
     pub state_file: Option<PathBuf>,
+    /// The position loop (`[planner.position_loop]`): the robot estimates its own lag behind
+    /// the plan and supplies ω_add (`pipesnake_control::position`).
+    pub position_loop: PositionLoopConfig,
 }
 
 impl Default for PlannerConfig {
@@ -336,7 +339,82 @@ impl Default for PlannerConfig {
             max_head_speed_m_s: 0.1,
             operator_deadline_s: 0.25,
             state_file: None,
+            position_loop: PositionLoopConfig::default(),
         }
+    }
+}
+
+/// The position loop's settings (`pipesnake_control::position`). Off by default: the paper's
+/// feed-forward control, the operator's ω_add alone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PositionLoopConfig {
+    /// Run the loop: its ω_add is added to the operator's.
+    pub enabled: bool,
+    /// k_p, 1/s: wheel-rim speed added per metre of lag.
+    pub proportional_per_s: f64,
+    /// k_i, 1/s²: rim speed added per metre-second of lag.
+    pub integral_per_s2: f64,
+    /// |ω_add| the loop supplies at most, rad/s.
+    pub max_omega_add_rad_s: f64,
+    /// A lag beyond this holds s_h until the body catches up, m.
+    pub hold_lag_m: f64,
+    /// A held s_h moves again below this lag, m.
+    pub resume_lag_m: f64,
+}
+
+impl Default for PositionLoopConfig {
+    fn default() -> Self {
+        PositionLoopConfig {
+            enabled: false,
+            proportional_per_s: 0.5,
+            integral_per_s2: 0.1,
+            max_omega_add_rad_s: 1.0,
+            hold_lag_m: 0.03,
+            resume_lag_m: 0.01,
+        }
+    }
+}
+
+impl PositionLoopConfig {
+    /// Checks the section `at`.
+    pub fn validate(&self, at: &str) -> Result<(), FieldError> {
+        in_range(
+            at,
+            "proportional_per_s",
+            self.proportional_per_s,
+            0.0,
+            false,
+            100.0,
+        )?;
+        in_range(
+            at,
+            "integral_per_s2",
+            self.integral_per_s2,
+            0.0,
+            false,
+            100.0,
+        )?;
+        in_range(
+            at,
+            "max_omega_add_rad_s",
+            self.max_omega_add_rad_s,
+            0.0,
+            false,
+            100.0,
+        )?;
+        in_range(at, "hold_lag_m", self.hold_lag_m, 0.0, true, 1.0)?;
+        in_range(at, "resume_lag_m", self.resume_lag_m, 0.0, false, 1.0)?;
+        if self.resume_lag_m >= self.hold_lag_m {
+            return Err(FieldError::new(
+                join(at, "resume_lag_m"),
+                format!(
+                    "{} is invalid: it must be below hold_lag_m ({}), or a held plan never moves again",
+                    self.resume_lag_m, self.hold_lag_m
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -366,7 +444,8 @@ impl PlannerConfig {
             0.0,
             true,
             10.0,
-        )
+        )?;
+        self.position_loop.validate(&join(at, "position_loop"))
     }
 }
 

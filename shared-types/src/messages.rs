@@ -69,7 +69,7 @@ impl OperatorCommand {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/Plan/v2")]
+#[type_name("pipesnake/Plan/v3")]
 pub struct Plan {
     /// Header; `tick` is the control tick.
     pub header: Header,
@@ -123,6 +123,63 @@ pub struct Plan {
     /// The tick's scheduled wake-up, CLOCK_MONOTONIC ns (`header.stamp_ns − deadline_ns` is the
     /// planner's wake-up jitter plus its compute time).
     pub deadline_ns: u64,
+    /// The position loop this tick: its estimate, its ω_add and the operator's.
+    pub position: PositionReport,
+}
+
+/// What the planner's position loop (`pipesnake_control::position`) estimated and did in one
+/// tick. With the loop off only the operator's ω_add is set.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[repr(C)]
+pub struct PositionReport {
+    /// `header.tick` of the servo state the estimate came from (0: none).
+    pub servo_tick: u64,
+    /// `header.stamp_ns` of that servo state (a replay finds it in the log by this; 0: none).
+    pub servo_stamp_ns: u64,
+    /// The plan's head arc at `servo_tick`, m.
+    pub plan_head_s_m: f64,
+    /// The estimated lag of the body behind that plan, m (positive: behind).
+    pub lag_m: f64,
+    /// σ of the lag, m.
+    pub sigma_m: f64,
+    /// RMS residual of the posture fit, rad.
+    pub residual_rad: f64,
+    /// The learned belt-slip ratio.
+    pub slip_ratio: f64,
+    /// The loop's ω_add, rad/s.
+    pub omega_add_auto_rad_s: f64,
+    /// The operator's ω_add, rad/s (the plan's `omega_add_rad_s` is their sum).
+    pub omega_add_operator_rad_s: f64,
+    /// Where the estimate came from (`pipesnake_control::position::Source`: 0 none, 1 odometry,
+    /// 2 posture).
+    pub source: u8,
+    /// The loop's state (`LoopState`: 0 off, or not run this tick because the robot held for
+    /// another reason; 1 tracking, 2 holding s_h, 3 lost).
+    pub state: u8,
+    /// Why it is lost (`LoopLost`: 0 not lost, 1 no servo state, 2 servo state late or blind,
+    /// 3 no plan for the servo state's tick, 4 no estimate: no posture fix yet or odometry's σ too
+    /// large).
+    pub lost: u8,
+    /// Padding.
+    pub reserved: [u8; 5],
+}
+
+/// Why the position loop has no estimate (`PositionReport::lost`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum LoopLost {
+    /// Not lost.
+    No = 0,
+    /// No servo state has arrived.
+    NoServoState = 1,
+    /// The servo state is late or the servos are blind.
+    ServosBlind = 2,
+    /// The servo state names a tick whose plan the planner no longer has.
+    NoPlan = 3,
+    /// No posture fix yet, or odometry's σ grew too large.
+    NoEstimate = 4,
 }
 
 impl Plan {
@@ -544,7 +601,8 @@ impl Health {
 // Layout contract: a change here must bump the version in the type name.
 const _: () = assert!(core::mem::size_of::<Header>() == 32);
 const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 56);
-const _: () = assert!(core::mem::size_of::<Plan>() == 256);
+const _: () = assert!(core::mem::size_of::<Plan>() == 336);
+const _: () = assert!(core::mem::size_of::<PositionReport>() == 80);
 const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1312);
 const _: () = assert!(core::mem::size_of::<JointTargets>() == 472);
 const _: () = assert!(core::mem::size_of::<ServoReading>() == 48);

@@ -21,7 +21,7 @@ use hdrhistogram::Histogram;
 use pipesnake_dynamixel::{bus::Bus, emulator::Emulator, pty, table::Protocol};
 use pipesnake_input::{to_command, OperatorSource, Script};
 use pipesnake_kinematics::Kinematics;
-use pipesnake_planner::Planner;
+use pipesnake_planner::{Planner, Servos};
 use pipesnake_runtime::Error;
 use pipesnake_runtime::{clock::Ticker, realtime, signals, Ipc};
 use pipesnake_servo::{Command, Limited, ServoBackend, ServoLimits};
@@ -470,7 +470,7 @@ fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Resu
         let deadline = ticker.wait();
         seq += 1;
         let op = operator_at(&mut script, planner.plan().tick, config.dt_s(), seq);
-        let mut plan = planner.tick(Some(&op), ready_or_waiting(ready));
+        let mut plan = planner.tick(Some(&op), ready_or_waiting(ready), Servos::Absent);
         plan.header.stamp_ns = monotonic_ns();
         let measuring = deadline >= warm_up;
         loss.plans += measuring as u64;
@@ -656,7 +656,11 @@ fn uds(
         let deadline = ticker.wait();
         seq += 1;
         let op = operator_at(&mut script, planner.plan().tick, config.dt_s(), seq);
-        let mut plan = planner.tick(Some(&op), ready_or_waiting(ready.load(Ordering::Relaxed)));
+        let mut plan = planner.tick(
+            Some(&op),
+            ready_or_waiting(ready.load(Ordering::Relaxed)),
+            Servos::Absent,
+        );
         plan.header.seq = seq;
         plan.header.origin_stamp_ns = op.header.stamp_ns;
         plan.header.stamp_ns = monotonic_ns();

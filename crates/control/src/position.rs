@@ -54,7 +54,7 @@ use crate::fit::Fit;
 use crate::joints::targets;
 use crate::robot::RobotParams;
 use crate::scheduler::{Mode, Plan};
-use crate::MAX_UNITS;
+use crate::{MAX_MODULES, MAX_UNITS};
 
 /// The lags the posture search considers, ±m.
 pub const LAG_RANGE_M: f64 = 0.2;
@@ -305,7 +305,7 @@ impl Estimate {
 /// differences against.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Estimator {
-    last: Option<(Estimate, [f64; MAX_UNITS])>,
+    last: Option<(Estimate, [f64; MAX_UNITS], [f64; MAX_MODULES])>,
     /// Odometry counted since the start, m.
     odometry_m: f64,
     /// The body's head arc and the odometry at the posture fix the slip ratio is learned from.
@@ -337,8 +337,10 @@ impl Estimator {
         let n = robot.units();
         let mut wheels = [0.0; MAX_UNITS];
         wheels[..n].copy_from_slice(&m.wheel_rad[..n]);
-        let rolled_m = match self.last {
-            Some((_, prev_wheels)) => odometry_m(m.plan, robot, &wheels, &prev_wheels),
+        let rolled_m = match &self.last {
+            Some((_, prev_wheels, prev_lengths)) => {
+                odometry_m(m.plan, robot, &wheels, prev_wheels, prev_lengths)
+            }
             None => 0.0,
         };
         self.odometry_m += rolled_m;
@@ -367,7 +369,7 @@ impl Estimator {
                 source: Source::Posture,
                 slip_ratio: self.slip_ratio,
             }
-        } else if let Some((prev, _)) = self.last.filter(|(e, _)| e.source != Source::None) {
+        } else if let Some((prev, _, _)) = self.last.filter(|(e, _, _)| e.source != Source::None) {
             let plan_motion_m = m.plan.head_s_m - prev.plan_head_s_m;
             let sigma_m = prev.sigma_m + ODOMETRY_DRIFT * rolled_m.abs();
             if sigma_m > MAX_SIGMA_M {
@@ -383,7 +385,7 @@ impl Estimator {
         } else {
             none
         };
-        self.last = Some((est, wheels));
+        self.last = Some((est, wheels, m.plan.length_m));
         est
     }
 
@@ -395,19 +397,25 @@ impl Estimator {
     }
 }
 
-/// How far the braced body rolled between two wheel readings, m: the mean over the modules in
-/// anti-slip mode of their rear-end wheel's r Δθ (it rides on the module's own still link), plus
-/// what the modules ahead of it changed in length over the tick (the plan's rates). 0 with no
-/// module braced.
-fn odometry_m(plan: &Plan, robot: &RobotParams, now: &[f64], before: &[f64]) -> f64 {
+/// How far the braced body's head moved between two readings by odometry, m: the mean over the
+/// modules in anti-slip mode of their rear-end wheel's r Δθ (it rides on the module's own still
+/// link) plus what the modules up to it changed in length since (`lengths_before`, the plan of
+/// the earlier reading). 0 with no module braced.
+fn odometry_m(
+    plan: &Plan,
+    robot: &RobotParams,
+    now: &[f64],
+    before: &[f64],
+    lengths_before: &[f64; MAX_MODULES],
+) -> f64 {
     let (mut sum, mut count) = (0.0, 0);
     for j in 0..plan.modules {
         if plan.mode[j] != Mode::AntiSlip {
             continue;
         }
         let a = 2 * j + 2;
-        let ahead: f64 = plan.length_rate_m_s[..=j].iter().sum();
-        sum += robot.wheel_radius_m * (now[a] - before[a]) + ahead * plan.dt_s;
+        let ahead: f64 = (0..=j).map(|k| plan.length_m[k] - lengths_before[k]).sum();
+        sum += robot.wheel_radius_m * (now[a] - before[a]) + ahead;
         count += 1;
     }
     if count == 0 {

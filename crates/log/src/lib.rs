@@ -488,7 +488,7 @@ pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
 pub struct ChannelInfo {
     /// Its topic.
     pub topic: String,
-    /// Its schema's name (`pipesnake/Plan/v2`, `foxglove.FrameTransforms`).
+    /// Its schema's name (`pipesnake/Plan/v3`, `foxglove.FrameTransforms`).
     pub schema: String,
     /// Its schema's encoding (`jsonschema`, `protobuf`).
     pub schema_encoding: String,
@@ -631,7 +631,7 @@ mod tests {
         let f = std::fs::File::create(&path).unwrap();
         let mut w = Writer::new(std::io::BufWriter::new(f), "p", "", "").unwrap();
         let plan_ch = w
-            .channel("plan", "pipesnake/Plan/v2", &serde_json::json!({}))
+            .channel("plan", "pipesnake/Plan/v3", &serde_json::json!({}))
             .unwrap();
         let tf = w
             .raw_channel(
@@ -670,7 +670,7 @@ mod tests {
                 ))
                 .collect::<Vec<_>>(),
             vec![
-                ("plan", "pipesnake/Plan/v2", "json", 1),
+                ("plan", "pipesnake/Plan/v3", "json", 1),
                 ("/tf", "foxglove.FrameTransforms", "protobuf", 2)
             ]
         );
@@ -683,7 +683,7 @@ mod tests {
     fn every_indexed_time_is_the_runs() {
         let mut w = Writer::new(std::io::Cursor::new(Vec::new()), "p", "a = 1", "b = 2").unwrap();
         let ch = w
-            .channel("plan", "pipesnake/Plan/v2", &serde_json::json!({}))
+            .channel("plan", "pipesnake/Plan/v3", &serde_json::json!({}))
             .unwrap();
         // As the logger does: declare, flush (nothing to close yet), then messages and syncs.
         w.flush().unwrap();
@@ -724,7 +724,7 @@ mod tests {
         let ch = w
             .channel(
                 "plan",
-                "pipesnake/Plan/v2",
+                "pipesnake/Plan/v3",
                 &serde_json::json!({"type": "object"}),
             )
             .unwrap();

@@ -19,7 +19,7 @@ fn log_of(n: u64) -> Vec<u8> {
     )
     .unwrap();
     let plan = w
-        .channel("plan", "pipesnake/Plan/v2", &serde_json::json!({}))
+        .channel("plan", "pipesnake/Plan/v3", &serde_json::json!({}))
         .unwrap();
     let servo = w
         .channel(

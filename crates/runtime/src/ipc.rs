@@ -52,7 +52,7 @@ pub trait Message: Copy + Default + Debug + ZeroCopySend + 'static {
     fn publisher_index(&self) -> usize {
         0
     }
-    /// Its versioned type name (`pipesnake/Plan/v2`), as iceoryx2 matches services by it.
+    /// Its versioned type name (`pipesnake/Plan/v3`), as iceoryx2 matches services by it.
     fn type_name() -> &'static str {
         // SAFETY: only reads the name the derive macro generated; nothing relies on it for layout.
         unsafe { <Self as ZeroCopySend>::type_name() }

@@ -11,10 +11,12 @@
 use anyhow::{anyhow, bail, Result};
 use pipesnake_kinematics::Kinematics;
 use pipesnake_log::{decode, read, Record};
-use pipesnake_planner::Planner;
+use pipesnake_planner::{Planner, Servos};
 use pipesnake_types::codes::HoldReason;
 use pipesnake_types::config::StackConfig;
-use pipesnake_types::messages::{JointTargets, OperatorCommand, Plan, TargetCurve};
+use pipesnake_types::messages::{
+    JointTargets, LoopLost, OperatorCommand, Plan, ServoState, TargetCurve,
+};
 use pipesnake_types::scenario::Scenario;
 use std::collections::HashMap;
 use std::collections::HashSet;
@@ -251,6 +253,16 @@ fn replan(
         .into_iter()
         .map(|c| (c.header.stamp_ns, c))
         .collect();
+    // The position loop's input: the servo state each plan names by its stamp.
+    let servo_states: HashMap<u64, ServoState> = if cfg.planner.position_loop.enabled {
+        decode::<ServoState>(records, "servo_state")
+            .map_err(|e| anyhow!(e))?
+            .into_iter()
+            .map(|s| (s.header.stamp_ns, s))
+            .collect()
+    } else {
+        HashMap::new()
+    };
     let mut planner: Option<Planner> = None;
     let mut previous: Option<&Plan> = None;
     for (k, logged) in plans.iter().enumerate() {
@@ -325,7 +337,20 @@ fn replan(
             ) => Err(h),
             _ => Err(HoldReason::RobotSafe),
         };
-        let mut re = p.tick(op, robot);
+        let report = &logged.position;
+        let servos = if report.servo_stamp_ns != 0 {
+            Servos::Fresh(servo_states.get(&report.servo_stamp_ns).ok_or_else(|| {
+                anyhow!(
+                    "tick {tick}: the servo state its position loop used (tick {}) is not in the log",
+                    report.servo_tick
+                )
+            })?)
+        } else if report.lost == LoopLost::ServosBlind as u8 {
+            Servos::Late
+        } else {
+            Servos::Absent
+        };
+        let mut re = p.tick(op, robot, servos);
         // What the process stamps, not plans: sequence, publication stamp, deadline.
         re.header.seq = logged.header.seq;
         re.header.stamp_ns = logged.header.stamp_ns;

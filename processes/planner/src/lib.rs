@@ -2,19 +2,28 @@
 //! the fixed control rate, with the safety rules the scheduler itself does not know about — a
 //! stale operator, a released dead-man button, a latched emergency stop or a robot in its safe
 //! state all count as a zero command — and the state file from which a restarted planner resumes
-//! exactly where it was.
+//! exactly where it was. With `[planner.position_loop] enabled` it also runs the position loop
+//! (`pipesnake_control::position`): the newest servo state's joint angles and wheel odometry,
+//! against the plan their targets came from, give the body's lag behind the plan, and the loop's
+//! ω_add goes on top of the operator's (or s_h waits for the body).
 
 #![warn(missing_docs)]
 
 pub mod process;
 
 use pipesnake_control::fit::{scheduler_step, Fit, FitOn};
+use pipesnake_control::position::{
+    Estimate, Estimator, LoopParams, LoopState, Measured, PositionLoop, Source,
+};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
 use pipesnake_control::scheduler::{self, Mode, Operator, SchedulerParams};
+use pipesnake_control::MAX_UNITS;
 use pipesnake_runtime::Error;
 use pipesnake_types::config::StackConfig;
-use pipesnake_types::messages::{OperatorCommand, Plan, ServoState, TargetCurve};
+use pipesnake_types::messages::{
+    LoopLost, OperatorCommand, Plan, PositionReport, ServoState, TargetCurve,
+};
 use pipesnake_types::scenario::LoadedScenario;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -34,6 +43,34 @@ pub struct Planner {
     max_head_speed_m_s: f64,
     /// Why the last tick held, for status lines.
     pub last_hold: Hold,
+    /// The position loop, when enabled.
+    position: Option<Position>,
+}
+
+/// Plans kept for the position loop, by tick: the servo state names the tick of the targets it
+/// applied, one or two ticks back (and up to [`MAX_LEAD_TICKS`] on a slow backend).
+const PLAN_HISTORY: usize = 16;
+
+/// The position loop's state in the planner.
+struct Position {
+    params: LoopParams,
+    resolution_rad: f64,
+    estimator: Estimator,
+    control: PositionLoop,
+    /// The newest estimate and the servo state's tick and stamp it came from.
+    estimate: Option<(Estimate, u64, u64)>,
+    history: [Option<scheduler::Plan>; PLAN_HISTORY],
+}
+
+/// The servo state the position loop sees this tick.
+#[derive(Debug, Clone, Copy)]
+pub enum Servos<'a> {
+    /// None has arrived.
+    Absent,
+    /// The newest is late or the servos are blind.
+    Late,
+    /// The newest, within its deadline.
+    Fresh(&'a ServoState),
 }
 
 /// What the state file holds.
@@ -109,7 +146,111 @@ impl Planner {
             max_head_speed_m_s: config.planner.max_head_speed_m_s,
             fit: config.kinematics.fit,
             last_hold: Hold::None,
+            position: config.planner.position_loop.enabled.then(|| {
+                let c = &config.planner.position_loop;
+                Position {
+                    params: LoopParams {
+                        proportional_per_s: c.proportional_per_s,
+                        integral_per_s2: c.integral_per_s2,
+                        max_omega_add_rad_s: c.max_omega_add_rad_s,
+                        hold_lag_m: c.hold_lag_m,
+                        resume_lag_m: c.resume_lag_m,
+                        wheel_radius_m: robot.wheel_radius_m,
+                    },
+                    // The servos' resolution (the MX-64's 4096 ticks a turn, as the simulator's).
+                    resolution_rad: std::f64::consts::TAU / config.simulator.ticks_per_turn as f64,
+                    estimator: Estimator::default(),
+                    control: PositionLoop::default(),
+                    estimate: None,
+                    history: [None; PLAN_HISTORY],
+                }
+            }),
         })
+    }
+
+    /// The position loop's step for this tick on `servos`: its ω_add, whether s_h waits, and
+    /// the report (the operator's ω_add `operator_rad_s` recorded beside).
+    fn position_step(
+        &mut self,
+        servos: Servos<'_>,
+        operator_rad_s: f64,
+    ) -> (f64, bool, PositionReport) {
+        let mut report = PositionReport {
+            omega_add_operator_rad_s: operator_rad_s,
+            ..Default::default()
+        };
+        let Some(pos) = self.position.as_mut() else {
+            return (0.0, false, report);
+        };
+        let lost = |why: LoopLost, report: &mut PositionReport| {
+            report.state = LoopState::Lost as u8;
+            report.lost = why as u8;
+        };
+        let s = match servos {
+            Servos::Absent => {
+                lost(LoopLost::NoServoState, &mut report);
+                return (0.0, false, report);
+            }
+            Servos::Late => {
+                // Not continuous with what comes next: start the estimate over.
+                pos.estimator.reset();
+                pos.estimate = None;
+                lost(LoopLost::ServosBlind, &mut report);
+                return (0.0, false, report);
+            }
+            Servos::Fresh(s) => s,
+        };
+        let (tick, stamp) = (s.header.tick, s.header.stamp_ns);
+        report.servo_tick = tick;
+        report.servo_stamp_ns = stamp;
+        // One estimate per servo state (the servo loop may run slower than the plan).
+        if pos
+            .estimate
+            .is_none_or(|(_, t, st)| (t, st) != (tick, stamp))
+        {
+            let Some(plan) =
+                pos.history[(tick % PLAN_HISTORY as u64) as usize].filter(|p| p.tick == tick)
+            else {
+                lost(LoopLost::NoPlan, &mut report);
+                return (0.0, false, report);
+            };
+            let n = self.robot.units();
+            let (mut yaw, mut pitch, mut wheel) =
+                ([0.0; MAX_UNITS], [0.0; MAX_UNITS], [0.0; MAX_UNITS]);
+            for u in 0..n {
+                yaw[u] = s.yaw[u].position_rad;
+                pitch[u] = s.pitch[u].position_rad;
+                wheel[u] = s.wheel[u].position_rad;
+            }
+            let e = pos.estimator.update(
+                self.fit,
+                &self.designed.curve,
+                self.designed.curve_contact_offset_m,
+                &self.robot,
+                &Measured {
+                    plan: &plan,
+                    yaw_rad: &yaw[..n],
+                    pitch_rad: &pitch[..n - 1],
+                    wheel_rad: &wheel[..n],
+                    resolution_rad: pos.resolution_rad,
+                },
+            );
+            pos.estimate = Some((e, tick, stamp));
+        }
+        let (e, _, _) = pos.estimate.expect("set above");
+        report.plan_head_s_m = e.plan_head_s_m;
+        report.lag_m = e.lag_m;
+        report.sigma_m = e.sigma_m;
+        report.residual_rad = e.residual_rad;
+        report.slip_ratio = e.slip_ratio;
+        report.source = e.source as u8;
+        let out = pos.control.step(&pos.params, &e, self.params.dt_s);
+        report.state = out.state as u8;
+        if e.source == Source::None {
+            report.lost = LoopLost::NoEstimate as u8;
+        }
+        report.omega_add_auto_rad_s = out.omega_add_rad_s;
+        (out.omega_add_rad_s, out.hold_head, report)
     }
 
     /// The curve message to publish.
@@ -136,8 +277,15 @@ impl Planner {
     /// One control tick. `op` is the newest operator command if it is fresh; `robot` is what
     /// the servos allow ([`robot_status`]): `Err(reason)` holds the head wherever the operator
     /// would move it.
-    pub fn tick(&mut self, op: Option<&OperatorCommand>, robot: Result<(), Hold>) -> Plan {
+    /// `servos` is what the position loop sees (ignored when it is off).
+    pub fn tick(
+        &mut self,
+        op: Option<&OperatorCommand>,
+        robot: Result<(), Hold>,
+        servos: Servos<'_>,
+    ) -> Plan {
         let robot_ready = robot.is_ok();
+        let mut report = PositionReport::default();
         let (command, hold) = match op {
             None => (Operator::default(), Hold::OperatorStale),
             Some(c) => {
@@ -157,10 +305,13 @@ impl Planner {
                     let v = c
                         .head_speed_m_s
                         .clamp(-self.max_head_speed_m_s, self.max_head_speed_m_s);
+                    // Only a robot that moves has a loop to close.
+                    let (auto_rad_s, wait, r) = self.position_step(servos, c.omega_add_rad_s);
+                    report = r;
                     (
                         Operator {
-                            head_speed_m_s: v,
-                            omega_add_rad_s: c.omega_add_rad_s,
+                            head_speed_m_s: if wait { 0.0 } else { v },
+                            omega_add_rad_s: c.omega_add_rad_s + auto_rad_s,
                         },
                         Hold::None,
                     )
@@ -181,8 +332,12 @@ impl Planner {
             &self.designed.regions,
             &self.params,
         );
+        if let Some(pos) = self.position.as_mut() {
+            pos.history[(self.plan.tick % PLAN_HISTORY as u64) as usize] = Some(self.plan);
+        }
         let mut msg = Plan::default();
         msg.set_from_control(&self.plan);
+        msg.position = report;
         msg.header.origin_stamp_ns = op.map(|c| c.header.stamp_ns).unwrap_or(0);
         msg.curve_version = self.curve_version;
         msg.regions_total = self.designed.regions.as_slice().len() as u32;

@@ -2,7 +2,7 @@
 //! command and servo state, advances the scheduler, publishes the plan (and the curve to late
 //! subscribers), and saves its state for a restart.
 
-use crate::{load_state, robot_status, Planner};
+use crate::{load_state, robot_status, Planner, Servos};
 use iceoryx2::service::Service;
 use pipesnake_runtime::clock::Ticker;
 use pipesnake_runtime::{Context, Error, Process, Pub, Sub, Vitals};
@@ -190,7 +190,14 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
                 tracing::error!(%why, servo = servo.map(|n| n.to_string()), "holding: the robot would drive blind");
             }
         }
-        let mut msg = self.planner.tick(op, robot);
+        let servos = match &self.last_servo {
+            None => Servos::Absent,
+            Some((s, at)) if now.saturating_sub(*at) <= self.servo_deadline_ns && !s.blind() => {
+                Servos::Fresh(s)
+            }
+            Some(_) => Servos::Late,
+        };
+        let mut msg = self.planner.tick(op, robot, servos);
         msg.deadline_ns = now;
         self.plans.send(&msg)?;
         self.curves.update_connections()?;

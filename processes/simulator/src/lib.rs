@@ -75,6 +75,8 @@ pub struct Sim {
     present_yaw_rad: [f64; MAX_UNITS],
     present_pitch_rad: [f64; MAX_UNITS],
     wheel_angle_rad: [f64; MAX_UNITS],
+    /// The tick of the targets the wheels last turned by.
+    wheel_tick: Option<u64>,
     wheel_speed_rad_s: [f64; MAX_UNITS],
     /// Silenced servos (yaw, pitch, wheel by index).
     silent: [[Option<Silent>; MAX_UNITS]; 3],
@@ -130,6 +132,7 @@ impl Sim {
             present_yaw_rad: jt.yaw_rad,
             present_pitch_rad: jt.pitch_rad,
             wheel_angle_rad: [0.0; MAX_UNITS],
+            wheel_tick: None,
             wheel_speed_rad_s: [0.0; MAX_UNITS],
             silent: [[None; MAX_UNITS]; 3],
             faults: [[0; MAX_UNITS]; 3],
@@ -225,8 +228,17 @@ impl Sim {
                 true
             }
         };
+        // The wheels turn for the plan ticks applied, as the body moves (lockstep, below): a
+        // cycle that skipped a tick turns them for both, one that saw its tick twice not twice.
+        let ticks = match command {
+            Command::Track(t) => match self.wheel_tick.replace(t.header.tick) {
+                Some(prev) if t.header.tick >= prev => (t.header.tick - prev) as f64,
+                _ => 1.0,
+            },
+            Command::Hold(_) => 1.0,
+        };
         for u in 0..n {
-            self.wheel_angle_rad[u] += self.wheel_speed_rad_s[u] * dt_s;
+            self.wheel_angle_rad[u] += self.wheel_speed_rad_s[u] * dt_s * ticks;
         }
         // At their goals, unless the body is placed off its plan below.
         self.present_yaw_rad = self.yaw_rad;
