@@ -37,11 +37,13 @@
 //!   [`MAX_SIGMA_M`] the estimate is lost.
 //!
 //! # The loop ([`PositionLoop`])
-//! A PI controller on the lag, in speed: v = k_p Δ + k_i ∫Δ dt, ω_auto = v / r, clamped to
-//! ±`max_omega_add_rad_s` (integration stops while clamped: no wind-up). With a posture fix both
-//! terms act; on odometry the P term acts on the carried lag and the integral is frozen (it has
-//! learned the belts' slip rate in the bends and keeps making it up on the straights); with no
-//! estimate the loop is off (ω_auto = 0, the reason reported). A lag beyond `hold_lag_m` holds s_h
+//! The learned slip ratio feeds forward what the belts will lose at the head speed ṡ_h the plan
+//! moves at, and a PI controller on the lag takes the rest, in speed:
+//! v = ŝ/(1 − ŝ) ṡ_h + k_p Δ + k_i ∫Δ dt, ω_auto = v / r, clamped to
+//! ±`max_omega_add_rad_s` (integration stops while clamped: no wind-up). Both terms act on a
+//! posture fix and on the lag odometry carries (the integral holds the belts' slip rate; the
+//! carried lag is corrected by the slip ratio learned in the bends); with no estimate the loop is
+//! off (ω_auto = 0, the reason reported) and its integral waits. A lag beyond `hold_lag_m` holds s_h
 //! (the plan waits, the wheels still roll ω_add) until it is back under `resume_lag_m`. The
 //! operator's own ω_add is added on top by the caller.
 //!
@@ -478,8 +480,15 @@ pub struct PositionLoop {
 }
 
 impl PositionLoop {
-    /// One control tick of length `dt_s` on `estimate`.
-    pub fn step(&mut self, p: &LoopParams, estimate: &Estimate, dt_s: f64) -> LoopOutput {
+    /// One control tick of length `dt_s` on `estimate`, the plan about to move its head at
+    /// `head_speed_m_s`.
+    pub fn step(
+        &mut self,
+        p: &LoopParams,
+        estimate: &Estimate,
+        head_speed_m_s: f64,
+        dt_s: f64,
+    ) -> LoopOutput {
         if estimate.source == Source::None {
             self.holding = false;
             return LoopOutput {
@@ -488,12 +497,14 @@ impl PositionLoop {
             };
         }
         let e = estimate.lag_m;
-        let v = p.proportional_per_s * e + p.integral_per_s2 * self.integral_m_s;
+        let slip = estimate.slip_ratio;
+        let feed_forward_m_s = slip / (1.0 - slip) * head_speed_m_s;
+        let v = feed_forward_m_s + p.proportional_per_s * e + p.integral_per_s2 * self.integral_m_s;
         let limit = p.max_omega_add_rad_s;
         let raw = v / p.wheel_radius_m;
         let omega = raw.clamp(-limit, limit);
-        // Integrate on posture fixes only, and not further into a clamp.
-        if estimate.source == Source::Posture && (omega == raw || raw.signum() != e.signum()) {
+        // Integrate, but not further into a clamp.
+        if omega == raw || raw.signum() != e.signum() {
             self.integral_m_s += e * dt_s;
         }
         if e > p.hold_lag_m {

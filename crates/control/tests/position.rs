@@ -199,7 +199,7 @@ fn drive(belt_slip: f64, closed: bool) -> (f64, f64, Vec<LoopState>) {
         if e.source == Source::Posture {
             assert!((e.lag_m - lag).abs() < 0.002, "{e:?} vs {lag}");
         }
-        out = lp.step(&params, &e, DT_S);
+        out = lp.step(&params, &e, plan.head_rate_m_s, DT_S);
         if states.last() != Some(&out.state) {
             states.push(out.state);
         }

@@ -168,11 +168,13 @@ impl Planner {
         })
     }
 
-    /// The position loop's step for this tick on `servos`: its ω_add, whether s_h waits, and
-    /// the report (the operator's ω_add `operator_rad_s` recorded beside).
+    /// The position loop's step for this tick on `servos`, the head moving at `head_speed_m_s`
+    /// (the last tick's rate: what the scheduler let it do, transitions included): its ω_add,
+    /// whether s_h waits, and the report (the operator's ω_add `operator_rad_s` recorded beside).
     fn position_step(
         &mut self,
         servos: Servos<'_>,
+        head_speed_m_s: f64,
         operator_rad_s: f64,
     ) -> (f64, bool, PositionReport) {
         let mut report = PositionReport {
@@ -244,7 +246,9 @@ impl Planner {
         report.residual_rad = e.residual_rad;
         report.slip_ratio = e.slip_ratio;
         report.source = e.source as u8;
-        let out = pos.control.step(&pos.params, &e, self.params.dt_s);
+        let out = pos
+            .control
+            .step(&pos.params, &e, head_speed_m_s, self.params.dt_s);
         report.state = out.state as u8;
         if e.source == Source::None {
             report.lost = LoopLost::NoEstimate as u8;
@@ -306,7 +310,8 @@ impl Planner {
                         .head_speed_m_s
                         .clamp(-self.max_head_speed_m_s, self.max_head_speed_m_s);
                     // Only a robot that moves has a loop to close.
-                    let (auto_rad_s, wait, r) = self.position_step(servos, c.omega_add_rad_s);
+                    let (auto_rad_s, wait, r) =
+                        self.position_step(servos, self.plan.head_rate_m_s, c.omega_add_rad_s);
                     report = r;
                     (
                         Operator {
