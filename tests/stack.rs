@@ -1010,3 +1010,97 @@ fn a_run_with_a_wheel_beyond_the_configured_bound_fails() {
     assert!(s["worst_penetration_m"].as_f64().unwrap() > 0.001, "{s}");
     assert_eq!(s["finished"], false);
 }
+
+/// The position loop (issue 14) on the kinematic plant with 20 % belt slip: case 1 (shortened,
+/// `tests/scenarios/case1-short.toml`) driven open loop falls behind and fails; with
+/// `[planner.position_loop]` on it finishes with the body at its plan, its estimate within a
+/// millimetre of the ground truth, and `replay --verify` re-runs the loop from the logged servo
+/// state bit for bit.
+#[test]
+fn the_position_loop_keeps_a_slipping_robot_with_its_plan_where_the_open_loop_falls_behind() {
+    let dir = temp_dir("position-loop");
+    let short = root().join("tests/scenarios/case1-short.toml");
+    let slip = "[simulator]\nbelt_slip = 0.2\n";
+    let (open_cfg, closed_cfg) = (dir.join("open.toml"), dir.join("closed.toml"));
+    std::fs::write(&open_cfg, slip).unwrap();
+    std::fs::write(
+        &closed_cfg,
+        format!("{slip}\n[planner.position_loop]\nenabled = true\n"),
+    )
+    .unwrap();
+    let (open_logs, closed_logs) = (dir.join("open"), dir.join("closed"));
+    let open = start_run_with(&short, &open_logs, SCALE, Some(&open_cfg));
+    let closed = start_run_with(&short, &closed_logs, SCALE, Some(&closed_cfg));
+    let (open, closed) = (finish(open), finish(closed));
+
+    // Open loop: the plan reaches the end, the body does not (80 % of 1.9 m rolled).
+    assert_eq!(open.status.code(), Some(1));
+    let s = summary(&open_logs);
+    let open_lag = s["final_head_lag_m"].as_f64().unwrap();
+    assert!(open_lag > 0.3, "{s}");
+    assert!(
+        s["reason"].as_str().unwrap().contains("behind the plan"),
+        "{s}"
+    );
+
+    // Closed loop: finished, the body at its plan at the end and never beyond the hold bound
+    // by more than the lag it gathers before the first posture fix (every module braced on the
+    // straight has no signature: measured 34.8 mm, hold at 30 mm).
+    assert!(
+        closed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&closed.stdout)
+    );
+    let s = summary(&closed_logs);
+    assert!(s["final_head_lag_m"].as_f64().unwrap().abs() < 0.005, "{s}");
+    assert!(s["worst_head_lag_m"].as_f64().unwrap() < 0.04, "{s}");
+
+    // The estimate against the ground truth at the servo tick it came from.
+    let records = log(&closed_logs);
+    let plans: Vec<Plan> = messages(&records, "plan");
+    let truths: Vec<GroundTruth> = messages(&records, "ground_truth");
+    let plan_head: std::collections::HashMap<u64, f64> =
+        plans.iter().map(|p| (p.header.tick, p.head_s_m)).collect();
+    let body_head: std::collections::HashMap<u64, f64> =
+        truths.iter().map(|t| (t.header.tick, t.head_s_m)).collect();
+    let (mut worst_posture, mut worst_odometry, mut fixes, mut carried) = (0.0f64, 0.0f64, 0, 0);
+    let mut integral_rad = 0.0;
+    for p in &plans {
+        let r = &p.position;
+        integral_rad += r.omega_add_auto_rad_s * p.dt_s;
+        let (Some(ph), Some(bh)) = (plan_head.get(&r.servo_tick), body_head.get(&r.servo_tick))
+        else {
+            continue;
+        };
+        let err = (r.lag_m - (ph - bh)).abs();
+        match r.source {
+            2 => (worst_posture, fixes) = (worst_posture.max(err), fixes + 1),
+            1 => (worst_odometry, carried) = (worst_odometry.max(err), carried + 1),
+            _ => {}
+        }
+    }
+    eprintln!(
+        "open loop {open_lag:.4} m behind; closed: {fixes} posture fixes (worst error {worst_posture:.5} m), \
+         {carried} on odometry (worst {worst_odometry:.5} m), the loop's ∫ω_add dt {integral_rad:.2} rad"
+    );
+    assert!(
+        fixes > 1000 && carried > 100,
+        "{fixes} fixes, {carried} carried"
+    );
+    assert!(worst_posture < 0.001, "{worst_posture}");
+    assert!(worst_odometry < 0.003, "{worst_odometry}");
+    // It made up the slip: with 20 % lost, the wheels must turn a quarter more than the head
+    // travels, slip/(1 − slip) · Δs_h / r in all (measured 13.26 rad against 13.24).
+    let travel_m = plans.last().unwrap().head_s_m - plans[0].head_s_m;
+    let needed_rad = 0.2 / 0.8 * travel_m / 0.0375;
+    assert!(
+        (integral_rad - needed_rad).abs() < 0.05 * needed_rad,
+        "{integral_rad} rad against {needed_rad}"
+    );
+    let out = pipesnake(&["replay", "--verify", s["log"].as_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
