@@ -155,8 +155,8 @@ pub struct PositionReport {
     /// Where the estimate came from (`pipesnake_control::position::Source`: 0 none, 1 odometry,
     /// 2 posture).
     pub source: u8,
-    /// The loop's state (`LoopState`: 0 off, or not run this tick because the robot held for
-    /// another reason; 1 tracking, 2 holding s_h, 3 lost).
+    /// The loop's state (`LoopState`: 0 off, or not acting this tick because the robot held for
+    /// another reason, the estimate still updated; 1 tracking, 2 holding s_h, 3 lost).
     pub state: u8,
     /// Why it is lost (`LoopLost`: 0 not lost, 1 no servo state, 2 servo state late or blind,
     /// 3 no plan for the servo state's tick, 4 no estimate: no posture fix yet or odometry's σ too

@@ -171,11 +171,14 @@ impl Planner {
     /// The position loop's step for this tick on `servos`, the head moving at `head_speed_m_s`
     /// (the last tick's rate: what the scheduler let it do, transitions included): its ω_add,
     /// whether s_h waits, and the report (the operator's ω_add `operator_rad_s` recorded beside).
+    /// A robot held for another reason (`moving` false) still updates the estimate (and starts
+    /// it over when the servos went late), but the loop does not act or integrate.
     fn position_step(
         &mut self,
         servos: Servos<'_>,
         head_speed_m_s: f64,
         operator_rad_s: f64,
+        moving: bool,
     ) -> (f64, bool, PositionReport) {
         let mut report = PositionReport {
             omega_add_operator_rad_s: operator_rad_s,
@@ -246,13 +249,21 @@ impl Planner {
         report.residual_rad = e.residual_rad;
         report.slip_ratio = e.slip_ratio;
         report.source = e.source as u8;
+        if e.source == Source::None {
+            report.lost = LoopLost::NoEstimate as u8;
+        }
+        if !moving {
+            report.state = if e.source == Source::None {
+                LoopState::Lost
+            } else {
+                LoopState::Off
+            } as u8;
+            return (0.0, false, report);
+        }
         let out = pos
             .control
             .step(&pos.params, &e, head_speed_m_s, self.params.dt_s);
         report.state = out.state as u8;
-        if e.source == Source::None {
-            report.lost = LoopLost::NoEstimate as u8;
-        }
         report.omega_add_auto_rad_s = out.omega_add_rad_s;
         (out.omega_add_rad_s, out.hold_head, report)
     }
@@ -310,8 +321,12 @@ impl Planner {
                         .head_speed_m_s
                         .clamp(-self.max_head_speed_m_s, self.max_head_speed_m_s);
                     // Only a robot that moves has a loop to close.
-                    let (auto_rad_s, wait, r) =
-                        self.position_step(servos, self.plan.head_rate_m_s, c.omega_add_rad_s);
+                    let (auto_rad_s, wait, r) = self.position_step(
+                        servos,
+                        self.plan.head_rate_m_s,
+                        c.omega_add_rad_s,
+                        true,
+                    );
                     report = r;
                     (
                         Operator {
@@ -324,6 +339,9 @@ impl Planner {
             }
         };
         self.last_hold = hold;
+        if hold != Hold::None && self.position.is_some() {
+            report = self.position_step(servos, 0.0, 0.0, false).2;
+        }
         let on = FitOn {
             fit: self.fit,
             curve: &self.designed.curve,
@@ -479,5 +497,97 @@ mod robot_status_tests {
         let mut safe = ok;
         safe.safe_state = 1;
         assert_eq!(robot_status(Some(&safe), true, 101), Err(Hold::RobotSafe));
+    }
+}
+
+#[cfg(test)]
+mod position_loop_tests {
+    use super::*;
+    use pipesnake_control::joints::targets;
+    use pipesnake_types::messages::ServoReading;
+    use pipesnake_types::scenario::Scenario;
+
+    /// A servo state at `plan`'s tick whose joints read the posture of a body `lag_m` behind it.
+    fn state(planner: &Planner, lag_m: f64, stamp_ns: u64) -> ServoState {
+        let d = planner.designed();
+        let mut at = *planner.plan();
+        at.head_s_m -= lag_m;
+        let t = targets(
+            Fit::Paper,
+            &d.curve,
+            d.curve_contact_offset_m,
+            &at,
+            &RobotParams::default(),
+        );
+        let r = ServoReading {
+            present: 1,
+            torque_on: 1,
+            ..Default::default()
+        };
+        let mut s = ServoState {
+            units: 11,
+            yaw: [r; MAX_UNITS],
+            pitch: [r; MAX_UNITS],
+            wheel: [r; MAX_UNITS],
+            ..Default::default()
+        };
+        for u in 0..11 {
+            s.yaw[u].position_rad = t.yaw_rad[u];
+            s.pitch[u].position_rad = t.pitch_rad[u];
+        }
+        s.header.tick = planner.plan().tick;
+        s.header.stamp_ns = stamp_ns;
+        s
+    }
+
+    #[test]
+    fn the_loop_acts_on_a_fresh_posture_and_backs_off_when_the_servos_go_blind() {
+        let mut config = StackConfig::default();
+        config.planner.position_loop.enabled = true;
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../deploy/scenarios/case1.toml");
+        let scenario = Scenario::load(&path, &config.robot).unwrap();
+        let mut planner = Planner::new(&config, &scenario, None).unwrap();
+        let op = OperatorCommand {
+            head_speed_m_s: 0.05,
+            omega_add_rad_s: 0.1,
+            enable: 1,
+            ..Default::default()
+        };
+        // No servo state yet: lost, and it says why; only the operator's ω_add.
+        let plan = planner.tick(Some(&op), Ok(()), Servos::Absent);
+        assert_eq!(plan.position.state, LoopState::Lost as u8);
+        assert_eq!(plan.position.lost, LoopLost::NoServoState as u8);
+        assert_eq!(plan.omega_add_rad_s, 0.1);
+        // Into the elbow (s_h 2.3 m: module 1 in normal mode in the bend), then a body 20 mm
+        // behind: a posture fix, ω_add added.
+        while planner.plan().head_s_m < 2.3 {
+            planner.tick(Some(&op), Ok(()), Servos::Absent);
+        }
+        let behind = state(&planner, 0.02, 7);
+        let plan = planner.tick(Some(&op), Ok(()), Servos::Fresh(&behind));
+        let r = plan.position;
+        assert_eq!(r.source, Source::Posture as u8, "{r:?}");
+        assert_eq!(r.state, LoopState::Tracking as u8, "{r:?}");
+        assert!((r.lag_m - 0.02).abs() < 0.001, "{r:?}");
+        assert_eq!((r.servo_tick, r.servo_stamp_ns), (behind.header.tick, 7));
+        // k_p 0.5/s × 20 mm / r 37.5 mm (no slip learned yet, nothing integrated before).
+        assert!(
+            (r.omega_add_auto_rad_s - 0.5 * r.lag_m / 0.0375).abs() < 1e-9,
+            "{r:?}"
+        );
+        assert_eq!(plan.omega_add_rad_s, 0.1 + r.omega_add_auto_rad_s);
+        // The servos go blind: the loop backs off at once (no ω_add of its own) and says why.
+        let plan = planner.tick(Some(&op), Err(Hold::ServosBlind), Servos::Late);
+        assert_eq!(plan.position.state, LoopState::Lost as u8);
+        assert_eq!(plan.position.lost, LoopLost::ServosBlind as u8);
+        assert_eq!(plan.position.omega_add_auto_rad_s, 0.0);
+        // Beyond the hold bound (40 mm > 30 mm): s_h waits for the body.
+        let far = state(&planner, 0.04, 9);
+        let head = planner.plan().head_s_m;
+        let plan = planner.tick(Some(&op), Ok(()), Servos::Fresh(&far));
+        assert_eq!(plan.position.state, LoopState::Holding as u8);
+        assert_eq!(plan.head_s_m, head, "s_h held");
+        assert!(plan.position.omega_add_auto_rad_s > 0.0);
     }
 }
