@@ -97,13 +97,13 @@ fn e<E: std::fmt::Display>(x: E) -> anyhow::Error {
 }
 
 /// Two time series, blue and red, in one chart: the shape of the ω_add and tracking figures.
-fn two_series<DB: DrawingBackend>(
+fn series<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     caption: &str,
     y_desc: &str,
     t_end: f64,
     (lo, hi): (f64, f64),
-    series: [(&str, &[(f64, f64)]); 2],
+    series: &[(&str, &[(f64, f64)])],
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
@@ -120,7 +120,11 @@ where
         .y_desc(y_desc)
         .draw()
         .map_err(e)?;
-    for ((label, points), colour) in series.into_iter().zip([BLUE, RED]) {
+    for (&(label, points), colour) in series
+        .iter()
+        .zip([BLUE, RED, GREEN, MAGENTA].iter().cycle())
+    {
+        let colour = *colour;
         c.draw_series(LineSeries::new(
             points.iter().copied(),
             colour.stroke_width(2),
@@ -241,32 +245,78 @@ pub fn run_figures(log: &Path, out: &Path, font_path: Option<&Path>) -> Result<V
     }));
 
     // ∫ω_add dt (Figs. 18, 20).
-    let mut integral = vec![];
-    let mut acc = 0.0;
-    for p in &plans {
-        acc += p.omega_add_rad_s * p.dt_s;
-        integral.push((t_of(p.header.tick), acc, p.omega_add_rad_s));
+    // With the position loop on, the operator's ω_add and the loop's apart (Fig. 18 for both).
+    let looped = plans.iter().any(|p| p.position.state != 0);
+    let parts: &[(&str, fn(&Plan) -> f64)] = if looped {
+        &[
+            ("operator", |p| p.position.omega_add_operator_rad_s),
+            ("loop", |p| p.position.omega_add_auto_rad_s),
+        ]
+    } else {
+        &[("", |p| p.omega_add_rad_s)]
+    };
+    let mut curves: Vec<(String, Vec<(f64, f64)>)> = vec![];
+    for (name, of) in parts {
+        let sep = if name.is_empty() { "" } else { " " };
+        let (mut acc, mut integral, mut omega) = (0.0, vec![], vec![]);
+        for p in &plans {
+            acc += of(p) * p.dt_s;
+            integral.push((t_of(p.header.tick), acc));
+            omega.push((t_of(p.header.tick), of(p)));
+        }
+        curves.push((format!("∫ω_add dt{sep}{name} (rad)"), integral));
+        curves.push((format!("ω_add{sep}{name} (rad/s)"), omega));
     }
-    let (lo, hi) = integral
+    let (lo, hi) = curves
         .iter()
-        .fold((0.0f64, 0.0f64), |(lo, hi), (_, a, w)| {
-            (lo.min(*a).min(*w), hi.max(*a).max(*w))
+        .flat_map(|(_, c)| c.iter())
+        .fold((0.0f64, 0.0f64), |(lo, hi), (_, v)| {
+            (lo.min(*v), hi.max(*v))
         });
-    let integral_rad: Vec<(f64, f64)> = integral.iter().map(|(t, a, _)| (*t, *a)).collect();
-    let omega_rad_s: Vec<(f64, f64)> = integral.iter().map(|(t, _, w)| (*t, *w)).collect();
+    let labelled: Vec<(&str, &[(f64, f64)])> = curves
+        .iter()
+        .map(|(n, c)| (n.as_str(), c.as_slice()))
+        .collect();
     files.extend(both!(out, "omega_add", (1000, 400), |root| {
-        two_series(
+        series(
             root,
             "Additional wheel speed ω_add and its time integral",
             "rad/s, rad",
             t_end,
             (lo - 0.1, hi + 0.1),
-            [
-                ("∫ω_add dt (rad)", &integral_rad),
-                ("ω_add (rad/s)", &omega_rad_s),
-            ],
+            &labelled,
         )
     }));
+
+    // The position loop's estimate of the body's lag against the plant's ground truth.
+    if looped {
+        let body: std::collections::HashMap<u64, f64> =
+            truth.iter().map(|g| (g.header.tick, g.head_s_m)).collect();
+        let (mut estimated, mut actual) = (vec![], vec![]);
+        for p in plans.iter().filter(|p| p.position.source != 0) {
+            let r = &p.position;
+            estimated.push((t_of(p.header.tick), r.lag_m * 1e3));
+            if let Some(b) = body.get(&r.servo_tick) {
+                actual.push((t_of(p.header.tick), (r.plan_head_s_m - b) * 1e3));
+            }
+        }
+        let (lo, hi) = estimated
+            .iter()
+            .chain(&actual)
+            .fold((0.0f64, 0.0f64), |(lo, hi), (_, v)| {
+                (lo.min(*v), hi.max(*v))
+            });
+        files.extend(both!(out, "position", (1000, 400), |root| {
+            series(
+                root,
+                "The body's lag behind its plan: the position loop's estimate and the plant's truth",
+                "mm",
+                t_end,
+                (lo - 1.0, hi + 1.0),
+                &[("estimated (mm)", &estimated), ("ground truth (mm)", &actual)],
+            )
+        }));
+    }
 
     // Joint-angle targets.
     if let Some(first) = targets.first() {
@@ -311,7 +361,7 @@ pub fn run_figures(log: &Path, out: &Path, font_path: Option<&Path>) -> Result<V
 
     // Tracking error and penetration (simulator ground truth).
     if !truth.is_empty() {
-        let series: Vec<(f64, f64, f64)> = truth
+        let rows: Vec<(f64, f64, f64)> = truth
             .iter()
             .map(|g| {
                 let pen = g.penetration_m[..g.units as usize]
@@ -321,18 +371,18 @@ pub fn run_figures(log: &Path, out: &Path, font_path: Option<&Path>) -> Result<V
                 (t_of(g.header.tick), g.tracking_error_m * 1e3, pen * 1e3)
             })
             .collect();
-        let hi = series.iter().fold(1.0f64, |h, (_, a, b)| h.max(*a).max(*b));
-        let lo = series.iter().fold(0.0f64, |l, (_, _, b)| l.min(*b));
-        let tracking_mm: Vec<(f64, f64)> = series.iter().map(|(t, a, _)| (*t, *a)).collect();
-        let penetration_mm: Vec<(f64, f64)> = series.iter().map(|(t, _, b)| (*t, *b)).collect();
+        let hi = rows.iter().fold(1.0f64, |h, (_, a, b)| h.max(*a).max(*b));
+        let lo = rows.iter().fold(0.0f64, |l, (_, _, b)| l.min(*b));
+        let tracking_mm: Vec<(f64, f64)> = rows.iter().map(|(t, a, _)| (*t, *a)).collect();
+        let penetration_mm: Vec<(f64, f64)> = rows.iter().map(|(t, _, b)| (*t, *b)).collect();
         files.extend(both!(out, "tracking", (1000, 400), |root| {
-            two_series(
+            series(
                 root,
                 "Tracking error of normal-mode joints and worst wheel penetration",
                 "mm",
                 t_end,
                 (lo - 1.0, hi * 1.1),
-                [
+                &[
                     ("tracking error (mm)", &tracking_mm),
                     (
                         "worst penetration (mm; negative: clearance)",
