@@ -430,7 +430,8 @@ mod robot_status_tests {
     use super::*;
     use pipesnake_types::messages::ServoReading;
 
-    fn state(tick: u64) -> ServoState {
+    /// Every servo of an 11-unit robot present, torque on, answering; applied `tick`.
+    pub(super) fn state(tick: u64) -> ServoState {
         let r = ServoReading {
             present: 1,
             torque_on: 1,
@@ -504,7 +505,6 @@ mod robot_status_tests {
 mod position_loop_tests {
     use super::*;
     use pipesnake_control::joints::targets;
-    use pipesnake_types::messages::ServoReading;
     use pipesnake_types::scenario::Scenario;
 
     /// A servo state at `plan`'s tick whose joints read the posture of a body `lag_m` behind it.
@@ -519,23 +519,11 @@ mod position_loop_tests {
             &at,
             &RobotParams::default(),
         );
-        let r = ServoReading {
-            present: 1,
-            torque_on: 1,
-            ..Default::default()
-        };
-        let mut s = ServoState {
-            units: 11,
-            yaw: [r; MAX_UNITS],
-            pitch: [r; MAX_UNITS],
-            wheel: [r; MAX_UNITS],
-            ..Default::default()
-        };
+        let mut s = super::robot_status_tests::state(planner.plan().tick);
         for u in 0..11 {
             s.yaw[u].position_rad = t.yaw_rad[u];
             s.pitch[u].position_rad = t.pitch_rad[u];
         }
-        s.header.tick = planner.plan().tick;
         s.header.stamp_ns = stamp_ns;
         s
     }
