@@ -381,23 +381,19 @@ impl Planner {
         msg
     }
 
-    /// Writes the resumable state (atomically: write then rename).
-    pub fn save(&self, path: &Path, msg: &Plan) -> Result<(), Error> {
+    /// The resumable state after the plan `msg`, as the state file holds it (written off the
+    /// tick by the process's `StateSaver`, atomically: a temporary file, then a rename).
+    pub fn state_bytes(&self, msg: &Plan) -> Result<Vec<u8>, Error> {
         let state = SavedState {
             route_end_s_m: self.designed.end_s_m,
             segments: self.designed.curve.segments().len(),
             plan: *msg,
         };
-        let tmp = path.with_extension("tmp");
-        let bytes = serde_json::to_vec(&state).map_err(Error::failed)?;
-        std::fs::write(&tmp, bytes)
-            .map_err(|e| Error::Failed(format!("writing {}: {e}", tmp.display())))?;
-        std::fs::rename(&tmp, path)
-            .map_err(|e| Error::Failed(format!("renaming to {}: {e}", path.display())))
+        serde_json::to_vec(&state).map_err(Error::failed)
     }
 }
 
-/// Reads a state file written by [`Planner::save`] for this route; `None` if there is none or it
+/// Reads a state file of [`Planner::state_bytes`] for this route; `None` if there is none or it
 /// belongs to another route (said in the log).
 pub fn load_state(path: &Path, designed: &DesignedRoute) -> Option<scheduler::Plan> {
     let bytes = std::fs::read(path).ok()?;

@@ -5,13 +5,15 @@
 use crate::{load_state, robot_status, Planner, Servos};
 use iceoryx2::service::Service;
 use pipesnake_runtime::clock::Ticker;
+use pipesnake_runtime::saver::StateSaver;
 use pipesnake_runtime::{Context, Error, Process, Pub, Sub, Vitals};
 use pipesnake_types::codes::{HoldReason, ProcessKind, ProcessState};
 use pipesnake_types::messages::{OperatorCommand, Plan, ServoState, TargetCurve};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Saved state this many ticks behind what the robot already did is still resumed from: the
-/// planner saves after it publishes, so a kill in between leaves the file one tick behind.
+/// planner saves after it publishes, off the tick (its [`StateSaver`]), so a kill leaves the
+/// file a tick or two behind. A file further behind (a disk that stalled or fails) is refused.
 pub const RESUME_TOLERANCE_TICKS: u64 = 2;
 
 /// The tick of the joint targets the servos last applied, from the newest servo state on the
@@ -80,12 +82,12 @@ pub struct PlannerProcess<S: Service> {
     /// Servo state older than this is blind: the operator's deadline, but never under
     /// [`MIN_SERVO_DEADLINE_NS`] of wall time.
     servo_deadline_ns: u64,
-    state_file: Option<PathBuf>,
+    saver: Option<StateSaver>,
     last_op: Option<(OperatorCommand, u64)>,
     last_servo: Option<(ServoState, u64)>,
     last_plan: Plan,
     faults: u64,
-    /// The tick since which saving the state fails.
+    /// The tick since which saving the state fails (as the saver last reported it).
     state_failing: Option<u64>,
     rate_hz: f64,
     scenario: String,
@@ -144,7 +146,13 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             servo_deadline_ns: c
                 .wall_ns(c.planner.operator_deadline_s)
                 .max(MIN_SERVO_DEADLINE_NS),
-            state_file: c.planner.state_file.clone(),
+            saver: c
+                .planner
+                .state_file
+                .as_deref()
+                .map(StateSaver::new)
+                .transpose()
+                .map_err(|e| Error::Failed(format!("starting the state file's writer: {e}")))?,
             last_op: None,
             last_servo: None,
             last_plan: Plan::default(),
@@ -201,20 +209,27 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
         msg.deadline_ns = now;
         self.plans.send(&msg)?;
         self.curves.update_connections()?;
-        if let Some(path) = &self.state_file {
-            match self.planner.save(path, &msg) {
+        if let Some(saver) = &self.saver {
+            match self.planner.state_bytes(&msg) {
+                Ok(bytes) => saver.offer(msg.header.tick, bytes),
                 Err(e) => {
+                    self.faults += 1;
+                    tracing::error!(
+                        tick = msg.header.tick,
+                        "the planner state cannot be encoded: {e}"
+                    );
+                }
+            }
+            match saver.status().failing {
+                Some((since, e)) => {
                     // Counted every tick (the run fails on it), said once per stretch.
                     self.faults += 1;
                     if self.state_failing.is_none() {
-                        tracing::error!(
-                            tick = msg.header.tick,
-                            "the planner state is no longer saved: {e}"
-                        );
+                        tracing::error!(since, "the planner state is no longer saved: {e}");
                     }
-                    self.state_failing.get_or_insert(msg.header.tick);
+                    self.state_failing = Some(since);
                 }
-                Ok(()) => {
+                None => {
                     if let Some(since) = self.state_failing.take() {
                         tracing::warn!(
                             since,

@@ -83,22 +83,11 @@ impl ServoBackend for Plant {
 pub struct Simulator<S: Service> {
     servo: ServoLoop<Plant, S>,
     scenario: String,
-    state_file: Option<std::path::PathBuf>,
-    saved_tick: Option<u64>,
+    /// The plant's state file, written off the tick.
+    saver: Option<pipesnake_runtime::saver::StateSaver>,
+    /// The plan tick last offered to the saver.
+    offered_tick: Option<u64>,
     save_failing: bool,
-}
-
-/// Saves `plan` at `path` atomically (a temporary file renamed over it).
-fn save_plan(
-    path: &std::path::Path,
-    plan: &pipesnake_types::messages::Plan,
-) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(
-        &tmp,
-        serde_json::to_vec(plan).map_err(std::io::Error::other)?,
-    )?;
-    std::fs::rename(&tmp, path)
 }
 
 /// The plan a previous plant saved, if there is a usable one.
@@ -221,8 +210,14 @@ impl<S: Service> Process<S> for Simulator<S> {
         Ok(Simulator {
             servo: ServoLoop::new(ctx, sim, limits, Pacing::Ticker)?,
             scenario: scenario.scenario.name,
-            state_file: c.simulator.state_file.clone(),
-            saved_tick: None,
+            saver: c
+                .simulator
+                .state_file
+                .as_deref()
+                .map(pipesnake_runtime::saver::StateSaver::new)
+                .transpose()
+                .map_err(|e| Error::Failed(format!("starting the state file's writer: {e}")))?,
+            offered_tick: None,
             save_failing: false,
         })
     }
@@ -233,18 +228,22 @@ impl<S: Service> Process<S> for Simulator<S> {
 
     fn step(&mut self, _: &Context<S>) -> Result<(), Error> {
         self.servo.step()?;
-        if let (Some(path), Some(p)) = (&self.state_file, self.servo.backend().placed_with()) {
-            if self.saved_tick != Some(p.header.tick) {
-                self.saved_tick = Some(p.header.tick);
-                if let Err(e) = save_plan(path, &p) {
-                    // The plant's memory, not the robot's safety: said once per stretch.
-                    if !self.save_failing {
-                        tracing::error!("the plant state is no longer saved: {e}");
-                    }
-                    self.save_failing = true;
-                } else {
-                    self.save_failing = false;
+        if let (Some(saver), Some(p)) = (&self.saver, self.servo.backend().placed_with()) {
+            if self.offered_tick != Some(p.header.tick) {
+                self.offered_tick = Some(p.header.tick);
+                match serde_json::to_vec(&p) {
+                    Ok(bytes) => saver.offer(p.header.tick, bytes),
+                    Err(e) => tracing::error!("the plant state cannot be encoded: {e}"),
                 }
+            }
+            // The plant's memory, not the robot's safety: said once per stretch.
+            match saver.status().failing {
+                Some((_, e)) if !self.save_failing => {
+                    tracing::error!("the plant state is no longer saved: {e}");
+                    self.save_failing = true;
+                }
+                None => self.save_failing = false,
+                Some(_) => {}
             }
         }
         Ok(())
