@@ -10,31 +10,37 @@
 //!
 //! * **Posture** ([`posture_lag`]). Inside a bend the shape of the body is a signature of where
 //!   it is: the joints the pipe bends follow the curve at the body's own arcs, not the plan's.
-//!   The present joint angles are fitted against the joint angles the fit gives with the plan's
-//!   head shifted back by Δ (the plan those angles were commanded from: same modes and lengths):
+//!   The present angles of the joints of normal-mode modules ([`signature_joints`]: a braced
+//!   module's angles are the pipe's, pressed) are fitted against the angles the fit gives with
+//!   the plan's head shifted back by Δ (the plan those angles were commanded from: same modes
+//!   and lengths):
 //!
 //!   ```text
 //!     Δ̂ = argmin_Δ Σ_joints (q_measured − q(s_h − Δ))²,   Δ ∈ [−LAG_RANGE_M, LAG_RANGE_M]
 //!   ```
 //!
 //!   by a grid of `GRID_POINTS` then a golden-section search on the best cell (bounded work,
-//!   bit-identical for identical inputs). Its standard deviation from the readings' quantisation
-//!   (σ_q = resolution / √12 per joint) is σ_Δ = σ_q / √(Σ (∂q/∂Δ)²): where the curve is straight
-//!   under every joint ∂q/∂Δ = 0, σ_Δ = ∞ and the posture says nothing (honestly: no signature).
-//!   A fit is not used either when the grid has other lags more than a cell away whose cost is
-//!   within [`AMBIGUITY_STEPS2`] quantisation variances of the best (a flat stretch: the joints
-//!   that would show the shift sit on straight curve for a range of lags), nor when its residual
-//!   is larger than the readings can explain (the body is stuck or the model does not describe
-//!   it).
-//! * **Odometry** ([`Estimator`]). Without a posture fix the last lag is carried on by the plan's
-//!   head motion minus what the braced modules' rear-end wheels rolled (r Δθ plus the length
-//!   changes of the modules ahead). Encoders before a slipping belt count the motor, not the
-//!   wheel, so odometry alone cannot see belt slip: the estimator learns the slip ratio ŝ from
-//!   successive posture fixes (the body's motion between them against what odometry counted,
-//!   at least [`SLIP_BASELINE_M`] apart, smoothed by [`SLIP_SMOOTHING`]) and carries the lag on
-//!   by the plan's motion minus (1 − ŝ) of the odometry. Its σ grows by [`ODOMETRY_DRIFT`] of the
-//!   distance rolled (how far the slip may wander from what was learned), and past
-//!   [`MAX_SIGMA_M`] the estimate is lost.
+//!   bit-identical for identical inputs). Its standard deviation is the least-squares one,
+//!   σ_Δ = σ_r / √(Σ (∂q/∂Δ)²), σ_r the RMS residual (never under the quantisation's σ_q =
+//!   resolution / √12): where the curve is straight under every joint ∂q/∂Δ = 0, σ_Δ = ∞ and the
+//!   posture says nothing (honestly: no signature). A fit is not used either when the grid has
+//!   other lags more than a cell away whose cost is within [`AMBIGUITY_STEPS2`] σ_r² of the best
+//!   (a flat stretch), nor when its residual exceeds [`MAX_RESIDUAL_RAD`] (the body is stuck or
+//!   the model does not describe it). On the kinematic plant the joints take the pipe's posture
+//!   exactly (σ_r = σ_q, σ_Δ ~0.2 mm). Real joints are stiff servos: the body keeps most of its
+//!   commanded shape and the pipe presses it part of the way to its own, so on the physics plant
+//!   the fit finds Δ with ~7–12 mm scatter (σ_r 0.04–0.15 rad); a fit with the joints' share of
+//!   the pipe's posture free as well was worse (28 mm: for small Δ that share and Δ are one
+//!   product), so the model stays the conforming one and the scatter is σ_Δ's.
+//! * **Odometry and the filter** ([`Estimator`]). Between fixes the lag is carried on by the
+//!   plan's head motion minus what the braced modules' rear-end wheels rolled (r Δθ plus the
+//!   length changes of the modules ahead). Encoders before a slipping belt count the motor, not
+//!   the wheel, so odometry alone cannot see belt slip: a Kalman filter on (Δ, ŝ) carries the lag
+//!   by the plan's motion minus (1 − ŝ) of the odometry and corrects both with each posture fix
+//!   (its variance inflated by [`FIX_CORRELATION`]: successive fixes share their errors), so the
+//!   slip ratio is learned in the bends and carried through the straights. The lag's σ grows
+//!   there with the slip ratio's own σ times the distance (and [`ODOMETRY_NOISE_M_PER_SQRT_M`]);
+//!   past [`MAX_SIGMA_M`] the estimate is lost.
 //!
 //! # The loop ([`PositionLoop`])
 //! The learned slip ratio feeds forward what the belts will lose at the head speed ṡ_h the plan
@@ -66,21 +72,28 @@ pub const GRID_POINTS: usize = 81;
 pub const GOLDEN_ITERATIONS: usize = 28;
 /// A posture fix with σ above this, m, is not used (the curve under the joints is too straight
 /// to say where the body is).
-pub const MAX_POSTURE_SIGMA_M: f64 = 0.002;
-/// A posture fix whose RMS residual exceeds this many quantisation steps is not used (the joints
-/// are not where any shift of the plan puts them).
-pub const MAX_RESIDUAL_STEPS: f64 = 4.0;
-/// Grid lags whose cost is within this many σ_q² of the best are indistinguishable from it (a
-/// shift that moves one joint by 3σ_q is seen).
+pub const MAX_POSTURE_SIGMA_M: f64 = 0.02;
+/// A posture fix whose RMS residual exceeds this, rad, is not used: the joints are not where any
+/// shift of the plan puts them (a body stuck, or forces the fit does not describe). On the
+/// physics plant residuals of a good fix are 0.04–0.15 rad (joints pressed off their goals by
+/// the pipe; its 95th percentile 0.19 rad in case 1), on the kinematic plant the quantisation's.
+pub const MAX_RESIDUAL_RAD: f64 = 0.2;
+/// Grid lags whose cost is within this many σ_r² of the best are indistinguishable from it (a
+/// shift that moves one joint by 3σ_r is seen).
 pub const AMBIGUITY_STEPS2: f64 = 9.0;
+/// Consecutive posture fixes are not independent (the same joints, a few millimetres further
+/// along the same bend, with the same forces on them): each is weighted as this many fixes'
+/// worth of one, its variance multiplied by it (about the fixes of 5 mm of travel at 0.05 m/s).
+pub const FIX_CORRELATION: f64 = 10.0;
 
-/// Odometry's σ grows by this fraction of the distance the wheels rolled: how far the belts'
-/// slip may wander from the ratio learned in the bends.
-pub const ODOMETRY_DRIFT: f64 = 0.02;
-/// The least odometry, m, between two posture fixes that a slip ratio is learned from.
-pub const SLIP_BASELINE_M: f64 = 0.02;
-/// Weight of each new slip-ratio sample in the learned ratio.
-pub const SLIP_SMOOTHING: f64 = 0.3;
+/// Random walk of odometry against the body, m per √m rolled (wheel radius, the wall's
+/// unevenness): the carried lag's variance grows by this² per metre beyond what the slip ratio's
+/// own uncertainty adds.
+pub const ODOMETRY_NOISE_M_PER_SQRT_M: f64 = 0.005;
+/// Random walk of the belts' slip ratio, per √m rolled: how fast what was learned goes stale.
+pub const SLIP_WANDER_PER_SQRT_M: f64 = 0.02;
+/// σ of the slip ratio before anything was learned.
+pub const SLIP_PRIOR_SIGMA: f64 = 0.3;
 /// An estimate with σ above this, m, is lost.
 pub const MAX_SIGMA_M: f64 = 0.05;
 
@@ -112,15 +125,47 @@ pub struct PostureFit {
 }
 
 impl PostureFit {
-    /// Whether the fix is good enough to use, for readings of resolution `resolution_rad`.
-    pub fn usable(&self, resolution_rad: f64) -> bool {
+    /// Whether the fix is good enough to use.
+    pub fn usable(&self) -> bool {
         self.sigma_m <= MAX_POSTURE_SIGMA_M
             && self.ambiguity_m <= 2.0 * 2.0 * LAG_RANGE_M / (GRID_POINTS - 1) as f64
-            && self.residual_rad <= MAX_RESIDUAL_STEPS * resolution_rad
+            && self.residual_rad <= MAX_RESIDUAL_RAD
     }
 }
 
-/// Σ (q_measured − q(s_h − Δ))² over the n yaw and n − 1 pitch joints.
+/// The joints that carry a posture signature in `plan`: those of the modules in normal mode
+/// (module j, 1-based, holds yaw joints 2j and 2j + 1 and pitch joints 2j − 1, 2j, 2j + 1, its
+/// end pitch joints shared with its neighbours). Left out: the joints inside braced modules,
+/// whose angles are the pipe's across the zigzag wherever the body is on the curve (the press:
+/// on the physics plant they sit ~40 mrad off their goals by design); those inside transitioning
+/// modules, set by the transition; and the head unit's (yaw 1, pitch 1 on its own side), which
+/// on the kinematic plant would give the first fix earlier (35 against 45 mm of lag in case 1)
+/// but on the physics plant hold their commanded angles, one joint alone, and taught the
+/// estimator a slip ratio of 0.58 for 0.2 in the first 20 cm of case 1. Bit u of the first mask
+/// is yaw joint u + 1, of the second pitch joint u + 1.
+pub fn signature_joints(plan: &Plan, units: usize) -> (u32, u32) {
+    let normal = |j: usize| j >= 1 && j <= plan.modules && plan.mode[j - 1] == Mode::Normal;
+    let (mut yaw, mut pitch) = (0u32, 0u32);
+    for u in 1..=units {
+        if u >= 2 && normal(u / 2) {
+            yaw |= 1 << (u - 1);
+        }
+        if u < units {
+            let ok = if u % 2 == 0 {
+                normal(u / 2)
+            } else {
+                let (before, after) = ((u - 1) / 2, (u + 1) / 2);
+                normal(before) || normal(after)
+            };
+            if ok {
+                pitch |= 1 << (u - 1);
+            }
+        }
+    }
+    (yaw, pitch)
+}
+
+/// Σ (q_measured − q(s_h − Δ))² over the joints of the masks ([`signature_joints`]).
 #[allow(clippy::too_many_arguments)]
 fn cost(
     fit: Fit,
@@ -130,14 +175,17 @@ fn cost(
     robot: &RobotParams,
     yaw_rad: &[f64],
     pitch_rad: &[f64],
+    mask: (u32, u32),
     lag_m: f64,
 ) -> f64 {
     let q = model(fit, curve, offset_m, plan, robot, lag_m);
     let n = robot.units();
     let mut sum = 0.0;
     for u in 0..n {
-        sum += (yaw_rad[u] - q.0[u]).powi(2);
-        if u + 1 < n {
+        if mask.0 & (1 << u) != 0 {
+            sum += (yaw_rad[u] - q.0[u]).powi(2);
+        }
+        if u + 1 < n && mask.1 & (1 << u) != 0 {
             sum += (pitch_rad[u] - q.1[u]).powi(2);
         }
     }
@@ -174,6 +222,9 @@ pub fn posture_lag(
     pitch_rad: &[f64],
     resolution_rad: f64,
 ) -> PostureFit {
+    let n = robot.units();
+    let mask = signature_joints(plan, n);
+    let used = (mask.0.count_ones() + mask.1.count_ones()) as usize;
     let j = |lag_m: f64| {
         cost(
             fit,
@@ -183,6 +234,7 @@ pub fn posture_lag(
             robot,
             yaw_rad,
             pitch_rad,
+            mask,
             lag_m,
         )
     };
@@ -196,8 +248,10 @@ pub fn posture_lag(
             (best, best_cost) = (k, *g);
         }
     }
+    // The readings' scatter about the fit: the residual, but never under the quantisation's.
     let sigma_q = resolution_rad / 12f64.sqrt();
-    let level = best_cost + AMBIGUITY_STEPS2 * sigma_q * sigma_q;
+    let sigma_r = (best_cost / used.max(1) as f64).sqrt().max(sigma_q);
+    let level = best_cost + AMBIGUITY_STEPS2 * sigma_r * sigma_r;
     let (mut lo, mut hi) = (best, best);
     for (k, g) in grid.iter().enumerate() {
         if *g <= level {
@@ -239,14 +293,16 @@ pub fn posture_lag(
         model(fit, curve, contact_offset_m, plan, robot, lag_m + h),
         model(fit, curve, contact_offset_m, plan, robot, lag_m - h),
     );
-    let n = robot.units();
     let mut s = 0.0;
     for u in 0..n {
-        s += ((up.0[u] - down.0[u]) / (2.0 * h)).powi(2);
-        if u + 1 < n {
+        if mask.0 & (1 << u) != 0 {
+            s += ((up.0[u] - down.0[u]) / (2.0 * h)).powi(2);
+        }
+        if u + 1 < n && mask.1 & (1 << u) != 0 {
             s += ((up.1[u] - down.1[u]) / (2.0 * h)).powi(2);
         }
     }
+    let residual_rad = (c / used.max(1) as f64).sqrt();
     PostureFit {
         // A best at the grid's edge is no minimum: the lag may lie beyond the range.
         ambiguity_m: if best == 0 || best == GRID_POINTS - 1 {
@@ -256,11 +312,11 @@ pub fn posture_lag(
         },
         lag_m,
         sigma_m: if s > 0.0 {
-            sigma_q / s.sqrt()
+            residual_rad.max(sigma_q) / s.sqrt()
         } else {
             f64::INFINITY
         },
-        residual_rad: (c / (2 * n - 1) as f64).sqrt(),
+        residual_rad,
     }
 }
 
@@ -303,21 +359,33 @@ impl Estimate {
     }
 }
 
-/// The estimator's state between servo cycles: the last estimate and the readings odometry
-/// differences against.
+/// The estimator's state between servo cycles: a Kalman filter on x = (Δ, ŝ), the lag and the
+/// belts' slip ratio, and the readings odometry differences against (module docs).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Estimator {
+    /// The previous reading's estimate, wheel angles and module lengths.
     last: Option<(Estimate, [f64; MAX_UNITS], [f64; MAX_MODULES])>,
-    /// Odometry counted since the start, m.
-    odometry_m: f64,
-    /// The body's head arc and the odometry at the posture fix the slip ratio is learned from.
-    anchor: Option<(f64, f64)>,
-    slip_ratio: f64,
+    /// x̂ = (Δ, ŝ) and its covariance P; `None` until the first posture fix (and after a reset,
+    /// which keeps what was learned of ŝ in `slip`).
+    filter: Option<([f64; 2], [[f64; 2]; 2])>,
+    /// ŝ and its variance, kept across resets.
+    slip: Option<(f64, f64)>,
 }
 
 impl Estimator {
-    /// The estimate from `m`, the robot's geometry `robot`, on `curve` under `fit`. A posture
-    /// fix when the posture has one; else the last estimate carried on by odometry; else none.
+    /// The estimate from `m`, the robot's geometry `robot`, on `curve` under `fit`.
+    ///
+    /// Each reading first carries x̂ on by odometry (the predict step):
+    ///
+    /// ```text
+    ///   Δ⁻ = Δ + δs_h − (1 − ŝ) δo,   F = [[1, δo], [0, 1]],
+    ///   P⁻ = F P Fᵀ + diag(ODOMETRY_NOISE² |δo|, SLIP_WANDER² |δo|)
+    /// ```
+    ///
+    /// with δs_h the plan's head motion and δo the odometry since the last reading; then a usable
+    /// posture fix z = Δ̂ with variance R = FIX_CORRELATION σ_fix² corrects it (the update step:
+    /// K = P⁻Hᵀ/(H P⁻ Hᵀ + R), H = [1, 0]). The first fix starts the filter at Δ = z. With σ_Δ =
+    /// √P₀₀ above [`MAX_SIGMA_M`] the estimate is lost (the filter runs on; a fix revives it).
     pub fn update(
         &mut self,
         fit: Fit,
@@ -339,63 +407,79 @@ impl Estimator {
         let n = robot.units();
         let mut wheels = [0.0; MAX_UNITS];
         wheels[..n].copy_from_slice(&m.wheel_rad[..n]);
-        let rolled_m = match &self.last {
-            Some((_, prev_wheels, prev_lengths)) => {
-                odometry_m(m.plan, robot, &wheels, prev_wheels, prev_lengths)
-            }
-            None => 0.0,
+        let (rolled_m, plan_motion_m) = match &self.last {
+            Some((prev, prev_wheels, prev_lengths)) => (
+                odometry_m(m.plan, robot, &wheels, prev_wheels, prev_lengths),
+                m.plan.head_s_m - prev.plan_head_s_m,
+            ),
+            None => (0.0, 0.0),
         };
-        self.odometry_m += rolled_m;
-        let none = Estimate {
-            plan_head_s_m: m.plan.head_s_m,
-            residual_rad: fix.residual_rad,
-            slip_ratio: self.slip_ratio,
-            ..Default::default()
-        };
-        let est = if fix.usable(m.resolution_rad) {
-            let body_m = m.plan.head_s_m - fix.lag_m;
-            match self.anchor {
-                Some((body0, odo0)) if self.odometry_m - odo0 >= SLIP_BASELINE_M => {
-                    let ratio = (1.0 - (body_m - body0) / (self.odometry_m - odo0)).clamp(0.0, 0.9);
-                    self.slip_ratio += SLIP_SMOOTHING * (ratio - self.slip_ratio);
-                    self.anchor = Some((body_m, self.odometry_m));
+        // Predict.
+        if let Some((x, p)) = &mut self.filter {
+            let d = rolled_m;
+            x[0] += plan_motion_m - (1.0 - x[1]) * d;
+            let p00 = p[0][0] + 2.0 * d * p[0][1] + d * d * p[1][1];
+            let p01 = p[0][1] + d * p[1][1];
+            *p = [
+                [p00 + ODOMETRY_NOISE_M_PER_SQRT_M.powi(2) * d.abs(), p01],
+                [p01, p[1][1] + SLIP_WANDER_PER_SQRT_M.powi(2) * d.abs()],
+            ];
+        }
+        // Correct.
+        let used = fix.usable();
+        if used {
+            let r = FIX_CORRELATION * fix.sigma_m * fix.sigma_m;
+            match &mut self.filter {
+                None => {
+                    let (slip, var) = self.slip.unwrap_or((0.0, SLIP_PRIOR_SIGMA.powi(2)));
+                    self.filter = Some(([fix.lag_m, slip], [[r, 0.0], [0.0, var]]));
                 }
-                Some(_) => {}
-                None => self.anchor = Some((body_m, self.odometry_m)),
+                Some((x, p)) => {
+                    let s = p[0][0] + r;
+                    let k = [p[0][0] / s, p[1][0] / s];
+                    let y = fix.lag_m - x[0];
+                    x[0] += k[0] * y;
+                    x[1] = (x[1] + k[1] * y).clamp(0.0, 0.9);
+                    let row = p[0];
+                    *p = [
+                        [p[0][0] - k[0] * row[0], p[0][1] - k[0] * row[1]],
+                        [p[1][0] - k[1] * row[0], p[1][1] - k[1] * row[1]],
+                    ];
+                }
             }
-            Estimate {
+        }
+        if let Some((x, p)) = &self.filter {
+            self.slip = Some((x[1], p[1][1]));
+        }
+        let est = match &self.filter {
+            Some((x, p)) if p[0][0] <= MAX_SIGMA_M * MAX_SIGMA_M => Estimate {
                 plan_head_s_m: m.plan.head_s_m,
-                lag_m: fix.lag_m,
-                sigma_m: fix.sigma_m,
+                lag_m: x[0],
+                sigma_m: p[0][0].sqrt(),
                 residual_rad: fix.residual_rad,
-                source: Source::Posture,
-                slip_ratio: self.slip_ratio,
-            }
-        } else if let Some((prev, _, _)) = self.last.filter(|(e, _, _)| e.source != Source::None) {
-            let plan_motion_m = m.plan.head_s_m - prev.plan_head_s_m;
-            let sigma_m = prev.sigma_m + ODOMETRY_DRIFT * rolled_m.abs();
-            if sigma_m > MAX_SIGMA_M {
-                none
-            } else {
-                Estimate {
-                    lag_m: prev.lag_m + plan_motion_m - (1.0 - self.slip_ratio) * rolled_m,
-                    sigma_m,
-                    source: Source::Odometry,
-                    ..none
-                }
-            }
-        } else {
-            none
+                source: if used {
+                    Source::Posture
+                } else {
+                    Source::Odometry
+                },
+                slip_ratio: x[1],
+            },
+            _ => Estimate {
+                plan_head_s_m: m.plan.head_s_m,
+                residual_rad: fix.residual_rad,
+                slip_ratio: self.slip.map_or(0.0, |(s, _)| s),
+                ..Default::default()
+            },
         };
         self.last = Some((est, wheels, m.plan.length_m));
         est
     }
 
     /// Forgets the estimate (the servo state went stale: what follows is not continuous with
-    /// it); keeps the learned slip ratio.
+    /// it); keeps the learned slip ratio and its variance.
     pub fn reset(&mut self) {
         self.last = None;
-        self.anchor = None;
+        self.filter = None;
     }
 }
 

@@ -77,7 +77,7 @@ fn the_posture_finds_a_known_lag_in_the_bend_and_admits_none_on_the_straight() {
             );
             let bending = plan.mode[..plan.modules].contains(&Mode::Normal);
             in_bend += bending as usize;
-            if f.usable(RESOLUTION_RAD) {
+            if f.usable() {
                 fixes += 1;
                 // Within 3σ of the truth (σ from the quantisation of the readings).
                 let err = (f.lag_m - lag).abs();
@@ -113,10 +113,7 @@ fn the_posture_finds_a_known_lag_in_the_bend_and_admits_none_on_the_straight() {
         &pitch,
         RESOLUTION_RAD,
     );
-    assert!(
-        f.sigma_m > MAX_POSTURE_SIGMA_M && !f.usable(RESOLUTION_RAD),
-        "{f:?}"
-    );
+    assert!(f.sigma_m > MAX_POSTURE_SIGMA_M && !f.usable(), "{f:?}");
 }
 
 #[test]
