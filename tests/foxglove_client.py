@@ -81,7 +81,7 @@ async def main():
                 published = True
                 await ws.send(json.dumps({"op": "advertise", "channels": [
                     {"id": 7, "topic": "operator", "encoding": "json",
-                     "schemaName": "pipesnake/OperatorCommand/v2"}]}))
+                     "schemaName": "pipesnake/OperatorCommand/v3"}]}))
                 cmd = json.dumps({"enable": 1, "head_speed_m_s": 0.5}).encode()
                 await ws.send(b"\x01" + struct.pack("<I", 7) + cmd)
             if published and out["statuses"] and all(out["received"].get(t) for t in WANT):

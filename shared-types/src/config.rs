@@ -232,6 +232,9 @@ pub struct GamepadConfig {
     pub enable_button: String,
     /// Emergency stop button.
     pub estop_button: String,
+    /// Button whose press switches the position loop on or off (from what
+    /// `[planner.position_loop] enabled` says, until the first press).
+    pub loop_button: String,
     /// Head speed at full deflection, m/s.
     pub max_head_speed_m_s: f64,
     /// ω_add at full deflection, rad/s.
@@ -247,6 +250,7 @@ impl Default for GamepadConfig {
             omega_axis: "RightStickY".into(),
             enable_button: "LeftTrigger".into(),
             estop_button: "East".into(),
+            loop_button: "North".into(),
             max_head_speed_m_s: 0.05,
             max_omega_add_rad_s: 1.0,
             deadzone: 0.08,

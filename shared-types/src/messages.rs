@@ -37,7 +37,7 @@ pub struct Header {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/OperatorCommand/v2")]
+#[type_name("pipesnake/OperatorCommand/v3")]
 pub struct OperatorCommand {
     /// Header; `origin_stamp_ns` equals `stamp_ns` here.
     pub header: Header,
@@ -53,8 +53,11 @@ pub struct OperatorCommand {
     pub source: u8,
     /// 1 when the gamepad is connected (always 1 for the script).
     pub connected: u8,
+    /// The operator's switch of the position loop ([`LoopSwitch`]: 0 as the stack config says,
+    /// 1 on, 2 off); sent with every command, whether the robot moves or not.
+    pub position_loop: u8,
     /// Padding.
-    pub reserved: [u8; 4],
+    pub reserved: [u8; 3],
 }
 
 impl OperatorCommand {
@@ -69,7 +72,7 @@ impl OperatorCommand {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/Plan/v3")]
+#[type_name("pipesnake/Plan/v4")]
 pub struct Plan {
     /// Header; `tick` is the control tick.
     pub header: Header,
@@ -162,8 +165,45 @@ pub struct PositionReport {
     /// 3 no plan for the servo state's tick, 4 no estimate: no posture fix yet or odometry's σ too
     /// large).
     pub lost: u8,
+    /// The operator's switch in force this tick ([`LoopSwitch`]: 0 the stack config's
+    /// `enabled`, 1 on, 2 off).
+    pub switch: u8,
     /// Padding.
-    pub reserved: [u8; 5],
+    pub reserved: [u8; 4],
+}
+
+/// The operator's switch of the position loop (`OperatorCommand::position_loop`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum LoopSwitch {
+    /// As `[planner.position_loop] enabled` says.
+    #[default]
+    Config = 0,
+    /// On, whatever the config says.
+    On = 1,
+    /// Off, whatever the config says.
+    Off = 2,
+}
+
+impl LoopSwitch {
+    /// Decodes the `repr(u8)` value.
+    pub fn from_u8(v: u8) -> Option<LoopSwitch> {
+        match v {
+            0 => Some(LoopSwitch::Config),
+            1 => Some(LoopSwitch::On),
+            2 => Some(LoopSwitch::Off),
+            _ => None,
+        }
+    }
+
+    /// Whether the loop runs under this switch when the config says `enabled`.
+    pub fn on(self, enabled: bool) -> bool {
+        match self {
+            LoopSwitch::Config => enabled,
+            LoopSwitch::On => true,
+            LoopSwitch::Off => false,
+        }
+    }
 }
 
 /// Why the position loop has no estimate (`PositionReport::lost`).

@@ -33,6 +33,23 @@ pub struct OperatorStep {
     /// The emergency stop pressed.
     #[serde(default)]
     pub estop: bool,
+    /// The operator's switch of the position loop from this step on: `"on"`, `"off"`, or left
+    /// out for what the stack config says.
+    #[serde(default)]
+    pub position_loop: ScriptLoopSwitch,
+}
+
+/// A scripted operator's switch of the position loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScriptLoopSwitch {
+    /// As `[planner.position_loop] enabled` says.
+    #[default]
+    Config,
+    /// On.
+    On,
+    /// Off.
+    Off,
 }
 
 fn yes() -> bool {
@@ -56,6 +73,7 @@ impl OperatorScript {
             omega_add_rad_s: 0.0,
             enable: false,
             estop: false,
+            position_loop: ScriptLoopSwitch::Config,
         };
         for s in &self.steps {
             if s.at_s <= t_s {
@@ -248,6 +266,7 @@ head_speed_m_s = 0.05
                     omega_add_rad_s: 0.0,
                     enable: true,
                     estop: false,
+                    position_loop: ScriptLoopSwitch::Config,
                 },
                 OperatorStep {
                     at_s: 5.0,
@@ -255,11 +274,29 @@ head_speed_m_s = 0.05
                     omega_add_rad_s: 0.2,
                     enable: true,
                     estop: false,
+                    position_loop: ScriptLoopSwitch::Off,
                 },
             ],
         };
         assert!(!s.at(0.5).enable);
         assert_eq!(s.at(1.0).head_speed_m_s, 0.05);
+        assert_eq!(s.at(1.0).position_loop, ScriptLoopSwitch::Config);
         assert_eq!(s.at(7.0).omega_add_rad_s, 0.2);
+        assert_eq!(s.at(7.0).position_loop, ScriptLoopSwitch::Off);
+    }
+
+    #[test]
+    fn a_step_switches_the_position_loop_by_name_and_an_unknown_switch_is_named() {
+        let ok: OperatorScript = toml::from_str(
+            "[[steps]]\nat_s = 0.0\nhead_speed_m_s = 0.05\nposition_loop = \"on\"\n",
+        )
+        .unwrap();
+        assert_eq!(ok.steps[0].position_loop, ScriptLoopSwitch::On);
+        let e = toml::from_str::<OperatorScript>(
+            "[[steps]]\nat_s = 0.0\nhead_speed_m_s = 0.05\nposition_loop = \"maybe\"\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("maybe") && e.contains("position_loop"), "{e}");
     }
 }

@@ -10,8 +10,8 @@ pub mod process;
 
 use pipesnake_types::codes::Source;
 use pipesnake_types::config::{FieldError, GamepadConfig};
-use pipesnake_types::messages::OperatorCommand;
-use pipesnake_types::scenario::OperatorScript;
+use pipesnake_types::messages::{LoopSwitch, OperatorCommand};
+use pipesnake_types::scenario::{OperatorScript, ScriptLoopSwitch};
 
 /// One reading of an operator source (already scaled to SI units).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -26,6 +26,8 @@ pub struct Sample {
     pub estop: bool,
     /// The device is there (always true for the script).
     pub connected: bool,
+    /// The operator's switch of the position loop.
+    pub position_loop: LoopSwitch,
 }
 
 /// A source of operator input: a gamepad, a script, a test double.
@@ -46,7 +48,42 @@ pub fn to_command(s: &Sample, source: Source) -> OperatorCommand {
         estop: s.estop as u8,
         source: source as u8,
         connected: s.connected as u8,
+        position_loop: s.position_loop as u8,
         ..Default::default()
+    }
+}
+
+/// The position loop's switch on a gamepad: each press of its button turns the loop the other
+/// way from where it is, starting from the stack config's `enabled`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopToggle {
+    configured_on: bool,
+    state: Option<bool>,
+}
+
+impl LoopToggle {
+    /// Before any press: as the config says (`configured_on`).
+    pub fn new(configured_on: bool) -> LoopToggle {
+        LoopToggle {
+            configured_on,
+            state: None,
+        }
+    }
+
+    /// One press of the button; returns whether the loop is now on.
+    pub fn press(&mut self) -> bool {
+        let on = !self.state.unwrap_or(self.configured_on);
+        self.state = Some(on);
+        on
+    }
+
+    /// The switch to send.
+    pub fn switch(&self) -> LoopSwitch {
+        match self.state {
+            None => LoopSwitch::Config,
+            Some(true) => LoopSwitch::On,
+            Some(false) => LoopSwitch::Off,
+        }
     }
 }
 
@@ -62,6 +99,11 @@ impl OperatorSource for Script {
             enable: st.enable,
             estop: st.estop,
             connected: true,
+            position_loop: match st.position_loop {
+                ScriptLoopSwitch::Config => LoopSwitch::Config,
+                ScriptLoopSwitch::On => LoopSwitch::On,
+                ScriptLoopSwitch::Off => LoopSwitch::Off,
+            },
         }
     }
     fn kind(&self) -> Source {
@@ -76,6 +118,7 @@ pub struct Mapping {
     omega: gilrs::Axis,
     enable: gilrs::Button,
     estop: gilrs::Button,
+    loop_toggle: gilrs::Button,
     max_head_speed_m_s: f64,
     max_omega_add_rad_s: f64,
     deadzone: f64,
@@ -136,6 +179,7 @@ impl Mapping {
             omega: ax("omega_axis", &cfg.omega_axis)?,
             enable: bt("enable_button", &cfg.enable_button)?,
             estop: bt("estop_button", &cfg.estop_button)?,
+            loop_toggle: bt("loop_button", &cfg.loop_button)?,
             max_head_speed_m_s: cfg.max_head_speed_m_s,
             max_omega_add_rad_s: cfg.max_omega_add_rad_s,
             deadzone: cfg.deadzone,
@@ -160,13 +204,16 @@ pub struct Gamepad {
     gilrs: Option<gilrs::Gilrs>,
     mapping: Mapping,
     active: Option<gilrs::GamepadId>,
+    /// The position loop's switch (kept while the gamepad is away: the operator's choice).
+    toggle: LoopToggle,
     /// True while no gamepad is connected.
     pub waiting: bool,
 }
 
 impl Gamepad {
-    /// Opens gilrs (a platform without gamepad support is a warning: no gamepad will appear).
-    pub fn new(mapping: Mapping) -> Gamepad {
+    /// Opens gilrs (a platform without gamepad support is a warning: no gamepad will appear);
+    /// `loop_configured_on` is the stack config's `[planner.position_loop] enabled`.
+    pub fn new(mapping: Mapping, loop_configured_on: bool) -> Gamepad {
         let gilrs = match gilrs::Gilrs::new() {
             Ok(g) => Some(g),
             Err(gilrs::Error::NotImplemented(g)) => {
@@ -182,6 +229,7 @@ impl Gamepad {
             gilrs,
             mapping,
             active: None,
+            toggle: LoopToggle::new(loop_configured_on),
             waiting: true,
         }
     }
@@ -198,6 +246,12 @@ impl OperatorSource for Gamepad {
                     tracing::warn!("gamepad disconnected: zero command until one is back");
                     self.active = None;
                 }
+                gilrs::EventType::ButtonPressed(b, _)
+                    if b == self.mapping.loop_toggle && Some(ev.id) == self.active =>
+                {
+                    let on = self.toggle.press();
+                    tracing::info!(on, "the operator switched the position loop");
+                }
                 _ => {}
             }
         }
@@ -212,7 +266,10 @@ impl OperatorSource for Gamepad {
         }
         let Some(id) = self.active else {
             self.waiting = true;
-            return Sample::default();
+            return Sample {
+                position_loop: self.toggle.switch(),
+                ..Sample::default()
+            };
         };
         self.waiting = false;
         let gp = g.gamepad(id);
@@ -224,6 +281,7 @@ impl OperatorSource for Gamepad {
             enable: gp.is_pressed(self.mapping.enable),
             estop: gp.is_pressed(self.mapping.estop),
             connected: true,
+            position_loop: self.toggle.switch(),
         }
     }
     fn kind(&self) -> Source {
@@ -243,10 +301,13 @@ mod tests {
             enable: true,
             estop: false,
             connected: true,
+            position_loop: LoopSwitch::Off,
         };
         assert_eq!(to_command(&s, Source::Gamepad).head_speed_m_s, 0.05);
         let off = to_command(&Sample { enable: false, ..s }, Source::Gamepad);
         assert_eq!((off.head_speed_m_s, off.omega_add_rad_s), (0.0, 0.0));
+        // The switch goes out whether the robot may move or not.
+        assert_eq!(off.position_loop, LoopSwitch::Off as u8);
         let lost = to_command(
             &Sample {
                 connected: false,
@@ -257,6 +318,19 @@ mod tests {
         assert_eq!((lost.head_speed_m_s, lost.connected), (0.0, 0));
         let stop = to_command(&Sample { estop: true, ..s }, Source::Gamepad);
         assert_eq!((stop.head_speed_m_s, stop.estop), (0.0, 1));
+    }
+
+    #[test]
+    fn the_loop_button_turns_the_loop_the_other_way_from_the_config_on() {
+        let mut t = LoopToggle::new(true);
+        assert_eq!(t.switch(), LoopSwitch::Config);
+        assert!(!t.press());
+        assert_eq!(t.switch(), LoopSwitch::Off);
+        assert!(t.press());
+        assert_eq!(t.switch(), LoopSwitch::On);
+        let mut t = LoopToggle::new(false);
+        assert!(t.press());
+        assert_eq!(t.switch(), LoopSwitch::On);
     }
 
     #[test]

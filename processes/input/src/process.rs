@@ -40,7 +40,7 @@ impl<S: Service> Process<S> for InputProcess<S> {
             InputSource::Gamepad => {
                 let mapping = Mapping::new(&c.input.gamepad)
                     .map_err(|e| Error::config(e.in_file(&ctx.config_path)))?;
-                Box::new(Gamepad::new(mapping))
+                Box::new(Gamepad::new(mapping, c.planner.position_loop.enabled))
             }
         };
         Ok(InputProcess {

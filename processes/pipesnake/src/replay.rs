@@ -253,16 +253,13 @@ fn replan(
         .into_iter()
         .map(|c| (c.header.stamp_ns, c))
         .collect();
-    // The position loop's input: the servo state each plan names by its stamp.
-    let servo_states: HashMap<u64, ServoState> = if cfg.planner.position_loop.enabled {
-        decode::<ServoState>(records, "servo_state")
-            .map_err(|e| anyhow!(e))?
-            .into_iter()
-            .map(|s| (s.header.stamp_ns, s))
-            .collect()
-    } else {
-        HashMap::new()
-    };
+    // The position loop's input: the servo state each plan names by its stamp (the loop may be
+    // on by the operator's switch whatever the config says).
+    let servo_states: HashMap<u64, ServoState> = decode::<ServoState>(records, "servo_state")
+        .map_err(|e| anyhow!(e))?
+        .into_iter()
+        .map(|s| (s.header.stamp_ns, s))
+        .collect();
     let mut planner: Option<Planner> = None;
     let mut previous: Option<&Plan> = None;
     for (k, logged) in plans.iter().enumerate() {

@@ -2,10 +2,12 @@
 //! the fixed control rate, with the safety rules the scheduler itself does not know about — a
 //! stale operator, a released dead-man button, a latched emergency stop or a robot in its safe
 //! state all count as a zero command — and the state file from which a restarted planner resumes
-//! exactly where it was. With `[planner.position_loop] enabled` it also runs the position loop
+//! exactly where it was. With the position loop on (`[planner.position_loop] enabled`, or the
+//! operator's switch in the command, which overrides it) it also runs the loop
 //! (`pipesnake_control::position`): the newest servo state's joint angles and wheel odometry,
 //! against the plan their targets came from, give the body's lag behind the plan, and the loop's
-//! ω_add goes on top of the operator's (or s_h waits for the body).
+//! ω_add goes on top of the operator's (or s_h waits for the body). Switched off, the loop
+//! forgets its estimate and integral: switched on again it starts over from a posture fix.
 
 #![warn(missing_docs)]
 
@@ -22,7 +24,7 @@ use pipesnake_control::MAX_UNITS;
 use pipesnake_runtime::Error;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{
-    LoopLost, OperatorCommand, Plan, PositionReport, ServoState, TargetCurve,
+    LoopLost, LoopSwitch, OperatorCommand, Plan, PositionReport, ServoState, TargetCurve,
 };
 use pipesnake_types::scenario::LoadedScenario;
 use serde::{Deserialize, Serialize};
@@ -43,8 +45,17 @@ pub struct Planner {
     max_head_speed_m_s: f64,
     /// Why the last tick held, for status lines.
     pub last_hold: Hold,
-    /// The position loop, when enabled.
-    position: Option<Position>,
+    /// The position loop's state (kept warm only while it is on).
+    position: Position,
+    /// `[planner.position_loop] enabled`: whether the loop is on while the operator's switch
+    /// says "as configured".
+    loop_configured: bool,
+    /// The operator's switch in force (the last fresh command's).
+    switch: LoopSwitch,
+    /// Whether the loop is on this tick.
+    loop_on: bool,
+    /// An operator command with an unknown switch code was seen (said once).
+    bad_switch_seen: bool,
 }
 
 /// Plans kept for the position loop, by tick: the servo state names the tick of the targets it
@@ -146,7 +157,11 @@ impl Planner {
             max_head_speed_m_s: config.planner.max_head_speed_m_s,
             fit: config.kinematics.fit,
             last_hold: Hold::None,
-            position: config.planner.position_loop.enabled.then(|| {
+            loop_configured: config.planner.position_loop.enabled,
+            switch: LoopSwitch::Config,
+            loop_on: config.planner.position_loop.enabled,
+            bad_switch_seen: false,
+            position: {
                 let c = &config.planner.position_loop;
                 Position {
                     params: LoopParams {
@@ -164,8 +179,40 @@ impl Planner {
                     estimate: None,
                     history: [None; PLAN_HISTORY],
                 }
-            }),
+            },
         })
+    }
+
+    /// Takes the operator's switch from `op` (a stale operator leaves the last one in force) and
+    /// turns the loop on or off; off, it forgets its estimate and integral.
+    fn switch_loop(&mut self, op: Option<&OperatorCommand>) {
+        if let Some(c) = op {
+            self.switch = match LoopSwitch::from_u8(c.position_loop) {
+                Some(s) => s,
+                None => {
+                    if !self.bad_switch_seen {
+                        self.bad_switch_seen = true;
+                        tracing::error!(
+                            code = c.position_loop,
+                            seq = c.header.seq,
+                            "operator command: position_loop is not a switch (0 config, 1 on, 2 off); the loop is off"
+                        );
+                    }
+                    LoopSwitch::Off
+                }
+            };
+        }
+        let on = self.switch.on(self.loop_configured);
+        if on != self.loop_on {
+            tracing::info!(on, switch = ?self.switch, "position loop switched");
+            if !on {
+                let pos = &mut self.position;
+                pos.estimator = Estimator::default();
+                pos.control = PositionLoop::default();
+                pos.estimate = None;
+            }
+            self.loop_on = on;
+        }
     }
 
     /// The position loop's step for this tick on `servos`, the head moving at `head_speed_m_s`
@@ -182,11 +229,14 @@ impl Planner {
     ) -> (f64, bool, PositionReport) {
         let mut report = PositionReport {
             omega_add_operator_rad_s: operator_rad_s,
+            switch: self.switch as u8,
             ..Default::default()
         };
-        let Some(pos) = self.position.as_mut() else {
+        if !self.loop_on {
+            report.state = LoopState::Off as u8;
             return (0.0, false, report);
-        };
+        }
+        let pos = &mut self.position;
         let lost = |why: LoopLost, report: &mut PositionReport| {
             report.state = LoopState::Lost as u8;
             report.lost = why as u8;
@@ -300,6 +350,7 @@ impl Planner {
         servos: Servos<'_>,
     ) -> Plan {
         let robot_ready = robot.is_ok();
+        self.switch_loop(op);
         let mut report = PositionReport::default();
         let (command, hold) = match op {
             None => (Operator::default(), Hold::OperatorStale),
@@ -339,7 +390,7 @@ impl Planner {
             }
         };
         self.last_hold = hold;
-        if hold != Hold::None && self.position.is_some() {
+        if hold != Hold::None {
             report = self.position_step(servos, 0.0, 0.0, false).2;
         }
         let on = FitOn {
@@ -355,9 +406,7 @@ impl Planner {
             &self.designed.regions,
             &self.params,
         );
-        if let Some(pos) = self.position.as_mut() {
-            pos.history[(self.plan.tick % PLAN_HISTORY as u64) as usize] = Some(self.plan);
-        }
+        self.position.history[(self.plan.tick % PLAN_HISTORY as u64) as usize] = Some(self.plan);
         let mut msg = Plan::default();
         msg.set_from_control(&self.plan);
         msg.position = report;
@@ -573,5 +622,55 @@ mod position_loop_tests {
         assert_eq!(plan.position.state, LoopState::Holding as u8);
         assert_eq!(plan.head_s_m, head, "s_h held");
         assert!(plan.position.omega_add_auto_rad_s > 0.0);
+    }
+
+    #[test]
+    fn the_operator_switches_the_loop_off_and_on_whatever_the_config_says() {
+        let mut config = StackConfig::default();
+        config.planner.position_loop.enabled = false;
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../deploy/scenarios/case1.toml");
+        let scenario = Scenario::load(&path, &config.robot).unwrap();
+        let mut planner = Planner::new(&config, &scenario, None).unwrap();
+        let op = |switch: u8| OperatorCommand {
+            head_speed_m_s: 0.05,
+            enable: 1,
+            position_loop: switch,
+            ..Default::default()
+        };
+        while planner.plan().head_s_m < 2.3 {
+            planner.tick(Some(&op(0)), Ok(()), Servos::Absent);
+        }
+        // Off by config: a body 20 mm behind changes nothing.
+        let behind = state(&planner, 0.02, 7);
+        let plan = planner.tick(Some(&op(0)), Ok(()), Servos::Fresh(&behind));
+        assert_eq!(plan.position.state, LoopState::Off as u8);
+        assert_eq!((plan.position.switch, plan.omega_add_rad_s), (0, 0.0));
+        // The operator switches it on: a posture fix and ω_add this very tick.
+        let behind = state(&planner, 0.02, 8);
+        let plan = planner.tick(Some(&op(1)), Ok(()), Servos::Fresh(&behind));
+        let r = plan.position;
+        assert_eq!((r.state, r.switch), (LoopState::Tracking as u8, 1), "{r:?}");
+        assert!(r.omega_add_auto_rad_s > 0.0 && plan.omega_add_rad_s == r.omega_add_auto_rad_s);
+        // A stale operator leaves the switch where it was (and the robot holds).
+        let plan = planner.tick(None, Ok(()), Servos::Fresh(&behind));
+        assert_eq!(plan.position.switch, 1);
+        // Off again: no ω_add of its own, and the estimate is forgotten.
+        let behind = state(&planner, 0.02, 9);
+        let plan = planner.tick(Some(&op(2)), Ok(()), Servos::Fresh(&behind));
+        assert_eq!(
+            (plan.position.state, plan.position.switch),
+            (LoopState::Off as u8, 2)
+        );
+        assert_eq!((plan.omega_add_rad_s, plan.position.source), (0.0, 0));
+        // An unknown switch code is no switch: the loop goes off (and the planner says so).
+        let behind = state(&planner, 0.02, 10);
+        planner.tick(Some(&op(1)), Ok(()), Servos::Fresh(&behind));
+        let behind = state(&planner, 0.02, 11);
+        let plan = planner.tick(Some(&op(7)), Ok(()), Servos::Fresh(&behind));
+        assert_eq!(
+            (plan.position.state, plan.position.switch),
+            (LoopState::Off as u8, 2)
+        );
     }
 }
