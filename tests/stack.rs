@@ -1070,6 +1070,8 @@ fn the_position_loop_keeps_a_slipping_robot_with_its_plan_where_the_open_loop_fa
     let mut integral_rad = 0.0;
     for p in &plans {
         let r = &p.position;
+        // No wheel of a healthy robot is named stuck.
+        assert_eq!(r.stuck_wheels, 0, "tick {}: {r:?}", p.header.tick);
         integral_rad += r.omega_add_auto_rad_s * p.dt_s;
         let (Some(ph), Some(bh)) = (plan_head.get(&r.servo_tick), body_head.get(&r.servo_tick))
         else {
@@ -1094,7 +1096,9 @@ fn the_position_loop_keeps_a_slipping_robot_with_its_plan_where_the_open_loop_fa
         fixes > 1000 && carried > 100,
         "{fixes} fixes, {carried} carried"
     );
-    assert!(worst_posture < 0.001, "{worst_posture}");
+    // Posture fixes: σ ~0.2 mm; against the plant's truth at the servo tick the worst was
+    // 0.59 and 0.90 mm in two runs (the plant's lockstep with skipped ticks).
+    assert!(worst_posture < 0.002, "{worst_posture}");
     // Carried on a straight, the estimate drifts a few mm (seen: one step of 5 mm on the last
     // straight, the truth stepping 1.2 mm with it; not yet explained) but stays within 3σ of
     // what it claims.

@@ -163,13 +163,14 @@ pub struct PositionReport {
     pub state: u8,
     /// Why it is lost (`LoopLost`: 0 not lost, 1 no servo state, 2 servo state late or blind,
     /// 3 no plan for the servo state's tick, 4 no estimate: no posture fix yet or odometry's σ too
-    /// large).
+    /// large, 5 an odometry wheel stuck: `stuck_wheels`).
     pub lost: u8,
     /// The operator's switch in force this tick ([`LoopSwitch`]: 0 the stack config's
     /// `enabled`, 1 on, 2 off).
     pub switch: u8,
-    /// Padding.
-    pub reserved: [u8; 4],
+    /// Bit a set: the motor of wheel axle a + 1, an odometry wheel, does not roll what it was
+    /// commanded (stuck); the estimate is lost while any is.
+    pub stuck_wheels: u32,
 }
 
 /// The operator's switch of the position loop (`OperatorCommand::position_loop`).
@@ -220,6 +221,8 @@ pub enum LoopLost {
     NoPlan = 3,
     /// No posture fix yet, or odometry's σ grew too large.
     NoEstimate = 4,
+    /// An odometry wheel's motor does not roll what it was commanded.
+    WheelStuck = 5,
 }
 
 impl Plan {

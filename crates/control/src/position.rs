@@ -97,6 +97,60 @@ pub const SLIP_PRIOR_SIGMA: f64 = 0.3;
 /// An estimate with σ above this, m, is lost.
 pub const MAX_SIGMA_M: f64 = 0.05;
 
+/// Weight of the past in a wheel's tracking sums, per reading (at 100 Hz, about the last 0.5 s).
+pub const WHEEL_WATCH_MEMORY: f64 = 0.98;
+/// A wheel whose motor rolled, over that memory, this fraction of its commanded roll less or
+/// more than commanded …
+pub const STUCK_FRACTION: f64 = 0.8;
+/// … and at least this much, m, is stuck (a jammed motor, a wheel caught at a fitting).
+pub const STUCK_MIN_M: f64 = 0.003;
+
+/// The motors of the odometry wheels (each braced module's rear-end wheel) against what the plan
+/// commanded them to roll between two readings:
+///
+/// ```text
+///   e_a ← λ e_a + (|c| − sgn(c) r Δθ_a),   C_a ← λ C_a + |c|,   c = δs_h − ΔL_ahead + r ω_add δt
+/// ```
+///
+/// (λ = [`WHEEL_WATCH_MEMORY`]; e_a is the shortfall, what it rolled less than commanded the way
+/// it was commanded; the motors count before the belts, so belt slip does not show here, but a
+/// motor that cannot turn does). Wheel a is stuck while e_a > [`STUCK_FRACTION`] C_a and
+/// e_a > [`STUCK_MIN_M`]. A wheel that rolls *more* than commanded is not stuck: on the physics
+/// plant a braced module's wheels are dragged by the body while the modules behind it contract
+/// (seen: 0.85 rad/s against a slow commanded roll back, for 3 s of case 1), which a signed
+/// error called a jam. A wheel not on a braced module is not judged (its sums wait, unchanged,
+/// for its module to brace again).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WheelWatch {
+    error_m: [f64; MAX_UNITS],
+    commanded_m: [f64; MAX_UNITS],
+}
+
+impl WheelWatch {
+    /// One reading: `rolled_m[a]` what odometry wheel a's motor rolled (r Δθ), `commanded_m[a]`
+    /// what the plan made it roll, for the wheels of `braced` (bit a). Returns the stuck wheels.
+    pub fn update(&mut self, braced: u32, rolled_m: &[f64], commanded_m: &[f64]) -> u32 {
+        let mut stuck = 0;
+        for a in 0..MAX_UNITS.min(rolled_m.len()) {
+            if braced & (1 << a) == 0 {
+                // Not judged now; what it showed when it was is kept (a stuck wheel stays named
+                // when its module braces again, until it rolls as commanded).
+                continue;
+            }
+            // The shortfall: how much less than commanded it rolled, the way it was commanded.
+            let c = commanded_m[a];
+            let shortfall = c.abs() - rolled_m[a] * c.signum();
+            self.error_m[a] = WHEEL_WATCH_MEMORY * self.error_m[a] + shortfall;
+            self.commanded_m[a] = WHEEL_WATCH_MEMORY * self.commanded_m[a] + c.abs();
+            let e = self.error_m[a];
+            if e > STUCK_FRACTION * self.commanded_m[a] && e > STUCK_MIN_M {
+                stuck |= 1 << a;
+            }
+        }
+        stuck
+    }
+}
+
 /// Where an estimate came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[repr(u8)]
@@ -350,6 +404,9 @@ pub struct Estimate {
     pub source: Source,
     /// The learned belt-slip ratio ŝ odometry is corrected by, 0..0.9.
     pub slip_ratio: f64,
+    /// Bit a set: the motor of wheel axle a + 1, an odometry wheel, does not roll what it was
+    /// commanded ([`WheelWatch`]); the estimate is then lost.
+    pub stuck_wheels: u32,
 }
 
 impl Estimate {
@@ -359,17 +416,26 @@ impl Estimate {
     }
 }
 
+/// What the estimator keeps of the previous reading's plan.
+#[derive(Debug, Clone, Copy, Default)]
+struct LastReading {
+    tick: u64,
+    plan_head_s_m: f64,
+}
+
 /// The estimator's state between servo cycles: a Kalman filter on x = (Δ, ŝ), the lag and the
 /// belts' slip ratio, and the readings odometry differences against (module docs).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Estimator {
-    /// The previous reading's estimate, wheel angles and module lengths.
-    last: Option<(Estimate, [f64; MAX_UNITS], [f64; MAX_MODULES])>,
+    /// The previous reading's plan (tick and head), wheel angles and module lengths.
+    last: Option<(LastReading, [f64; MAX_UNITS], [f64; MAX_MODULES])>,
     /// x̂ = (Δ, ŝ) and its covariance P; `None` until the first posture fix (and after a reset,
     /// which keeps what was learned of ŝ in `slip`).
     filter: Option<([f64; 2], [[f64; 2]; 2])>,
     /// ŝ and its variance, kept across resets.
     slip: Option<(f64, f64)>,
+    /// The odometry wheels' motors against their commands.
+    watch: WheelWatch,
 }
 
 impl Estimator {
@@ -407,11 +473,30 @@ impl Estimator {
         let n = robot.units();
         let mut wheels = [0.0; MAX_UNITS];
         wheels[..n].copy_from_slice(&m.wheel_rad[..n]);
+        let mut stuck = 0;
         let (rolled_m, plan_motion_m) = match &self.last {
-            Some((prev, prev_wheels, prev_lengths)) => (
-                odometry_m(m.plan, robot, &wheels, prev_wheels, prev_lengths),
-                m.plan.head_s_m - prev.plan_head_s_m,
-            ),
+            Some((prev, prev_wheels, prev_lengths)) => {
+                let plan_motion_m = m.plan.head_s_m - prev.plan_head_s_m;
+                let (mut braced, mut rolled, mut commanded) =
+                    (0u32, [0.0; MAX_UNITS], [0.0; MAX_UNITS]);
+                let dt_s = m.plan.tick.saturating_sub(prev.tick) as f64 * m.plan.dt_s;
+                for j in 0..m.plan.modules {
+                    let a = 2 * j + 2;
+                    if m.plan.mode[j] != Mode::AntiSlip || a >= n {
+                        continue;
+                    }
+                    let ahead: f64 = (0..=j).map(|k| m.plan.length_m[k] - prev_lengths[k]).sum();
+                    braced |= 1 << a;
+                    rolled[a] = robot.wheel_radius_m * (wheels[a] - prev_wheels[a]);
+                    commanded[a] = plan_motion_m - ahead
+                        + robot.wheel_radius_m * m.plan.omega_add_rad_s * dt_s;
+                }
+                stuck = self.watch.update(braced, &rolled, &commanded);
+                (
+                    odometry_m(m.plan, robot, &wheels, prev_wheels, prev_lengths, stuck),
+                    plan_motion_m,
+                )
+            }
             None => (0.0, 0.0),
         };
         // Predict.
@@ -452,7 +537,8 @@ impl Estimator {
             self.slip = Some((x[1], p[1][1]));
         }
         let est = match &self.filter {
-            Some((x, p)) if p[0][0] <= MAX_SIGMA_M * MAX_SIGMA_M => Estimate {
+            // A stuck odometry wheel: the carried lag is no longer to be trusted.
+            Some((x, p)) if p[0][0] <= MAX_SIGMA_M * MAX_SIGMA_M && stuck == 0 => Estimate {
                 plan_head_s_m: m.plan.head_s_m,
                 lag_m: x[0],
                 sigma_m: p[0][0].sqrt(),
@@ -463,15 +549,24 @@ impl Estimator {
                     Source::Odometry
                 },
                 slip_ratio: x[1],
+                stuck_wheels: 0,
             },
             _ => Estimate {
                 plan_head_s_m: m.plan.head_s_m,
                 residual_rad: fix.residual_rad,
                 slip_ratio: self.slip.map_or(0.0, |(s, _)| s),
+                stuck_wheels: stuck,
                 ..Default::default()
             },
         };
-        self.last = Some((est, wheels, m.plan.length_m));
+        self.last = Some((
+            LastReading {
+                tick: m.plan.tick,
+                plan_head_s_m: m.plan.head_s_m,
+            },
+            wheels,
+            m.plan.length_m,
+        ));
         est
     }
 
@@ -484,7 +579,7 @@ impl Estimator {
 }
 
 /// How far the braced body's head moved between two readings by odometry, m: the mean over the
-/// modules in anti-slip mode of their rear-end wheel's r Δθ (it rides on the module's own still
+/// modules in anti-slip mode (their rear-end wheel not `stuck`, bit a) of that wheel's r Δθ (it rides on the module's own still
 /// link) plus what the modules up to it changed in length since (`lengths_before`, the plan of
 /// the earlier reading). 0 with no module braced.
 fn odometry_m(
@@ -493,13 +588,14 @@ fn odometry_m(
     now: &[f64],
     before: &[f64],
     lengths_before: &[f64; MAX_MODULES],
+    stuck: u32,
 ) -> f64 {
     let (mut sum, mut count) = (0.0, 0);
     for j in 0..plan.modules {
-        if plan.mode[j] != Mode::AntiSlip {
+        let a = 2 * j + 2;
+        if plan.mode[j] != Mode::AntiSlip || stuck & (1 << a) != 0 {
             continue;
         }
-        let a = 2 * j + 2;
         let ahead: f64 = (0..=j).map(|k| plan.length_m[k] - lengths_before[k]).sum();
         sum += robot.wheel_radius_m * (now[a] - before[a]) + ahead;
         count += 1;

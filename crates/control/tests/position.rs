@@ -143,6 +143,18 @@ fn the_posture_fit_is_bit_identical_for_identical_inputs() {
 /// (1 − slip)(ṡ_h + r ω_add) per tick. Returns the final lag and the worst lag, m, and the states
 /// the loop went through.
 fn drive(belt_slip: f64, closed: bool) -> (f64, f64, Vec<LoopState>) {
+    let (end, worst, states, _) = drive_with(belt_slip, closed, None);
+    (end, worst, states)
+}
+
+/// [`drive`], with the motor of wheel index `stuck.0` jammed from the first tick at or after
+/// `stuck.1` at which its module is braced; also returns, for each estimate that named it
+/// stuck, how far it had been commanded to roll since the jam, m.
+fn drive_with(
+    belt_slip: f64,
+    closed: bool,
+    stuck: Option<(usize, usize)>,
+) -> (f64, f64, Vec<LoopState>, Vec<f64>) {
     let (robot, d, p) = case1();
     let fit = Fit::Paper;
     let r = robot.wheel_radius_m;
@@ -164,18 +176,33 @@ fn drive(belt_slip: f64, closed: bool) -> (f64, f64, Vec<LoopState>) {
     let mut motor = [0.0f64; 17];
     let (mut est, mut lp) = (Estimator::default(), PositionLoop::default());
     let (mut out, mut worst, mut states) = (Default::default(), 0.0f64, vec![]);
-    for _ in 0..12_000 {
+    let mut named = vec![];
+    let mut jammed_at: Option<usize> = None;
+    let mut commanded_since_jam_m = 0.0;
+    for k in 0..12_000 {
         let op = Operator {
             head_speed_m_s: if closed && out_hold(&out) { 0.0 } else { 0.05 },
             omega_add_rad_s: if closed { omega(&out) } else { 0.0 },
         };
-        let before = plan.head_s_m;
+        let (before, lengths_before) = (plan.head_s_m, plan.length_m);
         plan = scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
-        // The motors turn at ṡ/r + ω_add; the body gets (1 − slip) of it.
+        // The motors turn at ṡ/r + ω_add (a braced module's rear-end wheel less what the modules
+        // ahead of it grew: eq. 7); the body gets (1 − slip) of it.
         let rolled = (plan.head_s_m - before) + r * plan.omega_add_rad_s * DT_S;
         body_head += (1.0 - belt_slip) * rolled;
-        for m in motor.iter_mut() {
-            *m += rolled / r;
+        if let Some((w, from)) = stuck {
+            if jammed_at.is_none() && k >= from && plan.mode[(w - 2) / 2] == Mode::AntiSlip {
+                jammed_at = Some(k);
+            }
+        }
+        for j in 0..plan.modules {
+            let ahead: f64 = (0..=j).map(|i| plan.length_m[i] - lengths_before[i]).sum();
+            let a = 2 * j + 2;
+            if stuck.is_some_and(|(w, _)| w == a) && jammed_at.is_some() {
+                commanded_since_jam_m += (rolled - ahead).abs();
+                continue;
+            }
+            motor[a] += (rolled - ahead) / r;
         }
         let lag = plan.head_s_m - body_head;
         worst = worst.max(lag.abs());
@@ -196,6 +223,12 @@ fn drive(belt_slip: f64, closed: bool) -> (f64, f64, Vec<LoopState>) {
         if e.source == Source::Posture {
             assert!((e.lag_m - lag).abs() < 0.002, "{e:?} vs {lag}");
         }
+        match (stuck, jammed_at) {
+            (Some((w, _)), Some(_)) if e.stuck_wheels & (1 << w) != 0 => {
+                named.push(commanded_since_jam_m)
+            }
+            _ => assert_eq!(e.stuck_wheels, 0, "tick {k}: {e:?}"),
+        }
         out = lp.step(&params, &e, plan.head_rate_m_s, DT_S);
         if states.last() != Some(&out.state) {
             states.push(out.state);
@@ -204,7 +237,7 @@ fn drive(belt_slip: f64, closed: bool) -> (f64, f64, Vec<LoopState>) {
             break;
         }
     }
-    (plan.head_s_m - body_head, worst, states)
+    (plan.head_s_m - body_head, worst, states, named)
 }
 
 fn out_hold(o: &pipesnake_control::position::LoopOutput) -> bool {
@@ -224,4 +257,27 @@ fn the_loop_keeps_a_slipping_body_with_its_plan_where_the_open_loop_falls_behind
     assert!(open_end > 0.3, "{open_end}");
     assert!(closed_end.abs() < 0.02, "{closed_end}");
     assert!(states.contains(&LoopState::Tracking));
+}
+
+#[test]
+fn a_stuck_odometry_wheel_is_named_before_it_misses_6_mm_and_the_loop_backs_off() {
+    // Module 2's rear-end wheel (index 4) jams after tick 8000 (s_h ≈ 3.0 m: the body through
+    // the elbow, the loop tracking), once module 2 is braced. A braced module standing still
+    // while the modules ahead of it move has nothing to roll: the jam shows once it should.
+    let (_, _, states, named) = drive_with(0.2, true, Some((4, 8000)));
+    let first = *named.first().expect("the stuck wheel is named");
+    eprintln!(
+        "named after {:.2} mm of commanded roll, {} estimates; states {:?}",
+        first * 1e3,
+        named.len(),
+        &states[..states.len().min(6)]
+    );
+    // The sums need |e| > 3 mm (STUCK_MIN_M); a jammed motor's error is all of what it missed.
+    assert!(first <= 0.006, "{first}");
+    // While it is named the estimate is lost: the loop backs off (Lost after Tracking).
+    let tracking = states
+        .iter()
+        .position(|s| *s == LoopState::Tracking)
+        .unwrap();
+    assert!(states[tracking..].contains(&LoopState::Lost), "{states:?}");
 }

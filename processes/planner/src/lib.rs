@@ -71,6 +71,8 @@ struct Position {
     /// The newest estimate and the servo state's tick and stamp it came from.
     estimate: Option<(Estimate, u64, u64)>,
     history: [Option<scheduler::Plan>; PLAN_HISTORY],
+    /// The stuck odometry wheels last reported.
+    stuck_wheels: u32,
 }
 
 /// The servo state the position loop sees this tick.
@@ -178,6 +180,7 @@ impl Planner {
                     control: PositionLoop::default(),
                     estimate: None,
                     history: [None; PLAN_HISTORY],
+                    stuck_wheels: 0,
                 }
             },
         })
@@ -299,7 +302,26 @@ impl Planner {
         report.residual_rad = e.residual_rad;
         report.slip_ratio = e.slip_ratio;
         report.source = e.source as u8;
-        if e.source == Source::None {
+        report.stuck_wheels = e.stuck_wheels;
+        if e.stuck_wheels != pos.stuck_wheels {
+            // Said when it starts and when it clears (a fault the run counts in its plans).
+            let axles: Vec<u32> = (0..32)
+                .filter(|a| e.stuck_wheels & (1 << a) != 0)
+                .map(|a| a + 1)
+                .collect();
+            if e.stuck_wheels != 0 {
+                tracing::error!(
+                    ?axles,
+                    "position loop lost: odometry wheel(s) do not roll as commanded (stuck)"
+                );
+            } else {
+                tracing::warn!("position loop: the odometry wheels roll as commanded again");
+            }
+            pos.stuck_wheels = e.stuck_wheels;
+        }
+        if e.stuck_wheels != 0 {
+            report.lost = LoopLost::WheelStuck as u8;
+        } else if e.source == Source::None {
             report.lost = LoopLost::NoEstimate as u8;
         }
         if !moving {
