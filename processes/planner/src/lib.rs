@@ -595,14 +595,19 @@ mod position_loop_tests {
         s
     }
 
-    #[test]
-    fn the_loop_acts_on_a_fresh_posture_and_backs_off_when_the_servos_go_blind() {
+    /// A planner for case 1 with the position loop configured `enabled`.
+    fn case1_planner(enabled: bool) -> Planner {
         let mut config = StackConfig::default();
-        config.planner.position_loop.enabled = true;
+        config.planner.position_loop.enabled = enabled;
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../deploy/scenarios/case1.toml");
         let scenario = Scenario::load(&path, &config.robot).unwrap();
-        let mut planner = Planner::new(&config, &scenario, None).unwrap();
+        Planner::new(&config, &scenario, None).unwrap()
+    }
+
+    #[test]
+    fn the_loop_acts_on_a_fresh_posture_and_backs_off_when_the_servos_go_blind() {
+        let mut planner = case1_planner(true);
         let op = OperatorCommand {
             head_speed_m_s: 0.05,
             omega_add_rad_s: 0.1,
@@ -648,12 +653,7 @@ mod position_loop_tests {
 
     #[test]
     fn the_operator_switches_the_loop_off_and_on_whatever_the_config_says() {
-        let mut config = StackConfig::default();
-        config.planner.position_loop.enabled = false;
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../deploy/scenarios/case1.toml");
-        let scenario = Scenario::load(&path, &config.robot).unwrap();
-        let mut planner = Planner::new(&config, &scenario, None).unwrap();
+        let mut planner = case1_planner(false);
         let op = |switch: u8| OperatorCommand {
             head_speed_m_s: 0.05,
             enable: 1,
