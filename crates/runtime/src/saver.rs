@@ -73,6 +73,20 @@ impl StateSaver {
         })
     }
 
+    /// A saver for `path` when a state file is configured, `None` when not; the error names the
+    /// file (the OS refused a thread).
+    pub fn configured(path: Option<&Path>) -> Result<Option<StateSaver>, crate::Error> {
+        path.map(|p| {
+            StateSaver::new(p).map_err(|e| {
+                crate::Error::Failed(format!(
+                    "starting the writer of the state file {}: {e}",
+                    p.display()
+                ))
+            })
+        })
+        .transpose()
+    }
+
     /// The file written.
     pub fn path(&self) -> &Path {
         &self.path

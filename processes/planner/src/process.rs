@@ -146,13 +146,7 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             servo_deadline_ns: c
                 .wall_ns(c.planner.operator_deadline_s)
                 .max(MIN_SERVO_DEADLINE_NS),
-            saver: c
-                .planner
-                .state_file
-                .as_deref()
-                .map(StateSaver::new)
-                .transpose()
-                .map_err(|e| Error::Failed(format!("starting the state file's writer: {e}")))?,
+            saver: StateSaver::configured(c.planner.state_file.as_deref())?,
             last_op: None,
             last_servo: None,
             last_plan: Plan::default(),

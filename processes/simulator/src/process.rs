@@ -210,13 +210,9 @@ impl<S: Service> Process<S> for Simulator<S> {
         Ok(Simulator {
             servo: ServoLoop::new(ctx, sim, limits, Pacing::Ticker)?,
             scenario: scenario.scenario.name,
-            saver: c
-                .simulator
-                .state_file
-                .as_deref()
-                .map(pipesnake_runtime::saver::StateSaver::new)
-                .transpose()
-                .map_err(|e| Error::Failed(format!("starting the state file's writer: {e}")))?,
+            saver: pipesnake_runtime::saver::StateSaver::configured(
+                c.simulator.state_file.as_deref(),
+            )?,
             offered_tick: None,
             save_failing: false,
         })
