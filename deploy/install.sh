@@ -7,6 +7,7 @@
 # Then: systemctl enable --now pipesnake.target   (simulator), or swap in the servo-driver with
 #       systemctl disable --now pipesnake-simulator && systemctl enable --now pipesnake-servo-driver
 #       and, to look at it live in Foxglove: systemctl enable --now pipesnake-foxglove
+#       and, to drive it from an operator's station: systemctl enable --now pipesnake-link
 # DESTDIR=dir installs /etc under dir and creates no user (packaging, and the tests, which then
 # check the installed units with systemd-analyze).
 set -euo pipefail
@@ -24,7 +25,7 @@ if [ -z "$root" ]; then
     useradd --system --gid pipesnake --groups "$groups" --home-dir /var/lib/pipesnake \
       --no-create-home --shell /usr/sbin/nologin pipesnake
 fi
-for b in pipesnake pipesnake-input pipesnake-planner pipesnake-kinematics pipesnake-simulator pipesnake-servo-driver pipesnake-logger pipesnake-foxglove; do
+for b in pipesnake pipesnake-input pipesnake-planner pipesnake-kinematics pipesnake-simulator pipesnake-servo-driver pipesnake-logger pipesnake-foxglove pipesnake-link; do
   install -m 0755 "target/release/$b" "$prefix/bin/$b"
 done
 # MuJoCo for the physics plant, where the binaries' rpath looks for it ($ORIGIN/../lib/pipesnake).

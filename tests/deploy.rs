@@ -7,7 +7,7 @@ use pipesnake_e2e::{root, temp_dir};
 use std::path::Path;
 use std::process::Command;
 
-const UNITS: [&str; 7] = [
+const UNITS: [&str; 8] = [
     "pipesnake-logger.service",
     "pipesnake-input.service",
     "pipesnake-planner.service",
@@ -15,6 +15,7 @@ const UNITS: [&str; 7] = [
     "pipesnake-simulator.service",
     "pipesnake-servo-driver.service",
     "pipesnake-foxglove.service",
+    "pipesnake-link.service",
 ];
 
 /// Installs into `dir` with DESTDIR (the units' programs really installed under `dir/usr`).

@@ -130,6 +130,8 @@ code! {
         Logger = 5 => "logger",
         /// The live Foxglove server (optional; outside the control loop).
         Foxglove = 6 => "foxglove",
+        /// The link between the robot and the operator's station (either side).
+        Link = 7 => "link",
     }
 }
 

@@ -1168,6 +1168,242 @@ impl PhysicsConfig {
     }
 }
 
+/// Which side of the link a `pipesnake-link` process is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkRole {
+    /// On the robot's computer: listens, admits only stations whose credentials it holds,
+    /// carries the operator's commands in (each judged by its age) and the robot's state out.
+    #[default]
+    Robot,
+    /// On the operator's station: connects to the robot with its user and password.
+    Station,
+}
+
+/// The topics that may cross from the station to the robot: the operator's command alone (the
+/// station never drives the plan, the targets or the servos).
+pub const LINK_TO_ROBOT: &[&str] = &["operator"];
+
+/// The topics that may cross from the robot to the station: what the station shows. The
+/// operator's own topic never comes back (the station would hear its commands twice).
+pub const LINK_TO_STATION: &[&str] = &[
+    "plan",
+    "curve",
+    "joint_targets",
+    "servo_state",
+    "ground_truth",
+    "health",
+];
+
+/// The link between the robot's computer and the operator's station (`pipesnake-link`, one
+/// process on each side): Zenoh over TCP with user/password authentication. The robot's and
+/// the station's configs each have this section with their own `role`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkConfig {
+    /// This side.
+    pub role: LinkRole,
+    /// Robot: the Zenoh endpoints it listens on, and nothing else (`tcp/ADDRESS:PORT`; the
+    /// shipped `tcp/127.0.0.1:7447` is loopback only: put the tether's address here).
+    pub listen: Vec<String>,
+    /// Station: the robot's endpoints it connects to (`tcp/ADDRESS:PORT`).
+    pub connect: Vec<String>,
+    /// First part of every key expression (`<namespace>/<topic>`), the same on both sides: one
+    /// robot per namespace.
+    pub namespace: String,
+    /// Station: the user name it authenticates with.
+    pub user: String,
+    /// Station: a file whose first line is its password.
+    pub password_file: Option<PathBuf>,
+    /// Robot: a file of `user:password` lines, one per station allowed to connect (Zenoh's
+    /// user/password dictionary); a peer not in it is refused at the handshake.
+    pub credentials_file: Option<PathBuf>,
+    /// Topics carried from the station to the robot (of [`LINK_TO_ROBOT`]).
+    pub to_robot: Vec<String>,
+    /// Topics carried from the robot to the station (of [`LINK_TO_STATION`]).
+    pub to_station: Vec<String>,
+    /// Rate of the robot's pings, Hz: each command carries the newest ping the station had,
+    /// which bounds the command's age in the robot's own clock.
+    pub ping_hz: f64,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        LinkConfig {
+            role: LinkRole::Robot,
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            connect: vec![],
+            namespace: "pipesnake".into(),
+            user: "station".into(),
+            password_file: None,
+            credentials_file: None,
+            to_robot: vec!["operator".into()],
+            to_station: ["plan", "curve", "servo_state", "ground_truth", "health"]
+                .map(String::from)
+                .to_vec(),
+            ping_hz: 100.0,
+        }
+    }
+}
+
+/// Checks a Zenoh endpoint of the transports this build carries: `tcp/HOST:PORT`.
+fn validate_endpoint(e: &str) -> Result<(), String> {
+    let Some(addr) = e.strip_prefix("tcp/") else {
+        return Err(format!(
+            "{e:?}: expected tcp/HOST:PORT (the link is built with Zenoh's TCP transport only)"
+        ));
+    };
+    let (host, port) = addr
+        .rsplit_once(':')
+        .ok_or_else(|| format!("{e:?}: expected tcp/HOST:PORT, no port"))?;
+    if host.is_empty() {
+        return Err(format!("{e:?}: expected tcp/HOST:PORT, no host"));
+    }
+    port.parse::<u16>()
+        .map_err(|_| format!("{e:?}: port {port:?} is not a number in 0..=65535"))?;
+    Ok(())
+}
+
+impl LinkConfig {
+    /// Checks the section `at` (what the role needs is checked by [`LinkConfig::for_role`]).
+    pub fn validate(&self, at: &str) -> Result<(), FieldError> {
+        for (name, list) in [("listen", &self.listen), ("connect", &self.connect)] {
+            for (k, e) in list.iter().enumerate() {
+                validate_endpoint(e)
+                    .map_err(|p| FieldError::new(format!("{}[{k}]", join(at, name)), p))?;
+            }
+        }
+        validate_prefix(&self.namespace).map_err(|p| {
+            FieldError::new(join(at, "namespace"), p.replace("prefix", "namespace"))
+        })?;
+        for (name, list, allowed) in [
+            ("to_robot", &self.to_robot, LINK_TO_ROBOT),
+            ("to_station", &self.to_station, LINK_TO_STATION),
+        ] {
+            for (k, t) in list.iter().enumerate() {
+                if !allowed.contains(&t.as_str()) {
+                    return Err(FieldError::new(
+                        format!("{}[{k}]", join(at, name)),
+                        format!(
+                            "{t:?} may not cross this way; allowed: {}",
+                            allowed.join(", ")
+                        ),
+                    ));
+                }
+                if list[..k].contains(t) {
+                    return Err(FieldError::new(
+                        format!("{}[{k}]", join(at, name)),
+                        format!("{t:?} is listed twice"),
+                    ));
+                }
+            }
+        }
+        in_range(at, "ping_hz", self.ping_hz, 1.0, false, 1000.0)?;
+        Ok(())
+    }
+
+    /// Checks that the section has what its `role` needs: the robot its endpoints to listen on
+    /// and its credentials file, the station the robot's endpoints, a user and its password file.
+    pub fn for_role(&self, at: &str) -> Result<(), FieldError> {
+        let need = |ok: bool, name: &str, what: &str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(FieldError::new(join(at, name), what.to_string()))
+            }
+        };
+        match self.role {
+            LinkRole::Robot => {
+                need(
+                    !self.listen.is_empty(),
+                    "listen",
+                    "the robot side needs an endpoint to listen on",
+                )?;
+                need(
+                    self.credentials_file.is_some(),
+                    "credentials_file",
+                    "the robot side needs the file of the stations' user:password lines (a link without it would admit anyone)",
+                )
+            }
+            LinkRole::Station => {
+                need(
+                    !self.connect.is_empty(),
+                    "connect",
+                    "the station side needs the robot's endpoint",
+                )?;
+                need(
+                    !self.user.is_empty(),
+                    "user",
+                    "the station side needs a user name",
+                )?;
+                need(
+                    self.password_file.is_some(),
+                    "password_file",
+                    "the station side needs the file holding its password",
+                )
+            }
+        }
+    }
+}
+
+/// The first line of a station's password file, or what is wrong with it.
+pub fn read_password(path: &Path) -> Result<String, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        format!(
+            "{}: cannot read the link's password file: {e}",
+            path.display()
+        )
+    })?;
+    let password = text.lines().next().unwrap_or("").trim();
+    if password.is_empty() {
+        return Err(format!(
+            "{}: the link's password file is empty (its first line is the password)",
+            path.display()
+        ));
+    }
+    Ok(password.to_string())
+}
+
+/// Checks a robot's credentials file (`user:password` lines) and returns the users it admits;
+/// an error names the file and the line.
+pub fn read_credentials(path: &Path) -> Result<Vec<String>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        format!(
+            "{}: cannot read the link's credentials file: {e}",
+            path.display()
+        )
+    })?;
+    let mut users = vec![];
+    for (k, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let bad = |what: &str| {
+            format!(
+                "{}: line {}: {what} (expected user:password)",
+                path.display(),
+                k + 1
+            )
+        };
+        let (user, password) = line.split_once(':').ok_or_else(|| bad("no ':'"))?;
+        if user.trim().is_empty() {
+            return Err(bad("empty user"));
+        }
+        if password.trim().is_empty() {
+            return Err(bad("empty password"));
+        }
+        users.push(user.trim().to_string());
+    }
+    if users.is_empty() {
+        return Err(format!(
+            "{}: the link's credentials file admits no station",
+            path.display()
+        ));
+    }
+    Ok(users)
+}
+
 /// The whole stack's configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -1203,6 +1439,8 @@ pub struct StackConfig {
     pub logger: LoggerConfig,
     /// Dynamixel servo-driver.
     pub driver: DriverConfig,
+    /// The link to the operator's station.
+    pub link: LinkConfig,
 }
 
 impl Default for StackConfig {
@@ -1222,6 +1460,7 @@ impl Default for StackConfig {
             physics: PhysicsConfig::default(),
             logger: LoggerConfig::default(),
             driver: DriverConfig::default(),
+            link: LinkConfig::default(),
         }
     }
 }
@@ -1246,8 +1485,9 @@ fn validate_ipc_dir(dir: &Path) -> Result<(), String> {
 }
 
 impl StackConfig {
-    /// Reads and validates `path`. A relative `scenario`, `logger.dir` or `planner.state_file`
-    /// is taken relative to the config file's directory.
+    /// Reads and validates `path`. A relative path in it (`scenario`, `logger.dir`, the state
+    /// files, the link's password and credentials files) is taken relative to the config file's
+    /// directory.
     pub fn load(path: &Path) -> Result<StackConfig, ConfigError> {
         let base = path.parent().unwrap_or(Path::new("."));
         Self::parse(&read_text(path)?, path, base)
@@ -1275,6 +1515,14 @@ impl StackConfig {
                 c.simulator.state_file = Some(base.join(p));
             }
         }
+        for p in [&mut c.link.password_file, &mut c.link.credentials_file]
+            .into_iter()
+            .flatten()
+        {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
         c.validate().map_err(|e| e.in_file(origin))?;
         Ok(c)
     }
@@ -1296,6 +1544,7 @@ impl StackConfig {
         self.physics.validate("physics")?;
         self.logger.validate("logger")?;
         self.driver.validate("driver", self.robot.units())?;
+        self.link.validate("link")?;
         Ok(())
     }
 
@@ -1384,6 +1633,71 @@ mod tests {
         // The kinematic simulator's section no longer holds the contract's settings.
         let e = parse("[simulator]\ntargets_deadline_s = 0.2\n").unwrap_err();
         assert_eq!(e.field, "simulator.targets_deadline_s", "{e}");
+    }
+
+    #[test]
+    fn the_link_carries_only_its_allowed_topics_and_names_what_a_role_lacks() {
+        let parse = |t: &str| StackConfig::parse(t, Path::new("inline.toml"), Path::new("/etc/ps"));
+        let c = parse("").unwrap();
+        assert_eq!(c.link.to_robot, ["operator"]);
+        // Robot state never goes to the robot, the operator's commands never come back.
+        let e = parse("[link]\nto_robot = [\"operator\", \"joint_targets\"]\n").unwrap_err();
+        assert_eq!(e.field, "link.to_robot[1]", "{e}");
+        assert!(e.problem.contains("may not cross"), "{e}");
+        let e = parse("[link]\nto_station = [\"plan\", \"operator\"]\n").unwrap_err();
+        assert_eq!(e.field, "link.to_station[1]", "{e}");
+        let e = parse("[link]\nto_station = [\"plan\", \"plan\"]\n").unwrap_err();
+        assert!(e.problem.contains("twice"), "{e}");
+        // Endpoints: TCP only, with a port.
+        let e = parse("[link]\nlisten = [\"udp/1.2.3.4:7447\"]\n").unwrap_err();
+        assert_eq!(e.field, "link.listen[0]", "{e}");
+        let e = parse("[link]\nconnect = [\"tcp/1.2.3.4\"]\n").unwrap_err();
+        assert_eq!(e.field, "link.connect[0]", "{e}");
+        let e = parse("[link]\nconnect = [\"tcp/h:99999\"]\n").unwrap_err();
+        assert!(e.problem.contains("port"), "{e}");
+        let e = parse("[link]\nnamespace = \"a/b\"\n").unwrap_err();
+        assert_eq!(e.field, "link.namespace", "{e}");
+        // What each role needs, and relative key files taken from the config's directory.
+        let robot = parse("").unwrap();
+        let e = robot.link.for_role("link").unwrap_err();
+        assert_eq!(e.field, "link.credentials_file", "{e}");
+        let robot = parse("[link]\ncredentials_file = \"users\"\n").unwrap();
+        assert_eq!(
+            robot.link.credentials_file.as_deref(),
+            Some(Path::new("/etc/ps/users"))
+        );
+        robot.link.for_role("link").unwrap();
+        let station = parse("[link]\nrole = \"station\"\n").unwrap();
+        assert_eq!(
+            station.link.for_role("link").unwrap_err().field,
+            "link.connect"
+        );
+        let station =
+            parse("[link]\nrole = \"station\"\nconnect = [\"tcp/10.0.0.2:7447\"]\n").unwrap();
+        assert_eq!(
+            station.link.for_role("link").unwrap_err().field,
+            "link.password_file"
+        );
+    }
+
+    #[test]
+    fn key_files_are_checked_and_named_in_errors() {
+        let ok = write("users", "station:s3cret\n\nbackup : other\n");
+        assert_eq!(read_credentials(&ok).unwrap(), ["station", "backup"]);
+        let e = read_credentials(&write("bad", "station:s3cret\nnocolon\n")).unwrap_err();
+        assert!(e.to_string().contains("bad: line 2: no ':'"), "{e}");
+        let e = read_credentials(&write("nopw", "station:\n")).unwrap_err();
+        assert!(e.to_string().contains("empty password"), "{e}");
+        let e = read_credentials(&write("none", "\n")).unwrap_err();
+        assert!(e.to_string().contains("admits no station"), "{e}");
+        let e = read_credentials(Path::new("/nonexistent/users")).unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/users"), "{e}");
+        assert_eq!(
+            read_password(&write("pw", "  hunter2 \nignored\n")).unwrap(),
+            "hunter2"
+        );
+        let e = read_password(&write("pw-empty", "\n")).unwrap_err();
+        assert!(e.to_string().contains("empty"), "{e}");
     }
 
     #[test]

@@ -37,10 +37,17 @@ pub struct Header {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/OperatorCommand/v3")]
+#[type_name("pipesnake/OperatorCommand/v4")]
 pub struct OperatorCommand {
-    /// Header; `origin_stamp_ns` equals `stamp_ns` here.
+    /// Header. Made on this machine, `origin_stamp_ns` equals `stamp_ns`; carried from the
+    /// operator's station by the link, `origin_stamp_ns` is the robot link's lower bound on
+    /// when the station sent it, in this machine's clock (its ping's stamp plus the time the
+    /// station held the ping: never later than the truth), and the planner judges the
+    /// command's freshness by it.
     pub header: Header,
+    /// Carried from the operator's station: the station's own stamp of the command, in the
+    /// station's clock (CLOCK_MONOTONIC there, ns); 0 when made on this machine.
+    pub station_stamp_ns: u64,
     /// Requested head speed ṡ_h,add along the curve, m/s (0 unless `enable`).
     pub head_speed_m_s: f64,
     /// Additional wheel speed ω_add, rad/s (0 unless `enable`).
@@ -643,7 +650,7 @@ impl Health {
 
 // Layout contract: a change here must bump the version in the type name.
 const _: () = assert!(core::mem::size_of::<Header>() == 32);
-const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 56);
+const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 64);
 const _: () = assert!(core::mem::size_of::<Plan>() == 336);
 const _: () = assert!(core::mem::size_of::<PositionReport>() == 80);
 const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1312);
@@ -768,7 +775,25 @@ fn code<T: TryFrom<u8, Error = InvalidCode>>(field: &str, v: u8) -> Result<(), S
 
 impl Checked for OperatorCommand {
     fn check(&self) -> Result<(), String> {
-        code::<Source>("source", self.source)
+        code::<Source>("source", self.source)?;
+        for (name, v) in [
+            ("head_speed_m_s", self.head_speed_m_s),
+            ("omega_add_rad_s", self.omega_add_rad_s),
+        ] {
+            if !v.is_finite() {
+                return Err(format!("{name}: {v} is not a finite number"));
+            }
+        }
+        for (name, v) in [
+            ("enable", self.enable),
+            ("estop", self.estop),
+            ("connected", self.connected),
+        ] {
+            if v > 1 {
+                return Err(format!("{name}: {v} is neither 0 nor 1"));
+            }
+        }
+        Ok(())
     }
 }
 

@@ -386,7 +386,7 @@ impl Unit {
 
 /// The unit files shipped in `deploy/systemd/`, compiled in so that `pipesnake` works from any
 /// directory; `--units DIR` reads another set.
-pub const SHIPPED_UNITS: [(&str, &str); 7] = [
+pub const SHIPPED_UNITS: [(&str, &str); 8] = [
     (
         "pipesnake-logger.service",
         include_str!("../../../deploy/systemd/pipesnake-logger.service"),
@@ -414,6 +414,10 @@ pub const SHIPPED_UNITS: [(&str, &str); 7] = [
     (
         "pipesnake-foxglove.service",
         include_str!("../../../deploy/systemd/pipesnake-foxglove.service"),
+    ),
+    (
+        "pipesnake-link.service",
+        include_str!("../../../deploy/systemd/pipesnake-link.service"),
     ),
 ];
 

@@ -275,9 +275,41 @@ pub enum Command {
         /// pipesnake-foxglove unit, at ADDR (default 127.0.0.1:8765, loopback).
         #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8765", value_name = "ADDR")]
         foxglove: Option<std::net::SocketAddr>,
+        /// Run the operator's side as a station of its own (its own iceoryx2 prefix: the input
+        /// and the station's link), driving the robot over the authenticated Zenoh link, as a
+        /// laptop at the end of the tether would.
+        #[arg(long)]
+        station: bool,
+        /// With --station: where the robot's link listens (default a free port on 127.0.0.1).
+        #[arg(long, value_name = "ADDR", requires = "station")]
+        link_listen: Option<std::net::SocketAddr>,
+        /// With --station: where the station's link connects (default --link-listen; a proxy
+        /// in between, say).
+        #[arg(long, value_name = "ADDR", requires = "station")]
+        station_connect: Option<std::net::SocketAddr>,
         /// The Dynamixel bus (with --driver serial).
         #[command(flatten)]
         bus: BusFlags,
+    },
+    /// The operator's station on a second machine: the input (gamepad) and the station's side
+    /// of the link to the robot, supervised until Ctrl-C.
+    Station {
+        /// The robot's link (its `[link] listen`), HOST:PORT.
+        #[arg(long, value_name = "ADDR")]
+        connect: String,
+        /// The station's stack config (its `[input]` and `[link]`: user, password_file);
+        /// built-in defaults otherwise.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The file whose first line is the station's password (overrides the config's).
+        #[arg(long)]
+        password_file: Option<PathBuf>,
+        /// The user the station authenticates as (overrides the config's).
+        #[arg(long)]
+        user: Option<String>,
+        /// Unit files to launch from (default: the shipped deploy/systemd units).
+        #[arg(long)]
+        units: Option<PathBuf>,
     },
     /// Dynamixel tools.
     #[command(subcommand)]

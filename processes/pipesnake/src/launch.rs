@@ -23,12 +23,20 @@ pub fn skipped_unit(driver: Driver) -> &'static str {
 /// The unit of the live Foxglove server, started only when asked for.
 pub const FOXGLOVE_UNIT: &str = "pipesnake-foxglove.service";
 
+/// The unit of the link to the operator's station, started only when asked for.
+pub const LINK_UNIT: &str = "pipesnake-link.service";
+
+/// The operator's input.
+pub const INPUT_UNIT: &str = "pipesnake-input.service";
+
 /// The units of a stack on `driver`, with the Foxglove server when `foxglove` gives its address
-/// (then set in `env` as `PIPESNAKE_FOXGLOVE_LISTEN`, which its unit passes to `--listen`).
+/// (then set in `env` as `PIPESNAKE_FOXGLOVE_LISTEN`, which its unit passes to `--listen`), and
+/// the link to a station when `link`.
 pub fn stack_units(
     units: Vec<Unit>,
     driver: Driver,
     foxglove: Option<SocketAddr>,
+    link: bool,
     env: &mut HashMap<String, String>,
 ) -> Vec<Unit> {
     if let Some(addr) = foxglove {
@@ -38,6 +46,17 @@ pub fn stack_units(
         .into_iter()
         .filter(|u| u.name != skipped_unit(driver))
         .filter(|u| foxglove.is_some() || u.name != FOXGLOVE_UNIT)
+        .filter(|u| link || u.name != LINK_UNIT)
+        .collect()
+}
+
+/// The units of an operator's station: the input and the station's side of the link (the same
+/// unit files as the robot's, run with the station's config).
+pub fn station_units(units: &[Unit]) -> Vec<Unit> {
+    units
+        .iter()
+        .filter(|u| u.name == INPUT_UNIT || u.name == LINK_UNIT)
+        .cloned()
         .collect()
 }
 
@@ -82,7 +101,13 @@ pub fn launch(
         config_abs.display().to_string(),
     )]
     .into();
-    let units = stack_units(load_units(units)?, driver, foxglove, &mut env);
+    let units = stack_units(
+        load_units(units)?,
+        driver,
+        foxglove,
+        cfg.link.credentials_file.is_some(),
+        &mut env,
+    );
     // The notify sockets and the stack's lock: in the user's own runtime directory where there
     // is one, else in /tmp (created private and checked by the supervisor).
     let base = std::env::var_os("XDG_RUNTIME_DIR")

@@ -15,6 +15,7 @@ mod plot;
 mod replay;
 mod run;
 mod sim;
+mod station;
 mod urdf;
 
 use anyhow::Context;
@@ -50,6 +51,9 @@ fn dispatch(command: Command) -> Result {
             units,
             driver,
             foxglove,
+            station,
+            link_listen,
+            station_connect,
             bus:
                 BusFlags {
                     port,
@@ -69,6 +73,10 @@ fn dispatch(command: Command) -> Result {
                 port,
                 baud,
                 protocol,
+                station: station.then_some(run::StationOptions {
+                    listen: link_listen,
+                    connect: station_connect,
+                }),
             };
             let summary = run::run(&opts)?;
             run::print_summary(&summary);
@@ -77,6 +85,19 @@ fn dispatch(command: Command) -> Result {
                 false => Err(Failure::Failed(anyhow::anyhow!("the run did not finish"))),
             }
         }
+        Command::Station {
+            connect,
+            config,
+            password_file,
+            user,
+            units,
+        } => station::station(&station::StationArgs {
+            connect,
+            config,
+            password_file,
+            user,
+            units,
+        }),
         Command::Launch {
             config,
             units,

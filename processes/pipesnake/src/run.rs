@@ -59,6 +59,95 @@ pub struct RunOptions {
     pub protocol: Option<u8>,
     /// Serve the run live to Foxglove at this address.
     pub foxglove: Option<std::net::SocketAddr>,
+    /// Run the operator's side as a station of its own (its own prefix: input and the station's
+    /// link), driving the robot's side over the link.
+    pub station: Option<StationOptions>,
+}
+
+/// Where the two sides of a `--station` run meet.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StationOptions {
+    /// Where the robot's link listens (default: a free port on 127.0.0.1).
+    pub listen: Option<std::net::SocketAddr>,
+    /// Where the station's link connects (default: `listen`; a proxy's address in a test).
+    pub connect: Option<std::net::SocketAddr>,
+}
+
+/// The station's side of a `--station` run: its config and where it was written.
+#[derive(Debug, Clone)]
+pub struct StationSide {
+    /// The station's stack config (its own prefix, role station).
+    pub config: StackConfig,
+    /// Its file.
+    pub config_path: PathBuf,
+}
+
+/// 16 random bytes as hex, from the kernel.
+fn random_hex() -> Result<String, Failure> {
+    use std::io::Read;
+    let mut b = [0u8; 16];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut b))
+        .map_err(|e| Failure::Failed(anyhow!("/dev/urandom: {e}")))?;
+    Ok(b.iter().map(|x| format!("{x:02x}")).collect())
+}
+
+/// Writes a file only its owner can read.
+fn write_private(path: &std::path::Path, text: &str) -> Result<(), Failure> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let _ = std::fs::remove_file(path);
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)
+        .and_then(|mut f| f.write_all(text.as_bytes()))
+        .map_err(|e| Failure::input(format!("{}: {e}", path.display())))
+}
+
+/// Makes `config` the robot's side of a `--station` run and returns the station's: a fresh
+/// password for user `station` in both key files (the log directory's, readable by the owner
+/// only), the robot listening on loopback.
+fn split_for_station(
+    config: &mut StackConfig,
+    log_dir: &std::path::Path,
+    so: &StationOptions,
+) -> Result<StationSide, Failure> {
+    use pipesnake_types::config::LinkRole;
+    let listen = match so.listen {
+        Some(a) => a,
+        None => std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .map_err(|e| Failure::Failed(anyhow!("a free port for the link: {e}")))?,
+    };
+    let connect = so.connect.unwrap_or(listen);
+    let password = random_hex()?;
+    let users = log_dir.join("link-users");
+    let password_file = log_dir.join("link-password");
+    write_private(&users, &format!("station:{password}\n"))?;
+    write_private(&password_file, &format!("{password}\n"))?;
+    config.link.role = LinkRole::Robot;
+    config.link.listen = vec![format!("tcp/{listen}")];
+    config.link.credentials_file = Some(users);
+    let mut station = config.clone();
+    station.prefix = format!("{}st", config.prefix);
+    station.link.role = LinkRole::Station;
+    station.link.connect = vec![format!("tcp/{connect}")];
+    station.link.user = "station".into();
+    station.link.password_file = Some(password_file);
+    station.link.credentials_file = None;
+    station.planner.state_file = None;
+    station.simulator.state_file = None;
+    let config_path = log_dir.join("station.toml");
+    let text = toml::to_string(&station)
+        .map_err(|e| Failure::Failed(anyhow!("serialising the station's config: {e}")))?;
+    std::fs::write(&config_path, text)
+        .map_err(|e| Failure::input(format!("{}: {e}", config_path.display())))?;
+    Ok(StationSide {
+        config: station,
+        config_path,
+    })
 }
 
 /// How a run went (also written as `summary.json` in the log directory).
@@ -138,6 +227,7 @@ pub fn prepare(
         PathBuf,
         PathBuf,
         pipesnake_types::scenario::LoadedScenario,
+        Option<StationSide>,
     ),
     Failure,
 > {
@@ -207,29 +297,42 @@ pub fn prepare(
     let _ = std::fs::remove_file(log_dir.join("planner.state"));
     config.simulator.state_file = Some(log_dir.join("simulator.state"));
     let _ = std::fs::remove_file(log_dir.join("simulator.state"));
+    let station = match &opts.station {
+        Some(so) => Some(split_for_station(&mut config, &log_dir, so)?),
+        None => None,
+    };
     let config_path = log_dir.join("stack.toml");
     let text = toml::to_string(&config)
         .map_err(|e| Failure::Failed(anyhow!("serialising the run's config: {e}")))?;
     std::fs::write(&config_path, text)
         .map_err(|e| Failure::input(format!("{}: {e}", config_path.display())))?;
-    Ok((config, config_path, log_dir, loaded))
+    Ok((config, config_path, log_dir, loaded, station))
 }
 
 /// Runs a scenario to its end.
 pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
-    let (config, config_path, log_dir, loaded) = prepare(opts)?;
+    let (config, config_path, log_dir, loaded, station) = prepare(opts)?;
     let bin_dir = sibling_bin_dir()?;
     let mut env: HashMap<String, String> = [(
         "PIPESNAKE_CONFIG".to_string(),
         config_path.display().to_string(),
     )]
     .into();
-    let units = crate::launch::stack_units(
-        load_units(opts.units.as_deref())?,
+    let all_units = load_units(opts.units.as_deref())?;
+    let mut units = crate::launch::stack_units(
+        all_units.clone(),
         opts.driver,
         opts.foxglove,
+        station.is_some(),
         &mut env,
     );
+    // With a station of its own the operator's input runs there, not on the robot.
+    let station_units = station
+        .as_ref()
+        .map(|_| crate::launch::station_units(&all_units));
+    if station.is_some() {
+        units.retain(|u| u.name != crate::launch::INPUT_UNIT);
+    }
     let ipc = Ipc::of(&config, "run")?;
     let mut plans = ipc.subscriber::<Plan>(64)?;
     let mut truths = ipc.subscriber::<GroundTruth>(256)?;
@@ -249,6 +352,30 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         }
     }
     let mut sup = Supervisor::start(&units, env, Some(&bin_dir), &log_dir.join("run"))?;
+    let mut station_sup = match (&station, &station_units) {
+        (Some(st), Some(su)) => {
+            if opts.progress {
+                println!(
+                    "  station (prefix {}) drives the robot over the link: {} -> {}",
+                    st.config.prefix,
+                    st.config.link.connect.join(", "),
+                    config.link.listen.join(", ")
+                );
+            }
+            let env: HashMap<String, String> = [(
+                "PIPESNAKE_CONFIG".to_string(),
+                st.config_path.display().to_string(),
+            )]
+            .into();
+            Some(Supervisor::start(
+                su,
+                env,
+                Some(&bin_dir),
+                &log_dir.join("station"),
+            )?)
+        }
+        _ => None,
+    };
     let mut last = None::<Plan>;
     let mut s = Summary {
         scenario: loaded.scenario.name.clone(),
@@ -296,7 +423,8 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
             break;
         }
         std::thread::sleep(Duration::from_millis(10));
-        for ev in sup.poll() {
+        let station_events = station_sup.as_mut().map(|s| s.poll()).unwrap_or_default();
+        for ev in sup.poll().into_iter().chain(station_events) {
             match ev {
                 Event::Failed { unit, reason } => {
                     s.reason = Some(format!("{unit} failed: {reason}"))
@@ -474,6 +602,12 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
     // Let the logger catch the last messages, then stop everything.
     std::thread::sleep(Duration::from_millis(100));
     s.restarts = sup.restarts.clone();
+    if let Some(mut st) = station_sup {
+        for (unit, n) in &st.restarts {
+            s.restarts.insert(format!("station/{unit}"), *n);
+        }
+        st.stop_all();
+    }
     sup.stop_all();
     if let Some(&n) = s
         .restarts

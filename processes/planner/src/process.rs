@@ -164,7 +164,10 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
     fn step(&mut self, _: &Context<S>) -> Result<(), Error> {
         let now = self.ticker.wait();
         if let Some(c) = self.operator.latest()? {
-            self.last_op = Some((c, now));
+            // Its age counts from when it was made (`origin_stamp_ns`): on this machine that is
+            // when the input published it; carried from the station, the link's lower bound on
+            // when the station sent it, so a command the link delivers late is never fresh.
+            self.last_op = Some((c, c.header.origin_stamp_ns.min(now)));
         }
         if let Some(s) = self.servos.latest()? {
             self.last_servo = Some((s, now));
