@@ -242,3 +242,150 @@ pub fn free_port() -> u16 {
         .map(|a| a.port())
         .unwrap()
 }
+
+/// A TCP proxy between the two sides of a link, for tests: it adds a delay each way, now and
+/// then holds a chunk back (as a lost segment's retransmission would, the later chunks waiting
+/// behind it: TCP keeps order), and cuts the link — every connection closed, new ones closed at
+/// once — until restored.
+pub struct Proxy {
+    /// Where it listens (127.0.0.1, a free port).
+    pub addr: std::net::SocketAddr,
+    state: std::sync::Arc<ProxyState>,
+}
+
+#[derive(Default)]
+struct ProxyState {
+    delay_ms: std::sync::atomic::AtomicU64,
+    hold_every: std::sync::atomic::AtomicU64,
+    hold_ms: std::sync::atomic::AtomicU64,
+    cut: std::sync::atomic::AtomicBool,
+    stop: std::sync::atomic::AtomicBool,
+    conns: std::sync::Mutex<Vec<std::net::TcpStream>>,
+}
+
+impl Proxy {
+    /// A proxy to `target`, passing everything through at once until told otherwise.
+    pub fn start(target: std::net::SocketAddr) -> Proxy {
+        use std::sync::atomic::Ordering::Relaxed;
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        listener.set_nonblocking(true).unwrap();
+        let addr = listener.local_addr().unwrap();
+        let state = std::sync::Arc::new(ProxyState::default());
+        let st = state.clone();
+        std::thread::spawn(move || {
+            while !st.stop.load(Relaxed) {
+                match listener.accept() {
+                    Ok((client, _)) => {
+                        if st.cut.load(Relaxed) {
+                            continue; // dropped: closed at once
+                        }
+                        let Ok(server) = std::net::TcpStream::connect(target) else {
+                            continue;
+                        };
+                        let _ = client.set_nonblocking(false);
+                        let _ = client.set_nodelay(true);
+                        let _ = server.set_nodelay(true);
+                        {
+                            let mut c = st.conns.lock().unwrap();
+                            c.push(client.try_clone().unwrap());
+                            c.push(server.try_clone().unwrap());
+                        }
+                        for (from, to) in [
+                            (client.try_clone().unwrap(), server.try_clone().unwrap()),
+                            (server, client),
+                        ] {
+                            pump(from, to, st.clone());
+                        }
+                    }
+                    Err(_) => std::thread::sleep(std::time::Duration::from_millis(2)),
+                }
+            }
+        });
+        Proxy { addr, state }
+    }
+
+    /// Delays every chunk by `ms` each way.
+    pub fn set_delay_ms(&self, ms: u64) {
+        self.state
+            .delay_ms
+            .store(ms, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Holds back every `every`-th chunk (each way) by `ms` more; 0 for none.
+    pub fn hold_now_and_then(&self, every: u64, ms: u64) {
+        use std::sync::atomic::Ordering::Relaxed;
+        self.state.hold_ms.store(ms, Relaxed);
+        self.state.hold_every.store(every, Relaxed);
+    }
+
+    /// Cuts the link: every connection closed, new ones refused until [`Proxy::restore`].
+    pub fn cut(&self) {
+        self.state
+            .cut
+            .store(true, std::sync::atomic::Ordering::Relaxed);
+        for c in self.state.conns.lock().unwrap().drain(..) {
+            let _ = c.shutdown(std::net::Shutdown::Both);
+        }
+    }
+
+    /// Lets connections through again.
+    pub fn restore(&self) {
+        self.state
+            .cut
+            .store(false, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+impl Drop for Proxy {
+    fn drop(&mut self) {
+        self.state
+            .stop
+            .store(true, std::sync::atomic::Ordering::Relaxed);
+        self.cut();
+    }
+}
+
+/// One direction of a proxied connection: a reader stamping each chunk with when it may go on,
+/// a writer sending them in order no earlier than that.
+fn pump(
+    mut from: std::net::TcpStream,
+    mut to: std::net::TcpStream,
+    st: std::sync::Arc<ProxyState>,
+) {
+    use std::io::{Read, Write};
+    use std::sync::atomic::Ordering::Relaxed;
+    let (tx, rx) = std::sync::mpsc::channel::<(std::time::Instant, Vec<u8>)>();
+    std::thread::spawn(move || {
+        let mut buf = vec![0u8; 65536];
+        let mut chunks = 0u64;
+        loop {
+            match from.read(&mut buf) {
+                Ok(0) | Err(_) => break,
+                Ok(n) => {
+                    chunks += 1;
+                    let mut delay = st.delay_ms.load(Relaxed);
+                    let every = st.hold_every.load(Relaxed);
+                    if every > 0 && chunks % every == 0 {
+                        delay += st.hold_ms.load(Relaxed);
+                    }
+                    let at = std::time::Instant::now() + std::time::Duration::from_millis(delay);
+                    if tx.send((at, buf[..n].to_vec())).is_err() {
+                        break;
+                    }
+                }
+            }
+        }
+    });
+    std::thread::spawn(move || {
+        for (at, bytes) in rx {
+            let now = std::time::Instant::now();
+            if at > now {
+                std::thread::sleep(at - now);
+            }
+            if to.write_all(&bytes).is_err() {
+                break;
+            }
+        }
+        let _ = to.shutdown(std::net::Shutdown::Write);
+    });
+}

@@ -570,9 +570,8 @@ impl<S: Service> StationSide<S> {
         let mut pending = std::mem::take(&mut self.pending);
         self.operator.drain(|c| pending.push(*c))?;
         for cmd in pending.drain(..) {
-            let now = monotonic_ns();
             let newest = self.newest.lock().map(|n| *n).unwrap_or_default();
-            let carried = match newest.carry(&cmd, now) {
+            let carried = match newest.carry(&cmd) {
                 Some(c) => c,
                 // An emergency stop crosses even before the first ping (the robot passes it
                 // on whatever its age); anything else waits for one.

@@ -10,21 +10,22 @@
 //! # The age of a command, in the robot's clock
 //! The two machines' clocks are unrelated (CLOCK_MONOTONIC on each), so a station's stamp says
 //! nothing about a command's age on the robot. The robot link instead sends a ping with its own
-//! stamp t₁ every 1/`ping_hz`; the station remembers the newest ping and when it arrived (t₂,
-//! station clock), and sends each command, made at t_c (station clock), with t₁ and the time it
-//! held the ping, h = t_c − t₂. The ping arrived after it was sent, so in the robot's clock
+//! stamp t₁ every 1/`ping_hz`; the station remembers the newest ping and when it read it (t₂,
+//! station clock), and sends each command, made by its input at t_c (station clock), with t₁
+//! and h = t_c − t₂ (signed: negative for a command made before that ping was read). The ping
+//! was read after it was sent, robot(t₂) ≥ t₁, so in the robot's clock
 //!
 //! ```text
 //!   robot(t_c) = robot(t₂) + (t_c − t₂) ≥ t₁ + h            (clock rates equal to ~1e-4)
 //! ```
 //!
-//! and `origin = t₁ + h` is never later than the truth: a command's age on the robot,
-//! now − origin, is never less than its real age, whatever the link did with it (queued it
-//! behind a retransmission, delivered it after a cut). The bound is pessimistic by the ping's
-//! own trip from robot to station. [`admit`] refuses a command older than the operator's
-//! deadline; the planner, which judges every command's freshness by `origin_stamp_ns`, ages an
-//! admitted one out at the same deadline. A station that measures t₂ late (it reads the ping
-//! after it arrived) only makes h smaller: still a lower bound.
+//! and `origin = t₁ + h` is never later than the moment the operator's input made the command:
+//! its age on the robot, now − origin, is never less than its real age, whatever the link did
+//! with it (queued it behind a retransmission, delivered it after a cut). The bound is
+//! pessimistic by the ping's own trip from robot to station. [`admit`] refuses a command older
+//! than the operator's deadline; the planner, which judges every command's freshness by
+//! `origin_stamp_ns`, ages an admitted one out at the same deadline. A station that reads t₂
+//! late (after the ping arrived) only makes h smaller: still a lower bound.
 
 use pipesnake_types::messages::{Checked, OperatorCommand};
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
@@ -49,8 +50,9 @@ pub const CARRIED_TYPE: &str = "pipesnake/link/Carried/v1";
 pub struct Carried {
     /// The newest ping the station had when it sent the command: its `stamp_ns` (robot clock).
     pub ping_stamp_ns: u64,
-    /// How long the station had held that ping when it sent the command, ns (station clock).
-    pub held_ns: u64,
+    /// From the station reading that ping to its input making the command, ns (station clock;
+    /// negative when the command was made first).
+    pub held_ns: i64,
     /// The station's own stamp of the command (its clock), ns.
     pub station_stamp_ns: u64,
     /// The command as the station's input made it.
@@ -195,7 +197,7 @@ pub fn admit(
     {
         return Err(Refusal::UnknownPing);
     }
-    let origin = c.ping_stamp_ns.saturating_add(c.held_ns).min(now_ns);
+    let origin = (c.ping_stamp_ns as i128 + c.held_ns as i128).clamp(0, now_ns as i128) as u64;
     let age_ns = now_ns - origin;
     if age_ns > deadline_ns {
         return Err(Refusal::Late { age_ns });
@@ -222,13 +224,14 @@ impl NewestPing {
         }
     }
 
-    /// `command`, made at `now_ns` (station clock), as it crosses; none before the first ping
-    /// (the robot could not judge its age).
-    pub fn carry(&self, command: &OperatorCommand, now_ns: u64) -> Option<Carried> {
+    /// `command` (its `header.stamp_ns` when the station's input made it) as it crosses; none
+    /// before the first ping (the robot could not judge its age).
+    pub fn carry(&self, command: &OperatorCommand) -> Option<Carried> {
         let (ping, read_ns) = self.ping?;
         Some(Carried {
             ping_stamp_ns: ping.stamp_ns,
-            held_ns: now_ns.saturating_sub(read_ns),
+            held_ns: (command.header.stamp_ns as i128 - read_ns as i128)
+                .clamp(i64::MIN as i128, i64::MAX as i128) as i64,
             station_stamp_ns: command.header.stamp_ns,
             command: *command,
         })
@@ -278,18 +281,27 @@ mod tests {
             },
             110 * MS + 7 * MS + offset,
         );
-        let made_at_station = 110 * MS + 10 * MS + offset;
-        let carried = station.carry(&command(1, 0), made_at_station).unwrap();
-        assert_eq!(carried.held_ns, 3 * MS);
+        let mut made = command(1, 0);
+        made.header.stamp_ns = 110 * MS + 10 * MS + offset;
+        let carried = station.carry(&made).unwrap();
+        assert_eq!(carried.held_ns, 3 * MS as i64);
         let arrival = 120 * MS + 11 * MS; // robot clock
         let cmd = admit(&carried, arrival, pings, 250 * MS).unwrap();
         let true_send = 120 * MS;
         assert!(cmd.header.origin_stamp_ns <= true_send);
         // Pessimistic by exactly the ping's 7 ms trip.
         assert_eq!(true_send - cmd.header.origin_stamp_ns, 7 * MS);
-        assert_eq!(cmd.station_stamp_ns, 777 * MS);
+        assert_eq!(cmd.station_stamp_ns, made.header.stamp_ns);
         assert_eq!((cmd.header.seq, cmd.header.stamp_ns), (0, 0));
         assert_eq!(cmd.enable, 1);
+        // A command its input made before the station read that ping (2 ms before): h < 0,
+        // and the bound is still earlier than the making.
+        made.header.stamp_ns = 110 * MS + 5 * MS + offset;
+        let carried = station.carry(&made).unwrap();
+        assert_eq!(carried.held_ns, -2 * MS as i64);
+        let cmd = admit(&carried, 126 * MS, pings, 250 * MS).unwrap();
+        assert!(cmd.header.origin_stamp_ns <= 115 * MS);
+        assert_eq!(cmd.header.origin_stamp_ns, 108 * MS);
     }
 
     #[test]
@@ -304,7 +316,9 @@ mod tests {
             },
             42 * MS,
         );
-        let carried = station.carry(&command(1, 0), 44 * MS).unwrap();
+        let mut made = command(1, 0);
+        made.header.stamp_ns = 44 * MS;
+        let carried = station.carry(&made).unwrap();
         // Held back 400 ms by the link (a retransmission, a cut): refused at a 250 ms deadline.
         let e = admit(&carried, 1_402 * MS, pings, 250 * MS).unwrap_err();
         assert_eq!(e, Refusal::Late { age_ns: 400 * MS });
@@ -353,7 +367,7 @@ mod tests {
         );
         // A held time that would put the command after its own arrival is cut to the arrival.
         let mut late_clock = c(110 * MS);
-        late_clock.held_ns = 1_000 * MS;
+        late_clock.held_ns = 1_000 * MS as i64;
         let cmd = admit(&late_clock, 120 * MS, pings, 250 * MS).unwrap();
         assert_eq!(cmd.header.origin_stamp_ns, 120 * MS);
     }
@@ -378,7 +392,7 @@ mod tests {
     fn the_station_keeps_the_newest_ping_and_follows_a_restarted_robot() {
         let mut s = NewestPing::default();
         assert!(
-            s.carry(&command(1, 0), 0).is_none(),
+            s.carry(&command(1, 0)).is_none(),
             "no ping: nothing crosses"
         );
         s.record(
