@@ -7,8 +7,8 @@
 //! (`origin_stamp_ns`): the bound must never be later.
 
 use pipesnake_e2e::*;
-use pipesnake_types::codes::HoldReason;
-use pipesnake_types::messages::{Health, OperatorCommand, Plan};
+use pipesnake_types::codes::{HoldReason, RouteVerdict};
+use pipesnake_types::messages::{Health, OperatorCommand, Plan, RouteChoice, RouteStatus};
 use std::net::SocketAddr;
 use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
@@ -265,4 +265,36 @@ fn a_cut_link_holds_the_robot_within_the_deadline_and_a_restored_one_resumes() {
         "{s}\n{}",
         String::from_utf8_lossy(&out.stdout)
     );
+}
+
+/// Case 1 with the route unknown in advance, the scripted operator on the station choosing the
+/// elbow and the vertical straight as they come into view: the choices cross the link (10 ms
+/// each way), the robot's planner accepts both, its route statuses cross back to the station's
+/// bus, and the run finishes.
+#[test]
+fn a_live_route_chosen_on_the_station_crosses_the_link() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("link-live");
+    let (child, proxy, _) = start_linked(&root().join("tests/scenarios/case1-live.toml"), &dir);
+    proxy.set_delay_ms(10);
+    let out = finish(child);
+    let s = summary(&dir);
+    assert!(
+        s["finished"].as_bool().unwrap(),
+        "{s}\n{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    let log = log(&dir);
+    // The robot's logger records what reached the robot's bus: choices only the station made.
+    let choices: Vec<RouteChoice> = pipesnake_log::messages(&log, "route_choice");
+    let indices: std::collections::BTreeSet<u32> = choices.iter().map(|c| c.index).collect();
+    assert_eq!(indices, [1, 2].into(), "{choices:?}");
+    let statuses: Vec<RouteStatus> = pipesnake_log::messages(&log, "route_status");
+    let accepted: std::collections::BTreeSet<u64> = statuses
+        .iter()
+        .filter(|r| r.verdict == RouteVerdict::Accepted as u8)
+        .map(|r| r.choice_stamp_ns)
+        .collect();
+    assert_eq!(accepted.len(), 2, "{statuses:?}");
+    assert_eq!(statuses.last().unwrap().known_fittings, 3);
 }

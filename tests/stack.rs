@@ -27,10 +27,13 @@ fn every_topic_without_gaps(records: &[Record]) {
         panic!("the log has no summary record")
     };
     for t in topics {
-        assert!(t.messages > 0, "no {} messages logged", t.topic);
+        // Route choices come only with a live route.
+        if t.topic != "route_choice" {
+            assert!(t.messages > 0, "no {} messages logged", t.topic);
+        }
         assert_eq!(t.gaps, 0, "{}: {} messages lost", t.topic, t.gaps);
     }
-    assert_eq!(topics.len(), 7);
+    assert_eq!(topics.len(), 9);
 }
 
 #[test]

@@ -200,3 +200,106 @@ fn idle_and_oversized_clients_do_not_hold_up_the_view() {
     );
     drop(idle);
 }
+
+/// The body of `GET path` from the view at `addr`, parsed.
+fn get_json(addr: &str, path: &str) -> serde_json::Value {
+    let r = http(addr, format!("GET {path} HTTP/1.1\r\n\r\n").as_bytes());
+    let body = r.split("\r\n\r\n").nth(1).unwrap_or_else(|| panic!("{r}"));
+    serde_json::from_str(body).unwrap_or_else(|e| panic!("GET {path}: {e}: {r}"))
+}
+
+/// `/state` once `what` holds of it, within 60 s.
+fn state_when(
+    addr: &str,
+    what: &str,
+    holds: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let mut last = serde_json::Value::Null;
+    for _ in 0..600 {
+        last = get_json(addr, "/state");
+        if holds(&last) {
+            return last;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    panic!("never {what}: last /state {last}")
+}
+
+/// A live route chosen by a person with the view's buttons: the robot waits at the end of the
+/// first straight, the page offers the config's menu, a press of the elbow extends the route
+/// and the robot moves on, a press of the last straight completes the pipe, and the run
+/// finishes with both choices judged again by `replay --verify`. Bad presses get their errors.
+#[test]
+fn a_person_chooses_the_live_route_with_the_views_buttons() {
+    let dir = temp_dir("view-choose");
+    let run = start_run(&root().join("tests/scenarios/view-choose.toml"), &dir, 4.0);
+    prefix(&dir);
+    let config = dir.join("stack.toml");
+    let (view, url) = start_view(&["--config", config.to_str().unwrap()]);
+    let addr = url
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string();
+    let held = state_when(&addr, "held at the end of the known route", |s| {
+        s["hold_name"] == "end of the known route"
+    });
+    assert_eq!(held["route"]["known_fittings"], 1, "{held}");
+    assert!(held["can_choose"] == true, "{held}");
+    let head = held["head_s_m"].as_f64().unwrap();
+    assert!(
+        (1.9..=2.0).contains(&head),
+        "held at s_h = {head}, not at the route's end 2 m"
+    );
+    let dom = chromium(&url, &["--dump-dom"], &dir.join("profile"));
+    assert!(dom.contains("next: elbow 90° R0.15 m toward 0°"), "{dom}");
+
+    let menu = get_json(&addr, "/menu");
+    let item = |want: serde_json::Value| {
+        menu.as_array()
+            .unwrap()
+            .iter()
+            .position(|f| *f == want)
+            .unwrap_or_else(|| panic!("{want} not in the menu {menu}"))
+    };
+    let elbow = item(
+        serde_json::json!({"type": "elbow", "angle_rad": std::f64::consts::FRAC_PI_2,
+        "radius_m": 0.15, "direction_rad": 0.0}),
+    );
+    let straight = item(serde_json::json!({"type": "straight", "length_m": 1.0}));
+    let post = |q: &str| {
+        http(
+            &addr,
+            format!("POST /choose?{q} HTTP/1.1\r\nContent-Length: 0\r\n\r\n").as_bytes(),
+        )
+    };
+    let bad = post("item=99");
+    assert!(
+        bad.starts_with("HTTP/1.1 400") && bad.contains("menu item"),
+        "{bad}"
+    );
+    let get = http(&addr, b"GET /choose?item=0 HTTP/1.1\r\n\r\n");
+    assert!(get.starts_with("HTTP/1.1 405"), "{get}");
+
+    let sent = post(&format!("item={elbow}"));
+    assert!(sent.starts_with("HTTP/1.1 202"), "{sent}");
+    let moved = state_when(&addr, "moving on into the elbow", |s| {
+        s["route"]["known_fittings"] == 2 && s["hold"] == 0 && s["head_s_m"].as_f64() > Some(2.05)
+    });
+    assert_eq!(moved["route"]["verdict"], "accepted", "{moved}");
+    assert!(moved["curve_version"].as_u64() >= Some(2), "{moved}");
+    let sent = post(&format!("item={straight}"));
+    assert!(sent.starts_with("HTTP/1.1 202"), "{sent}");
+    state_when(&addr, "knowing the whole pipe", |s| {
+        s["route"]["known_fittings"] == 3
+    });
+    let out = finish(run);
+    stop(view);
+    let s = summary(&dir);
+    assert!(out.status.success() && s["finished"] == true, "{s}");
+    let replay = pipesnake(&["replay", "--verify", s["log"].as_str().unwrap()]);
+    let text = String::from_utf8_lossy(&replay.stdout);
+    assert!(
+        replay.status.success() && text.contains("2 route choices judged again"),
+        "{text}"
+    );
+}

@@ -85,6 +85,41 @@ code! {
         /// The servos have not applied the targets of the last few plans (a slow or stalled
         /// backend): the plan waits for the body instead of running ahead of it. Not a fault.
         RobotBehind = 7 => "servos behind the plan",
+        /// The head stands at the end of the route chosen so far (a live route): the robot
+        /// waits there for the operator's next fitting instead of running off what it knows.
+        RouteEnd = 8 => "end of the known route",
+    }
+}
+
+code! {
+    /// What the planner made of the operator's last choice of a fitting (`RouteStatus::verdict`).
+    RouteVerdict {
+        /// No choice yet.
+        #[default]
+        None = 0 => "none",
+        /// Appended: the curve grew (a new version).
+        Accepted = 1 => "accepted",
+        /// Too late: a module has already reached where the fitting's bend would start.
+        TooLate = 2 => "too late",
+        /// The route with it cannot be designed or braced (the reason says why).
+        Unbraceable = 3 => "cannot be braced",
+        /// Not the next fitting of the route (a choice made before the one in between landed).
+        NotNext = 4 => "not the next fitting",
+    }
+}
+
+code! {
+    /// The shape of a chosen fitting (`RouteChoice::kind`).
+    FittingKind {
+        /// A straight of `length_m`.
+        #[default]
+        Straight = 0 => "straight",
+        /// An elbow of `angle_rad`, `radius_m`, `direction_rad`.
+        Elbow = 1 => "elbow",
+        /// A tee, through its run (`length_m`).
+        TeeRun = 2 => "tee run",
+        /// A tee, into its branch (`angle_rad`, sweep `radius_m`, `direction_rad`).
+        TeeBranch = 3 => "tee branch",
     }
 }
 
@@ -172,6 +207,8 @@ mod tests {
         check(Backend::ALL);
         check(ProcessKind::ALL);
         check(ProcessState::ALL);
+        check(RouteVerdict::ALL);
+        check(FittingKind::ALL);
     }
 }
 
@@ -184,4 +221,12 @@ macro_rules! into_u8 {
         }
     )*};
 }
-into_u8!(HoldReason, Source, Backend, ProcessKind, ProcessState);
+into_u8!(
+    HoldReason,
+    Source,
+    Backend,
+    ProcessKind,
+    ProcessState,
+    RouteVerdict,
+    FittingKind
+);

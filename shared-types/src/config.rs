@@ -5,6 +5,7 @@
 use crate::names::validate_prefix;
 pub use pipesnake_control::fit::Fit;
 use pipesnake_control::robot::RobotParams;
+use pipesnake_control::route::{Fitting, Route, TeeOutlet};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -235,6 +236,12 @@ pub struct GamepadConfig {
     /// Button whose press switches the position loop on or off (from what
     /// `[planner.position_loop] enabled` says, until the first press).
     pub loop_button: String,
+    /// Button that selects the next fitting of `[[input.route_menu]]` (a live route).
+    pub route_next_button: String,
+    /// Button that selects the fitting before.
+    pub route_previous_button: String,
+    /// Button that confirms the selected fitting as the route's next.
+    pub route_confirm_button: String,
     /// Head speed at full deflection, m/s.
     pub max_head_speed_m_s: f64,
     /// ω_add at full deflection, rad/s.
@@ -251,6 +258,9 @@ impl Default for GamepadConfig {
             enable_button: "LeftTrigger".into(),
             estop_button: "East".into(),
             loop_button: "North".into(),
+            route_next_button: "DPadRight".into(),
+            route_previous_button: "DPadLeft".into(),
+            route_confirm_button: "DPadUp".into(),
             max_head_speed_m_s: 0.05,
             max_omega_add_rad_s: 1.0,
             deadzone: 0.08,
@@ -268,6 +278,39 @@ pub struct InputConfig {
     pub rate_hz: f64,
     /// Gamepad mapping.
     pub gamepad: GamepadConfig,
+    /// The pre-designed fittings the operator cycles through to choose a live route's next
+    /// (`[[input.route_menu]]`, the route's own fitting tables).
+    pub route_menu: Vec<Fitting>,
+}
+
+/// The menu of fittings a gamepad offers by default: VU 200 straights, the VUDL200 elbow (its
+/// centreline radius is not published: 150 mm, as the scenarios) up, down, left and right, and
+/// the VUDT200 tee's run and branch.
+pub fn default_route_menu() -> Vec<Fitting> {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let elbow = |direction_rad: f64| Fitting::Elbow {
+        angle_rad: FRAC_PI_2,
+        radius_m: 0.15,
+        direction_rad,
+    };
+    let tee = |outlet| Fitting::Tee {
+        outlet,
+        sweep_radius_m: 0.2,
+        branch_angle_rad: FRAC_PI_2,
+        direction_rad: 0.0,
+        run_length_m: 0.3,
+    };
+    vec![
+        Fitting::Straight { length_m: 0.5 },
+        Fitting::Straight { length_m: 1.0 },
+        Fitting::Straight { length_m: 2.0 },
+        elbow(0.0),
+        elbow(PI),
+        elbow(FRAC_PI_2),
+        elbow(-FRAC_PI_2),
+        tee(TeeOutlet::Run),
+        tee(TeeOutlet::Branch),
+    ]
 }
 
 impl Default for InputConfig {
@@ -276,6 +319,7 @@ impl Default for InputConfig {
             source: InputSource::Gamepad,
             rate_hz: 50.0,
             gamepad: GamepadConfig::default(),
+            route_menu: default_route_menu(),
         }
     }
 }
@@ -284,6 +328,27 @@ impl InputConfig {
     /// Checks the section `at`.
     pub fn validate(&self, at: &str) -> Result<(), FieldError> {
         in_range(at, "rate_hz", self.rate_hz, 1.0, false, 10_000.0)?;
+        if self.route_menu.is_empty() {
+            return Err(FieldError::new(
+                join(at, "route_menu"),
+                "at least one fitting to choose from",
+            ));
+        }
+        // The sizes a pipe could have (the planner judges each choice against the real one).
+        let route = Route {
+            inner_diameter_m: 1e-3,
+            roll_rad: 0.0,
+            curve_mode: Default::default(),
+            press_margin_m: 0.0,
+            heading_rad: 0.0,
+            fittings: self.route_menu.clone(),
+        };
+        route.validate().map_err(|e| {
+            let text = e
+                .to_string()
+                .replace("route.fittings", &join(at, "route_menu"));
+            FieldError::new(join(at, "route_menu"), text)
+        })?;
         self.gamepad.validate(&join(at, "gamepad"))
     }
 }
@@ -1180,9 +1245,10 @@ pub enum LinkRole {
     Station,
 }
 
-/// The topics that may cross from the station to the robot: the operator's command alone (the
-/// station never drives the plan, the targets or the servos).
-pub const LINK_TO_ROBOT: &[&str] = &["operator"];
+/// The topics that may cross from the station to the robot: the operator's command and the
+/// operator's choice of the next fitting (the station never drives the plan, the targets or
+/// the servos; the planner judges every choice against where the body is).
+pub const LINK_TO_ROBOT: &[&str] = &["operator", "route_choice"];
 
 /// The topics that may cross from the robot to the station: what the station shows. The
 /// operator's own topic never comes back (the station would hear its commands twice).
@@ -1193,6 +1259,7 @@ pub const LINK_TO_STATION: &[&str] = &[
     "servo_state",
     "ground_truth",
     "health",
+    "route_status",
 ];
 
 /// The link between the robot's computer and the operator's station (`pipesnake-link`, one
@@ -1237,10 +1304,17 @@ impl Default for LinkConfig {
             user: "station".into(),
             password_file: None,
             credentials_file: None,
-            to_robot: vec!["operator".into()],
-            to_station: ["plan", "curve", "servo_state", "ground_truth", "health"]
-                .map(String::from)
-                .to_vec(),
+            to_robot: vec!["operator".into(), "route_choice".into()],
+            to_station: [
+                "plan",
+                "curve",
+                "servo_state",
+                "ground_truth",
+                "health",
+                "route_status",
+            ]
+            .map(String::from)
+            .to_vec(),
             ping_hz: 100.0,
         }
     }
@@ -1639,7 +1713,7 @@ mod tests {
     fn the_link_carries_only_its_allowed_topics_and_names_what_a_role_lacks() {
         let parse = |t: &str| StackConfig::parse(t, Path::new("inline.toml"), Path::new("/etc/ps"));
         let c = parse("").unwrap();
-        assert_eq!(c.link.to_robot, ["operator"]);
+        assert_eq!(c.link.to_robot, ["operator", "route_choice"]);
         // Robot state never goes to the robot, the operator's commands never come back.
         let e = parse("[link]\nto_robot = [\"operator\", \"joint_targets\"]\n").unwrap_err();
         assert_eq!(e.field, "link.to_robot[1]", "{e}");

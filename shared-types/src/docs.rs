@@ -74,6 +74,8 @@ pub fn topics() -> Vec<(Topic, &'static str, usize, Value)> {
         one::<ServoState>(Topic::ServoState),
         one::<GroundTruth>(Topic::GroundTruth),
         one::<Health>(Topic::Health),
+        one::<RouteChoice>(Topic::RouteChoice),
+        one::<RouteStatus>(Topic::RouteStatus),
     ]
 }
 

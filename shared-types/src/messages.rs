@@ -6,10 +6,13 @@
 //! messages), the control tick it belongs to, its own stamp and the stamp of the operator input
 //! it descends from, so latency can be traced end to end.
 
-pub use crate::codes::{Backend, HoldReason, InvalidCode, ProcessKind, ProcessState, Source};
+pub use crate::codes::{
+    Backend, FittingKind, HoldReason, InvalidCode, ProcessKind, ProcessState, RouteVerdict, Source,
+};
 use iceoryx2::prelude::ZeroCopySend;
 use pipesnake_control::curve::{Curve, Pose, Segment};
 use pipesnake_control::joints;
+use pipesnake_control::route::{Fitting, TeeOutlet};
 use pipesnake_control::route::{Region, Regions};
 use pipesnake_control::scheduler::{self, Anchor, Mode};
 use pipesnake_control::{Error, MAX_MODULES, MAX_REGIONS, MAX_SEGMENTS, MAX_UNITS};
@@ -648,6 +651,164 @@ impl Health {
     }
 }
 
+/// A fitting the operator chose for a live route (input → planner): the next piece of pipe,
+/// seen in the head camera as the robot gets there. Sent while the operator cycles through the
+/// pre-designed fittings (`confirmed` 0: what the station shows as selected) and, confirmed,
+/// again until the planner's [`RouteStatus`] answers it (a choice is idempotent: `index` names
+/// the place in the route, so a resent choice is never appended twice).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[repr(C)]
+#[type_name("pipesnake/RouteChoice/v1")]
+pub struct RouteChoice {
+    /// Header.
+    pub header: Header,
+    /// Which fitting of the route this is, from 0 at the entrance: the planner takes a choice
+    /// only for the first fitting it does not know yet.
+    pub index: u32,
+    /// The fitting's shape ([`FittingKind`]).
+    pub kind: u8,
+    /// 1 once the operator confirmed it; 0 while it is only selected.
+    pub confirmed: u8,
+    /// Padding.
+    pub reserved: [u8; 2],
+    /// Straight: its length; tee run: the run's length, m.
+    pub length_m: f64,
+    /// Elbow: its bend angle; tee: the branch angle, rad.
+    pub angle_rad: f64,
+    /// Elbow: its centreline radius; tee: the branch sweep's, m.
+    pub radius_m: f64,
+    /// Elbow, tee: the direction of the bend or branch about the pipe axis (the control
+    /// crate's conventions), rad.
+    pub direction_rad: f64,
+}
+
+impl RouteChoice {
+    /// The choice of `fitting` as fitting `index` of the route (confirmed).
+    pub fn of(index: u32, fitting: &Fitting) -> RouteChoice {
+        let mut c = RouteChoice {
+            index,
+            confirmed: 1,
+            ..Default::default()
+        };
+        match *fitting {
+            Fitting::Straight { length_m } => {
+                c.kind = FittingKind::Straight as u8;
+                c.length_m = length_m;
+            }
+            Fitting::Elbow {
+                angle_rad,
+                radius_m,
+                direction_rad,
+            } => {
+                c.kind = FittingKind::Elbow as u8;
+                (c.angle_rad, c.radius_m, c.direction_rad) = (angle_rad, radius_m, direction_rad);
+            }
+            Fitting::Tee {
+                outlet,
+                sweep_radius_m,
+                branch_angle_rad,
+                direction_rad,
+                run_length_m,
+            } => {
+                c.kind = match outlet {
+                    TeeOutlet::Run => FittingKind::TeeRun,
+                    TeeOutlet::Branch => FittingKind::TeeBranch,
+                } as u8;
+                (c.length_m, c.angle_rad, c.radius_m, c.direction_rad) = (
+                    run_length_m,
+                    branch_angle_rad,
+                    sweep_radius_m,
+                    direction_rad,
+                );
+            }
+        }
+        c
+    }
+
+    /// The fitting chosen (its sizes are checked where the route is designed).
+    pub fn fitting(&self) -> Result<Fitting, InvalidCode> {
+        let tee = |outlet| Fitting::Tee {
+            outlet,
+            sweep_radius_m: self.radius_m,
+            branch_angle_rad: self.angle_rad,
+            direction_rad: self.direction_rad,
+            run_length_m: self.length_m,
+        };
+        Ok(match FittingKind::try_from(self.kind)? {
+            FittingKind::Straight => Fitting::Straight {
+                length_m: self.length_m,
+            },
+            FittingKind::Elbow => Fitting::Elbow {
+                angle_rad: self.angle_rad,
+                radius_m: self.radius_m,
+                direction_rad: self.direction_rad,
+            },
+            FittingKind::TeeRun => tee(TeeOutlet::Run),
+            FittingKind::TeeBranch => tee(TeeOutlet::Branch),
+        })
+    }
+}
+
+/// Longest reason a [`RouteStatus`] carries, bytes of UTF-8.
+pub const ROUTE_REASON_BYTES: usize = 128;
+
+/// The route the planner knows and its verdict on the operator's last choice (planner → input,
+/// view, station), published when either changes and every second.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[repr(C)]
+#[type_name("pipesnake/RouteStatus/v1")]
+pub struct RouteStatus {
+    /// Header; `tick` is the first plan's that follows the verdict (replay applies the choice
+    /// before that tick).
+    pub header: Header,
+    /// Stamp (`header.stamp_ns`) of the choice the verdict is for; 0 before any.
+    pub choice_stamp_ns: u64,
+    /// Fittings known, from the entrance.
+    pub known_fittings: u32,
+    /// The curve version that holds them.
+    pub curve_version: u32,
+    /// Arc where the known route ends (the head waits there), m.
+    pub known_end_s_m: f64,
+    /// 1 when the route is chosen live (the scenario's `[live_route]`).
+    pub live: u8,
+    /// The verdict on the last choice ([`RouteVerdict`]).
+    pub verdict: u8,
+    /// Padding.
+    pub reserved: [u8; 6],
+    /// Why a choice was refused: UTF-8, NUL-padded (see [`RouteStatus::reason`]).
+    pub reason: [[u8; 32]; ROUTE_REASON_BYTES / 32],
+}
+
+impl RouteStatus {
+    /// The verdict on the last choice.
+    pub fn verdict(&self) -> Result<RouteVerdict, InvalidCode> {
+        RouteVerdict::try_from(self.verdict)
+    }
+
+    /// The refusal's reason (empty when accepted).
+    pub fn reason(&self) -> String {
+        let bytes: Vec<u8> = self.reason.iter().flatten().copied().collect();
+        let end = bytes.iter().position(|b| *b == 0).unwrap_or(bytes.len());
+        String::from_utf8_lossy(&bytes[..end]).into_owned()
+    }
+
+    /// Sets the reason, cut at a character boundary to fit.
+    pub fn set_reason(&mut self, text: &str) {
+        let mut end = text.len().min(ROUTE_REASON_BYTES);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.reason = Default::default();
+        for (k, b) in text.as_bytes()[..end].iter().enumerate() {
+            self.reason[k / 32][k % 32] = *b;
+        }
+    }
+}
+
 // Layout contract: a change here must bump the version in the type name.
 const _: () = assert!(core::mem::size_of::<Header>() == 32);
 const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 64);
@@ -659,6 +820,8 @@ const _: () = assert!(core::mem::size_of::<ServoReading>() == 48);
 const _: () = assert!(core::mem::size_of::<ServoState>() == 2504);
 const _: () = assert!(core::mem::size_of::<GroundTruth>() == 904);
 const _: () = assert!(core::mem::size_of::<Health>() == 72);
+const _: () = assert!(core::mem::size_of::<RouteChoice>() == 72);
+const _: () = assert!(core::mem::size_of::<RouteStatus>() == 192);
 const _: () = assert!(core::mem::align_of::<ServoState>() == 8);
 
 #[cfg(test)]
@@ -811,6 +974,42 @@ impl Checked for Plan {
             if Mode::from_u8(*m).is_none() {
                 return Err(format!("mode[{j}] = {m}: not a mode (0..=3)"));
             }
+        }
+        Ok(())
+    }
+}
+
+impl Checked for RouteChoice {
+    fn check(&self) -> Result<(), String> {
+        code::<FittingKind>("kind", self.kind)?;
+        if self.confirmed > 1 {
+            return Err(format!("confirmed = {}: 0 or 1", self.confirmed));
+        }
+        for (name, v) in [
+            ("length_m", self.length_m),
+            ("angle_rad", self.angle_rad),
+            ("radius_m", self.radius_m),
+            ("direction_rad", self.direction_rad),
+        ] {
+            if !v.is_finite() {
+                return Err(format!("{name}: {v} is not a finite number"));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Checked for RouteStatus {
+    fn check(&self) -> Result<(), String> {
+        code::<RouteVerdict>("verdict", self.verdict)?;
+        if self.live > 1 {
+            return Err(format!("live = {}: 0 or 1", self.live));
+        }
+        if !self.known_end_s_m.is_finite() {
+            return Err(format!(
+                "known_end_s_m: {} is not finite",
+                self.known_end_s_m
+            ));
         }
         Ok(())
     }

@@ -20,11 +20,15 @@ pub enum Topic {
     GroundTruth,
     /// `Health`, every process → supervisor, logger.
     Health,
+    /// `RouteChoice`, input (the operator's choice of the next fitting) → planner.
+    RouteChoice,
+    /// `RouteStatus`, planner → input, view, station.
+    RouteStatus,
 }
 
 impl Topic {
     /// Every topic, in a fixed order.
-    pub const ALL: [Topic; 7] = [
+    pub const ALL: [Topic; 9] = [
         Topic::Operator,
         Topic::Plan,
         Topic::Curve,
@@ -32,6 +36,8 @@ impl Topic {
         Topic::ServoState,
         Topic::GroundTruth,
         Topic::Health,
+        Topic::RouteChoice,
+        Topic::RouteStatus,
     ];
 
     /// The topic's name below the prefix.
@@ -44,6 +50,8 @@ impl Topic {
             Topic::ServoState => "servo_state",
             Topic::GroundTruth => "ground_truth",
             Topic::Health => "health",
+            Topic::RouteChoice => "route_choice",
+            Topic::RouteStatus => "route_status",
         }
     }
 

@@ -107,6 +107,57 @@ pub struct Scenario {
     /// A run that has not finished after this much simulated time fails, s.
     #[serde(default = "default_time_limit")]
     pub time_limit_s: f64,
+    /// The route is chosen live: the planner starts knowing only the fittings in sight, and
+    /// the scripted operator chooses each of the others as it comes into view. The pipe (what
+    /// the simulator builds) is still the whole `route`.
+    #[serde(default)]
+    pub live_route: Option<LiveRoute>,
+}
+
+/// `[live_route]`: how far ahead the scripted operator sees.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LiveRoute {
+    /// A fitting is in view (and chosen) once the head is within this arc of its start, m.
+    /// For a robot with a real operator, set it past the scenario's route: the planner then
+    /// knows the whole of it, and the gamepad's choices extend it.
+    pub sight_m: f64,
+    /// The scripted operator chooses each fitting as it comes into view (the default); with
+    /// `false` it only drives, and a person chooses with the gamepad's menu or the buttons of
+    /// `pipesnake view` (the planner still starts knowing the fittings within `sight_m`).
+    #[serde(default = "scripted_default")]
+    pub scripted: bool,
+}
+
+fn scripted_default() -> bool {
+    true
+}
+
+impl LoadedScenario {
+    /// The arc on the curve where fitting `k` of the route starts, m.
+    pub fn fitting_start_s_m(&self, k: usize) -> f64 {
+        match k {
+            0 => 0.0,
+            _ => self.designed.fitting_end_s_m[k - 1],
+        }
+    }
+
+    /// How many fittings the planner knows at the start: all of them, or with a live route
+    /// those that start within sight of the head (always the one the head is in).
+    pub fn initially_known(&self) -> usize {
+        let n = self.scenario.route.fittings.len();
+        match self.scenario.live_route {
+            None => n,
+            Some(l) => {
+                (1..n)
+                    .take_while(|&k| {
+                        self.fitting_start_s_m(k) <= self.scenario.start.head_s_m + l.sight_m
+                    })
+                    .count()
+                    + 1
+            }
+        }
+    }
 }
 
 fn default_time_limit() -> f64 {
@@ -190,6 +241,14 @@ impl Scenario {
                     s.time_limit_s
                 ),
             ));
+        }
+        if let Some(live) = &s.live_route {
+            if !(live.sight_m.is_finite() && live.sight_m >= 0.0) {
+                return Err(FieldError::new(
+                    "live_route.sight_m",
+                    format!("{} is invalid: expected a distance >= 0 m", live.sight_m),
+                ));
+            }
         }
         let l = robot.link_length_m;
         let tail = s.start.head_s_m - 2.0 * l - robot.modules as f64 * designed.anti_slip.l_min_m;

@@ -80,6 +80,8 @@ message!(m::TargetCurve, Topic::Curve);
 message!(m::JointTargets, Topic::JointTargets);
 message!(m::ServoState, Topic::ServoState);
 message!(m::GroundTruth, Topic::GroundTruth);
+message!(m::RouteChoice, Topic::RouteChoice);
+message!(m::RouteStatus, Topic::RouteStatus);
 impl Message for m::Health {
     const TOPIC: Topic = Topic::Health;
     fn header(&self) -> &Header {
@@ -107,12 +109,18 @@ pub fn qos(topic: Topic) -> Qos {
     match topic {
         // The last command, plan, curve, targets and servo state are delivered to a late or
         // restarted subscriber at once: a restarted planner resumes from its last plan.
-        Topic::Operator | Topic::Plan | Topic::Curve | Topic::JointTargets | Topic::ServoState => {
-            Qos {
-                history: 1,
-                max_buffer: 1024,
-            }
-        }
+        // So are the newest route choice and status (a restarted planner meets the last choice
+        // again and drops it by its index; a station that connects late sees the verdict).
+        Topic::Operator
+        | Topic::Plan
+        | Topic::Curve
+        | Topic::JointTargets
+        | Topic::ServoState
+        | Topic::RouteChoice
+        | Topic::RouteStatus => Qos {
+            history: 1,
+            max_buffer: 1024,
+        },
         Topic::GroundTruth | Topic::Health => Qos {
             history: 0,
             max_buffer: 1024,

@@ -5,21 +5,34 @@
 //! posture (forward kinematics of the servos' reported angles), both placed on the curve by the
 //! paper's fit; each module's mode; the head's position; ω_add and its time integral; and the
 //! servos in fault, by name. The page polls `/state` (JSON) ten times a second.
+//!
+//! With a live route (issue 15) the page also shows the planner's route status (the fittings
+//! it knows, where the known route ends, its verdict on the last choice and why) and, following
+//! the live stack, one button per pre-designed fitting of `[input] route_menu`: a press
+//! (`POST /choose?item=K`) publishes the route choice for the fitting after those the route
+//! knows, sent again until the route status knows it, as the gamepad's menu does. The curve
+//! drawn is the planner's newest (`GET /curve`, fetched again when its version changes).
 
+use pipesnake_control::curve::Curve;
 use pipesnake_control::fk::place_on_curve;
+use pipesnake_control::route::Fitting;
 use pipesnake_control::scheduler::Mode;
+use pipesnake_input::route::Pending;
 use pipesnake_log::{decode, read, Record};
 use pipesnake_runtime::Error;
 use pipesnake_runtime::{signals, Ipc};
+use pipesnake_types::codes::{HoldReason, RouteVerdict};
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{
-    Checked, GroundTruth, JointTargets, Plan, ServoReading, ServoState,
+    Checked, GroundTruth, JointTargets, Plan, RouteChoice, RouteStatus, ServoReading, ServoState,
+    TargetCurve,
 };
 use pipesnake_types::scenario::{LoadedScenario, Scenario};
 use serde::Serialize;
 use std::io::{BufRead, BufReader, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -47,6 +60,11 @@ struct Latest {
     targets: Option<JointTargets>,
     servo: Option<ServoState>,
     truth: Option<GroundTruth>,
+    /// The planner's newest curve (version, curve, end of its route), once one is received.
+    curve: Option<(u32, Curve, f64)>,
+    route: Option<RouteStatus>,
+    /// The fitting a button's choice is waiting for the route to know.
+    waiting: Option<u32>,
     omega_integral_rad: f64,
     last_tick: Option<u64>,
     ended: bool,
@@ -59,6 +77,16 @@ impl Latest {
             self.last_tick = Some(p.header.tick);
         }
         self.plan = Some(*p);
+    }
+
+    fn take_curve(&mut self, c: &TargetCurve) {
+        if self.curve.as_ref().is_some_and(|(v, ..)| *v == c.version) {
+            return;
+        }
+        // A curve that does not decode is not drawn; the last good one stays.
+        if let Ok((curve, _)) = c.to_control() {
+            self.curve = Some((c.version, curve, c.end_s_m));
+        }
     }
 }
 
@@ -89,12 +117,30 @@ struct State {
     head_m: Option<[f64; 3]>,
     modes: Vec<&'static str>,
     hold: u8,
+    hold_name: &'static str,
     safe_state: bool,
     omega_add_rad_s: f64,
     omega_add_integral_rad: f64,
     target: Option<Posture>,
     present: Option<Posture>,
     faults: Vec<Fault>,
+    /// The drawn curve's version (0: the scenario's own, before the planner's arrives).
+    curve_version: u32,
+    route: Option<RouteJsonStatus>,
+    /// The buttons choose (following the live stack, once the route is live).
+    can_choose: bool,
+}
+
+/// The planner's route status, for the page.
+#[derive(Serialize)]
+struct RouteJsonStatus {
+    live: bool,
+    known_fittings: u32,
+    known_end_s_m: f64,
+    verdict: &'static str,
+    reason: String,
+    /// The fitting a button's choice waits for the route to know.
+    waiting_for: Option<u32>,
 }
 
 fn mode_name(m: u8) -> &'static str {
@@ -107,9 +153,16 @@ fn mode_name(m: u8) -> &'static str {
     }
 }
 
-fn posture(yaw: &[f64], pitch: &[f64], plan: &Plan, s: &LoadedScenario) -> Option<Posture> {
+fn posture(
+    yaw: &[f64],
+    pitch: &[f64],
+    plan: &Plan,
+    l: &Latest,
+    s: &LoadedScenario,
+) -> Option<Posture> {
     let plan = plan.to_control().ok()?;
-    let body = place_on_curve(yaw, pitch, &plan, &s.designed.curve, 0.0, &s.robot);
+    let curve = l.curve.as_ref().map_or(&s.designed.curve, |(_, c, _)| c);
+    let body = place_on_curve(yaw, pitch, &plan, curve, 0.0, &s.robot);
     Some(Posture {
         head_m: body.head_m.into(),
         axles_m: body.axle_m[..body.units]
@@ -119,12 +172,12 @@ fn posture(yaw: &[f64], pitch: &[f64], plan: &Plan, s: &LoadedScenario) -> Optio
     })
 }
 
-fn state(l: &Latest, s: &LoadedScenario, source: &str) -> State {
+fn state(l: &Latest, s: &LoadedScenario, source: &str, buttons: bool) -> State {
     let n = s.robot.units();
     let plan = l.plan.as_ref();
     let target = match (plan, &l.targets) {
         (Some(p), Some(t)) if t.units as usize == n => {
-            posture(&t.yaw_rad[..n], &t.pitch_rad[..n - 1], p, s)
+            posture(&t.yaw_rad[..n], &t.pitch_rad[..n - 1], p, l, s)
         }
         _ => None,
     };
@@ -132,7 +185,7 @@ fn state(l: &Latest, s: &LoadedScenario, source: &str) -> State {
         (Some(p), Some(st)) if st.units as usize == n => {
             let yaw: Vec<f64> = st.yaw[..n].iter().map(|r| r.position_rad).collect();
             let pitch: Vec<f64> = st.pitch[..n - 1].iter().map(|r| r.position_rad).collect();
-            posture(&yaw, &pitch, p, s)
+            posture(&yaw, &pitch, p, l, s)
         }
         _ => None,
     };
@@ -176,12 +229,24 @@ fn state(l: &Latest, s: &LoadedScenario, source: &str) -> State {
             })
             .unwrap_or_default(),
         hold: plan.map(|p| p.hold).unwrap_or(0),
+        hold_name: HoldReason::try_from(plan.map(|p| p.hold).unwrap_or(0))
+            .map_or("?", |h| h.name()),
         safe_state: l.servo.is_some_and(|s| s.safe_state == 1),
         omega_add_rad_s: plan.map(|p| p.omega_add_rad_s).unwrap_or(0.0),
         omega_add_integral_rad: l.omega_integral_rad,
         target,
         present,
         faults,
+        curve_version: l.curve.as_ref().map_or(0, |(v, ..)| *v),
+        route: l.route.map(|r| RouteJsonStatus {
+            live: r.live == 1,
+            known_fittings: r.known_fittings,
+            known_end_s_m: r.known_end_s_m,
+            verdict: RouteVerdict::try_from(r.verdict).map_or("?", |v| v.name()),
+            reason: r.reason(),
+            waiting_for: l.waiting,
+        }),
+        can_choose: buttons && l.route.is_some_and(|r| r.live == 1) && !l.ended,
     }
 }
 
@@ -194,13 +259,15 @@ struct RouteJson {
     centre_m: Vec<[f64; 3]>,
 }
 
+/// `c` from 0 to `end_s_m`, every centimetre or so, m.
+fn sample(c: &Curve, end_s_m: f64) -> Vec<[f64; 3]> {
+    let k = (end_s_m / 0.01).ceil().max(1.0) as usize;
+    (0..=k)
+        .map(|i| c.pose_at(end_s_m * i as f64 / k as f64).position_m.into())
+        .collect()
+}
+
 fn route_json(s: &LoadedScenario) -> RouteJson {
-    let sample = |c: &pipesnake_control::curve::Curve, end: f64| {
-        let k = (end / 0.01).ceil().max(1.0) as usize;
-        (0..=k)
-            .map(|i| c.pose_at(end * i as f64 / k as f64).position_m.into())
-            .collect()
-    };
     RouteJson {
         scenario: s.scenario.name.clone(),
         bore_radius_m: s.designed.bore.radius_m,
@@ -209,17 +276,65 @@ fn route_json(s: &LoadedScenario) -> RouteJson {
     }
 }
 
-fn follow_live(config: StackConfig, latest: Arc<Mutex<Latest>>) -> Result<()> {
+/// What `/curve` returns: the drawn target curve, sampled.
+#[derive(Serialize)]
+struct CurveJson {
+    version: u32,
+    curve_m: Vec<[f64; 3]>,
+}
+
+fn curve_json(l: &Latest, s: &LoadedScenario) -> CurveJson {
+    match &l.curve {
+        Some((version, c, end)) => CurveJson {
+            version: *version,
+            curve_m: sample(c, *end),
+        },
+        None => CurveJson {
+            version: 0,
+            curve_m: sample(&s.designed.curve, s.designed.end_s_m),
+        },
+    }
+}
+
+fn follow_live(
+    config: StackConfig,
+    latest: Arc<Mutex<Latest>>,
+    presses: Receiver<usize>,
+) -> Result<()> {
     let ipc = Ipc::of(&config, "view")?;
     let mut plans = ipc.subscriber::<Plan>(64)?;
     let mut targets = ipc.subscriber::<JointTargets>(64)?;
     let mut servos = ipc.subscriber::<ServoState>(64)?;
     let mut truths = ipc.subscriber::<GroundTruth>(64)?;
+    let mut curves = ipc.subscriber::<TargetCurve>(4)?;
+    let mut statuses = ipc.subscriber::<RouteStatus>(4)?;
+    let mut choices = ipc.publisher::<RouteChoice>()?;
+    let menu = config.input.route_menu.clone();
+    let mut pending = Pending::default();
+    let started = Instant::now();
     while !signals::terminating() {
         std::thread::sleep(Duration::from_millis(20));
         let mut l = latest
             .lock()
             .map_err(|_| Error::failed("view state poisoned"))?;
+        curves.drain(|c| {
+            if c.check().is_ok() {
+                l.take_curve(c)
+            }
+        })?;
+        statuses.drain(|r| l.route = r.check().is_ok().then_some(*r).or(l.route))?;
+        if let Some(status) = l.route {
+            // A press names a menu item; the choice is for the fitting after those known.
+            while let Ok(item) = presses.try_recv() {
+                let c = RouteChoice::of(status.known_fittings, &menu[item]);
+                tracing::info!(fitting = c.index, choice = ?menu[item], "route choice from the view");
+                pending.confirm(c);
+            }
+            if let Some(c) = pending.due(&status, started.elapsed().as_secs_f64()) {
+                choices.send(&c)?;
+            }
+            l.waiting = pending.waiting();
+        }
         // A message out of range (another build on the same prefix) is not shown.
         plans.drain(|p| {
             if p.check().is_ok() {
@@ -266,6 +381,12 @@ fn follow_log(records: Vec<Record>, speed: f64, latest: Arc<Mutex<Latest>>) -> R
             "joint_targets" => l.targets = serde_json::from_str(value).ok().or(l.targets),
             "servo_state" => l.servo = serde_json::from_str(value).ok().or(l.servo),
             "ground_truth" => l.truth = serde_json::from_str(value).ok().or(l.truth),
+            "curve" => {
+                if let Ok(c) = serde_json::from_str::<TargetCurve>(value) {
+                    l.take_curve(&c)
+                }
+            }
+            "route_status" => l.route = serde_json::from_str(value).ok().or(l.route),
             _ => {}
         }
     }
@@ -336,6 +457,8 @@ pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()>
             decode::<JointTargets>(&records, "joint_targets").map_err(bad)?;
             decode::<ServoState>(&records, "servo_state").map_err(bad)?;
             decode::<GroundTruth>(&records, "ground_truth").map_err(bad)?;
+            decode::<TargetCurve>(&records, "curve").map_err(bad)?;
+            decode::<RouteStatus>(&records, "route_status").map_err(bad)?;
             (s, format!("log: {}", path.display()), Ok((records, *speed)))
         }
     };
@@ -345,10 +468,16 @@ pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()>
         .set_nonblocking(true)
         .map_err(|e| Error::failed(format!("binding 127.0.0.1:{port}: {e}")))?;
     let latest = Arc::new(Mutex::new(Latest::default()));
+    // Following the live stack, the buttons choose from the config's menu; a log has none.
+    let (press, pressed) = std::sync::mpsc::channel();
+    let (menu, press) = match &records {
+        Err(cfg) => (cfg.input.route_menu.clone(), Some(Mutex::new(press))),
+        Ok(_) => (vec![], None),
+    };
     let feeder = {
         let latest = latest.clone();
         std::thread::spawn(move || match records {
-            Err(cfg) => follow_live(cfg, latest),
+            Err(cfg) => follow_live(cfg, latest, pressed),
             Ok((records, speed)) => follow_log(records, speed, latest),
         })
     };
@@ -363,6 +492,8 @@ pub fn serve(source: &Source, port: u16, ready: impl FnOnce(&str)) -> Result<()>
         scenario,
         label,
         route,
+        menu,
+        press,
         active: std::sync::atomic::AtomicUsize::new(0),
     });
     let mut feeder = Some(feeder);
@@ -393,6 +524,10 @@ struct Shared {
     scenario: LoadedScenario,
     label: String,
     route: Vec<u8>,
+    /// `[input] route_menu`, following the live stack (empty for a log).
+    menu: Vec<Fitting>,
+    /// A button's press, to the feeder that publishes the choice (none for a log).
+    press: Option<Mutex<Sender<usize>>>,
     active: std::sync::atomic::AtomicUsize,
 }
 
@@ -453,31 +588,109 @@ fn answer(stream: TcpStream, shared: &Shared) {
         );
         return;
     }
-    let _ = match line.split_whitespace().nth(1).unwrap_or("/") {
-        "/" | "/index.html" => respond(
+    // The headers are read (and ignored) so that closing does not reset the connection.
+    let mut header = String::new();
+    while reader.read_line(&mut header).is_ok_and(|n| n > 0) && header.trim_end() != "" {
+        header.clear();
+    }
+    let mut words = line.split_whitespace();
+    let (method, target) = (words.next().unwrap_or("GET"), words.next().unwrap_or("/"));
+    let json = |stream, body: serde_json::Result<Vec<u8>>| match body {
+        Ok(b) => respond(stream, "200 OK", "application/json", &b),
+        Err(e) => respond(
+            stream,
+            "500 Internal Server Error",
+            "text/plain",
+            e.to_string().as_bytes(),
+        ),
+    };
+    let _ = match (method, target.split_once('?').map_or(target, |(p, _)| p)) {
+        ("GET", "/" | "/index.html") => respond(
             stream,
             "200 OK",
             "text/html; charset=utf-8",
             PAGE.as_bytes(),
         ),
-        "/route" => respond(stream, "200 OK", "application/json", &shared.route),
-        "/state" => {
+        ("GET", "/route") => respond(stream, "200 OK", "application/json", &shared.route),
+        ("GET", "/menu") => json(stream, serde_json::to_vec(&shared.menu)),
+        ("GET", "/state") => {
             let body = match shared.latest.lock() {
-                Ok(l) => serde_json::to_vec(&state(&l, &shared.scenario, &shared.label)),
+                Ok(l) => serde_json::to_vec(&state(
+                    &l,
+                    &shared.scenario,
+                    &shared.label,
+                    shared.press.is_some(),
+                )),
                 Err(_) => return,
             };
-            match body {
-                Ok(b) => respond(stream, "200 OK", "application/json", &b),
-                Err(e) => respond(
-                    stream,
-                    "500 Internal Server Error",
-                    "text/plain",
-                    e.to_string().as_bytes(),
-                ),
-            }
+            json(stream, body)
         }
+        ("GET", "/curve") => {
+            let body = match shared.latest.lock() {
+                Ok(l) => serde_json::to_vec(&curve_json(&l, &shared.scenario)),
+                Err(_) => return,
+            };
+            json(stream, body)
+        }
+        ("POST", "/choose") => {
+            let (status, text) = choose(shared, target);
+            respond(stream, status, "text/plain", text.as_bytes())
+        }
+        (_, "/choose") => respond(
+            stream,
+            "405 Method Not Allowed",
+            "text/plain",
+            b"POST /choose?item=K",
+        ),
         _ => respond(stream, "404 Not Found", "text/plain", b"not found"),
     };
+}
+
+/// `POST /choose?item=K`: menu item K chosen for the fitting after those the route knows.
+fn choose(shared: &Shared, target: &str) -> (&'static str, String) {
+    let Some(press) = &shared.press else {
+        return (
+            "409 Conflict",
+            "replaying a log: there is no stack to choose for".into(),
+        );
+    };
+    let item = target
+        .split_once('?')
+        .and_then(|(_, q)| q.split('&').find_map(|kv| kv.strip_prefix("item=")));
+    let n = shared.menu.len();
+    let Some(k) = item
+        .and_then(|k| k.parse::<usize>().ok())
+        .filter(|k| *k < n)
+    else {
+        return (
+            "400 Bad Request",
+            format!(
+                "{target}: expected ?item=K with K a menu item, 0 to {}",
+                n.saturating_sub(1)
+            ),
+        );
+    };
+    let live = shared
+        .latest
+        .lock()
+        .is_ok_and(|l| l.route.is_some_and(|r| r.live == 1));
+    if !live {
+        return (
+            "409 Conflict",
+            "the stack's route is not live (no route status, or the scenario gives the whole route)"
+                .into(),
+        );
+    }
+    match press.lock().map(|p| p.send(k)) {
+        Ok(Ok(())) => (
+            "202 Accepted",
+            format!("sent item {k}: {:?}", shared.menu[k]),
+        ),
+        _ => (
+            "503 Service Unavailable",
+            "the view no longer follows the stack".into(),
+        ),
+    }
 }
 
 /// For `main`: the source from the flags.

@@ -7,11 +7,14 @@
 #![warn(missing_docs)]
 
 pub mod process;
+pub mod route;
 
+use pipesnake_control::route::Fitting;
 use pipesnake_types::codes::Source;
 use pipesnake_types::config::{FieldError, GamepadConfig};
-use pipesnake_types::messages::{LoopSwitch, OperatorCommand};
+use pipesnake_types::messages::{LoopSwitch, OperatorCommand, RouteChoice};
 use pipesnake_types::scenario::{OperatorScript, ScriptLoopSwitch};
+use route::{Menu, RouteView, ScriptedSight};
 
 /// One reading of an operator source (already scaled to SI units).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -36,6 +39,11 @@ pub trait OperatorSource {
     fn sample(&mut self, t_s: f64) -> Sample;
     /// Which kind of source (the `source` field of the command).
     fn kind(&self) -> Source;
+    /// The operator's choice of a live route's next fitting to send now, if any, seeing
+    /// `view` at scenario time `t_s` (a source that cannot choose never does).
+    fn route_choice(&mut self, _view: &RouteView, _t_s: f64) -> Option<RouteChoice> {
+        None
+    }
 }
 
 /// The message for a sample: zero motion unless enabled and connected.
@@ -111,6 +119,26 @@ impl OperatorSource for Script {
     }
 }
 
+/// The scenario's scripted operator: its timeline, and with a live route its eyes.
+pub struct ScriptedOperator {
+    /// The timeline.
+    pub script: Script,
+    /// What it sees of a live route (`None`: the route is known from the start).
+    pub sight: Option<ScriptedSight>,
+}
+
+impl OperatorSource for ScriptedOperator {
+    fn sample(&mut self, t_s: f64) -> Sample {
+        self.script.sample(t_s)
+    }
+    fn kind(&self) -> Source {
+        Source::Script
+    }
+    fn route_choice(&mut self, view: &RouteView, t_s: f64) -> Option<RouteChoice> {
+        self.sight.as_mut()?.choose(view, t_s)
+    }
+}
+
 /// A gamepad mapping resolved to gilrs's axes and buttons.
 #[derive(Debug, Clone, Copy)]
 pub struct Mapping {
@@ -119,6 +147,9 @@ pub struct Mapping {
     enable: gilrs::Button,
     estop: gilrs::Button,
     loop_toggle: gilrs::Button,
+    route_next: gilrs::Button,
+    route_previous: gilrs::Button,
+    route_confirm: gilrs::Button,
     max_head_speed_m_s: f64,
     max_omega_add_rad_s: f64,
     deadzone: f64,
@@ -180,6 +211,9 @@ impl Mapping {
             enable: bt("enable_button", &cfg.enable_button)?,
             estop: bt("estop_button", &cfg.estop_button)?,
             loop_toggle: bt("loop_button", &cfg.loop_button)?,
+            route_next: bt("route_next_button", &cfg.route_next_button)?,
+            route_previous: bt("route_previous_button", &cfg.route_previous_button)?,
+            route_confirm: bt("route_confirm_button", &cfg.route_confirm_button)?,
             max_head_speed_m_s: cfg.max_head_speed_m_s,
             max_omega_add_rad_s: cfg.max_omega_add_rad_s,
             deadzone: cfg.deadzone,
@@ -206,14 +240,17 @@ pub struct Gamepad {
     active: Option<gilrs::GamepadId>,
     /// The position loop's switch (kept while the gamepad is away: the operator's choice).
     toggle: LoopToggle,
+    /// The menu of fittings for a live route.
+    menu: Menu,
     /// True while no gamepad is connected.
     pub waiting: bool,
 }
 
 impl Gamepad {
     /// Opens gilrs (a platform without gamepad support is a warning: no gamepad will appear);
-    /// `loop_configured_on` is the stack config's `[planner.position_loop] enabled`.
-    pub fn new(mapping: Mapping, loop_configured_on: bool) -> Gamepad {
+    /// `loop_configured_on` is the stack config's `[planner.position_loop] enabled`, `menu` the
+    /// config's `[[input.route_menu]]`.
+    pub fn new(mapping: Mapping, loop_configured_on: bool, menu: Vec<Fitting>) -> Gamepad {
         let gilrs = match gilrs::Gilrs::new() {
             Ok(g) => Some(g),
             Err(gilrs::Error::NotImplemented(g)) => {
@@ -230,6 +267,7 @@ impl Gamepad {
             mapping,
             active: None,
             toggle: LoopToggle::new(loop_configured_on),
+            menu: Menu::new(menu),
             waiting: true,
         }
     }
@@ -251,6 +289,15 @@ impl OperatorSource for Gamepad {
                 {
                     let on = self.toggle.press();
                     tracing::info!(on, "the operator switched the position loop");
+                }
+                gilrs::EventType::ButtonPressed(b, _) if Some(ev.id) == self.active => {
+                    if b == self.mapping.route_next {
+                        self.menu.cycle(1);
+                    } else if b == self.mapping.route_previous {
+                        self.menu.cycle(-1);
+                    } else if b == self.mapping.route_confirm {
+                        self.menu.press_confirm();
+                    }
                 }
                 _ => {}
             }
@@ -286,6 +333,9 @@ impl OperatorSource for Gamepad {
     }
     fn kind(&self) -> Source {
         Source::Gamepad
+    }
+    fn route_choice(&mut self, view: &RouteView, t_s: f64) -> Option<RouteChoice> {
+        self.menu.choose(view, t_s)
     }
 }
 

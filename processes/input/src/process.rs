@@ -1,13 +1,15 @@
 //! The input process: samples the operator (gamepad or script) at a fixed rate and publishes the
-//! command as a heartbeat. The script's clock is the planner's: scenario time = plan tick × dt.
+//! command as a heartbeat, and the operator's choices of a live route's next fitting as they
+//! come. The script's clock is the planner's: scenario time = plan tick × dt.
 
-use crate::{to_command, Gamepad, Mapping, OperatorSource, Script};
+use crate::route::{RouteView, ScriptedSight};
+use crate::{to_command, Gamepad, Mapping, OperatorSource, Script, ScriptedOperator};
 use iceoryx2::service::Service;
 use pipesnake_runtime::clock::Ticker;
 use pipesnake_runtime::{Context, Error, Process, Pub, Sub, Vitals};
 use pipesnake_types::codes::{ProcessKind, ProcessState};
 use pipesnake_types::config::InputSource;
-use pipesnake_types::messages::{OperatorCommand, Plan};
+use pipesnake_types::messages::{OperatorCommand, Plan, RouteChoice, RouteStatus};
 use pipesnake_types::scenario::Scenario;
 
 /// The input process.
@@ -15,6 +17,9 @@ pub struct InputProcess<S: Service> {
     source: Box<dyn OperatorSource>,
     commands: Pub<OperatorCommand, S>,
     plans: Sub<Plan, S>,
+    choices: Pub<RouteChoice, S>,
+    route: Sub<RouteStatus, S>,
+    view: RouteView,
     ticker: Ticker,
     scenario_time_s: f64,
     connected: Option<bool>,
@@ -35,18 +40,29 @@ impl<S: Service> Process<S> for InputProcess<S> {
                         ctx.config_path.display()
                     )));
                 };
-                Box::new(Script(Scenario::load(path, &c.robot)?.scenario.operator))
+                let loaded = Scenario::load(path, &c.robot)?;
+                Box::new(ScriptedOperator {
+                    sight: ScriptedSight::new(&loaded),
+                    script: Script(loaded.scenario.operator),
+                })
             }
             InputSource::Gamepad => {
                 let mapping = Mapping::new(&c.input.gamepad)
                     .map_err(|e| Error::config(e.in_file(&ctx.config_path)))?;
-                Box::new(Gamepad::new(mapping, c.planner.position_loop.enabled))
+                Box::new(Gamepad::new(
+                    mapping,
+                    c.planner.position_loop.enabled,
+                    c.input.route_menu.clone(),
+                ))
             }
         };
         Ok(InputProcess {
             source,
             commands: ctx.ipc.publisher::<OperatorCommand>()?,
             plans: ctx.ipc.subscriber::<Plan>(2)?,
+            choices: ctx.ipc.publisher::<RouteChoice>()?,
+            route: ctx.ipc.subscriber::<RouteStatus>(4)?,
+            view: RouteView::default(),
             ticker: Ticker::new((1e9 / (c.input.rate_hz * c.time_scale)) as u64),
             scenario_time_s: 0.0,
             connected: None,
@@ -62,6 +78,13 @@ impl<S: Service> Process<S> for InputProcess<S> {
         self.ticker.wait();
         if let Some(p) = self.plans.latest()? {
             self.scenario_time_s = p.header.tick as f64 * p.dt_s;
+            self.view.head_s_m = Some(p.head_s_m);
+        }
+        if let Some(r) = self.route.latest()? {
+            self.view.status = Some(r);
+        }
+        if let Some(choice) = self.source.route_choice(&self.view, self.scenario_time_s) {
+            self.choices.send(&choice)?;
         }
         let sample = self.source.sample(self.scenario_time_s);
         if self.connected != Some(sample.connected) {

@@ -1,5 +1,7 @@
 //! The kinematics process's logic: a pure map from (curve, plan) to joint targets. It keeps the
-//! decoded curve between plans (decoding happens once per curve version, off the per-tick path)
+//! decoded curve between plans (decoding happens once per curve version, off the per-tick path;
+//! the one before it is kept too, so a plan of the old version still in flight when a live
+//! route's extension arrives is computed on the curve it names)
 //! and the fit chosen in the config (`[kinematics] fit`), and nothing else, so the same inputs give bit-identical outputs whoever runs it — the process,
 //! `pipesnake replay` or a test.
 
@@ -35,6 +37,8 @@ pub struct Kinematics {
     fit: Fit,
     /// Version, curve, and its contact offset, m.
     curve: Option<(u32, Curve, f64)>,
+    /// The curve before it.
+    previous: Option<(u32, Curve, f64)>,
 }
 
 impl Kinematics {
@@ -44,6 +48,7 @@ impl Kinematics {
             robot,
             fit,
             curve: None,
+            previous: None,
         }
     }
 
@@ -58,6 +63,7 @@ impl Kinematics {
                 "a finite offset in [0, 1) m",
             ));
         }
+        self.previous = self.curve.take();
         self.curve = Some((msg.version, curve, offset));
         Ok(())
     }
@@ -69,15 +75,19 @@ impl Kinematics {
 
     /// Joint targets for `plan` (eqs. 3–8): the hot path, no allocation.
     pub fn targets(&self, plan: &Plan) -> Result<JointTargets, Skip> {
-        let Some((version, curve, offset)) = &self.curve else {
+        let Some((newest, ..)) = &self.curve else {
             return Err(Skip::NoCurve);
         };
-        if *version != plan.curve_version {
+        let Some((version, curve, offset)) = [&self.curve, &self.previous]
+            .into_iter()
+            .flatten()
+            .find(|c| c.0 == plan.curve_version)
+        else {
             return Err(Skip::CurveVersion {
                 wanted: plan.curve_version,
-                have: *version,
+                have: *newest,
             });
-        }
+        };
         let p = plan.to_control().map_err(Skip::BadPlan)?;
         let jt = targets(self.fit, curve, *offset, &p, &self.robot);
         let mut out = JointTargets::default();

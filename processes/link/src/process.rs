@@ -173,7 +173,7 @@ impl<T: Crossing, S: Service> Relay for Inward<T, S> {
                         tracing::warn!(
                             topic = T::TOPIC.leaf(),
                             refused = self.refused + 1,
-                            "refused a sample from the robot: {e}"
+                            "refused a sample from the other side: {e}"
                         );
                     }
                     self.refused += 1;
@@ -234,6 +234,8 @@ where
             "servo_state" => one::<ServoState, S>(outward, ipc, session, ns)?,
             "ground_truth" => one::<GroundTruth, S>(outward, ipc, session, ns)?,
             "health" => one::<Health, S>(outward, ipc, session, ns)?,
+            "route_status" => one::<RouteStatus, S>(outward, ipc, session, ns)?,
+            "route_choice" => one::<RouteChoice, S>(outward, ipc, session, ns)?,
             // The config's validation allows nothing else this way.
             other => return Err(Error::Config(format!("link: topic {other:?} cannot cross"))),
         });
@@ -312,6 +314,14 @@ impl<S: Service + 'static> Process<S> for LinkProcess<S> {
         let ns = &link.namespace;
         let operator_key = format!("{ns}/{}", pipesnake_types::names::Topic::Operator.leaf());
         let ping_key = format!("{ns}/ping");
+        // What crosses to the robot beside the commands (which cross with their age bound):
+        // the route choices, judged by the planner against where the body is.
+        let beside_commands: Vec<String> = link
+            .to_robot
+            .iter()
+            .filter(|t| t.as_str() != pipesnake_types::names::Topic::Operator.leaf())
+            .cloned()
+            .collect();
         let (side, relays, endpoints) = match link.role {
             LinkRole::Robot => {
                 let side = RobotSide {
@@ -340,7 +350,14 @@ impl<S: Service + 'static> Process<S> for LinkProcess<S> {
                     last_admitted_ns: None,
                     refusing: false,
                 };
-                let relays = relays(&link.to_station, true, &ctx.ipc, &session, ns)?;
+                let mut relays = relays(&link.to_station, true, &ctx.ipc, &session, ns)?;
+                relays.extend(self::relays(
+                    &beside_commands,
+                    false,
+                    &ctx.ipc,
+                    &session,
+                    ns,
+                )?);
                 (Side::Robot(side), relays, link.listen.clone())
             }
             LinkRole::Station => {
@@ -385,7 +402,14 @@ impl<S: Service + 'static> Process<S> for LinkProcess<S> {
                     estops_sent: 0,
                     without_ping: 0,
                 };
-                let relays = relays(&link.to_station, false, &ctx.ipc, &session, ns)?;
+                let mut relays = relays(&link.to_station, false, &ctx.ipc, &session, ns)?;
+                relays.extend(self::relays(
+                    &beside_commands,
+                    true,
+                    &ctx.ipc,
+                    &session,
+                    ns,
+                )?);
                 (Side::Station(side), relays, link.connect.clone())
             }
         };

@@ -148,6 +148,8 @@ pub struct Logger<S: Service> {
     servo: Channel<ServoState, S>,
     truth: Channel<GroundTruth, S>,
     health: Channel<Health, S>,
+    choice: Channel<RouteChoice, S>,
+    route: Channel<RouteStatus, S>,
     /// The Foxglove scene computed from what is recorded, written on its own channels
     /// (`pipesnake_scene::TOPICS`). It is derived data: what a full disk keeps from the file is
     /// not counted as unrecorded (the stack's topics it comes from are).
@@ -167,6 +169,8 @@ impl<S: Service> Logger<S> {
             self.servo.stats(),
             self.truth.stats(),
             self.health.stats(),
+            self.choice.stats(),
+            self.route.stats(),
         ]
     }
 
@@ -198,6 +202,8 @@ impl<S: Service> Logger<S> {
         self.servo.declare(&mut w)?;
         self.truth.declare(&mut w)?;
         self.health.declare(&mut w)?;
+        self.choice.declare(&mut w)?;
+        self.route.declare(&mut w)?;
         for (k, (topic, _)) in pipesnake_scene::TOPICS.iter().enumerate() {
             let schema = pipesnake_scene::schema_of(topic)
                 .ok_or_else(|| format!("no schema for {topic}"))?;
@@ -254,6 +260,8 @@ impl<S: Service> Logger<S> {
             self.servo.unrecorded += f.w.unwritten(self.servo.channel);
             self.truth.unrecorded += f.w.unwritten(self.truth.channel);
             self.health.unrecorded += f.w.unwritten(self.health.channel);
+            self.choice.unrecorded += f.w.unwritten(self.choice.channel);
+            self.route.unrecorded += f.w.unwritten(self.route.channel);
         }
         let now = monotonic_ns();
         tracing::error!(path = %self.path.display(), %reason, "the log cannot be written: counting messages as unrecorded until the disk has room");
@@ -336,6 +344,8 @@ impl<S: Service> Process<S> for Logger<S> {
             servo: Channel::new(ipc)?,
             truth: Channel::new(ipc)?,
             health: Channel::new(ipc)?,
+            choice: Channel::new(ipc)?,
+            route: Channel::new(ipc)?,
             scene: match Scene::of(c) {
                 Ok(scene) => scene,
                 Err(e) => {
@@ -378,6 +388,8 @@ impl<S: Service> Process<S> for Logger<S> {
             self.servo.drain(w, |s| scene.take_servo(s))?,
             self.truth.drain(w, |t| scene.take_truth(t, out))?,
             self.health.drain(w, |_| {})?,
+            self.choice.drain(w, |_| {})?,
+            self.route.drain(w, |_| {})?,
         ];
         if let Some(e) = errors.into_iter().flatten().next() {
             self.scene_out.clear();

@@ -7,7 +7,8 @@
 use anyhow::{anyhow, bail, Result};
 use pipesnake_log::{decode, read, Record};
 use pipesnake_types::messages::{
-    Checked, GroundTruth, Health, JointTargets, OperatorCommand, Plan, ServoState, TargetCurve,
+    Checked, GroundTruth, Health, JointTargets, OperatorCommand, Plan, RouteChoice, RouteStatus,
+    ServoState, TargetCurve,
 };
 use pipesnake_types::names::Topic;
 use serde::Serialize;
@@ -64,6 +65,8 @@ fn check_topic(records: &[Record], topic: &str, path: &Path) -> Result<()> {
         Some(Topic::ServoState) => all::<ServoState>(records, topic),
         Some(Topic::GroundTruth) => all::<GroundTruth>(records, topic),
         Some(Topic::Health) => all::<Health>(records, topic),
+        Some(Topic::RouteChoice) => all::<RouteChoice>(records, topic),
+        Some(Topic::RouteStatus) => all::<RouteStatus>(records, topic),
         None => Err(format!(
             "topic `{topic}` is not one of this stack's: {}",
             Topic::ALL.map(|t| t.leaf()).join(", ")

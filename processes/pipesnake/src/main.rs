@@ -153,6 +153,10 @@ fn dispatch(command: Command) -> Result {
             }
             println!("{} joint-target messages recomputed bit for bit by the {} fit ({} without their plan in the log)", v.identical, v.fit.name(), v.without_plan);
             println!("{} plans re-planned from the logged operator commands bit for bit ({} planner restarts followed)", v.plans_identical, v.planner_restarts);
+            println!(
+                "{} route choices judged again with the logged verdicts",
+                v.choices_identical
+            );
             Ok(())
         }
         Command::Plot {

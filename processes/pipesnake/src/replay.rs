@@ -7,6 +7,11 @@
 //! into several files (`<prefix>.mcap`, `<prefix>.1.mcap`, … by a restarted logger or one that
 //! lost its disk) is verified as one: across the hole between two files the planner is re-seeded
 //! from the first plan of the later file, which is then the one plan not verified.
+//!
+//! A live route's choices are replayed too: each route status names the choice it judged (by
+//! stamp) and the tick before which the planner judged it; the choice is judged again there and
+//! the verdict, the reason and the route it leaves must be the logged ones. Targets are
+//! recomputed on the curve version their plan names.
 
 use anyhow::{anyhow, bail, Result};
 use pipesnake_kinematics::Kinematics;
@@ -15,7 +20,8 @@ use pipesnake_planner::{Planner, Servos};
 use pipesnake_types::codes::HoldReason;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{
-    JointTargets, LoopLost, OperatorCommand, Plan, ServoState, TargetCurve,
+    JointTargets, LoopLost, OperatorCommand, Plan, RouteChoice, RouteStatus, ServoState,
+    TargetCurve,
 };
 use pipesnake_types::scenario::Scenario;
 use std::collections::HashMap;
@@ -36,6 +42,8 @@ pub struct Verified {
     /// Plans after a hole whose operator command came during it (not in the log): re-seeded
     /// from, not verified.
     pub input_in_hole: usize,
+    /// Route choices judged again with the logged verdict.
+    pub choices_identical: usize,
     /// Joint-target messages recomputed and identical.
     pub identical: usize,
     /// Targets whose plan is not in the log (not verified).
@@ -143,10 +151,11 @@ pub fn verify(path: &Path) -> Result<Verified> {
         bail!("{}: no joint targets to verify", path.display());
     }
     let mut kin = Kinematics::new(robot, cfg.kinematics.fit);
-    let curve = curves
-        .last()
-        .ok_or_else(|| anyhow!("{}: no curve logged", path.display()))?;
-    kin.set_curve(curve)?;
+    if curves.is_empty() {
+        bail!("{}: no curve logged", path.display());
+    }
+    // Each version's curve (a restarted planner sends the same version's again).
+    let curve_of: HashMap<u32, &TargetCurve> = curves.iter().map(|c| (c.version, c)).collect();
     let mut by_tick: HashMap<u64, Vec<&Plan>> = HashMap::new();
     for p in &plans {
         by_tick.entry(p.header.tick).or_default().push(p);
@@ -154,6 +163,7 @@ pub fn verify(path: &Path) -> Result<Verified> {
     let mut v = Verified {
         plans_identical: 0,
         planner_restarts: 0,
+        choices_identical: 0,
         files,
         holes: 0,
         input_in_hole: 0,
@@ -171,6 +181,16 @@ pub fn verify(path: &Path) -> Result<Verified> {
         let mut diff = None;
         let mut ok = false;
         for p in candidates {
+            if kin.curve_version() != Some(p.curve_version) {
+                let c = curve_of.get(&p.curve_version).ok_or_else(|| {
+                    anyhow!(
+                        "tick {}: its plan names curve version {}, which is not in the log",
+                        t.header.tick,
+                        p.curve_version
+                    )
+                })?;
+                kin.set_curve(c)?;
+            }
             let r = kin
                 .targets(p)
                 .map_err(|e| anyhow!("tick {}: {e:?}", t.header.tick))?;
@@ -251,7 +271,7 @@ fn replan(
     let ops: HashMap<u64, OperatorCommand> = decode::<OperatorCommand>(records, "operator")
         .map_err(|e| anyhow!(e))?
         .into_iter()
-        .map(|c| (c.header.stamp_ns, c))
+        .map(|c| (c.header.origin_stamp_ns, c))
         .collect();
     // The position loop's input: the servo state each plan names by its stamp (the loop may be
     // on by the operator's switch whatever the config says).
@@ -260,6 +280,20 @@ fn replan(
         .into_iter()
         .map(|s| (s.header.stamp_ns, s))
         .collect();
+    // The route choices, each before the tick its first status names.
+    let choices: HashMap<u64, RouteChoice> = decode::<RouteChoice>(records, "route_choice")
+        .map_err(|e| anyhow!(e))?
+        .into_iter()
+        .map(|c| (c.header.stamp_ns, c))
+        .collect();
+    let mut judged: HashMap<u64, Vec<RouteStatus>> = HashMap::new();
+    let mut seen = HashSet::new();
+    for st in decode::<RouteStatus>(records, "route_status").map_err(|e| anyhow!(e))? {
+        if st.choice_stamp_ns != 0 && seen.insert(st.choice_stamp_ns) {
+            judged.entry(st.header.tick).or_default().push(st);
+        }
+    }
+    let mut known = loaded.scenario.route.fittings[..loaded.initially_known()].to_vec();
     let mut planner: Option<Planner> = None;
     let mut previous: Option<&Plan> = None;
     for (k, logged) in plans.iter().enumerate() {
@@ -274,10 +308,7 @@ fn replan(
             if seed.is_none() && previous.is_some() && file_starts.contains(&tick) {
                 // The first plan after a hole between two files: the plans before it are in
                 // no file. It seeds the planner, as a state file would; the next is verified.
-                let at = logged
-                    .to_control()
-                    .map_err(|e| anyhow!("tick {tick}: {e}"))?;
-                planner = Some(Planner::new(cfg, &loaded, Some(at))?);
+                planner = Some(seeded(cfg, &loaded, logged, &mut known, planner.as_ref())?);
                 v.holes += 1;
                 previous = Some(logged);
                 continue;
@@ -289,27 +320,64 @@ fn replan(
                         anyhow!("tick {tick}: the plan it resumed from is not in the log")
                     })?;
                     v.planner_restarts += restarted as usize;
-                    Some(
-                        seed.to_control()
-                            .map_err(|e| anyhow!("tick {}: {e}", tick - 1))?,
-                    )
+                    Some(seed)
                 }
             };
-            planner = Some(Planner::new(cfg, &loaded, resume)?);
+            planner = Some(match resume {
+                None => Planner::new(cfg, &loaded, None)?,
+                Some(seed) => seeded(cfg, &loaded, seed, &mut known, planner.as_ref())?,
+            });
         }
         let missing = logged.operator_seq != 0 && !ops.contains_key(&logged.header.origin_stamp_ns);
         if missing && v.holes > 0 {
             // Its operator command came while no file was written (a hole just before): the
             // plan's input is gone, so it seeds the planner instead of being verified.
-            let at = logged
-                .to_control()
-                .map_err(|e| anyhow!("tick {tick}: {e}"))?;
-            planner = Some(Planner::new(cfg, &loaded, Some(at))?);
+            planner = Some(seeded(cfg, &loaded, logged, &mut known, planner.as_ref())?);
             v.input_in_hole += 1;
             previous = Some(logged);
             continue;
         }
         let p = planner.as_mut().expect("set above");
+        for logged_status in judged.get(&tick).into_iter().flatten() {
+            let c = choices.get(&logged_status.choice_stamp_ns).ok_or_else(|| {
+                anyhow!("tick {tick}: the route choice it judged is not in the log")
+            })?;
+            let re = p.choose(c).ok_or_else(|| {
+                anyhow!("tick {tick}: the route choice (fitting {}) was judged, but is not judged again", c.index)
+            })?;
+            for (field, a, b) in [
+                ("verdict", logged_status.verdict as f64, re.verdict as f64),
+                (
+                    "known_fittings",
+                    logged_status.known_fittings as f64,
+                    re.known_fittings as f64,
+                ),
+                (
+                    "curve_version",
+                    logged_status.curve_version as f64,
+                    re.curve_version as f64,
+                ),
+                (
+                    "known_end_s_m",
+                    logged_status.known_end_s_m,
+                    re.known_end_s_m,
+                ),
+            ] {
+                if a.to_bits() != b.to_bits() {
+                    bail!(
+                        "route choice at tick {tick} diverges: {field}: logged {a} recomputed {b}"
+                    );
+                }
+            }
+            if logged_status.reason() != re.reason() {
+                bail!(
+                    "route choice at tick {tick} diverges: reason: logged {:?} recomputed {:?}",
+                    logged_status.reason(),
+                    re.reason()
+                );
+            }
+            v.choices_identical += 1;
+        }
         let op = match logged.operator_seq {
             0 => None,
             _ => Some(ops.get(&logged.header.origin_stamp_ns).ok_or_else(|| {
@@ -363,4 +431,30 @@ fn replan(
         previous = Some(logged);
     }
     Ok(())
+}
+
+/// A planner re-seeded from the logged plan `at` (a restart, a hole), knowing the route the
+/// planner before it knew (`known`, kept up to date).
+fn seeded(
+    cfg: &StackConfig,
+    loaded: &pipesnake_types::scenario::LoadedScenario,
+    at: &Plan,
+    known: &mut Vec<pipesnake_control::route::Fitting>,
+    before: Option<&Planner>,
+) -> Result<Planner> {
+    if let Some(p) = before {
+        *known = p.known_fittings().to_vec();
+    }
+    let plan = at
+        .to_control()
+        .map_err(|e| anyhow!("tick {}: {e}", at.header.tick))?;
+    Ok(Planner::new(
+        cfg,
+        loaded,
+        Some(pipesnake_planner::Resume {
+            plan,
+            fittings: known.clone(),
+            curve_version: at.curve_version,
+        }),
+    )?)
 }

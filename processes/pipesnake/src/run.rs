@@ -525,12 +525,13 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
             }
             if s.sim_duration_s > loaded.scenario.time_limit_s {
                 s.reason = Some(format!(
-                    "time limit of {} s reached at s_h = {:.3} m with {}/{} fittings passed (modes {})",
+                    "time limit of {} s reached at s_h = {:.3} m with {}/{} fittings passed (modes {}, holding: {})",
                     loaded.scenario.time_limit_s,
                     p.head_s_m,
                     p.regions_passed,
                     p.regions_total,
-                    modes_string(p)
+                    modes_string(p),
+                    HoldReason::try_from(p.hold).map_or("?", |h| h.name())
                 ));
                 break;
             }

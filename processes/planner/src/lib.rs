@@ -11,6 +11,7 @@
 
 #![warn(missing_docs)]
 
+pub mod live;
 pub mod process;
 
 use pipesnake_control::fit::{scheduler_step, Fit, FitOn};
@@ -18,13 +19,14 @@ use pipesnake_control::position::{
     Estimate, Estimator, LoopParams, LoopState, Measured, PositionLoop, Source,
 };
 use pipesnake_control::robot::RobotParams;
-use pipesnake_control::route::DesignedRoute;
+use pipesnake_control::route::{DesignedRoute, Fitting, Route};
 use pipesnake_control::scheduler::{self, Mode, Operator, SchedulerParams};
 use pipesnake_control::MAX_UNITS;
 use pipesnake_runtime::Error;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{
-    LoopLost, LoopSwitch, OperatorCommand, Plan, PositionReport, ServoState, TargetCurve,
+    LoopLost, LoopSwitch, OperatorCommand, Plan, PositionReport, RouteChoice, RouteStatus,
+    RouteVerdict, ServoState, TargetCurve,
 };
 use pipesnake_types::scenario::LoadedScenario;
 use serde::{Deserialize, Serialize};
@@ -35,6 +37,12 @@ pub use pipesnake_types::codes::HoldReason as Hold;
 /// The planner: scheduler state plus the rules around it.
 pub struct Planner {
     robot: RobotParams,
+    /// The route as the planner knows it (with a live route, the fittings chosen so far).
+    route: Route,
+    /// The scenario's whole route: the pipe. A run finishes only once the known route is it.
+    pipe: Vec<Fitting>,
+    /// The route status: what is known, and the verdict on the operator's last choice.
+    status: RouteStatus,
     designed: DesignedRoute,
     params: SchedulerParams,
     /// The fit kinematics computes by (its walk decides when a module has left a bend).
@@ -92,6 +100,21 @@ struct SavedState {
     route_end_s_m: f64,
     segments: usize,
     plan: Plan,
+    /// The fittings known (a live route's choices); absent in a file of a whole-route run
+    /// written before live routes: the scenario's initially known ones.
+    #[serde(default)]
+    fittings: Vec<Fitting>,
+}
+
+/// Where a restarted planner resumes: the plan, and the route it knew (a live route's choices).
+#[derive(Debug, Clone)]
+pub struct Resume {
+    /// The last plan.
+    pub plan: scheduler::Plan,
+    /// The fittings known then, entrance first.
+    pub fittings: Vec<Fitting>,
+    /// The curve version they were published as.
+    pub curve_version: u32,
 }
 
 /// How many ticks the plan may run ahead of the targets the servos last applied (planner →
@@ -118,14 +141,32 @@ pub fn robot_status(servo: Option<&ServoState>, fresh: bool, plan_tick: u64) -> 
 }
 
 impl Planner {
-    /// A planner for `scenario` under `config`, resuming from `resume` when given.
+    /// A planner for `scenario` under `config`, resuming from `resume` when given. With a live
+    /// route it knows the fittings in sight at the start (or those it knew when it stopped).
     pub fn new(
         config: &StackConfig,
         scenario: &LoadedScenario,
-        resume: Option<scheduler::Plan>,
+        resume: Option<Resume>,
     ) -> Result<Planner, Error> {
-        let designed = scenario.designed.clone();
         let robot = scenario.robot;
+        let pipe = scenario.scenario.route.fittings.clone();
+        let mut route = scenario.scenario.route.clone();
+        match &resume {
+            Some(r) => route.fittings = r.fittings.clone(),
+            None => route.fittings.truncate(scenario.initially_known()),
+        }
+        let designed = if route.fittings == pipe {
+            scenario.designed.clone()
+        } else {
+            route.design(&robot).map_err(|e| {
+                Error::Config(format!(
+                    "the known route ({} fittings): {e}",
+                    route.fittings.len()
+                ))
+            })?
+        };
+        let curve_version = resume.as_ref().map_or(1, |r| r.curve_version);
+        let resume = resume.map(|r| r.plan);
         let params = SchedulerParams::for_route(
             &robot,
             &designed,
@@ -149,12 +190,23 @@ impl Planner {
             )
             .map_err(Error::config)?,
         };
+        let mut status = RouteStatus {
+            known_fittings: route.fittings.len() as u32,
+            curve_version,
+            known_end_s_m: designed.end_s_m,
+            live: scenario.scenario.live_route.is_some() as u8,
+            ..Default::default()
+        };
+        status.header.tick = plan.tick;
         Ok(Planner {
             robot,
+            route,
+            pipe,
+            status,
             designed,
             params,
             plan,
-            curve_version: 1,
+            curve_version,
             estop_latched: false,
             max_head_speed_m_s: config.planner.max_head_speed_m_s,
             fit: config.kinematics.fit,
@@ -411,8 +463,19 @@ impl Planner {
                 }
             }
         };
+        // At the end of the route known so far, the head waits for the next choice (the
+        // scheduler clamps it there): said, so the operator knows why the robot stands.
+        let hold = if hold == Hold::None
+            && command.head_speed_m_s > 0.0
+            && self.route.fittings != self.pipe
+            && self.plan.head_s_m >= self.designed.end_s_m - 1e-9
+        {
+            Hold::RouteEnd
+        } else {
+            hold
+        };
         self.last_hold = hold;
-        if hold != Hold::None {
+        if hold != Hold::None && hold != Hold::RouteEnd {
             report = self.position_step(servos, 0.0, 0.0, false).2;
         }
         let on = FitOn {
@@ -432,7 +495,7 @@ impl Planner {
         let mut msg = Plan::default();
         msg.set_from_control(&self.plan);
         msg.position = report;
-        msg.header.origin_stamp_ns = op.map(|c| c.header.stamp_ns).unwrap_or(0);
+        msg.header.origin_stamp_ns = op.map(|c| c.header.origin_stamp_ns).unwrap_or(0);
         msg.curve_version = self.curve_version;
         msg.regions_total = self.designed.regions.as_slice().len() as u32;
         msg.regions_passed = self
@@ -448,8 +511,72 @@ impl Planner {
             && self.plan.mode[..self.plan.modules]
                 .iter()
                 .all(|m| *m == Mode::AntiSlip)
-            && msg.regions_passed == msg.regions_total) as u8;
+            && msg.regions_passed == msg.regions_total
+            && self.route.fittings == self.pipe) as u8;
         msg
+    }
+
+    /// The fittings the planner knows, entrance first.
+    pub fn known_fittings(&self) -> &[Fitting] {
+        &self.route.fittings
+    }
+
+    /// The route status: what is known, and the verdict on the last choice.
+    pub fn route_status(&self) -> RouteStatus {
+        self.status
+    }
+
+    /// Takes the operator's choice of a fitting, before the next tick: the new route status
+    /// when it was judged (accepted: a new curve version, [`Planner::curve_message`]), `None`
+    /// when there was nothing to judge (only a selection, a resend of a fitting already known,
+    /// or of a refusal that stands).
+    pub fn choose(&mut self, c: &RouteChoice) -> Option<RouteStatus> {
+        if c.confirmed == 0 {
+            return None;
+        }
+        let index = c.index as usize;
+        let fitting = c.fitting();
+        if let Ok(f) = &fitting {
+            if self.route.fittings.get(index) == Some(f) {
+                return None;
+            }
+        }
+        let verdict = match fitting {
+            Err(e) => Err((RouteVerdict::Unbraceable, format!("fitting {index}: {e}"))),
+            Ok(f) => live::judge(
+                &self.route,
+                &self.designed,
+                &self.robot,
+                &self.plan,
+                index,
+                f,
+            ),
+        };
+        let mut status = self.status;
+        status.choice_stamp_ns = c.header.stamp_ns;
+        status.header.tick = self.plan.tick + 1;
+        match verdict {
+            Ok((route, designed)) => {
+                self.params.head_max_s_m = designed.end_s_m;
+                self.route = route;
+                self.designed = designed;
+                self.curve_version += 1;
+                status.verdict = RouteVerdict::Accepted as u8;
+                status.set_reason("");
+                status.known_fittings = self.route.fittings.len() as u32;
+                status.curve_version = self.curve_version;
+                status.known_end_s_m = self.designed.end_s_m;
+            }
+            Err((v, why)) => {
+                if self.status.verdict == v as u8 && self.status.reason() == why {
+                    return None;
+                }
+                status.verdict = v as u8;
+                status.set_reason(&why);
+            }
+        }
+        self.status = status;
+        Some(status)
     }
 
     /// The resumable state after the plan `msg`, as the state file holds it (written off the
@@ -459,36 +586,52 @@ impl Planner {
             route_end_s_m: self.designed.end_s_m,
             segments: self.designed.curve.segments().len(),
             plan: *msg,
+            fittings: self.route.fittings.clone(),
         };
         serde_json::to_vec(&state).map_err(Error::failed)
     }
 }
 
-/// Reads a state file of [`Planner::state_bytes`] for this route; `None` if there is none or it
-/// belongs to another route (said in the log).
-pub fn load_state(path: &Path, designed: &DesignedRoute) -> Option<scheduler::Plan> {
+/// Reads a state file of [`Planner::state_bytes`] for this scenario; `None` if there is none or
+/// it belongs to another route (said in the log). A live route's file holds the fittings chosen
+/// so far: they must begin with the scenario's initially known ones and design to the curve
+/// the file names.
+pub fn load_state(path: &Path, scenario: &LoadedScenario) -> Option<Resume> {
     let bytes = std::fs::read(path).ok()?;
+    let ignore = |why: String| {
+        tracing::warn!("ignoring the planner state {}: {why}", path.display());
+        None
+    };
     let state: SavedState = match serde_json::from_slice(&bytes) {
         Ok(s) => s,
-        Err(e) => {
-            tracing::warn!("ignoring the planner state {}: {e}", path.display());
-            return None;
-        }
+        Err(e) => return ignore(e.to_string()),
+    };
+    let known = scenario.initially_known();
+    let fittings = if state.fittings.is_empty() {
+        scenario.scenario.route.fittings[..known].to_vec()
+    } else {
+        state.fittings
+    };
+    if fittings.len() < known || fittings[..known] != scenario.scenario.route.fittings[..known] {
+        return ignore("it is for another route".into());
+    }
+    let mut route = scenario.scenario.route.clone();
+    route.fittings = fittings;
+    let designed = match route.design(&scenario.robot) {
+        Ok(d) => d,
+        Err(e) => return ignore(format!("its route: {e}")),
     };
     if state.route_end_s_m != designed.end_s_m || state.segments != designed.curve.segments().len()
     {
-        tracing::warn!(
-            "ignoring the planner state {}: it is for another route",
-            path.display()
-        );
-        return None;
+        return ignore("it is for another route".into());
     }
     match state.plan.to_control() {
-        Ok(p) => Some(p),
-        Err(e) => {
-            tracing::warn!("ignoring the planner state {}: {e}", path.display());
-            None
-        }
+        Ok(plan) => Some(Resume {
+            plan,
+            fittings: route.fittings,
+            curve_version: state.plan.curve_version.max(1),
+        }),
+        Err(e) => ignore(e),
     }
 }
 

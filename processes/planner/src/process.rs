@@ -1,14 +1,17 @@
-//! The planner process: the fixed-rate control tick. Each tick it takes the newest operator
-//! command and servo state, advances the scheduler, publishes the plan (and the curve to late
-//! subscribers), and saves its state for a restart.
+//! The planner process: the fixed-rate control tick. Each tick it takes the operator's route
+//! choices (a live route: a new curve version, published before the plan that uses it), the
+//! newest operator command and servo state, advances the scheduler, publishes the plan (and
+//! the curve and the route status to late subscribers), and saves its state for a restart.
 
 use crate::{load_state, robot_status, Planner, Servos};
 use iceoryx2::service::Service;
 use pipesnake_runtime::clock::Ticker;
 use pipesnake_runtime::saver::StateSaver;
 use pipesnake_runtime::{Context, Error, Process, Pub, Sub, Vitals};
-use pipesnake_types::codes::{HoldReason, ProcessKind, ProcessState};
-use pipesnake_types::messages::{OperatorCommand, Plan, ServoState, TargetCurve};
+use pipesnake_types::codes::{HoldReason, ProcessKind, ProcessState, RouteVerdict};
+use pipesnake_types::messages::{
+    OperatorCommand, Plan, RouteChoice, RouteStatus, ServoState, TargetCurve,
+};
 use std::path::Path;
 
 /// Saved state this many ticks behind what the robot already did is still resumed from: the
@@ -77,6 +80,10 @@ pub struct PlannerProcess<S: Service> {
     servos: Sub<ServoState, S>,
     plans: Pub<Plan, S>,
     curves: Pub<TargetCurve, S>,
+    choices: Sub<RouteChoice, S>,
+    route: Pub<RouteStatus, S>,
+    /// When the route status was last published, ns (it is resent every second).
+    route_sent_ns: u64,
     ticker: Ticker,
     deadline_ns: u64,
     /// Servo state older than this is blind: the operator's deadline, but never under
@@ -119,28 +126,34 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             .planner
             .state_file
             .as_ref()
-            .and_then(|p| load_state(p, &scenario.designed));
+            .and_then(|p| load_state(p, &scenario));
         check_resume(
-            resume.as_ref().map(|p| p.tick),
+            resume.as_ref().map(|r| r.plan.tick),
             acted,
             c.planner.state_file.as_deref(),
         )?;
-        if let Some(p) = &resume {
+        if let Some(r) = &resume {
             tracing::info!(
-                tick = p.tick,
-                head_s_m = p.head_s_m,
+                tick = r.plan.tick,
+                head_s_m = r.plan.head_s_m,
+                fittings = r.fittings.len(),
                 "resuming from the saved plan"
             );
         }
         let planner = Planner::new(c, &scenario, resume)?;
         let mut curves = ctx.ipc.publisher::<TargetCurve>()?;
         curves.send(&planner.curve_message())?;
+        let mut route = ctx.ipc.publisher::<RouteStatus>()?;
+        route.send(&planner.route_status())?;
         Ok(PlannerProcess {
             planner,
             operator: ctx.ipc.subscriber::<OperatorCommand>(4)?,
             servos,
             plans: ctx.ipc.publisher::<Plan>()?,
             curves,
+            choices: ctx.ipc.subscriber::<RouteChoice>(16)?,
+            route,
+            route_sent_ns: pipesnake_types::monotonic_ns(),
             ticker: Ticker::new(c.wall_period_ns()),
             deadline_ns: c.wall_ns(c.planner.operator_deadline_s),
             servo_deadline_ns: c
@@ -163,6 +176,29 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
 
     fn step(&mut self, _: &Context<S>) -> Result<(), Error> {
         let now = self.ticker.wait();
+        // The operator's choices first: an accepted one is a new curve, sent before the plan
+        // that names it (kinematics switches at that plan's tick).
+        let mut judged = vec![];
+        let planner = &mut self.planner;
+        self.choices.drain(|c| judged.extend(planner.choose(c)))?;
+        for status in &judged {
+            match status.verdict() {
+                Ok(RouteVerdict::Accepted) => {
+                    tracing::info!(
+                        fittings = status.known_fittings,
+                        end_s_m = status.known_end_s_m,
+                        curve_version = status.curve_version,
+                        "route extended"
+                    );
+                    self.curves.send(&self.planner.curve_message())?;
+                }
+                v => tracing::warn!(verdict = ?v, "route choice refused: {}", status.reason()),
+            }
+        }
+        if !judged.is_empty() || now.saturating_sub(self.route_sent_ns) >= 1_000_000_000 {
+            self.route.send(&self.planner.route_status())?;
+            self.route_sent_ns = now;
+        }
         if let Some(c) = self.operator.latest()? {
             // Its age counts from when it was made (`origin_stamp_ns`): on this machine that is
             // when the input published it; carried from the station, the link's lower bound on
