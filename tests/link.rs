@@ -183,8 +183,17 @@ fn case1_driven_from_the_station_through_a_lossy_link_with_intruders_refused() {
     let at = |p: &Plan| p.header.tick as f64 * dt;
     let latched_ticks: Vec<f64> = plans.iter().filter(|p| p.estop != 0).map(at).collect();
     let (first, last) = (latched_ticks[0], *latched_ticks.last().unwrap());
-    assert!((12.0..12.5).contains(&first), "latched at {first} s");
-    assert!((17.0..17.5).contains(&last), "released at {last} s");
+    // The station's script runs on the plans' clock as they reach it: a chunk the proxy held
+    // back (150 ms of wall time, 0.6 s of the robot's at this scale) can make it late by that.
+    let slack_s = 0.15 * TIME_SCALE + 0.2;
+    assert!(
+        (12.0..12.0 + slack_s).contains(&first),
+        "latched at {first} s"
+    );
+    assert!(
+        (17.0..17.0 + slack_s).contains(&last),
+        "released at {last} s"
+    );
     // Latched all the while; a chunk the proxy held back makes the operator stale for a
     // moment (that hold is reported instead), and the latch outlives it.
     for p in plans.iter().filter(|p| (first..=last).contains(&at(p))) {
@@ -207,8 +216,8 @@ fn case1_driven_from_the_station_through_a_lossy_link_with_intruders_refused() {
             .unwrap()
     };
     assert_eq!(
-        head(12.5),
-        head(17.0),
+        head(first),
+        head(last),
         "the head moved while the stop was latched"
     );
 }

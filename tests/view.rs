@@ -265,7 +265,7 @@ fn a_person_chooses_the_live_route_with_the_views_buttons() {
         serde_json::json!({"type": "elbow", "angle_rad": std::f64::consts::FRAC_PI_2,
         "radius_m": 0.15, "direction_rad": 0.0}),
     );
-    let straight = item(serde_json::json!({"type": "straight", "length_m": 1.0}));
+    let straight = item(serde_json::json!({"type": "straight", "length_m": 2.0}));
     let post = |q: &str| {
         http(
             &addr,
