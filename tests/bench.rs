@@ -48,9 +48,14 @@ fn bench_latency_measures_every_hop_of_every_variant() {
             "iox-event-unpinned",
             "iox-event-pinned",
             "iox-spin-unpinned",
-            "iox-spin-pinned"
+            "iox-spin-pinned",
+            "link-event-unpinned+0ms",
+            "link-event-unpinned+20ms",
+            "link-event-pinned+0ms",
+            "link-event-pinned+20ms",
         ]
     );
+    let mut across = std::collections::HashMap::new();
     for v in r["variants"].as_array().unwrap() {
         let name = v["name"].as_str().unwrap();
         let plans = v["loss"]["plans"].as_u64().unwrap();
@@ -62,7 +67,8 @@ fn bench_latency_measures_every_hop_of_every_variant() {
             "{name}: the bench itself lost messages"
         );
         let hops = v["hops"].as_array().unwrap();
-        assert_eq!(hops.len(), 7, "{name}: {hops:?}");
+        let linked = name.starts_with("link");
+        assert_eq!(hops.len(), if linked { 8 } else { 7 }, "{name}: {hops:?}");
         // Every planned tick is measured on every hop it reached: the counts and the losses
         // account for each other (to a tick or two at the edges of the window).
         let loss = |k: &str| v["loss"][k].as_u64().unwrap() as i64;
@@ -75,6 +81,7 @@ fn bench_latency_measures_every_hop_of_every_variant() {
             commanded,
             commanded,
             commanded,
+            targeted,
             targeted,
         ];
         assert!(commanded > plans as i64 / 2, "{name}: {v}");
@@ -109,6 +116,27 @@ fn bench_latency_measures_every_hop_of_every_variant() {
         assert!(
             p50("plan -> command bytes on the port") >= p50("driver: targets in -> command bytes"),
             "{name}"
+        );
+        if linked {
+            // The robot's bound on when a command was made is never later than the making.
+            assert!(
+                p50("operator input -> joint targets (robot's bound)")
+                    >= p50("operator input -> joint targets"),
+                "{name}"
+            );
+            across.insert(name.to_string(), p50("operator input -> joint targets"));
+        }
+    }
+    // The proxy's 20 ms each way is in the input's way to the targets once (the command
+    // crosses to the robot; nothing waits for an answer): the medians differ by about that.
+    for pin in ["unpinned", "pinned"] {
+        let (zero, twenty) = (
+            across[&format!("link-event-{pin}+0ms")],
+            across[&format!("link-event-{pin}+20ms")],
+        );
+        assert!(
+            (15_000.0..30_000.0).contains(&(twenty - zero)),
+            "{pin}: +0 ms {zero} µs, +20 ms {twenty} µs"
         );
     }
     assert!(stdout.contains("machine: "), "{stdout}");

@@ -29,7 +29,7 @@ fn free_addr() -> SocketAddr {
 /// connecting through a proxy to it.
 fn start_linked(scenario: &std::path::Path, dir: &std::path::Path) -> (Child, Proxy, SocketAddr) {
     let listen = free_addr();
-    let proxy = Proxy::start(listen);
+    let proxy = Proxy::start(listen).unwrap();
     let child = start_run_args(
         scenario,
         dir,

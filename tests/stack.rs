@@ -63,7 +63,8 @@ fn case1_runs_to_completion() {
     };
     for t in topics {
         let (topic, n) = (&t.topic, &t.messages);
-        assert_eq!(c["topics"][topic].as_u64(), Some(*n), "{topic}: {c}");
+        // The reader lists the topics it read messages of (none of an unused one).
+        assert_eq!(c["topics"][topic].as_u64().unwrap_or(0), *n, "{topic}: {c}");
         assert_eq!(
             c["summary_counts"][topic].as_u64(),
             Some(*n),

@@ -9,6 +9,12 @@
 //! - `iox-event`, `iox-spin`: the real stack processes (input, planner, kinematics, servo-driver)
 //!   launched from the shipped unit files, woken by iceoryx2 events or with kinematics and the
 //!   driver polling;
+//! - `link`: the same processes with the operator's input on a station of its own (its own
+//!   iceoryx2 prefix, so shared memory cannot be the path), the commands crossing the Zenoh
+//!   link (`pipesnake-link` on each side) through a proxy that adds 0 or 20 ms each way; its
+//!   "operator input -> joint targets" counts from when the station's input made the command
+//!   (one machine, one clock), and beside it the same hop from the robot link's bound on that
+//!   moment (what the planner judges freshness by: never later, so never shorter);
 //!
 //! each unpinned (the kernel places every process, default scheduler) and pinned (the shipped
 //! placement: kinematics alone on CPU 1 under SCHED_FIFO, the rest on CPU 0; spinning, the
@@ -28,7 +34,9 @@ use pipesnake_servo::{Command, Limited, ServoBackend, ServoLimits};
 use pipesnake_servo_driver::driver::Driver;
 use pipesnake_supervisor::{load_units, sibling_bin_dir, Supervisor};
 use pipesnake_types::config::{InputSource, StackConfig, WaitMode};
-use pipesnake_types::messages::{Health, JointTargets, Plan, ServoState, TargetCurve};
+use pipesnake_types::messages::{
+    Health, JointTargets, OperatorCommand, Plan, ServoState, TargetCurve,
+};
 use pipesnake_types::monotonic_ns;
 use pipesnake_types::scenario::{LoadedScenario, Scenario};
 use serde::{Deserialize, Serialize};
@@ -64,7 +72,7 @@ impl<T, E: std::fmt::Display> Ctx<T> for std::result::Result<T, E> {
 }
 
 /// Hop names, in table order.
-pub const HOPS: [&str; 7] = [
+pub const HOPS: [&str; 8] = [
     "planner tick lateness (wake-up + compute)",
     "plan -> kinematics has it (IPC hop)",
     "kinematics: plan in -> targets out",
@@ -72,7 +80,13 @@ pub const HOPS: [&str; 7] = [
     "driver: targets in -> command bytes",
     "plan -> command bytes on the port",
     "operator input -> joint targets",
+    "operator input -> joint targets (robot's bound)",
 ];
+
+/// Added delays each way of the link variants, ms.
+pub const LINK_DELAYS_MS: [u64; 2] = [0, 20];
+
+pub mod proxy;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -85,7 +99,7 @@ pub struct Options {
     pub waits: Vec<WaitMode>,
     /// Pinnings (false: unpinned, true: pinned; empty: both).
     pub pinnings: Vec<bool>,
-    /// Variants by transport: `inproc`, `uds`, `iox` (empty: all).
+    /// Variants by transport: `inproc`, `uds`, `iox`, `link` (empty: all).
     pub transports: Vec<String>,
     /// The scenario whose route and operator script drive the planner.
     pub scenario: PathBuf,
@@ -350,11 +364,31 @@ pub fn latency(opts: &Options) -> Result<Report> {
                         if fx { "+foxglove" } else { "" }
                     );
                     eprintln!("bench: {name}");
-                    out.push(iox(opts, &config, &name, w, p, fx)?);
+                    out.push(iox(opts, &config, &name, w, p, fx, None)?);
                 }
             }
             if signals::terminating() {
                 return Err(Error::failed(format!("interrupted")));
+            }
+        }
+    }
+    if all(&opts.transports, "link") {
+        for &p in &pinnings {
+            for d in LINK_DELAYS_MS {
+                let name = format!("link-event-{}+{d}ms", pin_name(p));
+                eprintln!("bench: {name}");
+                out.push(iox(
+                    opts,
+                    &config,
+                    &name,
+                    WaitMode::Event,
+                    p,
+                    false,
+                    Some(d),
+                )?);
+                if signals::terminating() {
+                    return Err(Error::failed(format!("interrupted")));
+                }
             }
         }
     }
@@ -440,10 +474,18 @@ fn operator_at(
     c
 }
 
-fn record_targets(rec: &mut Recorder, plan_ns: u64, t: &JointTargets) {
+/// Records the targets' hops; `station_ns`: when the station made the command they follow
+/// (a link variant), else it was made on this bus at their `origin_stamp_ns`.
+fn record_targets(rec: &mut Recorder, plan_ns: u64, t: &JointTargets, station_ns: Option<u64>) {
     rec.record(HOPS[1], plan_ns, t.plan_received_ns);
     rec.record(HOPS[2], t.plan_received_ns, t.header.stamp_ns);
-    rec.record(HOPS[6], t.header.origin_stamp_ns, t.header.stamp_ns);
+    match station_ns {
+        None => rec.record(HOPS[6], t.header.origin_stamp_ns, t.header.stamp_ns),
+        Some(made) => {
+            rec.record(HOPS[6], made, t.header.stamp_ns);
+            rec.record(HOPS[7], t.header.origin_stamp_ns, t.header.stamp_ns);
+        }
+    }
 }
 
 fn record_command(rec: &mut Recorder, plan_ns: u64, t: &JointTargets, st: &ServoState) {
@@ -463,7 +505,7 @@ fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Resu
     let mut rec = Recorder::new();
     let mut loss = Loss::default();
     let mut ticker = Ticker::new(config.wall_period_ns());
-    let (warm_up, end) = deadlines(opts);
+    let (warm_up, end) = deadlines(opts, 1.0);
     let mut ready = false;
     let mut seq = 0;
     while monotonic_ns() < end && !signals::terminating() {
@@ -486,7 +528,7 @@ fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Resu
         ready = st.safe_state == 0;
         if measuring {
             rec.record(HOPS[0], deadline, plan.header.stamp_ns);
-            record_targets(&mut rec, plan.header.stamp_ns, &t);
+            record_targets(&mut rec, plan.header.stamp_ns, &t, None);
             let mut st = st;
             st.targets_received_ns = t.header.stamp_ns;
             if st.command_written_ns == 0 {
@@ -506,9 +548,10 @@ fn inproc(opts: &Options, config: &StackConfig, loaded: &LoadedScenario) -> Resu
     })
 }
 
-fn deadlines(opts: &Options) -> (u64, u64) {
+/// When measuring starts (after `warm_up_s`) and ends.
+fn deadlines(opts: &Options, warm_up_s: f64) -> (u64, u64) {
     let now = monotonic_ns();
-    let warm_up = now + 1_000_000_000;
+    let warm_up = now + (warm_up_s * 1e9) as u64;
     (warm_up, warm_up + (opts.duration_s * 1e9) as u64)
 }
 
@@ -619,7 +662,7 @@ fn uds(
             .collect(),
     );
     let ready = Arc::new(AtomicBool::new(false));
-    let (warm_up, end) = deadlines(opts);
+    let (warm_up, end) = deadlines(opts, 1.0);
     let receiver = {
         let (ring, ready, config) = (ring.clone(), ready.clone(), config.clone());
         std::thread::spawn(move || -> Result<(Recorder, Loss, BTreeSet<u64>)> {
@@ -636,7 +679,7 @@ fn uds(
                 let plan_ns = slot.0.load(Ordering::Acquire);
                 if plan_ns >= warm_up {
                     ticks.insert(t.header.tick);
-                    record_targets(&mut rec, plan_ns, &t);
+                    record_targets(&mut rec, plan_ns, &t, None);
                     if st.command_written_ns == 0 {
                         loss.commands_missing += 1;
                     } else {
@@ -652,7 +695,9 @@ fn uds(
     let mut planned = vec![];
     let mut lateness = Recorder::new();
     let mut seq = 0;
-    while monotonic_ns() < end && !signals::terminating() {
+    // A receiver that ended early (its driver failed) no longer reads the stage's targets: the
+    // stage would block writing them and this loop writing plans, so it is watched each tick.
+    while monotonic_ns() < end && !signals::terminating() && !receiver.is_finished() {
         let deadline = ticker.wait();
         seq += 1;
         let op = operator_at(&mut script, planner.plan().tick, config.dt_s(), seq);
@@ -673,8 +718,12 @@ fn uds(
         }
         write_frame(&mut tx, &Frame::Plan(Box::new(plan)))?;
     }
-    std::thread::sleep(Duration::from_millis(50));
-    write_frame(&mut tx, &Frame::Stop)?;
+    if receiver.is_finished() {
+        let _ = child.kill();
+    } else {
+        std::thread::sleep(Duration::from_millis(50));
+        write_frame(&mut tx, &Frame::Stop)?;
+    }
     let _ = child.wait();
     // The stage closes its end after Stop; the receiver's read then fails: that is its end.
     let (mut rec, mut loss, ticks) = match receiver.join() {
@@ -697,7 +746,8 @@ fn uds(
     })
 }
 
-/// The real processes over iceoryx2.
+/// The real processes over iceoryx2; with `link_delay_ms`, the input on a station of its own
+/// across the link, that many ms added each way.
 fn iox(
     opts: &Options,
     base: &StackConfig,
@@ -705,6 +755,7 @@ fn iox(
     wait: WaitMode,
     pin: bool,
     foxglove: bool,
+    link_delay_ms: Option<u64>,
 ) -> Result<Variant> {
     let dir = opts.work_dir.join(name);
     std::fs::create_dir_all(&dir).ctx(dir.display())?;
@@ -738,11 +789,15 @@ fn iox(
         std::thread::sleep(Duration::from_millis(20));
     }
     let mut config = base.clone();
-    config.prefix = format!(
-        "bench{}{}",
-        std::process::id(),
-        name.replace(['-', '+'], "")
-    );
+    // Prefixes have at most 32 characters (a station's adds "st"): the name abbreviated.
+    let tag = name
+        .replace("unpinned", "u")
+        .replace("pinned", "p")
+        .replace("event", "e")
+        .replace("spin", "s")
+        .replace("foxglove", "f")
+        .replace(['-', '+'], "");
+    config.prefix = format!("bench{}{tag}", std::process::id());
     if opts.port.is_none() {
         config.driver.port = link.clone();
     }
@@ -760,23 +815,60 @@ fn iox(
     // The operator's commands at the control rate, so that "operator input -> joint targets"
     // measures the pipeline rather than the age of a 50 Hz gamepad sample.
     config.input.rate_hz = config.rate_hz;
+    // Across the link: the robot's link listening on loopback, the station's connecting to it
+    // through a proxy that adds the delay each way.
+    let station = match link_delay_ms {
+        None => None,
+        Some(d) => {
+            let listen = std::net::TcpListener::bind("127.0.0.1:0")
+                .and_then(|l| l.local_addr())
+                .ctx("finding a free port for the link")?;
+            let proxy = proxy::Proxy::start(listen).ctx("starting the link's proxy")?;
+            proxy.set_delay_ms(d);
+            let st = pipesnake_runtime::station::split_for_station(
+                &mut config,
+                &dir,
+                listen,
+                proxy.addr,
+            )?;
+            let path = dir.join("station.toml");
+            let text = toml::to_string(&st).ctx("encoding the station's config")?;
+            std::fs::write(&path, text).ctx(path.display())?;
+            Some((path, proxy))
+        }
+    };
     let cfg_path = dir.join("stack.toml");
     let text = toml::to_string(&config).ctx("encoding the bench config")?;
     std::fs::write(&cfg_path, text).ctx(cfg_path.display())?;
-    let mut units: Vec<_> = load_units(None)?
-        .into_iter()
+    const INPUT: &str = "pipesnake-input.service";
+    const LINK: &str = "pipesnake-link.service";
+    let mut all = load_units(None)?;
+    if !pin {
+        for u in &mut all {
+            u.cpu_affinity.clear();
+        }
+    }
+    let linked = station.is_some();
+    let units: Vec<_> = all
+        .iter()
         .filter(|u| {
             !matches!(
                 u.name.as_str(),
                 "pipesnake-simulator.service" | "pipesnake-logger.service"
             ) && (foxglove || u.name != "pipesnake-foxglove.service")
+                && (if linked {
+                    u.name != INPUT
+                } else {
+                    u.name != LINK
+                })
         })
+        .cloned()
         .collect();
-    if !pin {
-        for u in &mut units {
-            u.cpu_affinity.clear();
-        }
-    }
+    let station_units: Vec<_> = all
+        .iter()
+        .filter(|u| u.name == INPUT || u.name == LINK)
+        .cloned()
+        .collect();
     let foxglove_addr = if foxglove {
         let port = std::net::TcpListener::bind("127.0.0.1:0")
             .and_then(|l| l.local_addr())
@@ -803,16 +895,34 @@ fn iox(
     let mut targets = ipc.subscriber::<JointTargets>(1024)?;
     let mut servos = ipc.subscriber::<ServoState>(1024)?;
     let mut health = ipc.subscriber::<Health>(64)?;
+    let mut commands = ipc.subscriber::<OperatorCommand>(1024)?;
     // Short: the units' notify sockets live here, and a socket path has at most 107 bytes.
-    let mut sup = Supervisor::start(&units, env, Some(&bin_dir), &dir.join("p"))?;
+    let mut sup = Supervisor::start(&units, env.clone(), Some(&bin_dir), &dir.join("p"))?;
+    let mut station_sup = match &station {
+        None => None,
+        Some((path, _)) => {
+            let mut env = env;
+            env.insert("PIPESNAKE_CONFIG".into(), path.display().to_string());
+            env.remove("PIPESNAKE_FOXGLOVE_LISTEN");
+            Some(Supervisor::start(
+                &station_units,
+                env,
+                Some(&bin_dir),
+                &dir.join("s"),
+            )?)
+        }
+    };
     let client_stop = Arc::new(AtomicBool::new(false));
     let client = foxglove_addr.map(|a| {
         let stop = client_stop.clone();
         std::thread::spawn(move || foxglove_client(a, &stop))
     });
-    let (warm_up, end) = deadlines(opts);
+    // Zenoh's session takes a moment to open and authenticate: the link variants warm up longer.
+    let (warm_up, end) = deadlines(opts, if linked { 3.0 } else { 1.0 });
     let mut rec = Recorder::new();
     let mut loss = Loss::default();
+    // Across the link: when the station made each command, by the bound the robot gave it.
+    let mut made_at: HashMap<u64, u64> = HashMap::new();
     let mut plan_at: HashMap<u64, u64> = HashMap::new();
     let mut target_at: HashMap<u64, JointTargets> = HashMap::new();
     let (mut planned, mut targeted, mut commanded) =
@@ -821,7 +931,8 @@ fn iox(
     let mut failure = None;
     while monotonic_ns() < end + 100_000_000 && !signals::terminating() {
         std::thread::sleep(Duration::from_millis(5));
-        for ev in sup.poll() {
+        let station_events = station_sup.as_mut().map(|s| s.poll()).unwrap_or_default();
+        for ev in sup.poll().into_iter().chain(station_events) {
             if let pipesnake_supervisor::Event::Failed { unit, reason } = ev {
                 failure = Some(format!("{unit} failed: {reason}"));
             }
@@ -835,6 +946,11 @@ fn iox(
         servos.drain(|s| new_servos.push(*s))?;
         targets.drain(|t| new_targets.push(*t))?;
         plans.drain(|p| new_plans.push(*p))?;
+        commands.drain(|c| {
+            if linked {
+                made_at.insert(c.header.origin_stamp_ns, c.station_stamp_ns);
+            }
+        })?;
         for p in &new_plans {
             if p.deadline_ns >= warm_up && p.deadline_ns < end {
                 plan_at.insert(p.header.tick, p.header.stamp_ns);
@@ -845,7 +961,10 @@ fn iox(
         for t in &new_targets {
             if let Some(&p) = plan_at.get(&t.header.tick) {
                 targeted.insert(t.header.tick);
-                record_targets(&mut rec, p, t);
+                // Targets of a command the bench did not see (0: not recorded) count only
+                // from the robot's bound.
+                let made = made_at.get(&t.header.origin_stamp_ns).copied();
+                record_targets(&mut rec, p, t, linked.then(|| made.unwrap_or(0)));
                 target_at.insert(t.header.tick, *t);
             }
         }
@@ -883,6 +1002,9 @@ fn iox(
             None
         }
     };
+    if let Some(mut st) = station_sup {
+        st.stop_all();
+    }
     sup.stop_all();
     drop(guard);
     set_affinity(None);
@@ -1013,12 +1135,12 @@ pub fn print(r: &Report) {
     for v in &r.variants {
         println!("\n{} ({} s at {} Hz)", v.name, v.duration_s, v.rate_hz);
         println!(
-            "  {:<44} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "  {:<48} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
             "hop (µs)", "count", "p50", "p90", "p99", "p99.9", "max"
         );
         for h in &v.hops {
             println!(
-                "  {:<44} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+                "  {:<48} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
                 h.hop, h.count, h.p50_us, h.p90_us, h.p99_us, h.p999_us, h.max_us
             );
         }

@@ -14,6 +14,7 @@ pub mod process;
 pub mod realtime;
 pub mod saver;
 pub mod signals;
+pub mod station;
 
 pub use ipc::{Ipc, Pub, Sub};
 pub use process::{Context, Process, Vitals};

@@ -86,8 +86,9 @@ pub enum Bench {
         /// Only pinned or only unpinned (default: both).
         #[arg(long, value_parser = ["pinned", "unpinned"])]
         pinning: Option<String>,
-        /// Only these transports: inproc, uds, iox (repeatable; default: all).
-        #[arg(long, value_parser = ["inproc", "uds", "iox"])]
+        /// Only these transports: inproc, uds, iox, link (the input on a station of its own
+        /// across the Zenoh link, 0 and 20 ms added each way) (repeatable; default: all).
+        #[arg(long, value_parser = ["inproc", "uds", "iox", "link"])]
         transport: Vec<String>,
         /// The scenario whose route and operator script drive the planner.
         #[arg(long, default_value = "deploy/scenarios/case1.toml")]

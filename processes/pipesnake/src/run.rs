@@ -82,63 +82,26 @@ pub struct StationSide {
     pub config_path: PathBuf,
 }
 
-/// 16 random bytes as hex, from the kernel.
-fn random_hex() -> Result<String, Failure> {
-    use std::io::Read;
-    let mut b = [0u8; 16];
-    std::fs::File::open("/dev/urandom")
-        .and_then(|mut f| f.read_exact(&mut b))
-        .map_err(|e| Failure::Failed(anyhow!("/dev/urandom: {e}")))?;
-    Ok(b.iter().map(|x| format!("{x:02x}")).collect())
-}
-
-/// Writes a file only its owner can read.
-fn write_private(path: &std::path::Path, text: &str) -> Result<(), Failure> {
-    use std::io::Write;
-    use std::os::unix::fs::OpenOptionsExt;
-    let _ = std::fs::remove_file(path);
-    std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o600)
-        .open(path)
-        .and_then(|mut f| f.write_all(text.as_bytes()))
-        .map_err(|e| Failure::input(format!("{}: {e}", path.display())))
-}
-
-/// Makes `config` the robot's side of a `--station` run and returns the station's: a fresh
-/// password for user `station` in both key files (the log directory's, readable by the owner
-/// only), the robot listening on loopback.
+/// Makes `config` the robot's side of a `--station` run and writes the station's config
+/// (`station.toml` in the log directory, the key files beside it), the robot listening on
+/// loopback.
 fn split_for_station(
     config: &mut StackConfig,
     log_dir: &std::path::Path,
     so: &StationOptions,
 ) -> Result<StationSide, Failure> {
-    use pipesnake_types::config::LinkRole;
     let listen = match so.listen {
         Some(a) => a,
         None => std::net::TcpListener::bind("127.0.0.1:0")
             .and_then(|l| l.local_addr())
             .map_err(|e| Failure::Failed(anyhow!("a free port for the link: {e}")))?,
     };
-    let connect = so.connect.unwrap_or(listen);
-    let password = random_hex()?;
-    let users = log_dir.join("link-users");
-    let password_file = log_dir.join("link-password");
-    write_private(&users, &format!("station:{password}\n"))?;
-    write_private(&password_file, &format!("{password}\n"))?;
-    config.link.role = LinkRole::Robot;
-    config.link.listen = vec![format!("tcp/{listen}")];
-    config.link.credentials_file = Some(users);
-    let mut station = config.clone();
-    station.prefix = format!("{}st", config.prefix);
-    station.link.role = LinkRole::Station;
-    station.link.connect = vec![format!("tcp/{connect}")];
-    station.link.user = "station".into();
-    station.link.password_file = Some(password_file);
-    station.link.credentials_file = None;
-    station.planner.state_file = None;
-    station.simulator.state_file = None;
+    let station = pipesnake_runtime::station::split_for_station(
+        config,
+        log_dir,
+        listen,
+        so.connect.unwrap_or(listen),
+    )?;
     let config_path = log_dir.join("station.toml");
     let text = toml::to_string(&station)
         .map_err(|e| Failure::Failed(anyhow!("serialising the station's config: {e}")))?;
