@@ -25,8 +25,8 @@
 //! * The robot side listens only on its configured endpoints, with multicast and gossip
 //!   scouting off, and admits only peers in its credentials file: a peer without them fails the
 //!   handshake and its samples never arrive.
-//! * Only `to_robot`'s topics (the operator's command alone) cross in; only `to_station`'s go
-//!   out.
+//! * Only `to_robot`'s topics (the operator's commands and route choices) cross in; only
+//!   `to_station`'s go out.
 
 #![warn(missing_docs)]
 
