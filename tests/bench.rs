@@ -1,7 +1,8 @@
 //! `pipesnake bench latency` end to end: every variant runs its real pipeline (one process, Unix
 //! sockets to a child process, the stack's processes over iceoryx2) and reports every hop. The
 //! figures themselves are the benchmark's to report (README), not asserted here; what is asserted
-//! is that each variant measured what it claims, tick by tick.
+//! is that each variant measured what it claims, tick by tick, and that the link's added delay
+//! shows where the README says it does.
 
 use pipesnake_e2e::*;
 
@@ -125,6 +126,13 @@ fn bench_latency_measures_every_hop_of_every_variant() {
                 "{name}"
             );
             across.insert(name.to_string(), p50("operator input -> joint targets"));
+            // The bound is the ping the station answered, older by the ping's way out: with
+            // 20 ms each way, about 20 ms later than the making.
+            if name.ends_with("+20ms") {
+                let slack = p50("operator input -> joint targets (robot's bound)")
+                    - p50("operator input -> joint targets");
+                assert!((15_000.0..30_000.0).contains(&slack), "{name}: {slack} µs");
+            }
         }
     }
     // The proxy's 20 ms each way is in the input's way to the targets once (the command

@@ -173,3 +173,83 @@ fn a_late_choice_is_refused_with_its_reason_and_the_robot_holds_at_the_known_end
     // the planner does not judge twice).
     replays(&dir, judged.len());
 }
+
+/// The planner and the scripted operator in one thread, with no processes: the paper's six
+/// cases (`deploy/scenarios/case1..6`) with their routes unknown in advance, each fitting chosen
+/// once it is 5 cm ahead (each case then chooses at least one live). Every choice is accepted, the robot never waits at the end of the
+/// known route, every case finishes, and tick by tick the scheduler does exactly what it does
+/// with the route known from the start (choices in time change nothing).
+#[test]
+fn every_paper_case_runs_with_its_route_chosen_live_as_with_it_known() {
+    use pipesnake_input::route::{RouteView, ScriptedSight};
+    use pipesnake_input::{to_command, OperatorSource, Script};
+    use pipesnake_planner::{Planner, Servos};
+    use pipesnake_types::codes::Source;
+    use pipesnake_types::config::StackConfig;
+    let config = StackConfig::default();
+    for case in 1..=6 {
+        let path = root().join(format!("deploy/scenarios/case{case}.toml"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let known = Scenario::parse(&text, &path, &config.robot).unwrap();
+        let live = Scenario::parse(
+            &format!("{text}\n[live_route]\nsight_m = 0.05\n"),
+            &path,
+            &config.robot,
+        )
+        .unwrap();
+        let n = known.scenario.route.fittings.len();
+        let mut a = Planner::new(&config, &known, None).unwrap();
+        let mut b = Planner::new(&config, &live, None).unwrap();
+        let mut sight = ScriptedSight::new(&live).unwrap();
+        let mut script = Script(live.scenario.operator.clone());
+        let dt = config.dt_s();
+        let limit = (live.scenario.time_limit_s / dt) as u64;
+        let (mut accepted, mut finished) = (0, false);
+        for tick in 0..limit {
+            let t_s = tick as f64 * dt;
+            let view = RouteView {
+                head_s_m: Some(b.plan().head_s_m),
+                status: Some(b.route_status()),
+            };
+            if let Some(c) = sight.choose(&view, t_s) {
+                if let Some(st) = b.choose(&c) {
+                    assert_eq!(
+                        st.verdict,
+                        RouteVerdict::Accepted as u8,
+                        "case {case} at {t_s} s: {}",
+                        st.reason()
+                    );
+                    accepted += 1;
+                }
+            }
+            let mut op = to_command(&script.sample(t_s), Source::Script);
+            op.header.stamp_ns = 1 + tick;
+            let (pa, pb) = (
+                a.tick(Some(&op), Ok(()), Servos::Absent),
+                b.tick(Some(&op), Ok(()), Servos::Absent),
+            );
+            assert_ne!(
+                pb.hold,
+                HoldReason::RouteEnd as u8,
+                "case {case} at {t_s} s"
+            );
+            assert_eq!(
+                (a.plan().head_s_m, a.plan().mode, a.plan().length_m),
+                (b.plan().head_s_m, b.plan().mode, b.plan().length_m),
+                "case {case} at {t_s} s: the live route's schedule differs"
+            );
+            assert_eq!(pa.finished, pb.finished, "case {case} at {t_s} s");
+            if pb.finished != 0 {
+                finished = true;
+                break;
+            }
+        }
+        assert!(finished, "case {case} did not finish");
+        eprintln!(
+            "case {case}: {accepted} of {n} fittings chosen live, finished at {:.2} s",
+            b.plan().tick as f64 * dt
+        );
+        assert_eq!(accepted, n - live.initially_known(), "case {case}");
+        assert_eq!(b.known_fittings(), &known.scenario.route.fittings[..]);
+    }
+}

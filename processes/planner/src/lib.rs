@@ -839,3 +839,110 @@ mod position_loop_tests {
         );
     }
 }
+
+#[cfg(test)]
+mod live_route_tests {
+    use super::*;
+    use pipesnake_types::scenario::Scenario;
+
+    /// `tests/scenarios/case1-live.toml`: the first straight known, the elbow and the last
+    /// straight to be chosen.
+    fn case1_live() -> LoadedScenario {
+        let path = Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../tests/scenarios/case1-live.toml"
+        ));
+        Scenario::load(path, &RobotParams::default()).unwrap()
+    }
+
+    fn forward(stamp_ns: u64) -> OperatorCommand {
+        let mut c = OperatorCommand {
+            enable: 1,
+            head_speed_m_s: 0.1,
+            ..Default::default()
+        };
+        c.header.stamp_ns = stamp_ns;
+        c.header.origin_stamp_ns = stamp_ns;
+        c
+    }
+
+    /// Ticks forward until the planner holds at the end of the known route or finishes (or
+    /// `max` ticks): the last plan.
+    fn drive(p: &mut Planner, max: u64) -> Plan {
+        let mut last = Plan::default();
+        for k in 0..max {
+            last = p.tick(Some(&forward(2 + k)), Ok(()), Servos::Absent);
+            if last.hold == Hold::RouteEnd as u8 || last.finished == 1 {
+                break;
+            }
+        }
+        last
+    }
+
+    /// Waits at the end of the known route; a confirmed choice extends it (a new curve
+    /// version, the head moving on); a repeat is not judged again; the state file keeps the
+    /// chosen fittings and a restarted planner resumes knowing them; the run finishes only
+    /// once the route is the whole pipe.
+    #[test]
+    fn the_planner_holds_at_the_known_end_extends_on_a_choice_and_resumes_knowing_it() {
+        let sc = case1_live();
+        let config = StackConfig::default();
+        let mut p = Planner::new(&config, &sc, None).unwrap();
+        assert_eq!(p.known_fittings().len(), 1);
+        assert_eq!(p.route_status().live, 1);
+        let held = drive(&mut p, 20_000);
+        assert_eq!(held.hold, Hold::RouteEnd as u8, "{held:?}");
+        assert_eq!(held.head_s_m, sc.fitting_start_s_m(1));
+        assert_eq!(held.finished, 0);
+
+        let unconfirmed = RouteChoice {
+            confirmed: 0,
+            ..RouteChoice::of(1, &sc.scenario.route.fittings[1])
+        };
+        assert!(
+            p.choose(&unconfirmed).is_none(),
+            "a selection is not a choice"
+        );
+        let elbow = RouteChoice::of(1, &sc.scenario.route.fittings[1]);
+        let st = p.choose(&elbow).expect("judged");
+        assert_eq!(st.verdict, RouteVerdict::Accepted as u8, "{}", st.reason());
+        assert_eq!((st.known_fittings, st.curve_version), (2, 2));
+        assert_eq!(st.header.tick, held.header.tick + 1);
+        assert!(p.choose(&elbow).is_none(), "a resend of a known fitting");
+        let wrong = RouteChoice::of(3, &sc.scenario.route.fittings[2]);
+        let st = p.choose(&wrong).expect("judged");
+        assert_eq!(st.verdict, RouteVerdict::NotNext as u8);
+        assert!(
+            p.choose(&wrong).is_none(),
+            "the same refusal is not judged twice"
+        );
+        let moved = p.tick(Some(&forward(1 << 40)), Ok(()), Servos::Absent);
+        assert_eq!(moved.hold, Hold::None as u8);
+        assert!(moved.head_s_m > held.head_s_m);
+        assert_eq!(moved.curve_version, 2);
+
+        // The state file of that plan, and a planner resumed from it.
+        let dir = std::env::temp_dir().join(format!("pipesnake-live-state-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("planner.state");
+        std::fs::write(&file, p.state_bytes(&moved).unwrap()).unwrap();
+        let resume = load_state(&file, &sc).expect("the state is for this route");
+        assert_eq!(resume.fittings, sc.scenario.route.fittings[..2].to_vec());
+        assert_eq!(resume.curve_version, 2);
+        let mut q = Planner::new(&config, &sc, Some(resume)).unwrap();
+        assert_eq!(q.known_fittings().len(), 2);
+        assert_eq!(q.plan().head_s_m, moved.head_s_m);
+        // Held again at the new known end, not finished: the pipe goes on.
+        let held = drive(&mut q, 100_000);
+        assert_eq!(held.hold, Hold::RouteEnd as u8, "{held:?}");
+        assert_eq!(held.head_s_m, sc.fitting_start_s_m(2));
+        let last = RouteChoice::of(2, &sc.scenario.route.fittings[2]);
+        assert_eq!(
+            q.choose(&last).unwrap().verdict,
+            RouteVerdict::Accepted as u8
+        );
+        let end = drive(&mut q, 200_000);
+        assert_eq!(end.finished, 1, "{end:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
