@@ -14,10 +14,19 @@ use pipesnake_types::messages::{
 };
 use std::path::Path;
 
-/// Saved state this many ticks behind what the robot already did is still resumed from: the
-/// planner saves after it publishes, off the tick (its [`StateSaver`]), so a kill leaves the
-/// file a tick or two behind. A file further behind (a disk that stalled or fails) is refused.
-pub const RESUME_TOLERANCE_TICKS: u64 = 2;
+/// Saved state this far behind what the robot already did, in wall time, is still resumed from:
+/// the planner saves after it publishes, off the tick (its [`StateSaver`]), so a kill leaves the
+/// file a little behind — a tick or two, more while the writer thread waits for a CPU on a
+/// loaded machine (seen: 4 ticks, 10 ms, a simulator at 4x beside other runs on 2 cores). Wall
+/// time, because that lag is the writer's scheduling: on the robot (100 Hz, time scale 1) it is
+/// 3 ticks, 3 mm of head travel at 0.1 m/s. A file further behind (a disk that stalled or fails)
+/// is refused.
+pub const RESUME_TOLERANCE_NS: u64 = 30_000_000;
+
+/// [`RESUME_TOLERANCE_NS`] in ticks of `wall_period_ns`, at least 2.
+pub fn resume_tolerance_ticks(wall_period_ns: u64) -> u64 {
+    RESUME_TOLERANCE_NS.div_ceil(wall_period_ns.max(1)).max(2)
+}
 
 /// The tick of the joint targets the servos last applied, from the newest servo state on the
 /// bus (its history; the servo loop publishes every 1.5 periods even while it holds): `None`
@@ -39,12 +48,13 @@ fn acted_tick<S: Service>(
 }
 
 /// A restarted planner resumes only from a state at least as new as what the robot already did
-/// (within [`RESUME_TOLERANCE_TICKS`]). An older file (its writes failed: a full disk) or none at
+/// (within `tolerance_ticks`: [`resume_tolerance_ticks`]). An older file (its writes failed: a full disk) or none at
 /// all would replan from an earlier body and jump it: refused, so the servos keep holding their
 /// safe state and the failure is named, instead of driving on a stale plan.
 pub fn check_resume(
     saved: Option<u64>,
     acted: Option<u64>,
+    tolerance_ticks: u64,
     file: Option<&Path>,
 ) -> Result<(), Error> {
     let Some(acted) = acted else {
@@ -54,10 +64,11 @@ pub fn check_resume(
         p.display().to_string()
     });
     match saved {
-        Some(t) if t + RESUME_TOLERANCE_TICKS >= acted => Ok(()),
+        Some(t) if t + tolerance_ticks >= acted => Ok(()),
         Some(t) => Err(Error::Failed(format!(
-            "the saved planner state ({file}) is at tick {t}, but the servos already applied tick {acted}: \
-             resuming from it would move the body back; refusing (the servos hold their safe state)"
+            "the saved planner state ({file}) is at tick {t}, but the servos already applied tick {acted} \
+             (more than {tolerance_ticks} ticks later): resuming from it would move the body back; \
+             refusing (the servos hold their safe state)"
         ))),
         None => Err(Error::Failed(format!(
             "no usable saved planner state ({file}), but the servos already applied tick {acted}: \
@@ -130,6 +141,7 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
         check_resume(
             resume.as_ref().map(|r| r.plan.tick),
             acted,
+            resume_tolerance_ticks(c.wall_period_ns()),
             c.planner.state_file.as_deref(),
         )?;
         if let Some(r) = &resume {
@@ -302,5 +314,30 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
     fn stop(&mut self, _: &Context<S>) -> Result<(), Error> {
         tracing::info!(overruns = self.ticker.overruns, "planner stopping");
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_restart_resumes_from_a_file_a_few_ticks_behind_and_refuses_one_further() {
+        // 100 Hz on the robot: 3 ticks; a simulator at 4x: 12; a slow rate: never under 2.
+        assert_eq!(resume_tolerance_ticks(10_000_000), 3);
+        assert_eq!(resume_tolerance_ticks(2_500_000), 12);
+        assert_eq!(resume_tolerance_ticks(1_000_000_000), 2);
+        let f = Some(Path::new("/var/lib/pipesnake/planner.state"));
+        assert!(check_resume(Some(100), None, 3, f).is_ok(), "a fresh start");
+        assert!(check_resume(Some(100), Some(103), 3, f).is_ok());
+        let e = check_resume(Some(100), Some(104), 3, f)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("tick 100") && e.contains("tick 104") && e.contains("more than 3 ticks"),
+            "{e}"
+        );
+        let e = check_resume(None, Some(5), 3, f).unwrap_err().to_string();
+        assert!(e.contains("no usable saved planner state"), "{e}");
     }
 }
