@@ -1013,6 +1013,10 @@ impl LoggerConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhysicsConfig {
+    /// What the robot is in: `"pipe"` (the scenario's route, gravity on: the default) or
+    /// `"bench"` (no wall and no gravity: the servos alone, as on a bench rig that carries the
+    /// robot's weight; the servo contract's conformance suite runs the plant so).
+    pub scene: Scene,
     /// Integration step, s (MuJoCo `timestep`); the control period is a whole number of them.
     pub timestep_s: f64,
     /// Sliding friction μ of urethane on PVC (no published value: sweep 0.6–1.0).
@@ -1076,9 +1080,21 @@ pub struct PhysicsConfig {
     pub fitting_gap_depth_m: f64,
 }
 
+/// What the physics plant's robot is in ([`PhysicsConfig::scene`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scene {
+    /// The scenario's pipe, under gravity.
+    #[default]
+    Pipe,
+    /// No wall and no gravity: the servos alone.
+    Bench,
+}
+
 impl Default for PhysicsConfig {
     fn default() -> Self {
         PhysicsConfig {
+            scene: Scene::Pipe,
             timestep_s: 0.001,
             friction: 0.8,
             belt_slip: 0.0,

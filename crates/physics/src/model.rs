@@ -19,9 +19,16 @@
 //! Servos: every joint a position actuator (stiffness `joint_stiffness_nm_per_rad`, torque
 //! limited to `robot.joint_torque_nm` — the MX-64's stall torque), every active wheel a PI
 //! velocity servo (a velocity actuator and a motor for its integral term, together limited to
-//! `robot.wheel_torque_nm`).
+//! `robot.wheel_torque_nm`). A joint servo's rotor, seen through its gear, is
+//! `joint_armature_kg_m2` of reflected inertia on its joint; the wheels have none (with 0.002 or
+//! 0.01 kg·m² on the active wheels a braced robot stopped sliding even where eq. 13 says it must:
+//! not understood, so not adopted; see the conformance suite's unloaded-wheel defect).
 //!
 //! # The pipe
+//!
+//! With `[physics] scene = "bench"` there is none, and no gravity: the servos alone, as a bench
+//! rig that carries the robot's weight tests them (the servo contract's conformance suite).
+//! Otherwise:
 //!
 //! Rings of `wall_boxes` boxes around the route's centre line (MuJoCo collides a mesh as its
 //! convex hull, so the inside of a pipe cannot be one mesh): one ring along each straight and
@@ -47,7 +54,7 @@ use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use pipesnake_control::curve::{Curve, Pose};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
-use pipesnake_types::config::PhysicsConfig;
+use pipesnake_types::config::{PhysicsConfig, Scene};
 use std::fmt::Write;
 
 /// How far the pipe model continues behind the route's start and beyond its end, m.
@@ -225,7 +232,10 @@ pub fn generate(
         "  <option timestep=\"{}\" integrator=\"implicitfast\" cone=\"elliptic\" noslip_iterations=\"{}\" gravity=\"0 0 -{}\"/>",
         physics.timestep_s,
         physics.noslip_iterations,
-        pipesnake_control::STANDARD_GRAVITY_M_S2
+        match physics.scene {
+            Scene::Pipe => pipesnake_control::STANDARD_GRAVITY_M_S2,
+            Scene::Bench => 0.0,
+        }
     );
     let _ = writeln!(w, "  <size memory=\"64M\"/>");
     let _ = writeln!(w, "  <default>");
@@ -253,7 +263,10 @@ pub fn generate(
         w,
         "    <light pos=\"0 0 3\" dir=\"0 0 -1\" directional=\"true\"/>"
     );
-    let wall_boxes = write_pipe(w, designed, physics)?;
+    let wall_boxes = match physics.scene {
+        Scene::Pipe => write_pipe(w, designed, physics)?,
+        Scene::Bench => 0,
+    };
 
     // The robot, head first.
     let q = UnitQuaternion::from_rotation_matrix(&start.head.rotation);

@@ -5,10 +5,11 @@
 //!   hot path (that is kinematics); it allocates nothing per step either.
 //! * [`Physics`] is the backend: a cycle applies the command (joint targets to the position
 //!   servos, wheel speeds through the belts to the active wheels; the safe state keeps every
-//!   joint's last goal with torque on — a braced zigzag keeps pressing — and stops the wheels), steps the plant, and reads the
-//!   servos back the way a Dynamixel reports them (positions quantised to the resolution,
-//!   measured speeds, load as a fraction of stall torque; a wheel servo reports its motor's
-//!   side of the belt).
+//!   joint's last goal with torque on — a braced zigzag keeps pressing — and stops the wheels),
+//!   steps the plant, and reads the servos back the way a Dynamixel reports them (positions
+//!   quantised to the resolution, speeds in its whole units of 0.229 rpm, load as a fraction of
+//!   stall torque; a wheel servo reports its motor's side of the belt). A servo can be silenced
+//!   ([`Physics::silence`]): its reading freezes, ages and goes stale.
 //! * Lockstep with the stack: the plant's time advances with the plan ticks the targets carry
 //!   (a tick skipped by a starved process is still simulated; a tick applied twice is not
 //!   simulated twice); held cycles advance one period each, gravity acting all the while.
@@ -26,15 +27,24 @@ use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
 use pipesnake_control::scheduler;
 use pipesnake_control::MAX_UNITS;
+use pipesnake_servo::silence::Silencer;
 use pipesnake_servo::{BackendError, Command, PlanRing, ServoBackend};
 use pipesnake_types::codes::Backend;
-use pipesnake_types::config::PhysicsConfig;
+use pipesnake_types::config::{PhysicsConfig, Role};
 use pipesnake_types::messages::{GroundTruth, Plan, ServoReading, ServoState};
 
 /// Most control periods one cycle simulates to catch up with targets that skipped ticks: a
 /// plant slower than the stack then falls behind (and says so: the servo state's tick is the
 /// plant's, and the planner waits for it) instead of spending ever longer cycles catching up.
 pub const MAX_CATCH_UP_PERIODS: u64 = 2;
+
+/// The MX-64's speed unit (protocol 2.0: 0.229 rpm), rad/s: a reported speed is a whole number
+/// of them.
+pub const SPEED_UNIT_RAD_S: f64 = 0.229 * std::f64::consts::TAU / 60.0;
+
+/// How long a silenced servo answers nothing before it is stale, ns, unless the stack's
+/// `driver.stale_after_s` is given ([`Physics::with_stale_after_ns`]).
+pub const DEFAULT_STALE_AFTER_NS: u64 = 50_000_000;
 
 /// Why the plant could not be built.
 #[derive(Debug, Clone, PartialEq)]
@@ -463,6 +473,8 @@ pub struct Physics {
     pub safe_ticks: u64,
     /// Wall time spent stepping MuJoCo.
     stepping: std::time::Duration,
+    /// Servos made to stop answering (fault injection), and the faults counted.
+    silencer: Silencer,
 }
 
 impl Physics {
@@ -505,7 +517,21 @@ impl Physics {
             worst_joint_load: 0.0,
             safe_ticks: 0,
             stepping: std::time::Duration::ZERO,
+            silencer: Silencer::new(DEFAULT_STALE_AFTER_NS),
         })
+    }
+
+    /// The same plant with a silenced servo going stale after `stale_after_ns` (the servo
+    /// contract's `driver.stale_after_s`; [`DEFAULT_STALE_AFTER_NS`] otherwise).
+    pub fn with_stale_after_ns(mut self, stale_after_ns: u64) -> Self {
+        self.silencer = Silencer::new(stale_after_ns);
+        self
+    }
+
+    /// Makes the servo in `role` stop answering from the next cycle on (`silent = false`:
+    /// answering again): its reading freezes, ages and goes stale, as a dead servo on a bus.
+    pub fn silence(&mut self, role: Role, silent: bool, now_ns: u64) {
+        self.silencer.silence(role, silent, now_ns);
     }
 
     /// The plan of the targets last applied (what a restarted plant is rebuilt at).
@@ -535,6 +561,14 @@ impl Physics {
 
     fn quantise(&self, angle_rad: f64) -> f64 {
         (angle_rad / self.resolution_rad).round() * self.resolution_rad
+    }
+
+    /// A reading as an MX-64 reports it: its position in whole ticks of the resolution, its
+    /// speed in whole units of [`SPEED_UNIT_RAD_S`] (so a servo that stands reads 0).
+    fn quantised(&self, mut r: ServoReading) -> ServoReading {
+        r.position_rad = self.quantise(r.position_rad);
+        r.speed_rad_s = (r.speed_rad_s / SPEED_UNIT_RAD_S).round() * SPEED_UNIT_RAD_S;
+        r
     }
 
     fn ground_truth(&mut self, safe: bool, tick: u64) -> GroundTruth {
@@ -643,7 +677,7 @@ impl ServoBackend for Physics {
         Ok(())
     }
 
-    fn cycle(&mut self, command: Command<'_>, _now_ns: u64, dt_s: f64) -> ServoState {
+    fn cycle(&mut self, command: Command<'_>, now_ns: u64, dt_s: f64) -> ServoState {
         let n = self.robot.units();
         let steps_per_period = (dt_s / self.plant.timestep_s()).round().max(1.0) as usize;
         let (periods, tick, safe) = match command {
@@ -712,18 +746,17 @@ impl ServoBackend for Physics {
         };
         let motor = 1.0 / (1.0 - self.physics.belt_slip);
         for u in 0..n {
-            let mut y = reading(self.plant.yaw(u), self.robot.joint_torque_nm, 1.0);
-            y.position_rad = self.quantise(y.position_rad);
-            servo.yaw[u] = y;
+            let y = self.quantised(reading(self.plant.yaw(u), self.robot.joint_torque_nm, 1.0));
+            servo.yaw[u] = self.silencer.read(Role::Yaw(u), y, now_ns);
             if u + 1 < n {
-                let mut p = reading(self.plant.pitch(u), self.robot.joint_torque_nm, 1.0);
-                p.position_rad = self.quantise(p.position_rad);
-                servo.pitch[u] = p;
+                let p = reading(self.plant.pitch(u), self.robot.joint_torque_nm, 1.0);
+                let p = self.quantised(p);
+                servo.pitch[u] = self.silencer.read(Role::Pitch(u), p, now_ns);
             }
             if u > 0 {
-                let mut w = reading(self.plant.wheel(u), self.robot.wheel_torque_nm, motor);
-                w.position_rad = self.quantise(w.position_rad);
-                servo.wheel[u] = w;
+                let w = reading(self.plant.wheel(u), self.robot.wheel_torque_nm, motor);
+                let w = self.quantised(w);
+                servo.wheel[u] = self.silencer.read(Role::Wheel(u), w, now_ns);
             }
         }
         let mut truth = self.ground_truth(safe, tick);
@@ -746,5 +779,9 @@ impl ServoBackend for Physics {
 
     fn plant_tick(&self) -> Option<u64> {
         self.plant_tick
+    }
+
+    fn faults(&self) -> u64 {
+        self.silencer.faults()
     }
 }

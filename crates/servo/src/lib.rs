@@ -29,6 +29,7 @@ pub mod conformance;
 mod limits;
 mod plans;
 pub mod serve;
+pub mod silence;
 
 pub use limits::{Limited, Limiter, ServoLimits};
 pub use plans::{PlanRing, PLAN_RING};

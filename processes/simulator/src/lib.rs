@@ -39,6 +39,7 @@ use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
 use pipesnake_control::scheduler::{self, Mode};
 use pipesnake_control::MAX_UNITS;
+use pipesnake_servo::silence::Silencer;
 use pipesnake_servo::{BackendError, Command, PlanRing, ServoBackend};
 use pipesnake_types::codes::Backend;
 use pipesnake_types::config::{Role, SimulatorConfig};
@@ -54,19 +55,11 @@ pub const JOINT_STIFFNESS_NM_PER_RAD: f64 = 60.0;
 /// goals (rate-limited and clamped as applied), not re-fitted.
 pub const OFF_PLAN_M: f64 = 1e-6;
 
-/// A silenced servo: when it last answered, and what it said then.
-#[derive(Debug, Clone, Copy)]
-struct Silent {
-    since_ns: u64,
-    reading: ServoReading,
-}
-
 /// The simulated robot.
 pub struct Sim {
     robot: RobotParams,
     designed: DesignedRoute,
     config: SimulatorConfig,
-    stale_after_ns: u64,
     /// Joint goals, rad (the targets applied).
     yaw_rad: [f64; MAX_UNITS],
     pitch_rad: [f64; MAX_UNITS],
@@ -78,9 +71,8 @@ pub struct Sim {
     /// The tick of the targets the wheels last turned by.
     wheel_tick: Option<u64>,
     wheel_speed_rad_s: [f64; MAX_UNITS],
-    /// Silenced servos (yaw, pitch, wheel by index).
-    silent: [[Option<Silent>; MAX_UNITS]; 3],
-    faults: [[u32; MAX_UNITS]; 3],
+    /// Silenced servos and the faults counted.
+    silencer: Silencer,
     head_s_m: Option<f64>,
     /// The tick and the plan's head arc of the targets last applied (the plant's lockstep).
     last_applied: Option<(u64, f64)>,
@@ -126,7 +118,6 @@ impl Sim {
             robot,
             designed,
             config,
-            stale_after_ns,
             yaw_rad: jt.yaw_rad,
             pitch_rad: jt.pitch_rad,
             present_yaw_rad: jt.yaw_rad,
@@ -134,8 +125,7 @@ impl Sim {
             wheel_angle_rad: [0.0; MAX_UNITS],
             wheel_tick: None,
             wheel_speed_rad_s: [0.0; MAX_UNITS],
-            silent: [[None; MAX_UNITS]; 3],
-            faults: [[0; MAX_UNITS]; 3],
+            silencer: Silencer::new(stale_after_ns),
             head_s_m: None,
             last_applied: None,
             worst_penetration_m: f64::NEG_INFINITY,
@@ -170,40 +160,7 @@ impl Sim {
 
     /// Makes the servo in `role` stop answering from the next cycle on (None: answering again).
     pub fn silence(&mut self, role: Role, silent: bool, now_ns: u64) {
-        let (k, i) = match role {
-            Role::Yaw(i) => (0, i),
-            Role::Pitch(i) => (1, i),
-            Role::Wheel(i) => (2, i),
-        };
-        self.silent[k][i] = silent.then_some(Silent {
-            since_ns: now_ns,
-            reading: ServoReading::default(),
-        });
-    }
-
-    /// The reading of servo `(k, i)` at `now_ns`: fresh, or frozen and ageing when silenced.
-    fn read(&mut self, k: usize, i: usize, fresh: ServoReading, now_ns: u64) -> ServoReading {
-        match &mut self.silent[k][i] {
-            None => ServoReading {
-                faults: self.faults[k][i],
-                ..fresh
-            },
-            Some(s) => {
-                if s.reading.present == 0 {
-                    // The first silent cycle: its last answer is the one before.
-                    s.reading = fresh;
-                    s.since_ns = now_ns;
-                }
-                self.faults[k][i] += 1;
-                let age_ns = now_ns.saturating_sub(s.since_ns);
-                ServoReading {
-                    age_ns,
-                    stale: (age_ns > self.stale_after_ns) as u8,
-                    faults: self.faults[k][i],
-                    ..s.reading
-                }
-            }
-        }
+        self.silencer.silence(role, silent, now_ns);
     }
 
     /// Advances the model by `dt_s` with `command`.
@@ -292,14 +249,14 @@ impl Sim {
                 (self.present_yaw_rad[u] - before_yaw[u]) / dt_s,
                 load(self.yaw_rad[u], self.present_yaw_rad[u]),
             );
-            servo.yaw[u] = self.read(0, u, fresh, now_ns);
+            servo.yaw[u] = self.silencer.read(Role::Yaw(u), fresh, now_ns);
             if u + 1 < n {
                 let fresh = reading(
                     self.quantise(self.present_pitch_rad[u]),
                     (self.present_pitch_rad[u] - before_pitch[u]) / dt_s,
                     load(self.pitch_rad[u], self.present_pitch_rad[u]),
                 );
-                servo.pitch[u] = self.read(1, u, fresh, now_ns);
+                servo.pitch[u] = self.silencer.read(Role::Pitch(u), fresh, now_ns);
             }
             if u > 0 {
                 let fresh = reading(
@@ -307,7 +264,7 @@ impl Sim {
                     self.wheel_speed_rad_s[u],
                     0.0,
                 );
-                servo.wheel[u] = self.read(2, u, fresh, now_ns);
+                servo.wheel[u] = self.silencer.read(Role::Wheel(u), fresh, now_ns);
             }
         }
 
@@ -444,7 +401,7 @@ impl ServoBackend for Sim {
     }
 
     fn faults(&self) -> u64 {
-        self.faults.iter().flatten().map(|&f| f as u64).sum()
+        self.silencer.faults()
     }
 }
 

@@ -203,7 +203,8 @@ impl<S: Service> Process<S> for Simulator<S> {
                     c.kinematics.fit,
                     &start,
                 )
-                .map_err(Error::config)?,
+                .map_err(Error::config)?
+                .with_stale_after_ns(c.wall_ns(c.driver.stale_after_s)),
             )),
         };
         let limits = ServoLimits::for_robot(&robot, c.servo.joint_speed_limit_rad_s);
