@@ -180,7 +180,7 @@ pub fn joint_targets(curve: &Curve, plan: &Plan, robot: &RobotParams) -> JointTa
 }
 
 /// Clamps every target to the robot's limits and records which were clamped.
-fn clamp_to_limits(out: &mut JointTargets, robot: &RobotParams) {
+pub(crate) fn clamp_to_limits(out: &mut JointTargets, robot: &RobotParams) {
     let n = out.units;
     for u in 0..n {
         out.yaw_rad[u] = clamp(out.yaw_rad[u], robot.yaw_limit_rad, &mut out.yaw_clamped, u);

@@ -52,6 +52,7 @@ pub mod position;
 pub mod robot;
 pub mod route;
 pub mod scheduler;
+pub mod shift;
 
 pub use error::{Error, ErrorKind};
 
