@@ -8,6 +8,7 @@ use pipesnake_e2e::*;
 
 #[test]
 fn bench_latency_measures_every_hop_of_every_variant() {
+    let _one = one_at_a_time();
     let dir = temp_dir("bench");
     let json = dir.join("bench.json");
     let out = std::process::Command::new(bin_dir().join("pipesnake"))
@@ -154,6 +155,7 @@ fn bench_latency_measures_every_hop_of_every_variant() {
 /// client (in the bench) subscribed to every channel and received them; both measured alike.
 #[test]
 fn bench_latency_runs_beside_the_live_foxglove_server() {
+    let _one = one_at_a_time();
     let dir = temp_dir("benchfx");
     let json = dir.join("bench.json");
     let out = std::process::Command::new(bin_dir().join("pipesnake"))

@@ -11,11 +11,7 @@ use pipesnake_types::codes::{HoldReason, RouteVerdict};
 use pipesnake_types::messages::{Health, OperatorCommand, Plan, RouteChoice, RouteStatus};
 use std::net::SocketAddr;
 use std::process::{Child, Command, Stdio};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-/// The runs here are whole stacks (two each): one at a time on a 2-core machine.
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 const TIME_SCALE: f64 = 4.0;
 /// The planner's operator deadline in wall time at that scale (0.25 s of robot time).
@@ -82,7 +78,7 @@ fn start_intruder(dir: &std::path::Path, tag: &str, robot: SocketAddr, user: &st
 /// an unknown user) and a sender of garbage on the robot's endpoint all the while.
 #[test]
 fn case1_driven_from_the_station_through_a_lossy_link_with_intruders_refused() {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_at_a_time();
     let dir = temp_dir("link-case1");
     let (child, proxy, robot) =
         start_linked(&root().join("tests/scenarios/case1-estop.toml"), &dir);
@@ -226,7 +222,7 @@ fn case1_driven_from_the_station_through_a_lossy_link_with_intruders_refused() {
 /// whatever Zenoh notices; a restored link resumes, and the run finishes.
 #[test]
 fn a_cut_link_holds_the_robot_within_the_deadline_and_a_restored_one_resumes() {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_at_a_time();
     let dir = temp_dir("link-cut");
     let (child, proxy, _) = start_linked(&root().join("tests/scenarios/case1-short.toml"), &dir);
     let prefix = prefix(&dir);
@@ -282,7 +278,7 @@ fn a_cut_link_holds_the_robot_within_the_deadline_and_a_restored_one_resumes() {
 /// bus, and the run finishes.
 #[test]
 fn a_live_route_chosen_on_the_station_crosses_the_link() {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = one_at_a_time();
     let dir = temp_dir("link-live");
     let (child, proxy, _) = start_linked(&root().join("tests/scenarios/case1-live.toml"), &dir);
     proxy.set_delay_ms(10);

@@ -14,14 +14,6 @@ use pipesnake_types::messages::{Plan, ServoState};
 use std::io::Write;
 use std::time::{Duration, Instant};
 
-/// One stack at a time in this binary: the emulator answers in real time, and a driver starved
-/// by a second stack would be late, which is a fault by the rules under test.
-static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 /// `pipesnake run` of case 1 (shortened: its vertical pipe only as long as the body needs to clear
 /// the elbow, the head at 0.1 m/s; `tests/scenarios/case1-short.toml`) through the servo-driver on
 /// protocol 1.0 at `link`, started.

@@ -6,6 +6,15 @@
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 
+/// Whole stacks and benches in one test binary run one at a time: the test harness runs tests on
+/// as many threads as there are cores, and two stacks on a 2-core machine starve each other's
+/// real-time processes (a late driver is a fault by the rules under test; a bench's driver
+/// starved by another bench left half its ticks off the port). Hold the guard for the test.
+pub fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The directory holding the workspace's binaries (next to the test executable's `deps/`).
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
