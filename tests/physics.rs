@@ -108,6 +108,76 @@ fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its
         "{}",
         String::from_utf8_lossy(&out.stdout)
     );
+    joint_loads_by_phase_agree_with_the_ground_truth(&dir, &records, &truth);
+}
+
+/// `log torques` on the run: every servo state is matched to its plan, the joints it finds at
+/// their limit are the ones the plant's ground truth counted (two readings of one plant state;
+/// measured 9331 against 9325 and 24 439 against 24 430, the log holding one servo state more
+/// than ground truths), and most of them are in braced modules, whose zigzag presses at the
+/// stall torque by design (eq. 13).
+fn joint_loads_by_phase_agree_with_the_ground_truth(
+    dir: &std::path::Path,
+    records: &[pipesnake_log::Record],
+    truth: &[GroundTruth],
+) {
+    let servos: Vec<pipesnake_types::messages::ServoState> = messages(records, "servo_state");
+    let json = dir.join("torques.json");
+    let log_path = summary(dir)["log"].as_str().unwrap().to_string();
+    let out = pipesnake(&[
+        "log",
+        "torques",
+        &log_path,
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        b["states"].as_u64().unwrap() as f64 >= 0.95 * servos.len() as f64,
+        "{} of {} servo states matched",
+        b["states"],
+        servos.len()
+    );
+    assert_eq!(
+        b["joints"].as_array().unwrap().len(),
+        21,
+        "11 yaw and 10 pitch joints"
+    );
+    let at_limit = |phases: &serde_json::Value| -> Vec<u64> {
+        phases
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|l| l["at_limit"].as_u64().unwrap())
+            .collect()
+    };
+    let per_phase = b["joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| at_limit(&j["phases"]))
+        .fold([0u64; 3], |mut acc, v| {
+            for (a, x) in acc.iter_mut().zip(v) {
+                *a += x;
+            }
+            acc
+        });
+    let counted: u64 = per_phase.iter().sum();
+    let truth_counted: u64 = truth.iter().map(|t| t.saturated_joints as u64).sum();
+    assert!(
+        counted.abs_diff(truth_counted) as f64 <= 0.01 * truth_counted as f64 + 20.0,
+        "log torques counted {counted} joint-ticks at the limit, the ground truth {truth_counted}"
+    );
+    assert!(
+        per_phase[0] * 2 > counted,
+        "at the limit by phase (anti-slip, transition, normal): {per_phase:?}"
+    );
 }
 
 #[test]

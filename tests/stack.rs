@@ -225,6 +225,8 @@ fn case1_runs_to_completion() {
         vec!["view", "--log", bad, "--port", "0"],
         vec!["log", "info", bad],
         vec!["log", "echo", bad, "plan"],
+        vec!["log", "latency", bad],
+        vec!["log", "torques", bad],
     ] {
         let out = pipesnake(&args);
         let err = String::from_utf8_lossy(&out.stderr);
@@ -1033,9 +1035,16 @@ fn the_position_loop_keeps_a_slipping_robot_with_its_plan_where_the_open_loop_fa
     )
     .unwrap();
     let (open_logs, closed_logs) = (dir.join("open"), dir.join("closed"));
-    let open = start_run_with(&short, &open_logs, SCALE, Some(&open_cfg));
-    let closed = start_run_with(&short, &closed_logs, SCALE, Some(&closed_cfg));
-    let (open, closed) = (finish(open), finish(closed));
+    // One after the other: two stacks at 8x on 2 cores starve each other's simulator, whose
+    // servos then lag targets that arrive in bursts, and the posture fixes read that lag (seen:
+    // 6.9 mm worst, and a wheel named stuck, with both runs at once).
+    let open = finish(start_run_with(&short, &open_logs, SCALE, Some(&open_cfg)));
+    let closed = finish(start_run_with(
+        &short,
+        &closed_logs,
+        SCALE,
+        Some(&closed_cfg),
+    ));
 
     // Open loop: the plan reaches the end, the body does not (80 % of 1.9 m rolled).
     assert_eq!(open.status.code(), Some(1));
@@ -1100,9 +1109,11 @@ fn the_position_loop_keeps_a_slipping_robot_with_its_plan_where_the_open_loop_fa
         fixes > 1000 && carried > 100,
         "{fixes} fixes, {carried} carried"
     );
-    // Posture fixes: their σ is ~0.2 mm, but against the plant's truth at the servo tick the
-    // worst was 0.59, 0.90 and 2.85 mm in three runs: more than σ explains and timing-dependent
-    // (not yet explained; the kinematic plant's lockstep over skipped ticks is the suspect).
+    // Posture fixes: their σ is ~0.2 mm, and with this stack alone on the machine the worst
+    // against the plant's truth at the servo tick was 0.16 mm (twice). With the open-loop stack
+    // running at the same time it was 0.59, 0.90, 2.85, 4.2 and 6.9 mm: starved, the simulator
+    // takes targets in bursts, its servos lag them, and the posture shows the lag. Other tests of
+    // this binary may still run beside it, hence the bound.
     assert!(worst_posture < 0.005, "{worst_posture}");
     // Carried on a straight, the estimate drifts a few mm (seen: one step of 5 mm on the last
     // straight, the truth stepping 1.2 mm with it; not yet explained) but stays within 3σ of

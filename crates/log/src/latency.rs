@@ -3,7 +3,7 @@
 //! servo state (the simulator or driver applying them), operator input → joint targets, and the
 //! planner's tick jitter. Percentiles are exact (sorted samples), in microseconds.
 
-use crate::{messages, read};
+use crate::{decode, read};
 use pipesnake_types::messages::{JointTargets, Plan, ServoState};
 use serde::Serialize;
 use std::collections::HashMap;
@@ -48,16 +48,17 @@ fn stats(name: &str, mut ns: Vec<i64>) -> Stats {
     }
 }
 
-/// Computes every hop of the log at `path`.
-pub fn analyse(path: &Path) -> std::io::Result<Vec<Stats>> {
-    let (records, torn) = read(path)
-        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+/// Computes every hop of the log at `path`; an error names the file and the message that is
+/// wrong.
+pub fn analyse(path: &Path) -> Result<Vec<Stats>, String> {
+    let (records, torn) = read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     if let Some(t) = torn {
         tracing::warn!("{t}");
     }
-    let plans: Vec<Plan> = messages(&records, "plan");
-    let targets: Vec<JointTargets> = messages(&records, "joint_targets");
-    let servos: Vec<ServoState> = messages(&records, "servo_state");
+    let at = |e: String| format!("{}: {e}", path.display());
+    let plans: Vec<Plan> = decode(&records, "plan").map_err(at)?;
+    let targets: Vec<JointTargets> = decode(&records, "joint_targets").map_err(at)?;
+    let servos: Vec<ServoState> = decode(&records, "servo_state").map_err(at)?;
     let mut plan_at: HashMap<u64, u64> = HashMap::new();
     for p in &plans {
         plan_at.entry(p.header.tick).or_insert(p.header.stamp_ns);

@@ -18,6 +18,7 @@
 #![warn(missing_docs)]
 
 pub mod latency;
+pub mod torques;
 
 use pipesnake_types::messages::Checked;
 use pipesnake_types::messages::Header;

@@ -68,6 +68,15 @@ pub enum Log {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Each joint servo's load by the phase of its module (anti-slip, transition, normal): where
+    /// the joints sit at their torque limit.
+    Torques {
+        /// The log (.mcap).
+        log: PathBuf,
+        /// Also write the breakdown as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
 }
 
 #[derive(Subcommand)]

@@ -22,7 +22,7 @@ use anyhow::Context;
 use clap::Parser;
 use failure::{Failure, Result};
 use flags::{Bench, BusFlags, Cli, Command, Dxl, Log};
-use pipesnake_log::latency;
+use pipesnake_log::{latency, torques};
 use pipesnake_runtime::signals;
 use pipesnake_types::config::WaitMode;
 use std::path::Path;
@@ -255,6 +255,11 @@ fn dispatch(command: Command) -> Result {
             let rows = latency::analyse(&log).map_err(Failure::input)?;
             latency::print(&rows);
             write_json(json.as_deref(), &rows)
+        }
+        Command::Log(Log::Torques { log, json }) => {
+            let b = torques::analyse(&log).map_err(Failure::input)?;
+            torques::print(&b);
+            write_json(json.as_deref(), &b)
         }
         Command::Dxl(Dxl::Scan {
             port,
