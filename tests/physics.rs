@@ -109,6 +109,47 @@ fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its
         String::from_utf8_lossy(&out.stdout)
     );
     joint_loads_by_phase_agree_with_the_ground_truth(&dir, &records, &truth);
+    // `plot` adds the plant's figure: lag, wall force, saturated joints, each a drawn series.
+    let figures = dir.join("figures");
+    let o = pipesnake(&[
+        "plot",
+        s["log"].as_str().unwrap(),
+        "--out",
+        figures.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let svg = std::fs::read_to_string(figures.join("plant.svg")).unwrap();
+    for caption in [
+        "the head&apos;s lag behind the plan",
+        "Worst normal force of the wall",
+        "Joints at their torque limit",
+    ] {
+        assert!(svg.contains(caption), "plant.svg lacks {caption:?}");
+    }
+    // Three panels, each one polyline with a point per ground truth (or nearly: the lag only
+    // where the plan of the same tick is logged).
+    let lines: Vec<usize> = svg
+        .split("<polyline")
+        .skip(1)
+        .map(|l| {
+            l.split("points=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap()
+        })
+        .map(|pts| pts.split_whitespace().count())
+        .filter(|&n| n > 100)
+        .collect();
+    assert_eq!(lines.len(), 3, "{lines:?}");
+    for n in lines {
+        assert!(
+            n as f64 >= 0.9 * truth.len() as f64,
+            "{n} points of {}",
+            truth.len()
+        );
+    }
 }
 
 /// `log torques` on the run: every servo state is matched to its plan, the joints it finds at

@@ -451,6 +451,11 @@ fn figures_show_what_they_claim(log: &std::path::Path, plans: &[Plan], out: &std
             .unwrap()
             .contains("<svg"));
     }
+    // The plant's figure is for physics runs only.
+    assert!(
+        !out.join("plant.png").exists(),
+        "a plant figure of a kinematic run"
+    );
     // The band rectangles of modes.svg: (y, x, width, colour), legend swatches excluded.
     let svg = std::fs::read_to_string(out.join("modes.svg")).unwrap();
     let colour_of = |mode: u8| ["#D62728", "#FF9D00", "#1F77B4", "#2CA02C"][mode as usize];

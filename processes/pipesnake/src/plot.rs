@@ -1,7 +1,9 @@
 //! `pipesnake plot`: figures of a run in the paper's spirit, each as SVG and PNG — the mode of
 //! every module over time (Figs. 15–17: one band per module, coloured by mode), the time integral
 //! of ω_add (Figs. 18, 20), the joint-angle targets, the tracking error and wheel penetration,
-//! and the robot's shape in the pipe at several instants (side and top views) — and, from a
+//! and the robot's shape in the pipe at several instants (side and top views); for a run on the
+//! physics plant also what the plant pushed back with (the head's lag behind the plan, the worst
+//! wall force on one axle's wheels, the joints at their torque limit) — and, from a
 //! `bench latency` report, the latency distribution of every hop by variant.
 //!
 //! Text is drawn with DejaVu Sans (Debian's fonts-dejavu-core), or the font given.
@@ -9,6 +11,7 @@
 use anyhow::{anyhow, bail, Context, Result};
 use pipesnake_control::scheduler::Mode;
 use pipesnake_log::{decode, read};
+use pipesnake_types::codes::Backend;
 use pipesnake_types::messages::{GroundTruth, JointTargets, Plan};
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -139,6 +142,76 @@ where
         .draw()
         .map_err(e)?;
     Ok(())
+}
+
+/// `plant.svg`/`.png`: three panels over time from the physics plant's ground truth — the head's
+/// lag behind the plan of the same tick (mm; negative: ahead), the worst normal force of the
+/// wall on one axle's wheels (N), and how many joints were at their torque limit.
+fn plant_figure(
+    out: &Path,
+    plans: &[Plan],
+    truth: &[GroundTruth],
+    t_end: f64,
+) -> Result<Vec<PathBuf>> {
+    let dt = plans[0].dt_s;
+    let plan_head: std::collections::HashMap<u64, f64> =
+        plans.iter().map(|p| (p.header.tick, p.head_s_m)).collect();
+    let t = |g: &GroundTruth| g.header.tick as f64 * dt;
+    let lag_mm: Vec<(f64, f64)> = truth
+        .iter()
+        .filter_map(|g| {
+            plan_head
+                .get(&g.header.tick)
+                .map(|s| (t(g), (s - g.head_s_m) * 1e3))
+        })
+        .collect();
+    let force_n: Vec<(f64, f64)> = truth
+        .iter()
+        .map(|g| {
+            let n = g.units as usize;
+            (
+                t(g),
+                g.contact_force_n[..n].iter().cloned().fold(0.0, f64::max),
+            )
+        })
+        .collect();
+    let saturated: Vec<(f64, f64)> = truth
+        .iter()
+        .map(|g| (t(g), g.saturated_joints as f64))
+        .collect();
+    let range = |v: &[(f64, f64)]| {
+        let (lo, hi) = v
+            .iter()
+            .fold((0.0f64, 1.0f64), |(l, h), (_, y)| (l.min(*y), h.max(*y)));
+        (lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
+    };
+    Ok(both!(out, "plant", (1000, 900), |root| {
+        let panels = root.split_evenly((3, 1));
+        series(
+            &panels[0],
+            "Physics plant: the head's lag behind the plan",
+            "mm",
+            t_end,
+            range(&lag_mm),
+            &[("plan − body (mm; negative: ahead)", &lag_mm)],
+        )?;
+        series(
+            &panels[1],
+            "Worst normal force of the wall on one axle's wheels",
+            "N",
+            t_end,
+            range(&force_n),
+            &[("worst axle (N)", &force_n)],
+        )?;
+        series(
+            &panels[2],
+            "Joints at their torque limit",
+            "joints",
+            t_end,
+            range(&saturated),
+            &[("at the limit", &saturated)],
+        )
+    }))
 }
 
 /// A mode stretch of one module: (module, start s, end s, mode).
@@ -391,6 +464,11 @@ pub fn run_figures(log: &Path, out: &Path, font_path: Option<&Path>) -> Result<V
                 ],
             )
         }));
+
+        // The physics plant: what pushed back, tick by tick.
+        if truth.iter().any(|g| g.plant == Backend::Physics as u8) {
+            files.extend(plant_figure(out, &plans, &truth, t_end)?);
+        }
 
         // The robot's shape at six instants: side (x–z) and top (x–y) views, axles coloured by
         // the mode of their module, the head's path as the curve followed.
