@@ -83,6 +83,10 @@ fn calibration(s: &ServoSpec) -> Calibration {
     }
 }
 
+/// A servo is asked this many times before `check` calls it silent: one lost reply (noise on a
+/// real bus; an emulator late on a loaded machine, seen in CI) is not a missing servo.
+const INSPECT_ATTEMPTS: usize = 3;
+
 /// `pipesnake dxl check`.
 pub fn check(config: &Path, flags: &BusFlags, rounds: usize) -> Result {
     let s = setup(config, flags)?;
@@ -103,8 +107,17 @@ pub fn check(config: &Path, flags: &BusFlags, rounds: usize) -> Result {
     let mut problems: Vec<String> = vec![];
     let mut answering: Vec<(u8, bool)> = vec![];
     let mut silent: Vec<ServoSpec> = vec![];
+    let mut asked_again = 0;
     for spec in &s.specs {
-        match bringup::inspect(&mut bus, spec.id) {
+        let mut inspected = bringup::inspect(&mut bus, spec.id);
+        for _ in 1..INSPECT_ATTEMPTS {
+            if inspected.is_ok() {
+                break;
+            }
+            asked_again += 1;
+            inspected = bringup::inspect(&mut bus, spec.id);
+        }
+        match inspected {
             Ok(i) => {
                 let f = bringup::findings(spec, &i, s.protocol, s.baud, &port_name);
                 let baud = table::baud_of_register(s.protocol, i.baud_register)
@@ -140,6 +153,11 @@ pub fn check(config: &Path, flags: &BusFlags, rounds: usize) -> Result {
                 silent.push(*spec);
             }
         }
+    }
+    if asked_again > 0 {
+        println!(
+            "bus: {asked_again} inspection(s) lost a reply and were asked again (the timed cycle below judges how often replies are lost)"
+        );
     }
     // Ids that answer but no role has: a servo with a wrong id (often a new one, id 1).
     let configured: Vec<u8> = s.specs.iter().map(|x| x.id).collect();
