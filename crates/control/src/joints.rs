@@ -66,6 +66,19 @@ pub struct JointTargets {
 }
 
 impl JointTargets {
+    /// Every angle and wheel speed 0 for `units` units, nothing clamped: what a fit fills in.
+    pub const fn zero(units: usize) -> Self {
+        JointTargets {
+            units,
+            yaw_rad: [0.0; MAX_UNITS],
+            pitch_rad: [0.0; MAX_UNITS],
+            wheel_rad_s: [0.0; MAX_UNITS],
+            yaw_clamped: 0,
+            pitch_clamped: 0,
+            wheel_clamped: 0,
+        }
+    }
+
     /// True if any target was clamped.
     pub fn any_clamped(&self) -> bool {
         self.yaw_clamped | self.pitch_clamped | self.wheel_clamped != 0
@@ -111,15 +124,7 @@ pub fn joint_targets(curve: &Curve, plan: &Plan, robot: &RobotParams) -> JointTa
         let before = fold_angle_rad(plan.length_m[j] - plan.length_rate_m_s[j] * plan.dt_s, l);
         psi_rate[j] = (psi[j] - before) / plan.dt_s;
     }
-    let mut out = JointTargets {
-        units: n,
-        yaw_rad: [0.0; MAX_UNITS],
-        pitch_rad: [0.0; MAX_UNITS],
-        wheel_rad_s: [0.0; MAX_UNITS],
-        yaw_clamped: 0,
-        pitch_clamped: 0,
-        wheel_clamped: 0,
-    };
+    let mut out = JointTargets::zero(n);
     let yaw_fit = |s: f64| -curve.integral(s - l, s + l).1;
     let pitch_fit = |s: f64, behind: f64, ahead: f64| -curve.integral(s - behind, s + ahead).0;
 

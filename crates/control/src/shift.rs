@@ -86,15 +86,7 @@ pub fn link_shift_targets(
         }
         sum
     };
-    let mut out = JointTargets {
-        units: n,
-        yaw_rad: [0.0; MAX_UNITS],
-        pitch_rad: [0.0; MAX_UNITS],
-        wheel_rad_s: [0.0; MAX_UNITS],
-        yaw_clamped: 0,
-        pitch_clamped: 0,
-        wheel_clamped: 0,
-    };
+    let mut out = JointTargets::zero(n);
     for u in 0..n {
         // Yaw joint u+1 is joint 2u+1 from the head.
         let c = (2 * u + 1) as f64 * l - shift_m;
