@@ -3,7 +3,7 @@
 //! topics over iceoryx2 (each a publish-subscribe service paired with an event service for
 //! wake-ups), systemd's readiness and watchdog protocol, clean exit on SIGINT/SIGTERM, a
 //! drift-free fixed-rate clock, the real-time set-up of the hot core, state files written off
-//! the tick ([`saver`]), and tracing to stderr.
+//! the tick ([`saver`]) or stored in it through a mapping ([`slot`]), and tracing to stderr.
 
 #![warn(missing_docs)]
 
@@ -14,6 +14,7 @@ pub mod process;
 pub mod realtime;
 pub mod saver;
 pub mod signals;
+pub mod slot;
 pub mod station;
 
 pub use ipc::{Ipc, Pub, Sub};

@@ -3,12 +3,15 @@
 //! (`pipesnake_physics`) — on its own fixed-rate clock (it is the plant), placing the body on
 //! the scenario's pipe — at the scenario's start, or, restarted mid-run, where the stack's
 //! newest plan has it (a plant that jumped back to the start would be a robot teleported; a
-//! restarted physics plant is rebuilt standing braced there, its velocities lost).
+//! restarted physics plant is rebuilt standing braced there, its velocities lost). Where the
+//! body was is kept in a state slot (`pipesnake_runtime::slot`) stored at every tick, so a
+//! plant killed mid-run resumes from its last tick, not from a write that was still queued.
 
 use crate::Sim;
 use iceoryx2::service::Service;
 use pipesnake_control::scheduler::{Plan as SchedPlan, SchedulerParams};
 use pipesnake_physics::Physics;
+use pipesnake_runtime::slot::StateSlot;
 use pipesnake_runtime::{Context, Error, Process, Vitals};
 use pipesnake_servo::serve::{Pacing, ServoLoop};
 use pipesnake_servo::ServoLimits;
@@ -83,18 +86,27 @@ impl ServoBackend for Plant {
 pub struct Simulator<S: Service> {
     servo: ServoLoop<Plant, S>,
     scenario: String,
-    /// The plant's state file, written off the tick.
-    saver: Option<pipesnake_runtime::saver::StateSaver>,
-    /// The plan tick last offered to the saver.
-    offered_tick: Option<u64>,
-    save_failing: bool,
+    /// The plant's state slot, stored at every new placement.
+    slot: Option<StateSlot>,
+    /// The plan tick last stored.
+    stored_tick: Option<u64>,
+    store_failing: bool,
 }
+
+/// Room for the plant's state (a [`Plan`] as JSON) in each record of its slot: a JSON number
+/// is at most 24 characters per 8-byte field, so four times the message's size and a margin.
+pub const PLANT_STATE_BYTES: usize = 4 * std::mem::size_of::<Plan>() + 1024;
 
 /// The plan a previous plant saved, if there is a usable one.
 fn saved_plan(path: Option<&std::path::Path>) -> Result<Option<SchedPlan>, Error> {
     let Some(path) = path else { return Ok(None) };
-    let Ok(bytes) = std::fs::read(path) else {
-        return Ok(None);
+    let bytes = match pipesnake_runtime::slot::load(path) {
+        Ok(Some((_, bytes))) => bytes,
+        Ok(None) => return Ok(None),
+        Err(e) => {
+            tracing::warn!("ignoring the plant state: {e}");
+            return Ok(None);
+        }
     };
     let p: pipesnake_types::messages::Plan = match serde_json::from_slice(&bytes) {
         Ok(p) => p,
@@ -211,11 +223,15 @@ impl<S: Service> Process<S> for Simulator<S> {
         Ok(Simulator {
             servo: ServoLoop::new(ctx, sim, limits, Pacing::Ticker)?,
             scenario: scenario.scenario.name,
-            saver: pipesnake_runtime::saver::StateSaver::configured(
-                c.simulator.state_file.as_deref(),
-            )?,
-            offered_tick: None,
-            save_failing: false,
+            // Opened after the saved plan was read; the plant's memory, not the robot's safety:
+            // a slot that cannot be opened (a full disk) is an error said, not a stop.
+            slot: c.simulator.state_file.as_deref().and_then(|path| {
+                StateSlot::open(path, PLANT_STATE_BYTES)
+                    .map_err(|e| tracing::error!("the plant state will not be kept: {e}"))
+                    .ok()
+            }),
+            stored_tick: None,
+            store_failing: false,
         })
     }
 
@@ -225,22 +241,21 @@ impl<S: Service> Process<S> for Simulator<S> {
 
     fn step(&mut self, _: &Context<S>) -> Result<(), Error> {
         self.servo.step()?;
-        if let (Some(saver), Some(p)) = (&self.saver, self.servo.backend().placed_with()) {
-            if self.offered_tick != Some(p.header.tick) {
-                self.offered_tick = Some(p.header.tick);
-                match serde_json::to_vec(&p) {
-                    Ok(bytes) => saver.offer(p.header.tick, bytes),
-                    Err(e) => tracing::error!("the plant state cannot be encoded: {e}"),
+        if let (Some(slot), Some(p)) = (&mut self.slot, self.servo.backend().placed_with()) {
+            if self.stored_tick != Some(p.header.tick) {
+                self.stored_tick = Some(p.header.tick);
+                let stored = serde_json::to_vec(&p)
+                    .map_err(|e| format!("the plant state cannot be encoded: {e}"))
+                    .and_then(|bytes| slot.store(p.header.tick, &bytes));
+                // Said once per stretch of failures.
+                match stored {
+                    Err(e) if !self.store_failing => {
+                        tracing::error!("the plant state is no longer kept: {e}");
+                        self.store_failing = true;
+                    }
+                    Ok(()) => self.store_failing = false,
+                    Err(_) => {}
                 }
-            }
-            // The plant's memory, not the robot's safety: said once per stretch.
-            match saver.status().failing {
-                Some((_, e)) if !self.save_failing => {
-                    tracing::error!("the plant state is no longer saved: {e}");
-                    self.save_failing = true;
-                }
-                None => self.save_failing = false,
-                Some(_) => {}
             }
         }
         Ok(())
