@@ -87,24 +87,22 @@ fn straight(length_m: f64) -> (RobotParams, DesignedRoute, SchedulerParams, sche
     (robot, d, p, start)
 }
 
-#[test]
-fn the_wheels_drive_the_braced_robot_along_a_straight_pipe() {
+/// The braced robot driven along a straight pipe at 0.05 m/s for 3.5 s (after 0.5 s from rest)
+/// with belts losing `belt_slip` of the motors' turn and the operator adding `omega_add_rad_s`:
+/// how far its head moved, m.
+fn drive_straight(belt_slip: f64, omega_add_rad_s: f64) -> f64 {
     let (robot, d, p, mut plan) = straight(4.0);
-    let mut sim = Physics::new(
-        robot,
-        d.clone(),
-        PhysicsConfig::default(),
-        4096,
-        Fit::Paper,
-        &plan,
-    )
-    .unwrap();
+    let physics = PhysicsConfig {
+        belt_slip,
+        ..PhysicsConfig::default()
+    };
+    let mut sim = Physics::new(robot, d.clone(), physics, 4096, Fit::Paper, &plan).unwrap();
     for k in 0..50 {
         sim.cycle(Command::Hold(HoldCause::Stale), k * 10_000_000, 0.01);
     }
     let op = scheduler::Operator {
         head_speed_m_s: 0.05,
-        omega_add_rad_s: 0.0,
+        omega_add_rad_s,
     };
     let mut x0 = 0.0;
     for k in 0..400u64 {
@@ -120,12 +118,34 @@ fn the_wheels_drive_the_braced_robot_along_a_straight_pipe() {
         t.header.tick = k + 1;
         sim.cycle(Command::Track(&t), k * 10_000_000, 0.01);
     }
-    let g = sim.ground_truth().unwrap();
-    let x1 = g.head_m[0];
+    sim.ground_truth().unwrap().head_m[0] - x0
+}
+
+#[test]
+fn the_wheels_drive_the_braced_robot_along_a_straight_pipe() {
+    let moved = drive_straight(0.0, 0.0);
     assert!(
-        ((x1 - x0) - 0.175).abs() < 0.005,
-        "moved {} m in 3.5 s at 0.05 m/s",
-        x1 - x0
+        (moved - 0.175).abs() < 0.005,
+        "moved {moved} m in 3.5 s at 0.05 m/s"
+    );
+}
+
+/// Fig. 18's cause and its remedy on a straight: belts that lose σ = 0.2 of the motors' turn
+/// carry the braced robot (1 − σ) as far, and the ω_add of the belt model, σ/(1 − σ)·v/r, makes
+/// up for it (what `pipesnake sim omega-add` predicts before it searches a whole case).
+#[test]
+fn slipping_belts_lose_their_share_of_the_travel_and_the_predicted_omega_add_wins_it_back() {
+    let sigma = 0.2;
+    let slipping = drive_straight(sigma, 0.0);
+    assert!(
+        (slipping - (1.0 - sigma) * 0.175).abs() < 0.005,
+        "moved {slipping} m in 3.5 s at 0.05 m/s with belt slip {sigma}"
+    );
+    let omega_add = sigma / (1.0 - sigma) * 0.05 / robot().wheel_radius_m;
+    let made_up = drive_straight(sigma, omega_add);
+    assert!(
+        (made_up - 0.175).abs() < 0.005,
+        "moved {made_up} m with belt slip {sigma} and ω_add {omega_add} rad/s"
     );
 }
 

@@ -426,4 +426,23 @@ pub enum Sim {
         #[arg(long)]
         seconds: Option<f64>,
     },
+    /// The ω_add the scripted operator needs when the belts slip (the paper's Fig. 18): the
+    /// scenario driven through the plant in-process (as `sim bench`) with `[physics]
+    /// belt_slip` set, first without ω_add, then with the belt model's prediction, then
+    /// around the least ω_add that brings the head's final lag within `[simulator]
+    /// max_head_lag_m`; each run's figures, and the least ω_add that finished.
+    OmegaAdd {
+        /// The scenario (route, start and operator script; its own ω_add is replaced).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// A stack config for the robot, `[physics]`, `[planner]` and `[kinematics] fit`.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The fraction of the motor's turn the belt loses, σ in [0, 0.9).
+        #[arg(long)]
+        belt_slip: f64,
+        /// The step of the search, rad/s.
+        #[arg(long, default_value_t = 0.01)]
+        resolution: f64,
+    },
 }

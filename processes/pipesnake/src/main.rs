@@ -136,7 +136,37 @@ fn dispatch(command: Command) -> Result {
                 r.simulated_s / r.wall_s,
                 r.plant_real_time_factor
             );
+            println!("{}", sim::figures(&r));
             if let Some(why) = r.failure {
+                return Err(Failure::Failed(anyhow::anyhow!("the plant failed: {why}")));
+            }
+            Ok(())
+        }
+        Command::Sim(flags::Sim::OmegaAdd {
+            scenario,
+            config,
+            belt_slip,
+            resolution,
+        }) => {
+            let r = sim::omega_add(&scenario, config.as_deref(), belt_slip, resolution, |r| {
+                println!(
+                    "  ω_add {:.3} rad/s: {}",
+                    r.omega_add_rad_s.unwrap_or(0.0),
+                    sim::figures(r)
+                )
+            })?;
+            println!(
+                "{}: belt slip {}; the belt model predicts ω_add {:.3} rad/s; {}",
+                scenario.display(),
+                r.belt_slip,
+                r.predicted_rad_s,
+                match r.needed_rad_s {
+                    Some(0.0) => "it finishes without ω_add".to_string(),
+                    Some(w) => format!("it needs ω_add {w:.3} rad/s"),
+                    None => "no ω_add tried made it finish".to_string(),
+                }
+            );
+            if let Some(why) = r.runs.iter().find_map(|r| r.failure.clone()) {
                 return Err(Failure::Failed(anyhow::anyhow!("the plant failed: {why}")));
             }
             Ok(())

@@ -43,7 +43,7 @@ pub fn export(scenario: &Path, config: Option<&Path>, out: &Path) -> Result<Mode
     Ok(model)
 }
 
-/// What [`bench`] measured.
+/// What [`bench`] and each run of [`omega_add`] measured.
 #[derive(Debug, Clone)]
 pub struct BenchReport {
     /// Simulated time driven, s.
@@ -58,6 +58,45 @@ pub struct BenchReport {
     pub reached_end: bool,
     /// Why the plant stopped, if it failed (an unstable step).
     pub failure: Option<String>,
+    /// The ω_add the operator added while moving, rad/s (`None`: the script's own).
+    pub omega_add_rad_s: Option<f64>,
+    /// The plan's head arc minus the body's at the last tick, m (positive: the body behind).
+    pub final_head_lag_m: f64,
+    /// The largest |plan − body| of the head's arc on the way, m.
+    pub worst_head_lag_m: f64,
+    /// The deepest a wheel reached beyond the wall, m.
+    pub worst_penetration_m: f64,
+    /// The largest normal force the wall put on one axle's wheels, N.
+    pub worst_wheel_force_n: f64,
+    /// Ticks with a joint at its torque limit.
+    pub saturated_ticks: u64,
+    /// The bounds `run` judges a run by (`[simulator] max_head_lag_m`, `max_penetration_m`).
+    pub head_lag_bound_m: f64,
+    /// As above, the penetration's.
+    pub penetration_bound_m: f64,
+}
+
+impl BenchReport {
+    /// `run`'s verdict on the plant's side: the plan reached the end, the body ended within
+    /// the head-lag bound of it either way, no wheel beyond the penetration bound, the plant
+    /// never failed.
+    pub fn finished(&self) -> bool {
+        self.reached_end
+            && self.failure.is_none()
+            && self.final_head_lag_m.abs() <= self.head_lag_bound_m
+            && self.worst_penetration_m <= self.penetration_bound_m
+    }
+}
+
+/// What an in-process drive changes from what the scenario and the config say.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct DriveOptions {
+    /// Stop after this much simulated time, s.
+    pub seconds: Option<f64>,
+    /// ω_add while the operator moves, rad/s, instead of the script's.
+    pub omega_add_rad_s: Option<f64>,
+    /// `[physics] belt_slip` instead of the config's.
+    pub belt_slip: Option<f64>,
 }
 
 /// Drives `scenario` through the physics plant in this thread as fast as it steps: each tick
@@ -66,6 +105,23 @@ pub struct BenchReport {
 /// simulated time, at the scenario's time limit, when the plan has reached the route's end with
 /// every module braced, or when the plant fails.
 pub fn bench(scenario: &Path, config: Option<&Path>, seconds: Option<f64>) -> Result<BenchReport> {
+    let config = load_config(config)?;
+    let opts = DriveOptions {
+        seconds,
+        ..DriveOptions::default()
+    };
+    drive(scenario, &config, opts)
+}
+
+fn load_config(config: Option<&Path>) -> Result<StackConfig> {
+    match config {
+        Some(p) => StackConfig::load(p).map_err(Failure::input),
+        None => Ok(StackConfig::default()),
+    }
+}
+
+/// The loop of [`bench`] with `opts`, on a loaded config.
+pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Result<BenchReport> {
     use pipesnake_control::fit::{scheduler_step, FitOn};
     use pipesnake_control::joints::targets;
     use pipesnake_control::scheduler::{Mode, Operator};
@@ -73,16 +129,29 @@ pub fn bench(scenario: &Path, config: Option<&Path>, seconds: Option<f64>) -> Re
     use pipesnake_servo::{Command, ServoBackend};
     use pipesnake_types::messages::{JointTargets, Plan as PlanMsg};
 
-    let config = match config {
-        Some(p) => StackConfig::load(p).map_err(Failure::input)?,
-        None => StackConfig::default(),
-    };
-    if let Some(s) = seconds {
+    if let Some(s) = opts.seconds {
         if !(s.is_finite() && s > 0.0) {
             return Err(Failure::input(format!(
                 "--seconds {s}: expected a positive time"
             )));
         }
+    }
+    if let Some(w) = opts.omega_add_rad_s {
+        if !(w.is_finite() && w.abs() <= config.robot.wheel_speed_limit_rad_s) {
+            return Err(Failure::input(format!(
+                "--omega-add {w}: expected rad/s within the wheels' speed limit of ±{}",
+                config.robot.wheel_speed_limit_rad_s
+            )));
+        }
+    }
+    let mut physics_config = config.physics.clone();
+    if let Some(b) = opts.belt_slip {
+        if !(0.0..0.9).contains(&b) {
+            return Err(Failure::input(format!(
+                "--belt-slip {b}: expected a fraction in [0, 0.9) of the motor's turn the belt loses"
+            )));
+        }
+        physics_config.belt_slip = b;
     }
     let loaded = Scenario::load(scenario, &config.robot).map_err(Failure::input)?;
     let robot = loaded.robot;
@@ -95,29 +164,48 @@ pub fn bench(scenario: &Path, config: Option<&Path>, seconds: Option<f64>) -> Re
     let mut physics = Physics::new(
         robot,
         d.clone(),
-        config.physics.clone(),
+        physics_config.clone(),
         config.simulator.ticks_per_turn,
         fit,
         &plan,
     )
     .map_err(|e| Failure::input(format!("{}: {e}", scenario.display())))?;
-    let limit_s = seconds.unwrap_or(loaded.scenario.time_limit_s);
+    let limit_s = opts.seconds.unwrap_or(loaded.scenario.time_limit_s);
     let on = FitOn {
         fit,
         curve: &d.curve,
         contact_offset_m: d.curve_contact_offset_m,
     };
     let (mut targets_msg, mut plan_msg) = (JointTargets::default(), PlanMsg::default());
+    let mut report = BenchReport {
+        simulated_s: 0.0,
+        ticks: 0,
+        wall_s: 0.0,
+        plant_real_time_factor: 0.0,
+        reached_end: false,
+        failure: None,
+        omega_add_rad_s: opts.omega_add_rad_s,
+        final_head_lag_m: 0.0,
+        worst_head_lag_m: 0.0,
+        worst_penetration_m: 0.0,
+        worst_wheel_force_n: 0.0,
+        saturated_ticks: 0,
+        head_lag_bound_m: config.simulator.max_head_lag_m,
+        penetration_bound_m: config.simulator.max_penetration_m,
+    };
     let t0 = std::time::Instant::now();
     let mut tick: u64 = 0;
-    let mut reached_end = false;
     while (tick as f64) * dt < limit_s {
         tick += 1;
         let step = loaded.scenario.operator.at(tick as f64 * dt);
         let moving = step.enable && !step.estop;
         let op = Operator {
             head_speed_m_s: if moving { step.head_speed_m_s } else { 0.0 },
-            omega_add_rad_s: if moving { step.omega_add_rad_s } else { 0.0 },
+            omega_add_rad_s: match (moving, opts.omega_add_rad_s) {
+                (false, _) => 0.0,
+                (true, Some(w)) => w,
+                (true, None) => step.omega_add_rad_s,
+            },
         };
         plan = scheduler_step(on, &robot, &plan, &op, &d.regions, &params);
         plan_msg.set_from_control(&plan);
@@ -135,23 +223,131 @@ pub fn bench(scenario: &Path, config: Option<&Path>, seconds: Option<f64>) -> Re
         if physics.failure().is_some() {
             break;
         }
+        if let Some(t) = physics.ground_truth() {
+            let units = t.units as usize;
+            for a in 0..units {
+                report.worst_penetration_m = report.worst_penetration_m.max(t.penetration_m[a]);
+                report.worst_wheel_force_n = report.worst_wheel_force_n.max(t.contact_force_n[a]);
+            }
+            report.saturated_ticks += (t.saturated_joints > 0) as u64;
+            report.final_head_lag_m = plan.head_s_m - t.head_s_m;
+            report.worst_head_lag_m = report.worst_head_lag_m.max(report.final_head_lag_m.abs());
+        }
         if plan.head_s_m >= d.end_s_m - 1e-9
             && plan.mode[..plan.modules]
                 .iter()
                 .all(|m| *m == Mode::AntiSlip)
         {
-            reached_end = true;
-            if seconds.is_none() {
+            report.reached_end = true;
+            if opts.seconds.is_none() {
                 break;
             }
         }
     }
-    Ok(BenchReport {
-        simulated_s: tick as f64 * dt,
-        ticks: tick,
-        wall_s: t0.elapsed().as_secs_f64(),
-        plant_real_time_factor: physics.real_time_factor(),
-        reached_end,
-        failure: physics.failure(),
+    report.simulated_s = tick as f64 * dt;
+    report.ticks = tick;
+    report.wall_s = t0.elapsed().as_secs_f64();
+    report.plant_real_time_factor = physics.real_time_factor();
+    report.failure = physics.failure();
+    Ok(report)
+}
+
+/// What [`omega_add`] found for one scenario: every run it made, and the ω_add the scripted
+/// operator needs with the belts slipping (the paper's Fig. 18, where the operator added it by
+/// ear).
+#[derive(Debug, Clone)]
+pub struct OmegaAddReport {
+    /// The belt slip σ the runs had.
+    pub belt_slip: f64,
+    /// What the belt model alone predicts on a straight: σ/(1 − σ)·v/r for the script's head
+    /// speed v, rad/s.
+    pub predicted_rad_s: f64,
+    /// The runs, in the order made (the first without ω_add).
+    pub runs: Vec<BenchReport>,
+    /// The least ω_add tried that finished, rad/s (`None`: none of the runs did).
+    pub needed_rad_s: Option<f64>,
+}
+
+/// The ω_add each run of a case needs with belt slip σ (`belt_slip`), searched with a few whole
+/// runs of [`drive`]: without ω_add; with the belt model's prediction; then, taking the head's
+/// final lag as linear in ω_add through the two runs, at the least ω_add (to 0.01 rad/s) that
+/// brings the lag within `run`'s bound, and one step of 0.01 rad/s below it, so that the figure
+/// reported is bracketed by a run that finished and one that did not. `resolution_rad_s` is that
+/// step.
+pub fn omega_add(
+    scenario: &Path,
+    config: Option<&Path>,
+    belt_slip: f64,
+    resolution_rad_s: f64,
+    mut each: impl FnMut(&BenchReport),
+) -> Result<OmegaAddReport> {
+    if !(resolution_rad_s.is_finite() && resolution_rad_s > 0.0) {
+        return Err(Failure::input(format!(
+            "--resolution {resolution_rad_s}: expected a positive rad/s"
+        )));
+    }
+    let config = load_config(config)?;
+    let loaded = Scenario::load(scenario, &config.robot).map_err(Failure::input)?;
+    let v = loaded
+        .scenario
+        .operator
+        .steps
+        .iter()
+        .find(|s| s.enable && !s.estop && s.head_speed_m_s != 0.0)
+        .map_or(0.0, |s| s.head_speed_m_s);
+    let predicted_rad_s = belt_slip / (1.0 - belt_slip) * v / config.robot.wheel_radius_m;
+    let mut runs: Vec<BenchReport> = Vec::new();
+    let mut run = |w: f64, runs: &mut Vec<BenchReport>| -> Result<BenchReport> {
+        let opts = DriveOptions {
+            omega_add_rad_s: Some(w),
+            belt_slip: Some(belt_slip),
+            seconds: None,
+        };
+        let r = drive(scenario, &config, opts)?;
+        each(&r);
+        runs.push(r.clone());
+        Ok(r)
+    };
+    let quantise = |w: f64| (w / resolution_rad_s).ceil() * resolution_rad_s;
+    let r0 = run(0.0, &mut runs)?;
+    if !r0.finished() {
+        let w1 = quantise(predicted_rad_s.max(resolution_rad_s));
+        let r1 = run(w1, &mut runs)?;
+        let slope = (r1.final_head_lag_m - r0.final_head_lag_m) / w1;
+        // The lag falls as ω_add grows; the least that finishes leaves it at the bound.
+        if slope < 0.0 && r0.final_head_lag_m > r0.head_lag_bound_m {
+            let least = quantise((r0.head_lag_bound_m - r0.final_head_lag_m) / slope);
+            for w in [least, least - resolution_rad_s] {
+                if w > 0.0 && runs.iter().all(|r| r.omega_add_rad_s != Some(w)) {
+                    run(w, &mut runs)?;
+                }
+            }
+        }
+    }
+    let needed_rad_s = runs
+        .iter()
+        .filter(|r| r.finished())
+        .filter_map(|r| r.omega_add_rad_s)
+        .fold(None, |m: Option<f64>, w| Some(m.map_or(w, |m| m.min(w))));
+    Ok(OmegaAddReport {
+        belt_slip,
+        predicted_rad_s,
+        runs,
+        needed_rad_s,
     })
+}
+
+/// A run's figures on one line, its verdict first.
+pub fn figures(r: &BenchReport) -> String {
+    format!(
+        "{}; head {:.1} mm {} the plan at the end (bound {:.0} mm), {:.1} mm at worst; worst wheel {:.1} mm beyond the wall; {:.0} N worst on one axle; a joint at its torque limit in {} ticks",
+        if r.finished() { "finished" } else if r.reached_end { "not finished" } else { "plan not at the end" },
+        r.final_head_lag_m.abs() * 1e3,
+        if r.final_head_lag_m >= 0.0 { "behind" } else { "ahead of" },
+        r.head_lag_bound_m * 1e3,
+        r.worst_head_lag_m * 1e3,
+        r.worst_penetration_m * 1e3,
+        r.worst_wheel_force_n,
+        r.saturated_ticks
+    )
 }
