@@ -425,6 +425,11 @@ pub enum Sim {
         /// the plan has reached the route's end with every module braced).
         #[arg(long)]
         seconds: Option<f64>,
+        /// Write a line per tick to this CSV file: the plan's and the body's head arc, the
+        /// lag, the deepest wheel and the largest wall force with their axles, the joints at
+        /// their limit, the modes.
+        #[arg(long)]
+        csv: Option<PathBuf>,
     },
     /// The ω_add the scripted operator needs when the belts slip (the paper's Fig. 18): the
     /// scenario driven through the plant in-process (as `sim bench`) with `[physics]

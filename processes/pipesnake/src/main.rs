@@ -124,8 +124,9 @@ fn dispatch(command: Command) -> Result {
             scenario,
             config,
             seconds,
+            csv,
         }) => {
-            let r = sim::bench(&scenario, config.as_deref(), seconds)?;
+            let r = sim::bench(&scenario, config.as_deref(), seconds, csv.as_deref())?;
             println!(
                 "{}: {:.1} s simulated ({} ticks, plan {}) in {:.1} s wall on one core: {:.2}x real time; MuJoCo's steps alone {:.2}x",
                 scenario.display(),

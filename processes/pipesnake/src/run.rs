@@ -168,7 +168,8 @@ pub struct Summary {
     pub real_time_factor: f64,
 }
 
-fn modes_string(p: &Plan) -> String {
+/// Each module's mode as a letter: A anti-slip, e extending, N normal, c contracting.
+pub(crate) fn modes_string(p: &Plan) -> String {
     p.mode[..p.modules as usize]
         .iter()
         .map(|m| match Mode::from_u8(*m) {

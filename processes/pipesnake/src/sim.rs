@@ -89,8 +89,12 @@ impl BenchReport {
 }
 
 /// What an in-process drive changes from what the scenario and the config say.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct DriveOptions {
+    /// A CSV file to write a line per tick to: the plan's and the body's head, the lag, the
+    /// deepest wheel and its axle, the largest wall force and its axle, the joints at their
+    /// limit, the modes.
+    pub csv: Option<std::path::PathBuf>,
     /// Stop after this much simulated time, s.
     pub seconds: Option<f64>,
     /// ω_add while the operator moves, rad/s, instead of the script's.
@@ -104,10 +108,16 @@ pub struct DriveOptions {
 /// fit (as planner and kinematics compute them), one plant cycle. Stops at `seconds` of
 /// simulated time, at the scenario's time limit, when the plan has reached the route's end with
 /// every module braced, or when the plant fails.
-pub fn bench(scenario: &Path, config: Option<&Path>, seconds: Option<f64>) -> Result<BenchReport> {
+pub fn bench(
+    scenario: &Path,
+    config: Option<&Path>,
+    seconds: Option<f64>,
+    csv: Option<&Path>,
+) -> Result<BenchReport> {
     let config = load_config(config)?;
     let opts = DriveOptions {
         seconds,
+        csv: csv.map(Path::to_path_buf),
         ..DriveOptions::default()
     };
     drive(scenario, &config, opts)
@@ -193,6 +203,19 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
         head_lag_bound_m: config.simulator.max_head_lag_m,
         penetration_bound_m: config.simulator.max_penetration_m,
     };
+    let mut csv = match &opts.csv {
+        None => None,
+        Some(path) => {
+            use std::io::Write;
+            let file = std::fs::File::create(path).map_err(|e| {
+                Failure::input(format!("--csv {}: cannot create it: {e}", path.display()))
+            })?;
+            let mut w = std::io::BufWriter::new(file);
+            writeln!(w, "t_s,plan_head_s_m,body_head_s_m,head_lag_m,tail_lag_m,worst_penetration_m,penetration_axle,worst_wall_force_n,force_axle,saturated_joints,link_contacts,wheels_off_wall,modes")
+                .map_err(|e| Failure::input(format!("--csv {}: {e}", path.display())))?;
+            Some((path.clone(), w))
+        }
+    };
     let t0 = std::time::Instant::now();
     let mut tick: u64 = 0;
     while (tick as f64) * dt < limit_s {
@@ -232,6 +255,44 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
             report.saturated_ticks += (t.saturated_joints > 0) as u64;
             report.final_head_lag_m = plan.head_s_m - t.head_s_m;
             report.worst_head_lag_m = report.worst_head_lag_m.max(report.final_head_lag_m.abs());
+            if let Some((path, w)) = &mut csv {
+                use std::io::Write;
+                let argmax = |v: &[f64]| {
+                    (0..v.len()).fold(0, |best, a| if v[a] > v[best] { a } else { best })
+                };
+                // The tail end axle's lag, as the head's: plan arc minus the body's.
+                let plan_tail = plan.arcs(robot.link_length_m).axle_s_m[units - 1];
+                let a = t.axle_m[units - 1];
+                let body_tail = d.curve.nearest_arc(
+                    &pipesnake_control::curve::Vector3::new(a[0], a[1], a[2]),
+                    plan_tail,
+                );
+                let pa = argmax(&t.penetration_m[..units]);
+                let fa = argmax(&t.contact_force_n[..units]);
+                writeln!(
+                    w,
+                    "{:.2},{:.6},{:.6},{:.6},{:.6},{:.6},{pa},{:.1},{fa},{},{},{},{}",
+                    tick as f64 * dt,
+                    plan.head_s_m,
+                    t.head_s_m,
+                    plan.head_s_m - t.head_s_m,
+                    plan_tail - body_tail,
+                    t.penetration_m[pa],
+                    t.contact_force_n[fa],
+                    t.saturated_joints,
+                    physics.plant().link_contacts(),
+                    (0..units)
+                        .map(|a| physics
+                            .plant()
+                            .wheels_touching(a)
+                            .iter()
+                            .filter(|w| !**w)
+                            .count())
+                        .sum::<usize>(),
+                    crate::run::modes_string(&plan_msg)
+                )
+                .map_err(|e| Failure::Failed(anyhow::anyhow!("--csv {}: {e}", path.display())))?;
+            }
         }
         if plan.head_s_m >= d.end_s_m - 1e-9
             && plan.mode[..plan.modules]
@@ -249,6 +310,11 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
     report.wall_s = t0.elapsed().as_secs_f64();
     report.plant_real_time_factor = physics.real_time_factor();
     report.failure = physics.failure();
+    if let Some((path, mut w)) = csv {
+        use std::io::Write;
+        w.flush()
+            .map_err(|e| Failure::Failed(anyhow::anyhow!("--csv {}: {e}", path.display())))?;
+    }
     Ok(report)
 }
 
@@ -301,7 +367,7 @@ pub fn omega_add(
         let opts = DriveOptions {
             omega_add_rad_s: Some(w),
             belt_slip: Some(belt_slip),
-            seconds: None,
+            ..DriveOptions::default()
         };
         let r = drive(scenario, &config, opts)?;
         each(&r);
