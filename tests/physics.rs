@@ -289,6 +289,8 @@ fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
     // Three simulated seconds of case 1 (the robot starts driving at once): the report names
     // the simulated and wall time and both real-time factors; the figures themselves are the
     // benchmark's (README), not this test's.
+    let dir = temp_dir("sim-bench");
+    let csv = dir.join("drive.csv");
     let out = pipesnake(&[
         "sim",
         "bench",
@@ -298,6 +300,8 @@ fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
         root().join("deploy/physics.toml").to_str().unwrap(),
         "--seconds",
         "3",
+        "--csv",
+        csv.to_str().unwrap(),
     ]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
@@ -313,6 +317,35 @@ fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
         stdout.contains("x real time") && stdout.contains("MuJoCo's steps alone"),
         "{stdout}"
     );
+    // The run's figures, and a CSV line per tick whose last head lag is the one reported.
+    assert!(stdout.contains("plan not at the end; head "), "{stdout}");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 301, "a header and a line per tick");
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let last: Vec<&str> = lines[300].split(',').collect();
+    assert_eq!(header.len(), last.len());
+    let col = |name: &str| last[header.iter().position(|h| *h == name).unwrap()];
+    assert_eq!(col("t_s"), "3.00");
+    assert_eq!(col("modes"), "AAAAA", "all braced in the first 3 s");
+    let lag_mm = col("head_lag_m").parse::<f64>().unwrap() * 1e3;
+    let reported = format!(
+        "head {:.1} mm {} the plan at the end",
+        lag_mm.abs(),
+        if lag_mm >= 0.0 { "behind" } else { "ahead of" }
+    );
+    assert!(stdout.contains(&reported), "{reported} in {stdout}");
+    // The ω_add search refuses a belt that slips more than it turns, naming the flag.
+    let out = pipesnake(&[
+        "sim",
+        "omega-add",
+        "--scenario",
+        scenario("case1").to_str().unwrap(),
+        "--belt-slip",
+        "0.95",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--belt-slip 0.95"));
     // A time that is no time: exit 2, the flag named.
     let out = pipesnake(&[
         "sim",

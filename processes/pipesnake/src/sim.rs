@@ -334,12 +334,13 @@ pub struct OmegaAddReport {
     pub needed_rad_s: Option<f64>,
 }
 
-/// The ω_add each run of a case needs with belt slip σ (`belt_slip`), searched with a few whole
-/// runs of [`drive`]: without ω_add; with the belt model's prediction; then, taking the head's
-/// final lag as linear in ω_add through the two runs, at the least ω_add (to 0.01 rad/s) that
-/// brings the lag within `run`'s bound, and one step of 0.01 rad/s below it, so that the figure
-/// reported is bracketed by a run that finished and one that did not. `resolution_rad_s` is that
-/// step.
+/// The least ω_add a case needs with belt slip σ (`belt_slip`), to `resolution_rad_s`, searched
+/// with whole runs of [`drive`]: without ω_add (if that finishes, 0 is the answer); with the
+/// belt model's prediction, doubled until the head's final lag is within `run`'s bound; then a
+/// bisection of the final lag (it falls as ω_add grows) between the last ω_add that left the
+/// head too far behind and the least that did not, until they are one step apart. The figure
+/// reported is bracketed by two runs, one step apart, that the report holds; it counts only if
+/// that run also finished (too much ω_add runs the head ahead, a wheel into the wall).
 pub fn omega_add(
     scenario: &Path,
     config: Option<&Path>,
@@ -374,18 +375,34 @@ pub fn omega_add(
         runs.push(r.clone());
         Ok(r)
     };
-    let quantise = |w: f64| (w / resolution_rad_s).ceil() * resolution_rad_s;
+    let step = |w: f64| (w / resolution_rad_s).round() as i64;
+    let at = |k: i64| k as f64 * resolution_rad_s;
     let r0 = run(0.0, &mut runs)?;
-    if !r0.finished() {
-        let w1 = quantise(predicted_rad_s.max(resolution_rad_s));
-        let r1 = run(w1, &mut runs)?;
-        let slope = (r1.final_head_lag_m - r0.final_head_lag_m) / w1;
-        // The lag falls as ω_add grows; the least that finishes leaves it at the bound.
-        if slope < 0.0 && r0.final_head_lag_m > r0.head_lag_bound_m {
-            let least = quantise((r0.head_lag_bound_m - r0.final_head_lag_m) / slope);
-            for w in [least, least - resolution_rad_s] {
-                if w > 0.0 && runs.iter().all(|r| r.omega_add_rad_s != Some(w)) {
-                    run(w, &mut runs)?;
+    let bound = r0.head_lag_bound_m;
+    if !r0.finished() && r0.final_head_lag_m > bound {
+        // Steps of the grid: `lo` left the head too far behind, `hi` did not.
+        let (mut lo, mut hi) = (0i64, None);
+        let mut k = step(predicted_rad_s).max(1);
+        for _ in 0..4 {
+            if at(k) > config.robot.wheel_speed_limit_rad_s {
+                break;
+            }
+            let r = run(at(k), &mut runs)?;
+            if r.final_head_lag_m <= bound && r.failure.is_none() {
+                hi = Some(k);
+                break;
+            }
+            lo = k;
+            k *= 2;
+        }
+        if let Some(mut h) = hi {
+            while h - lo > 1 {
+                let mid = (lo + h) / 2;
+                let r = run(at(mid), &mut runs)?;
+                if r.final_head_lag_m <= bound && r.failure.is_none() {
+                    h = mid;
+                } else {
+                    lo = mid;
                 }
             }
         }
