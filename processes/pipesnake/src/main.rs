@@ -157,10 +157,11 @@ fn dispatch(command: Command) -> Result {
                 )
             })?;
             println!(
-                "{}: belt slip {}; the belt model predicts ω_add {:.3} rad/s; {}",
+                "{}: belt slip {}; the belt model predicts ω_add {:.3} rad/s while the head moves, {:.3} rad/s over the whole run; {}",
                 scenario.display(),
                 r.belt_slip,
                 r.predicted_rad_s,
+                r.averaged_rad_s,
                 match r.needed_rad_s {
                     Some(0.0) => "it finishes without ω_add".to_string(),
                     Some(w) => format!("it needs ω_add {w:.3} rad/s"),

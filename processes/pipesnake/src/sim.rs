@@ -70,6 +70,11 @@ pub struct BenchReport {
     pub worst_wheel_force_n: f64,
     /// Ticks with a joint at its torque limit.
     pub saturated_ticks: u64,
+    /// How far the plan's head went, m (its end minus its start).
+    pub plan_travel_m: f64,
+    /// Simulated time the operator was moving (enabled, no emergency stop): the time ω_add
+    /// was added to every wheel, s.
+    pub moving_s: f64,
     /// The bounds `run` judges a run by (`[simulator] max_head_lag_m`, `max_penetration_m`).
     pub head_lag_bound_m: f64,
     /// As above, the penetration's.
@@ -200,6 +205,8 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
         worst_penetration_m: 0.0,
         worst_wheel_force_n: 0.0,
         saturated_ticks: 0,
+        plan_travel_m: 0.0,
+        moving_s: 0.0,
         head_lag_bound_m: config.simulator.max_head_lag_m,
         penetration_bound_m: config.simulator.max_penetration_m,
     };
@@ -222,6 +229,7 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
         tick += 1;
         let step = loaded.scenario.operator.at(tick as f64 * dt);
         let moving = step.enable && !step.estop;
+        report.moving_s += if moving { dt } else { 0.0 };
         let op = Operator {
             head_speed_m_s: if moving { step.head_speed_m_s } else { 0.0 },
             omega_add_rad_s: match (moving, opts.omega_add_rad_s) {
@@ -306,6 +314,7 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
         }
     }
     report.simulated_s = tick as f64 * dt;
+    report.plan_travel_m = plan.head_s_m - loaded.scenario.start.head_s_m;
     report.ticks = tick;
     report.wall_s = t0.elapsed().as_secs_f64();
     report.plant_real_time_factor = physics.real_time_factor();
@@ -328,6 +337,11 @@ pub struct OmegaAddReport {
     /// What the belt model alone predicts on a straight: σ/(1 − σ)·v/r for the script's head
     /// speed v, rad/s.
     pub predicted_rad_s: f64,
+    /// The same over the whole run: ω_add is added to every wheel all the time the operator
+    /// moves, also while the head stands for a module's change of length, so making up for the
+    /// belts' loss on the plan's travel D over that time T takes σ/(1 − σ)·D/(r·T), rad/s (from
+    /// the run without ω_add).
+    pub averaged_rad_s: f64,
     /// The runs, in the order made (the first without ω_add).
     pub runs: Vec<BenchReport>,
     /// The least ω_add tried that finished, rad/s (`None`: none of the runs did).
@@ -336,7 +350,8 @@ pub struct OmegaAddReport {
 
 /// The least ω_add a case needs with belt slip σ (`belt_slip`), to `resolution_rad_s`, searched
 /// with whole runs of [`drive`]: without ω_add (if that finishes, 0 is the answer); with the
-/// belt model's prediction, doubled until the head's final lag is within `run`'s bound; then a
+/// belt model's prediction, doubled until the head's final lag is within `run`'s bound (or
+/// until more ω_add no longer takes lag off: then there is no answer); then a
 /// bisection of the final lag (it falls as ω_add grows) between the last ω_add that left the
 /// head too far behind and the least that did not, until they are one step apart. The figure
 /// reported is bracketed by two runs, one step apart, that the report holds; it counts only if
@@ -383,6 +398,7 @@ pub fn omega_add(
         // Steps of the grid: `lo` left the head too far behind, `hi` did not.
         let (mut lo, mut hi) = (0i64, None);
         let mut k = step(predicted_rad_s).max(1);
+        let mut last_lag_m = r0.final_head_lag_m;
         for _ in 0..4 {
             if at(k) > config.robot.wheel_speed_limit_rad_s {
                 break;
@@ -392,6 +408,12 @@ pub fn omega_add(
                 hi = Some(k);
                 break;
             }
+            if r.final_head_lag_m >= last_lag_m {
+                // More ω_add left the head no less behind (the wheels slip the more): doubling
+                // again will not reach the bound; the runs so far say so.
+                break;
+            }
+            last_lag_m = r.final_head_lag_m;
             lo = k;
             k *= 2;
         }
@@ -412,9 +434,16 @@ pub fn omega_add(
         .filter(|r| r.finished())
         .filter_map(|r| r.omega_add_rad_s)
         .fold(None, |m: Option<f64>, w| Some(m.map_or(w, |m| m.min(w))));
+    let averaged_rad_s = if r0.moving_s > 0.0 {
+        belt_slip / (1.0 - belt_slip) * r0.plan_travel_m
+            / (config.robot.wheel_radius_m * r0.moving_s)
+    } else {
+        0.0
+    };
     Ok(OmegaAddReport {
         belt_slip,
         predicted_rad_s,
+        averaged_rad_s,
         runs,
         needed_rad_s,
     })
