@@ -334,8 +334,8 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
 pub struct OmegaAddReport {
     /// The belt slip σ the runs had.
     pub belt_slip: f64,
-    /// What the belt model alone predicts on a straight: σ/(1 − σ)·v/r for the script's head
-    /// speed v, rad/s.
+    /// What the belt model alone predicts on a straight: σ/(1 − σ)·v/r for the script's
+    /// largest head speed v, rad/s.
     pub predicted_rad_s: f64,
     /// The same over the whole run: ω_add is added to every wheel all the time the operator
     /// moves, also while the head stands for a module's change of length, so making up for the
@@ -375,8 +375,9 @@ pub fn omega_add(
         .operator
         .steps
         .iter()
-        .find(|s| s.enable && !s.estop && s.head_speed_m_s != 0.0)
-        .map_or(0.0, |s| s.head_speed_m_s);
+        .filter(|s| s.enable && !s.estop)
+        .map(|s| s.head_speed_m_s.abs())
+        .fold(0.0, f64::max);
     let predicted_rad_s = belt_slip / (1.0 - belt_slip) * v / config.robot.wheel_radius_m;
     let mut runs: Vec<BenchReport> = Vec::new();
     let mut run = |w: f64, runs: &mut Vec<BenchReport>| -> Result<BenchReport> {
