@@ -474,7 +474,7 @@ pub fn nudge<P: Port>(
             Protocol::V1 => (table::v1::PRESENT_POSITION as u16, 2),
             Protocol::V2 => (table::v2::PRESENT_POSITION, 4),
         };
-        read(bus, id, addr, len)
+        again(|| read(bus, id, addr, len))
             .map(|b| le_i32(&b))
             .map_err(|f| err("present position", f))
     };
@@ -484,38 +484,35 @@ pub fn nudge<P: Port>(
         Protocol::V1 => {
             use table::v1::*;
             let limit = ((NUDGE_OUTPUT * 1023.0) as u16).to_le_bytes();
-            bus.write(id, TORQUE_LIMIT as u16, &limit)
+            again(|| bus.write(id, TORQUE_LIMIT as u16, &limit))
                 .map_err(|f| err("torque limit", f))?;
             if !wheel {
                 let speed = ((NUDGE_SPEED_RAD_S / table::V1_SPEED_RAD_S).round() as u16).max(1);
-                bus.write(id, MOVING_SPEED as u16, &speed.to_le_bytes())
+                again(|| bus.write(id, MOVING_SPEED as u16, &speed.to_le_bytes()))
                     .map_err(|f| err("moving speed", f))?;
-                bus.write(id, GOAL_POSITION as u16, &(start as u16).to_le_bytes())
+                again(|| bus.write(id, GOAL_POSITION as u16, &(start as u16).to_le_bytes()))
                     .map_err(|f| err("goal", f))?;
             } else {
-                bus.write(id, MOVING_SPEED as u16, &[0, 0])
+                again(|| bus.write(id, MOVING_SPEED as u16, &[0, 0]))
                     .map_err(|f| err("moving speed", f))?;
             }
-            bus.write(id, TORQUE_ENABLE as u16, &[1])
-                .map_err(|f| err("torque on", f))?;
+            again(|| bus.write(id, TORQUE_ENABLE as u16, &[1])).map_err(|f| err("torque on", f))?;
         }
         Protocol::V2 => {
             use table::v2::*;
             let pwm = ((NUDGE_OUTPUT * PWM_FULL as f64) as u16).to_le_bytes();
-            bus.write(id, GOAL_PWM, &pwm)
-                .map_err(|f| err("goal PWM", f))?;
+            again(|| bus.write(id, GOAL_PWM, &pwm)).map_err(|f| err("goal PWM", f))?;
             if !wheel {
                 let v = ((NUDGE_SPEED_RAD_S / table::V2_VELOCITY_RAD_S).round() as i32).max(1);
-                bus.write(id, PROFILE_VELOCITY, &v.to_le_bytes())
+                again(|| bus.write(id, PROFILE_VELOCITY, &v.to_le_bytes()))
                     .map_err(|f| err("profile velocity", f))?;
-                bus.write(id, GOAL_POSITION, &start.to_le_bytes())
+                again(|| bus.write(id, GOAL_POSITION, &start.to_le_bytes()))
                     .map_err(|f| err("goal", f))?;
             } else {
-                bus.write(id, GOAL_VELOCITY, &0i32.to_le_bytes())
+                again(|| bus.write(id, GOAL_VELOCITY, &0i32.to_le_bytes()))
                     .map_err(|f| err("goal velocity", f))?;
             }
-            bus.write(id, TORQUE_ENABLE, &[1])
-                .map_err(|f| err("torque on", f))?;
+            again(|| bus.write(id, TORQUE_ENABLE, &[1])).map_err(|f| err("torque on", f))?;
         }
     }
     let step = Duration::from_millis(20);
@@ -561,19 +558,19 @@ pub fn nudge<P: Port>(
     match protocol {
         Protocol::V1 => {
             use table::v1::*;
-            bus.write(id, TORQUE_LIMIT as u16, &1023u16.to_le_bytes())
+            again(|| bus.write(id, TORQUE_LIMIT as u16, &1023u16.to_le_bytes()))
                 .map_err(|f| err("torque limit", f))?;
             if !wheel {
-                bus.write(id, MOVING_SPEED as u16, &[0, 0])
+                again(|| bus.write(id, MOVING_SPEED as u16, &[0, 0]))
                     .map_err(|f| err("moving speed", f))?;
             }
         }
         Protocol::V2 => {
             use table::v2::*;
-            bus.write(id, GOAL_PWM, &PWM_FULL.to_le_bytes())
+            again(|| bus.write(id, GOAL_PWM, &PWM_FULL.to_le_bytes()))
                 .map_err(|f| err("goal PWM", f))?;
             if !wheel {
-                bus.write(id, PROFILE_VELOCITY, &0i32.to_le_bytes())
+                again(|| bus.write(id, PROFILE_VELOCITY, &0i32.to_le_bytes()))
                     .map_err(|f| err("profile velocity", f))?;
             }
         }
@@ -586,8 +583,27 @@ pub fn nudge<P: Port>(
     })
 }
 
+/// Asks again, up to [`WRITE_ATTEMPTS`] times in all, when a reply is lost or garbled: every
+/// request of a nudge is idempotent (a write of the same value, a read), and one lost reply on
+/// a busy bus is no reason to stop half way — least of all before the write that stops a wheel
+/// or brings a joint back. A port that failed is not asked again.
+fn again<T>(mut request: impl FnMut() -> Result<T, Fault>) -> Result<T, Fault> {
+    let mut last = Fault::Timeout;
+    for _ in 0..WRITE_ATTEMPTS {
+        match request() {
+            Ok(v) => return Ok(v),
+            Err(f @ (Fault::Timeout | Fault::Corrupt(_))) => last = f,
+            Err(f) => return Err(f),
+        }
+    }
+    Err(last)
+}
+
+/// Requests of a nudge asked at most this many times (see [`again`]).
+pub const WRITE_ATTEMPTS: usize = 3;
+
 fn write_goal<P: Port>(bus: &mut Bus<P>, id: u8, ticks: i32) -> Result<(), Fault> {
-    match bus.protocol {
+    again(|| match bus.protocol {
         Protocol::V1 => bus
             .write(
                 id,
@@ -598,7 +614,7 @@ fn write_goal<P: Port>(bus: &mut Bus<P>, id: u8, ticks: i32) -> Result<(), Fault
         Protocol::V2 => bus
             .write(id, table::v2::GOAL_POSITION, &ticks.to_le_bytes())
             .map(|_| ()),
-    }
+    })
 }
 
 fn write_wheel<P: Port>(
@@ -607,7 +623,7 @@ fn write_wheel<P: Port>(
     cal: &Calibration,
     speed_rad_s: f64,
 ) -> Result<(), Fault> {
-    match bus.protocol {
+    again(|| match bus.protocol {
         Protocol::V1 => bus
             .write(
                 id,
@@ -622,7 +638,7 @@ fn write_wheel<P: Port>(
                 &cal.v2_velocity(speed_rad_s).to_le_bytes(),
             )
             .map(|_| ()),
-    }
+    })
 }
 
 /// A joint this far from straight by its present calibration is not laid straight: calibrating
@@ -644,6 +660,42 @@ pub fn zero_offset(sign: f64, present_ticks: i32) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_nudge_asks_again_when_replies_are_lost_and_still_brings_the_joint_back() {
+        use crate::emulator::Emulator;
+        use crate::mem::EmulatorPort;
+        use pipesnake_types::config::Role;
+        let mut emu = Emulator::new(Protocol::V1, &[1]);
+        // Every third reply lost: without asking again the nudge stops at its third request,
+        // the joint turned out and never brought back.
+        emu.servos.get_mut(&1).unwrap().faults.drop_every = 3;
+        let (port, handle) = EmulatorPort::new(emu);
+        let mut bus = Bus::new(port, Protocol::V1, 1_000_000);
+        let spec = ServoSpec {
+            id: 1,
+            role: Role::Yaw(0),
+            sign: 1.0,
+            zero_offset_rad: 0.0,
+            limits: None,
+        };
+        let n = nudge(&mut bus, &spec, |d| {
+            handle.advance(d.as_secs_f64());
+            std::thread::sleep(d);
+        })
+        .unwrap();
+        assert!(bus.stats.timeouts > 0, "no reply was lost: {:?}", bus.stats);
+        assert!(n.moved_ticks > 0, "{n:?}");
+        let emu = handle.lock();
+        let table = &emu.servos[&1].table;
+        let word = |a: u8| u16::from_le_bytes([table[a as usize], table[a as usize + 1]]);
+        assert_eq!(
+            word(table::v1::GOAL_POSITION) as i32,
+            n.start_ticks,
+            "brought back"
+        );
+        assert_eq!(word(table::v1::TORQUE_LIMIT), 1023, "full output again");
+    }
 
     #[test]
     fn the_zero_offset_reads_the_straight_pose_as_zero() {

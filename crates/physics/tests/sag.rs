@@ -79,14 +79,26 @@ fn rolled_a_quarter_turn_a_module_that_follows_the_curve_sinks_below_the_axis_an
             rear_worst_z_m = rear_worst_z_m.max(z(a).abs());
         }
     }
-    assert!(normal_ticks > 300, "module 1 followed the curve {normal_ticks} ticks");
+    assert!(
+        normal_ticks > 300,
+        "module 1 followed the curve {normal_ticks} ticks"
+    );
     println!(
         "braced: worst {:.1} mm off the axis; module 1 in normal mode sank to {:.1} mm; modules 4-5 worst {:.1} mm",
         braced_worst_z_m * 1e3,
         head_lowest_z_m * 1e3,
         rear_worst_z_m * 1e3
     );
-    assert!(braced_worst_z_m < 0.003, "braced {braced_worst_z_m} m off the axis");
-    assert!(head_lowest_z_m < -0.02, "module 1 sank only to {head_lowest_z_m} m");
-    assert!(rear_worst_z_m < 0.005, "the braced rear moved {rear_worst_z_m} m off the axis");
+    assert!(
+        braced_worst_z_m < 0.003,
+        "braced {braced_worst_z_m} m off the axis"
+    );
+    assert!(
+        head_lowest_z_m < -0.02,
+        "module 1 sank only to {head_lowest_z_m} m"
+    );
+    assert!(
+        rear_worst_z_m < 0.005,
+        "the braced rear moved {rear_worst_z_m} m off the axis"
+    );
 }
