@@ -340,8 +340,14 @@ impl<P: Port> Driver<P> {
                 }
             }
         }
-        // Where every servo is: the first cycle's goals.
-        self.read_back(&[], pipesnake_types::monotonic_ns());
+        // Where every servo is: the first cycle's goals. Three tries, as for the pings: a reply
+        // lost on a busy bus is no missing servo.
+        for _ in 0..3 {
+            self.read_back(&[], pipesnake_types::monotonic_ns());
+            if self.servos.iter().all(|s| s.last_answer_ns != 0) {
+                break;
+            }
+        }
         let unread: Vec<String> = self
             .servos
             .iter()
