@@ -7,7 +7,9 @@
 //!
 //! Time is the suite's: cycles are `DT_S` apart on a synthetic clock, and the rig lets the same
 //! time pass in its plant ([`Rig::advance`]), so the assertions are counts and tolerances, never
-//! wall-clock bounds.
+//! wall-clock bounds. A plant that moves by the wall clock (a real bus, the emulator's pty in real
+//! time) may let more than `DT_S` pass between two readings when the machine is loaded; a bound on
+//! motion is then taken over the plant's own clock ([`Rig::plant_time_s`]) between the readings.
 
 use crate::{Command, HoldCause, Limiter, ServoBackend, ServoLimits};
 use pipesnake_types::codes::Backend;
@@ -35,6 +37,9 @@ pub trait Rig {
     fn stale_after_s(&self) -> f64;
     /// Lets `dt_s` of plant time pass between two cycles.
     fn advance(&mut self, dt_s: f64);
+    /// The plant's clock, s: the time its servos have moved by, synthetic (the sum of
+    /// [`Rig::advance`]) or the wall clock's for a plant that runs in real time.
+    fn plant_time_s(&self) -> f64;
     /// Makes the servo in `role` stop answering.
     fn silence(&mut self, role: Role);
 }
@@ -44,6 +49,11 @@ struct Run<'r, R: Rig> {
     rig: &'r mut R,
     limiter: Limiter,
     now_ns: u64,
+    /// Plant time when the last cycle began and when it ended, s.
+    last_cycle_s: (f64, f64),
+    /// Plant time from the start of the cycle before the last to the end of the last, s: the
+    /// most the plant can have moved between their two readings.
+    reading_window_s: f64,
 }
 
 impl<'r, R: Rig> Run<'r, R> {
@@ -51,19 +61,26 @@ impl<'r, R: Rig> Run<'r, R> {
         let units = rig.units();
         let limits = rig.limits();
         rig.backend().start().expect("the backend starts");
+        let t = rig.plant_time_s();
         Run {
             rig,
             limiter: Limiter::new(units, limits),
             now_ns: 1_000_000_000,
+            last_cycle_s: (t, t),
+            reading_window_s: 0.0,
         }
     }
 
     fn cycle(&mut self, command: Command<'_>) -> ServoState {
         self.now_ns += (DT_S * 1e9) as u64;
         let (rig, now_ns) = (&mut *self.rig, self.now_ns);
+        let begin_s = rig.plant_time_s();
         let st = self
             .limiter
             .cycle(command, DT_S, |c| rig.backend().cycle(c, now_ns, DT_S));
+        let end_s = self.rig.plant_time_s();
+        self.reading_window_s = end_s - self.last_cycle_s.0;
+        self.last_cycle_s = (begin_s, end_s);
         self.rig.advance(DT_S);
         st
     }
@@ -145,11 +162,12 @@ pub fn starts_and_holds_with_torque_on(mut rig: impl Rig) {
 }
 
 /// Tracking: from the present posture to targets 0.4 rad away, no joint moves faster than the
-/// speed limit in any cycle, every joint moves toward its target and reaches it.
+/// speed limit between two readings (over the plant time between them: one `DT_S` on a
+/// synthetic clock), every joint moves toward its target and reaches it.
 pub fn tracks_without_a_jump(mut rig: impl Rig) {
     let n = rig.units();
     let res = rig.resolution_rad();
-    let step = rig.limits().joint_speed_rad_s * DT_S;
+    let speed_rad_s = rig.limits().joint_speed_rad_s;
     let mut run = Run::start(&mut rig);
     let start = run.hold();
     let mut t = targets_at(&start, 1);
@@ -168,6 +186,8 @@ pub fn tracks_without_a_jump(mut rig: impl Rig) {
             st.header.tick, t.header.tick,
             "state names the targets' tick"
         );
+        let window_s = run.reading_window_s;
+        let step = speed_rad_s * window_s;
         for ((role, r), (_, r0)) in readings(&st).into_iter().zip(readings(&last)) {
             if role.is_wheel() {
                 continue;
@@ -175,7 +195,7 @@ pub fn tracks_without_a_jump(mut rig: impl Rig) {
             let moved = r.position_rad - r0.position_rad;
             assert!(
                 moved.abs() <= step + 2.0 * res + 1e-9,
-                "{role} jumped {moved} rad in one cycle (limit {step})"
+                "{role} jumped {moved} rad in one cycle (limit {step} over {window_s} s)"
             );
             assert_eq!(r.torque_on, 1, "{role} torque on");
         }

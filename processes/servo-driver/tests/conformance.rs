@@ -48,6 +48,8 @@ enum Clock {
 struct DriverRig<P: Port> {
     driver: Driver<P>,
     clock: Clock,
+    /// Time the emulator has been advanced by, s.
+    plant_s: f64,
 }
 
 fn rig<P: Port>(mut bus: Bus<P>, margin_us: u64, clock: Clock) -> DriverRig<P> {
@@ -55,6 +57,7 @@ fn rig<P: Port>(mut bus: Bus<P>, margin_us: u64, clock: Clock) -> DriverRig<P> {
     DriverRig {
         driver: Driver::new(bus, &specs(), 11, STALE_AFTER),
         clock,
+        plant_s: 0.0,
     }
 }
 
@@ -111,6 +114,10 @@ impl<P: Port> Rig for DriverRig<P> {
             Clock::Stepped(emu) => emu.advance(dt_s),
             Clock::Pty(emu) => emu.lock().unwrap().advance(dt_s),
         }
+        self.plant_s += dt_s;
+    }
+    fn plant_time_s(&self) -> f64 {
+        self.plant_s
     }
     fn silence(&mut self, role: Role) {
         let mut emu = match &self.clock {

@@ -47,6 +47,8 @@ struct BusRig {
     silenced: Vec<(u8, u8)>,
     /// When the next cycle is due.
     next: Option<Instant>,
+    /// The plant's clock starts here: its servos move by the wall clock.
+    born: Instant,
     /// Keeps an emulator alive for as long as the rig.
     _emulator: Option<Arc<Mutex<Emulator>>>,
 }
@@ -72,6 +74,7 @@ fn rig(path: &str, baud: u32, protocol: Protocol, stale_after: Duration, margin_
         stale_after,
         silenced: vec![],
         next: None,
+        born: Instant::now(),
         _emulator: None,
     }
 }
@@ -147,6 +150,9 @@ impl Rig for BusRig {
             std::thread::sleep(next - now);
         }
         self.next = Some(next);
+    }
+    fn plant_time_s(&self) -> f64 {
+        self.born.elapsed().as_secs_f64()
     }
     fn silence(&mut self, role: Role) {
         // Status return level 0: it answers PING only, so every read of it goes unanswered.

@@ -63,6 +63,9 @@ impl Rig for SimRig {
         // The model integrates inside its cycle; only the rig's clock moves.
         self.now_ns += (dt_s * 1e9) as u64;
     }
+    fn plant_time_s(&self) -> f64 {
+        self.now_ns as f64 * 1e-9
+    }
     fn silence(&mut self, role: Role) {
         self.sim.silence(role, true, self.now_ns);
     }
