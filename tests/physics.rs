@@ -358,3 +358,96 @@ fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--seconds"));
 }
+
+/// A physics plant killed mid-run is restarted by the supervisor and resumes its whole state
+/// from its slot (velocities, contacts, the wheel servos' integrators): the body does not jump
+/// and the wheels' accumulated angles go on from where they were (a plant rebuilt standing at the
+/// saved plan would start them at 0 and place the body at the plan, not where it had got to). A
+/// 14 s scenario: the run ends on its time limit, failed (the servos were blind meanwhile).
+#[test]
+fn a_restarted_physics_plant_resumes_its_motion() {
+    let dir = temp_dir("physics-restart");
+    let case1 = std::fs::read_to_string(scenario("case1")).unwrap();
+    assert!(case1.contains("time_limit_s = 900.0"));
+    let short = dir.join("case1-14s.toml");
+    std::fs::write(
+        &short,
+        case1.replace("time_limit_s = 900.0", "time_limit_s = 14.0"),
+    )
+    .unwrap();
+    let child = start_run_args(
+        &short,
+        &dir,
+        1.0,
+        Some(&root().join("deploy/physics.toml")),
+        &["--driver", "physics"],
+    );
+    wait_for_head(&prefix(&dir), 2.0, std::time::Duration::from_secs(60));
+    let pid = pid_of("pipesnake-simulator", &dir).expect("the plant runs");
+    kill(pid, libc::SIGKILL);
+    let out = finish(child);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("resuming the physics plant's state"),
+        "{stderr}"
+    );
+    let s = summary(&dir);
+    assert!(
+        s["restarts"]["pipesnake-simulator.service"]
+            .as_u64()
+            .unwrap()
+            >= 1,
+        "{s}"
+    );
+    let records = log(&dir);
+    let servo: Vec<pipesnake_types::messages::ServoState> = messages(&records, "servo_state");
+    let truth: Vec<GroundTruth> = messages(&records, "ground_truth");
+    // The plant was gone for a while and came back. Across that outage (the longest gap between
+    // two servo states) each wheel's accumulated angle goes on: it turns at most a few rad/s
+    // here, so 0.25 rad is motion and a wheel back near 0 after turning more is a reset.
+    let (at, gap) = servo
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| (i, w[1].header.stamp_ns.saturating_sub(w[0].header.stamp_ns)))
+        .max_by_key(|&(_, gap)| gap)
+        .unwrap();
+    assert!(gap > 300_000_000, "no outage seen: longest gap {gap} ns");
+    let (before, after) = (&servo[at], &servo[at + 1]);
+    let mut turned = 0.0_f64;
+    for u in 1..before.units as usize {
+        let (a, b) = (before.wheel[u].position_rad, after.wheel[u].position_rad);
+        turned = turned.max(a.abs());
+        assert!(
+            (b - a).abs() < 0.25,
+            "wheel {} went from {a} to {b} rad across the restart (ticks {} -> {})",
+            u + 1,
+            before.header.tick,
+            after.header.tick
+        );
+    }
+    assert!(
+        turned > 0.5,
+        "the wheels had turned before the kill: {turned} rad"
+    );
+    // Across the outage (the longest gap between two ground truths) the head stays where it
+    // was: a tick's travel at most. (The plant's first half second, the body settling on the
+    // wall as gravity ramps in, moves it up to 14 mm a tick; that is not the restart's.)
+    let (at, _) = truth
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| (i, w[1].header.stamp_ns.saturating_sub(w[0].header.stamp_ns)))
+        .max_by_key(|&(_, gap)| gap)
+        .unwrap();
+    let (before, after) = (truth[at], truth[at + 1]);
+    let jump = (0..3)
+        .map(|k| (after.head_m[k] - before.head_m[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        jump < 0.002,
+        "the head jumped {jump} m across the restart (ticks {} -> {})",
+        before.header.tick,
+        after.header.tick
+    );
+}

@@ -92,6 +92,23 @@ struct Ids {
     wheel_g: [[usize; 2]; MAX_UNITS],
 }
 
+/// What of MuJoCo's state a snapshot holds: everything its integration depends on.
+const STATE_SPEC: u32 = MjtState::mjSTATE_INTEGRATION as u32;
+
+/// First value of a [`Physics::snapshot_into`] (the bits of b"psphys01").
+const SNAPSHOT_MAGIC: u64 = u64::from_le_bytes(*b"psphys01");
+
+/// Values of a snapshot's header: magic, model fingerprint, plant tick (`u64::MAX`: none),
+/// holding, the head's arc guess, ticks in the safe state.
+const SNAPSHOT_HEADER: usize = 6;
+
+/// 64-bit FNV-1a of a model's MJCF: a snapshot resumes only into the model it was taken of.
+fn fingerprint(xml: &str) -> u64 {
+    xml.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
 /// The MuJoCo model and its state.
 pub struct Plant {
     data: MjData<Box<MjModel>>,
@@ -437,6 +454,50 @@ impl Plant {
         self.data.model().body_mass()
     }
 
+    /// Values in a [`Plant::snapshot_into`]: MuJoCo's integration state and one integral term
+    /// per wheel servo.
+    pub fn snapshot_len(&self) -> usize {
+        self.data.model().state_size(STATE_SPEC) + self.units
+    }
+
+    /// Appends the plant's whole state to `out` ([`Plant::snapshot_len`] values): MuJoCo's
+    /// integration state (`mjSTATE_INTEGRATION`: time, positions, velocities, actuator states,
+    /// the solver's warm start, the controls, applied forces) and the wheel servos' integral
+    /// terms. No allocation once `out` has the room.
+    pub fn snapshot_into(&self, out: &mut Vec<f64>) {
+        let at = out.len();
+        let mj = self.data.model().state_size(STATE_SPEC);
+        out.resize(at + mj, 0.0);
+        self.data.read_state_into(STATE_SPEC, &mut out[at..]);
+        out.extend_from_slice(&self.wheel_i_nm[..self.units]);
+    }
+
+    /// Puts the plant in the state `values` (a [`Plant::snapshot_into`] of a plant of the same
+    /// model) and recomputes what follows from it (poses, contacts, actuator forces), so that
+    /// it steps on exactly as the plant the snapshot was taken of. Values that do not fit are
+    /// refused before anything is written.
+    pub fn restore(&mut self, values: &[f64]) -> Result<(), String> {
+        let mj = self.data.model().state_size(STATE_SPEC);
+        if values.len() != mj + self.units {
+            return Err(format!(
+                "{} state values, this model has {} ({mj} MuJoCo's, {} wheel servos')",
+                values.len(),
+                mj + self.units,
+                self.units
+            ));
+        }
+        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+            return Err(format!("state value {k} is not finite"));
+        }
+        self.data
+            .set_state(&values[..mj], STATE_SPEC)
+            .map_err(|e| format!("MuJoCo refused the state: {e}"))?;
+        self.wheel_i_nm[..self.units].copy_from_slice(&values[mj..]);
+        self.set_gravity();
+        self.data.forward();
+        Ok(())
+    }
+
     /// The full physics state (time, qpos, qvel, act), for determinism checks.
     pub fn state(&self) -> Vec<f64> {
         let mut s = vec![self.data.time()];
@@ -475,6 +536,8 @@ pub struct Physics {
     stepping: std::time::Duration,
     /// Servos made to stop answering (fault injection), and the faults counted.
     silencer: Silencer,
+    /// The model's [`fingerprint`].
+    fingerprint: u64,
 }
 
 impl Physics {
@@ -490,6 +553,7 @@ impl Physics {
     ) -> Result<Physics, PlantError> {
         let model = start_model(&robot, &designed, &physics, fit, start)?;
         let plant = Plant::new(&model, &physics)?;
+        let fingerprint = fingerprint(&model.xml);
         tracing::info!(
             wall_boxes = model.wall_boxes,
             rim_offset_mm = model.rim_offset_m * 1e3,
@@ -518,6 +582,7 @@ impl Physics {
             safe_ticks: 0,
             stepping: std::time::Duration::ZERO,
             silencer: Silencer::new(DEFAULT_STALE_AFTER_NS),
+            fingerprint,
         })
     }
 
@@ -532,6 +597,56 @@ impl Physics {
     /// answering again): its reading freezes, ages and goes stale, as a dead servo on a bus.
     pub fn silence(&mut self, role: Role, silent: bool, now_ns: u64) {
         self.silencer.silence(role, silent, now_ns);
+    }
+
+    /// Values in a [`Physics::snapshot_into`].
+    pub fn snapshot_len(&self) -> usize {
+        SNAPSHOT_HEADER + self.plant.snapshot_len()
+    }
+
+    /// Writes the backend's whole state into `out` (cleared first; no allocation once it has
+    /// the room): a header (the model's fingerprint, the plant's tick, whether it holds, the
+    /// head's arc guess, safe-state ticks) and the plant's [`Plant::snapshot_into`]. A plant
+    /// built the same way and given it by [`Physics::resume`] steps on bit-identically: a
+    /// restarted simulator process goes on with the body's velocities, contacts and servo
+    /// integrators, as the world would, instead of a body rebuilt standing still.
+    pub fn snapshot_into(&self, out: &mut Vec<f64>) {
+        out.clear();
+        out.extend_from_slice(&[
+            f64::from_bits(SNAPSHOT_MAGIC),
+            f64::from_bits(self.fingerprint),
+            f64::from_bits(self.plant_tick.unwrap_or(u64::MAX)),
+            if self.holding { 1.0 } else { 0.0 },
+            self.head_guess_s_m,
+            f64::from_bits(self.safe_ticks),
+        ]);
+        self.plant.snapshot_into(out);
+    }
+
+    /// Takes up the state of `snapshot` (a [`Physics::snapshot_into`] of a plant built from the
+    /// same model). Refused, with the reason, when it is not one, was taken of another model
+    /// (the config or the scenario changed), or does not fit this one; the plant is then as it
+    /// was built.
+    pub fn resume(&mut self, snapshot: &[f64]) -> Result<(), String> {
+        if snapshot.len() < SNAPSHOT_HEADER || snapshot[0].to_bits() != SNAPSHOT_MAGIC {
+            return Err("not a physics plant snapshot".into());
+        }
+        let theirs = snapshot[1].to_bits();
+        if theirs != self.fingerprint {
+            return Err(format!(
+                "the snapshot is of another model (fingerprint {theirs:016x}, this model's \
+                 {:016x}: the stack config or the scenario changed)",
+                self.fingerprint
+            ));
+        }
+        // A refused state leaves the plant untouched (checked before anything is written).
+        self.plant.restore(&snapshot[SNAPSHOT_HEADER..])?;
+        let tick = snapshot[2].to_bits();
+        self.plant_tick = (tick != u64::MAX).then_some(tick);
+        self.holding = snapshot[3] != 0.0;
+        self.head_guess_s_m = snapshot[4];
+        self.safe_ticks = snapshot[5].to_bits();
+        Ok(())
     }
 
     /// The plan of the targets last applied (what a restarted plant is rebuilt at).

@@ -198,6 +198,94 @@ fn the_same_targets_give_bit_identical_ground_truth() {
     assert!(a.ground_truth().unwrap().head_m[0] > 1.97, "it moved");
 }
 
+/// A plant resumed from a snapshot steps on as the one it was taken of: snapshot a plant
+/// moving at tick 300, resume it into a plant built fresh at the same start, drive both with
+/// the same targets: bit-identical states, servo states and ground truth, velocities included.
+/// A snapshot of another model, a cut one and one that is not a snapshot are refused by name,
+/// and leave the plant as it was built.
+#[test]
+fn a_plant_resumed_from_a_snapshot_steps_on_bit_identically() {
+    let (robot, d, start) = case1();
+    let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
+    let build = |config: PhysicsConfig| {
+        Physics::new(robot, d.clone(), config, 4096, Fit::Paper, &start).unwrap()
+    };
+    let op = scheduler::Operator {
+        head_speed_m_s: 0.05,
+        omega_add_rad_s: 0.0,
+    };
+    let mut plan = start;
+    let mut targets = |k: u64| {
+        plan = scheduler::step(&plan, &op, &d.regions, &p);
+        let mut t = pipesnake_types::messages::JointTargets::default();
+        t.set_from_control(&pipesnake_control::joints::joint_targets(
+            &d.curve, &plan, &robot,
+        ));
+        t.header.tick = k + 1;
+        t
+    };
+    let mut a = build(PhysicsConfig::default());
+    for k in 0..300u64 {
+        a.cycle(Command::Track(&targets(k)), k * 10_000_000, 0.01);
+    }
+    let mut snapshot = Vec::new();
+    a.snapshot_into(&mut snapshot);
+    assert_eq!(snapshot.len(), a.snapshot_len());
+    let moving = a.plant().state();
+    assert!(
+        moving.iter().skip(1).any(|v| v.abs() > 1e-3),
+        "the snapshot is of a moving plant"
+    );
+
+    let mut b = build(PhysicsConfig::default());
+    let fresh = b.plant().state();
+    // Refusals first: each leaves b as built.
+    let mut other = build(PhysicsConfig {
+        friction: 0.6,
+        ..Default::default()
+    });
+    let err = other.resume(&snapshot).unwrap_err();
+    assert!(err.contains("another model"), "{err}");
+    let err = b.resume(&snapshot[..snapshot.len() - 1]).unwrap_err();
+    assert!(err.contains("state values"), "{err}");
+    let err = b.resume(&[0.0; 8]).unwrap_err();
+    assert!(err.contains("not a physics plant snapshot"), "{err}");
+    let mut poisoned = snapshot.clone();
+    *poisoned.last_mut().unwrap() = f64::NAN;
+    let err = b.resume(&poisoned).unwrap_err();
+    assert!(err.contains("not finite"), "{err}");
+    assert_eq!(
+        b.plant().state(),
+        fresh,
+        "a refused snapshot leaves the plant as built"
+    );
+    assert_eq!(b.plant_tick(), None);
+
+    b.resume(&snapshot).unwrap();
+    assert_eq!(b.plant_tick(), Some(300));
+    let same = |x: &[f64], y: &[f64]| {
+        x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits())
+    };
+    assert!(same(&b.plant().state(), &moving), "resumed state");
+    for k in 300..600u64 {
+        let t = targets(k);
+        let sa = a.cycle(Command::Track(&t), k * 10_000_000, 0.01);
+        let sb = b.cycle(Command::Track(&t), k * 10_000_000, 0.01);
+        assert_eq!(sa, sb, "servo state at tick {}", k + 1);
+        assert_eq!(
+            a.ground_truth(),
+            b.ground_truth(),
+            "ground truth at tick {}",
+            k + 1
+        );
+        assert!(
+            same(&a.plant().state(), &b.plant().state()),
+            "state at tick {}",
+            k + 1
+        );
+    }
+}
+
 /// The load a wheel-sized ball is pressed on the wall with in the containment test, N.
 const PUSH_N: f64 = 100.0;
 

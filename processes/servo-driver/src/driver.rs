@@ -111,6 +111,20 @@ impl From<StartupError> for BackendError {
 /// control ticks at 100 Hz) stops.
 const WATCHDOG_20MS: u8 = 5;
 
+/// After this long without a cycle the 2.0 bus watchdogs are re-armed before the goals, ns. A
+/// host that stalled past the watchdog's 100 ms (a loaded machine, a long start-up, a cycle that
+/// waited on a lost reply) finds every servo's watchdog fired: each has stopped where it was and
+/// refuses goals until its watchdog is written, so the robot would hold there, torque on, deaf
+/// to every target after. 80 ms leaves the goal packet's own time within the 100.
+const WATCHDOG_REARM_AFTER_NS: u64 = 80_000_000;
+
+/// The 2.0 control table from torque enable (64) to the bus watchdog (98), read back in one
+/// request by the round-robin check.
+const V2_CHECK_BYTES: u16 = table::v2::BUS_WATCHDOG - table::v2::TORQUE_ENABLE + 1;
+
+/// The value a 2.0 servo's bus watchdog reads once it has fired (−1).
+const WATCHDOG_FIRED: u8 = 0xFF;
+
 /// The driver.
 pub struct Driver<P: Port> {
     bus: Bus<P>,
@@ -120,6 +134,9 @@ pub struct Driver<P: Port> {
     stale_after_ns: u64,
     /// The servo whose torque enable is read back next.
     readback_next: usize,
+    /// Wall time (monotonic) of the last cycle's packets, which every servo hears and which
+    /// feed its bus watchdog; 0 before the watchdogs are armed.
+    watchdog_fed_ns: u64,
 }
 
 /// A configuration read or write, tried three times: a reply lost or late once (a busy machine,
@@ -178,6 +195,7 @@ impl<P: Port> Driver<P> {
             torque_on: false,
             stale_after_ns: stale_after.as_nanos() as u64,
             readback_next: 0,
+            watchdog_fed_ns: 0,
         }
     }
 
@@ -332,7 +350,12 @@ impl<P: Port> Driver<P> {
                         b.write(id, table::v2::GOAL_PWM, &table::v2::PWM_FULL.to_le_bytes())
                     })
                     .map_err(cfg)?;
-                    // The servos stop if no packet reaches them for 100 ms.
+                    // The servos stop if no packet reaches them for 100 ms. (The first
+                    // servo's clock runs from here: a long start-up re-arms them all at the
+                    // first cycle.)
+                    if self.watchdog_fed_ns == 0 {
+                        self.watchdog_fed_ns = pipesnake_types::monotonic_ns();
+                    }
                     retry(&mut self.bus, |b| {
                         b.write(id, table::v2::BUS_WATCHDOG, &[WATCHDOG_20MS])
                     })
@@ -409,6 +432,7 @@ impl<P: Port> Driver<P> {
         } else {
             Vec::new()
         };
+        self.feed_watchdogs();
         self.read_back(&goals, now_ns);
         if self.torque_on {
             self.check_torque(now_ns);
@@ -444,9 +468,50 @@ impl<P: Port> Driver<P> {
         st
     }
 
+    /// On 2.0, before this cycle's packets: if the last cycle's were longer ago than
+    /// [`WATCHDOG_REARM_AFTER_NS`], every servo's bus watchdog is cleared and armed again (two
+    /// sync writes, no replies), so that this cycle's goals are taken.
+    fn feed_watchdogs(&mut self) {
+        if self.bus.protocol != Protocol::V2 || self.watchdog_fed_ns == 0 {
+            return;
+        }
+        let now = pipesnake_types::monotonic_ns();
+        let gap_ns = now.saturating_sub(self.watchdog_fed_ns);
+        if gap_ns >= WATCHDOG_REARM_AFTER_NS {
+            let ids: Vec<u8> = self.servos.iter().map(|s| s.id).collect();
+            let rearmed = [0, WATCHDOG_20MS].into_iter().all(|v| {
+                let items: Vec<(u8, &[u8])> = ids
+                    .iter()
+                    .map(|&id| (id, std::slice::from_ref(&v)))
+                    .collect();
+                self.bus
+                    .sync_write(table::v2::BUS_WATCHDOG, 1, &items)
+                    .is_ok()
+            });
+            tracing::warn!(
+                gap_ms = gap_ns / 1_000_000,
+                rearmed,
+                "no packet to the servos for longer than their bus watchdog allows: watchdogs cleared and armed again before the goals"
+            );
+        }
+        self.watchdog_fed_ns = now;
+    }
+
+    /// Clears and arms again one 2.0 servo's fired bus watchdog.
+    fn rearm_watchdog(&mut self, id: u8) -> bool {
+        let cleared = self.bus.write(id, table::v2::BUS_WATCHDOG, &[0]).is_ok();
+        cleared
+            && self
+                .bus
+                .write(id, table::v2::BUS_WATCHDOG, &[WATCHDOG_20MS])
+                .is_ok()
+    }
+
     /// Reads back torque enable: from the servo whose turn it is, and from every servo whose
     /// last status carried error bits (an alarm shutdown switches torque off). A servo found
-    /// with torque off is a named fault; on 2.0 its hardware error status says why.
+    /// with torque off is a named fault; on 2.0 its hardware error status says why. On 2.0 the
+    /// same request reads its bus watchdog: one found fired (it refuses goals) is re-armed and
+    /// said.
     fn check_torque(&mut self, now_ns: u64) {
         let n = self.servos.len();
         if n == 0 {
@@ -465,14 +530,24 @@ impl<P: Port> Driver<P> {
                 continue;
             }
             let id = s.id;
-            let Ok(status) = self.bus.read(id, addr, 1) else {
+            let len = match protocol {
+                Protocol::V1 => 1,
+                Protocol::V2 => V2_CHECK_BYTES,
+            };
+            let Ok(status) = self.bus.read(id, addr, len) else {
                 self.servos[i].reading.faults += 1;
                 continue;
             };
-            let [torque] = status.params[..] else {
+            if status.params.len() != len as usize {
                 self.servos[i].reading.faults += 1;
                 continue;
-            };
+            }
+            let torque = status.params[0];
+            if protocol == Protocol::V2 && status.params[len as usize - 1] == WATCHDOG_FIRED {
+                let rearmed = self.rearm_watchdog(id);
+                self.servos[i].reading.faults += 1;
+                tracing::warn!(servo = %self.servos[i].name, rearmed, "its bus watchdog had fired (it refused goals): cleared and armed again");
+            }
             let on = torque != 0;
             let cause =
                 if !on && protocol == Protocol::V2 && status.error & table::v2::ERR_ALERT != 0 {
@@ -633,12 +708,7 @@ impl<P: Port> Driver<P> {
         }
         // A fired bus watchdog refuses goals until it is written: clear it, arm it again.
         for id in rearm {
-            let _ = self.bus.write(id, table::v2::BUS_WATCHDOG, &[0]);
-            if self
-                .bus
-                .write(id, table::v2::BUS_WATCHDOG, &[WATCHDOG_20MS])
-                .is_err()
-            {
+            if !self.rearm_watchdog(id) {
                 tracing::warn!(id, "could not re-arm the bus watchdog");
             }
         }

@@ -275,3 +275,76 @@ fn a_cut_bus_is_blind_the_loop_holds_and_a_restored_bus_drives_again() {
         }
     }
 }
+
+/// Cycles of `t` 10 ms apart until `done` holds of the state (at most `cycles`); the last state.
+fn track_until(
+    d: &mut Driver<Box<dyn serialport::SerialPort>>,
+    t: &JointTargets,
+    cycles: usize,
+    done: impl Fn(&pipesnake_types::messages::ServoState) -> bool,
+) -> pipesnake_types::messages::ServoState {
+    let mut st = d.cycle(Command::Track(t), now(), 0.01);
+    for _ in 1..cycles {
+        if done(&st) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+        st = d.cycle(Command::Track(t), now(), 0.01);
+    }
+    st
+}
+
+/// On 2.0 a host that stalls past the bus watchdog (100 ms without a packet: a loaded machine,
+/// a long start-up) finds every servo's watchdog fired, each stopped where it was and refusing
+/// goals until its watchdog is written; the driver clears and arms them again before its next
+/// goals, so the robot follows its targets again instead of holding deaf to them. A watchdog
+/// that fired on one servo alone is found by the round-robin read-back and re-armed too.
+#[test]
+fn fired_bus_watchdogs_are_rearmed_and_the_goals_taken_again() {
+    let ids: Vec<u8> = (1..=31).collect();
+    let (emu, mut d) = setup(Protocol::V2, &ids);
+    d.startup().unwrap();
+    let near = |goal: f64| {
+        move |st: &pipesnake_types::messages::ServoState| {
+            (0..11).all(|u| (st.yaw[u].position_rad - goal).abs() < 0.01)
+        }
+    };
+    let st = track_until(&mut d, &targets(0.0, 0.0), 100, near(0.0));
+    assert!(near(0.0)(&st), "at 0 first: {:?}", st.yaw[0]);
+    // The host stalls: no packet for 250 ms, every watchdog fires at the next byte it hears.
+    std::thread::sleep(Duration::from_millis(250));
+    // At once, not servo by servo as the read-back would find them (an MX-64 turns 0.3 rad in
+    // about 45 ms; 15 cycles, where the round robin takes 31).
+    let st = track_until(&mut d, &targets(0.3, 0.0), 15, near(0.3));
+    assert!(
+        near(0.3)(&st),
+        "after the stall the goals are taken: {:?}",
+        &st.yaw[..11]
+    );
+    let watchdogs: Vec<u8> = {
+        let e = emu.lock().unwrap();
+        e.servos
+            .values()
+            .map(|s| s.table[pipesnake_dynamixel::table::v2::BUS_WATCHDOG as usize])
+            .collect()
+    };
+    assert!(
+        watchdogs.iter().all(|&w| w == 5),
+        "armed again: {watchdogs:?}"
+    );
+    // Yaw 1's watchdog alone fired (as if it had missed its packets): its goals are refused
+    // until the round-robin read-back (one servo a cycle, 31 servos) finds and re-arms it.
+    emu.lock().unwrap().servos.get_mut(&1).unwrap().table
+        [pipesnake_dynamixel::table::v2::BUS_WATCHDOG as usize] = 0xFF;
+    let st = track_until(&mut d, &targets(-0.2, 0.0), 31 + 100, near(-0.2));
+    assert!(
+        near(-0.2)(&st),
+        "yaw 1 re-armed and tracking: {:?}",
+        st.yaw[0]
+    );
+    assert!(
+        st.yaw[0].faults >= 1,
+        "the fired watchdog is counted: {:?}",
+        st.yaw[0]
+    );
+}
