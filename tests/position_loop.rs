@@ -8,7 +8,10 @@ use pipesnake_e2e::*;
 use pipesnake_log::messages;
 use pipesnake_types::messages::{GroundTruth, Plan};
 
-const SCALE: f64 = 8.0;
+/// Simulated seconds per wall second. At 8× a clean-clone CI run (the machine just out of the
+/// build, this binary alone) saw posture fixes 6.0 mm off the truth: the kinematic simulator,
+/// starved, takes targets in bursts and its servos lag them. At 4× it keeps up.
+const SCALE: f64 = 4.0;
 
 /// The position loop (issue 14) on the kinematic plant with 20 % belt slip: case 1 (shortened,
 /// `tests/scenarios/case1-short.toml`) driven open loop falls behind and fails; with
