@@ -260,9 +260,11 @@ fn reach_step(
     Step { s, psi, phi }
 }
 
-/// Evaluations of the front yaw joint's search at most ([`fold_step`]); it ends at its first
-/// where the chain arrives without a sideways turn (every pitch-plane route).
-pub const MAX_FRONT_YAW_ITERATIONS: usize = 24;
+/// Evaluations of the front yaw joint's search at most ([`fold_step`]): the one at 0, the scan,
+/// and the refinement of at most every bracket of the scan; it ends at its first where the chain
+/// arrives without a sideways turn (every pitch-plane route).
+pub const MAX_FRONT_YAW_ITERATIONS: usize =
+    1 + FRONT_YAW_GRID + (FRONT_YAW_GRID - 1) * FRONT_YAW_REFINE;
 
 /// The folded module a [`fold_step`] crosses.
 #[derive(Clone, Copy)]
@@ -303,9 +305,9 @@ struct FoldStep {
 /// chain, φ_f = 0 would put the middle wheel beside the diameter; and as Ψ → 0 (a module
 /// starting to contract, or ending its extension) F6 becomes "the middle axle on the line",
 /// which is what a module that follows the curve does: the fit is continuous across the mode
-/// switch. φ_f is bracketed on the branch that continues from 0 and found by regula falsi, at
-/// most [`MAX_FRONT_YAW_ITERATIONS`] evaluations; the foot s_M is one Newton step from the mean
-/// of the ends' arcs.
+/// switch. φ_f's roots are bracketed on a grid over ±1.6 rad and refined by regula falsi, and
+/// the one whose yaw joints turn least is taken, at most [`MAX_FRONT_YAW_ITERATIONS`]
+/// evaluations; the foot s_M is one Newton step from the mean of the ends' arcs.
 fn fold_step(
     line: ContactLine,
     a: &Vector3<f64>,
@@ -360,69 +362,82 @@ fn fold_step(
     if f0.abs() < 1e-12 {
         return at_zero;
     }
-    // Bracket the root on the branch that continues from φ_f = 0: a probe gives the slope, then
-    // step from 0 downhill (Newton's estimate, at least 0.05 rad), doubling, until f turns sign.
-    // (Stepping both ways finds roots of other branches too, the zigzag turned over.)
-    const PROBE_RAD: f64 = 0.01;
-    let (lo, f_lo, mut best) = (0.0, f0, at_zero);
-    let mut best_err = f0.abs();
-    let (f_probe, at_probe) = eval(PROBE_RAD);
-    if f_probe.abs() < best_err {
-        (best, best_err) = (at_probe, f_probe.abs());
-    }
-    let slope = (f_probe - f0) / PROBE_RAD;
-    let newton = -f0 / slope;
-    let mut x = if newton.is_finite() {
-        newton.signum() * newton.abs().clamp(0.05, 1.0)
-    } else {
-        -f0.signum() * 0.05
-    };
-    let (mut hi, mut f_hi) = (f64::NAN, f64::NAN);
-    let mut evaluations = 2;
-    while evaluations < MAX_FRONT_YAW_ITERATIONS && x.abs() <= 2.0 {
+    // Where the chain behind arrives turned (a yaw bend) F6 can have several roots, and the one
+    // nearest φ_f = 0 is not always the body's: in case 4 a pair of roots born near 0 turned the
+    // rear yaw joint from −0.44 to −2.6 rad in one tick. So every sign change on a grid of
+    // FRONT_YAW_GRID points over ±FRONT_YAW_SCAN_RAD is refined (regula falsi, Illinois rule)
+    // and the root whose two yaw joints turn least (the larger of |φ_f|, |φ_rear|) is taken; with
+    // no sign change, the least |F6| seen.
+    let deflection = |fs: &FoldStep| fs.front_yaw.rad.abs().max(fs.step.phi.rad.abs());
+    let (mut best, mut best_err) = (at_zero, f0.abs());
+    let mut root: Option<(f64, FoldStep)> = None;
+    let mut evaluations = 1;
+    let step = 2.0 * FRONT_YAW_SCAN_RAD / (FRONT_YAW_GRID - 1) as f64;
+    let (mut x_prev, mut f_prev) = (-FRONT_YAW_SCAN_RAD, f64::NAN);
+    for k in 0..FRONT_YAW_GRID {
+        let x = -FRONT_YAW_SCAN_RAD + step * k as f64;
         let (f, fs) = eval(x);
         evaluations += 1;
         if f.abs() < best_err {
             (best, best_err) = (fs, f.abs());
         }
-        if f.signum() != f0.signum() {
-            (hi, f_hi) = (x, f);
-            break;
-        }
-        x *= 2.0;
-    }
-    let (mut lo, mut f_lo) = (lo, f_lo);
-    if hi.is_nan() {
-        return best;
-    }
-    // Regula falsi with the Illinois rule inside [lo, hi].
-    let mut side = 0;
-    while evaluations < MAX_FRONT_YAW_ITERATIONS && best_err >= 1e-12 {
-        let x = (lo * f_hi - hi * f_lo) / (f_hi - f_lo);
-        if !x.is_finite() {
-            break;
-        }
-        let (f, fs) = eval(x);
-        evaluations += 1;
-        if f.abs() < best_err {
-            (best, best_err) = (fs, f.abs());
-        }
-        if f.signum() == f_lo.signum() {
-            (lo, f_lo) = (x, f);
-            if side == -1 {
-                f_hi *= 0.5;
+        if k > 0 && f.is_finite() && f_prev.is_finite() && f.signum() != f_prev.signum() {
+            // Refine [x_prev, x].
+            let (mut lo, mut f_lo, mut hi, mut f_hi) = (x_prev, f_prev, x, f);
+            let mut found: Option<(f64, FoldStep)> = None;
+            let mut side = 0;
+            for _ in 0..FRONT_YAW_REFINE {
+                let xm = (lo * f_hi - hi * f_lo) / (f_hi - f_lo);
+                if !xm.is_finite() {
+                    break;
+                }
+                let (fm, fsm) = eval(xm);
+                evaluations += 1;
+                let err = fm.abs();
+                if found.as_ref().is_none_or(|(e, _)| err < *e) {
+                    found = Some((err, fsm));
+                }
+                if err < 1e-12 {
+                    break;
+                }
+                if fm.signum() == f_lo.signum() {
+                    (lo, f_lo) = (xm, fm);
+                    if side == -1 {
+                        f_hi *= 0.5;
+                    }
+                    side = -1;
+                } else {
+                    (hi, f_hi) = (xm, fm);
+                    if side == 1 {
+                        f_lo *= 0.5;
+                    }
+                    side = 1;
+                }
             }
-            side = -1;
-        } else {
-            (hi, f_hi) = (x, f);
-            if side == 1 {
-                f_lo *= 0.5;
+            if let Some((_, fs)) = found {
+                if root.as_ref().is_none_or(|(d, _)| deflection(&fs) < *d) {
+                    root = Some((deflection(&fs), fs));
+                }
             }
-            side = 1;
         }
+        (x_prev, f_prev) = (x, f);
     }
-    best
+    debug_assert!(evaluations <= MAX_FRONT_YAW_ITERATIONS);
+    match root {
+        Some((_, fs)) => fs,
+        None => best,
+    }
 }
+
+/// Half-width of the front yaw joint's scan for F6's roots, rad (the MX-64's ±150° travel is
+/// wider, but a folded module's front yaw beyond ±1.6 rad folds the zigzag back on itself).
+const FRONT_YAW_SCAN_RAD: f64 = 1.6;
+
+/// Points of the scan (a step of 0.2 rad: F6's roots of one branch lie further apart).
+const FRONT_YAW_GRID: usize = 17;
+
+/// Regula falsi steps per bracket at most (to 1e-12 in 5–8).
+const FRONT_YAW_REFINE: usize = 12;
 
 /// The on-curve fit of `plan` on `curve`, whose contact line is `contact_offset_m` along −e_y
 /// (see the module docs).

@@ -499,8 +499,8 @@ fn both(name: &str, r: Route, fittings: usize) {
 /// bend (case 4: yaw joints 1.48 and 0.39 rad where the bend needs about 0.93 each). The folded
 /// modules' front yaw joint (F6) keeps their middle wheels across the diameter, which carries
 /// case 3 through (`case3_on_curve_keeps_the_wheels_on_the_wall`), but its wheel speeds are not
-/// yet the rolling ones, and case 4's braced module ahead of the bend meets a branch switch of
-/// the reach solve (tick 3482: a wheel clamped). Issue 13 stays open on this.
+/// yet the rolling ones; case 4 completes (`case4_on_curve_traverses_without_a_clamp`) but its
+/// wheels are beyond the margin and its wheel speeds off. Issue 13 stays open on this.
 fn paper_only(name: &str, r: Route, fittings: usize) {
     check(name, Fit::Paper, &r, fittings);
 }
@@ -654,6 +654,31 @@ fn case3_on_curve_keeps_the_wheels_on_the_wall() {
     assert!(over <= 0.0012, "penetration {over}");
     assert!(
         t.worst_off_line_m <= 0.0027,
+        "off the line {}",
+        t.worst_off_line_m
+    );
+    assert!(t.worst_joint_step_rad <= JOINT_STEP_LIMIT_RAD);
+    assert!(t.worst_braced_in_bend_m <= BRACED_IN_BEND_TOL_M);
+}
+
+#[test]
+fn case4_on_curve_traverses_without_a_clamp() {
+    // What the on-curve fit reaches in case 4 so far. Its folded modules' front yaw (F6) took
+    // the root nearest 0 until 2026-12-20, and at tick 3482 a pair of roots born there turned
+    // module 1's rear yaw joint from -0.44 to -2.6 rad (clamped); it now takes the root whose
+    // yaw joints turn least. The traverse completes, every mode cycling once, no joint or wheel
+    // clamped, no joint stepping further than a servo can; but the chain's heading still
+    // alternates through the yaw bend (module docs), and its figures are not the goals:
+    // measured 5.80 mm beyond the margin, normal-mode axles 8.83 mm off the line, wheel speeds
+    // up to 9.5 rad/s off the rolling ones (the paper fit: 1.15 mm, 25.5 mm, 4e-6 rad/s).
+    let r = route(-FRAC_PI_2, CurveMode::Wall, vec![elbow(0.0)]);
+    let (d, t) = forward_traverse(Fit::OnCurve, &r);
+    report("case 4 (roll -pi/2)", Fit::OnCurve, &d, &t);
+    assert_cycles(&t, 1);
+    let over = t.worst_penetration_m - d.anti_slip.press_margin_m;
+    assert!(over <= 0.0059, "penetration {over}");
+    assert!(
+        t.worst_off_line_m <= 0.0089,
         "off the line {}",
         t.worst_off_line_m
     );
