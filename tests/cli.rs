@@ -57,6 +57,8 @@ fn geometry_gives_l_min_and_refuses_a_pipe_it_cannot_brace_in() {
 
 #[test]
 fn dxl_scan_and_set_against_the_emulator() {
+    // The emulator answers in real time: one bus at a time on 2 cores.
+    let _one = pipesnake_e2e::one_at_a_time();
     let dir = pipesnake_e2e::temp_dir("dxl");
     let (mut emu, link) = pipesnake_e2e::start_emulator(2, &dir);
     let scan = || {
@@ -139,6 +141,8 @@ fn dxl_scan_and_set_against_the_emulator() {
 
 #[test]
 fn dxl_scan_asks_again_when_a_reply_is_lost() {
+    // The emulator answers in real time: one bus at a time on 2 cores.
+    let _one = pipesnake_e2e::one_at_a_time();
     // Servo 7 drops every second reply: a scan that asked once would miss it or its model.
     let dir = pipesnake_e2e::temp_dir("dxl-lossy");
     let (mut emu, link) = pipesnake_e2e::start_emulator_with(2, &dir, &["--fault", "7:drop=2"]);
@@ -212,6 +216,8 @@ fn dxl(args: &[&str], config: &std::path::Path, stdin: &str) -> (Option<i32>, St
 
 #[test]
 fn dxl_check_finds_and_names_each_misconfiguration_and_how_to_fix_it() {
+    // The emulator answers in real time: one bus at a time on 2 cores.
+    let _one = pipesnake_e2e::one_at_a_time();
     let dir = pipesnake_e2e::temp_dir("dxl-check");
     // Yaw 9 missing, yaw 5 left at 57600 bps, pitch 3 (id 14) in velocity mode.
     let (_emu, link) = pipesnake_e2e::start_emulator_with(
@@ -269,6 +275,8 @@ fn dxl_check_finds_and_names_each_misconfiguration_and_how_to_fix_it() {
 
 #[test]
 fn dxl_check_passes_a_robot_that_matches_its_config() {
+    // The emulator answers in real time: one bus at a time on 2 cores.
+    let _one = pipesnake_e2e::one_at_a_time();
     let dir = pipesnake_e2e::temp_dir("dxl-check-ok");
     let (_emu, link) = pipesnake_e2e::start_emulator(1, &dir);
     let config = bus_config(&dir, &link, 1);
@@ -330,6 +338,8 @@ fn wiggle_watched(
 
 #[test]
 fn dxl_wiggle_finds_a_reversed_servo_and_writes_its_sign() {
+    // The emulator answers in real time: one bus at a time on 2 cores.
+    let _one = pipesnake_e2e::one_at_a_time();
     use std::io::BufRead;
     let dir = pipesnake_e2e::temp_dir("dxl-wiggle");
     // Pitch 3 (id 14) is mounted the other way round.
@@ -413,6 +423,8 @@ fn dxl_wiggle_finds_a_reversed_servo_and_writes_its_sign() {
 
 #[test]
 fn dxl_calibrate_records_zeros_and_refuses_a_bent_joint_or_a_servo_in_error() {
+    // The emulator answers in real time: one bus at a time on 2 cores.
+    let _one = pipesnake_e2e::one_at_a_time();
     use pipesnake_types::config::StackConfig;
     let dir = pipesnake_e2e::temp_dir("dxl-calibrate");
     {
@@ -459,6 +471,8 @@ fn dxl_calibrate_records_zeros_and_refuses_a_bent_joint_or_a_servo_in_error() {
 
 #[test]
 fn dxl_check_names_a_bus_that_loses_replies() {
+    // The emulator answers in real time: one bus at a time on 2 cores.
+    let _one = pipesnake_e2e::one_at_a_time();
     // Servo 1 loses every second reply: each register is still read (asked again), but the
     // bus timing sees the losses, and a bus losing more than one in ten is a difference.
     let dir = pipesnake_e2e::temp_dir("dxl-check-lossy");

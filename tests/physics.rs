@@ -9,6 +9,8 @@ use std::process::{Command, Stdio};
 
 #[test]
 fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its_ground_truth() {
+    // A real-time stack each: not beside the other (2 cores).
+    let _one = one_at_a_time();
     let dir = temp_dir("physics-case1");
     let out = Command::new(bin_dir().join("pipesnake"))
         .args([
@@ -366,6 +368,8 @@ fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
 /// 14 s scenario: the run ends on its time limit, failed (the servos were blind meanwhile).
 #[test]
 fn a_restarted_physics_plant_resumes_its_motion() {
+    // A real-time stack each: not beside the other (2 cores).
+    let _one = one_at_a_time();
     let dir = temp_dir("physics-restart");
     let case1 = std::fs::read_to_string(scenario("case1")).unwrap();
     assert!(case1.contains("time_limit_s = 900.0"));
