@@ -149,12 +149,63 @@ fn slipping_belts_lose_their_share_of_the_travel_and_the_predicted_omega_add_win
     );
 }
 
+/// Case 1's script: the scheduler one tick on at 0.05 m/s, its paper-fit targets stamped with
+/// the tick (k + 1 for call k).
+fn case1_script(
+    robot: RobotParams,
+    d: &DesignedRoute,
+    start: scheduler::Plan,
+) -> impl FnMut(u64) -> pipesnake_types::messages::JointTargets + '_ {
+    let p = SchedulerParams::for_route(&robot, d, 0.02, 0.01);
+    let op = scheduler::Operator {
+        head_speed_m_s: 0.05,
+        omega_add_rad_s: 0.0,
+    };
+    let mut plan = start;
+    move |k| {
+        plan = scheduler::step(&plan, &op, &d.regions, &p);
+        let mut t = pipesnake_types::messages::JointTargets::default();
+        t.set_from_control(&pipesnake_control::joints::joint_targets(
+            &d.curve, &plan, &robot,
+        ));
+        t.header.tick = k + 1;
+        t
+    }
+}
+
+fn bit_identical(x: &[f64], y: &[f64]) -> bool {
+    x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits())
+}
+
+/// Cycles both plants with `t` at call k: the same servo state, ground truth and (bit for bit)
+/// physics state, or the tick named.
+fn cycle_both(
+    a: &mut Physics,
+    b: &mut Physics,
+    t: &pipesnake_types::messages::JointTargets,
+    k: u64,
+) {
+    let sa = a.cycle(Command::Track(t), k * 10_000_000, 0.01);
+    let sb = b.cycle(Command::Track(t), k * 10_000_000, 0.01);
+    assert_eq!(sa, sb, "servo state at tick {}", k + 1);
+    assert_eq!(
+        a.ground_truth(),
+        b.ground_truth(),
+        "ground truth at tick {}",
+        k + 1
+    );
+    assert!(
+        bit_identical(&a.plant().state(), &b.plant().state()),
+        "state at tick {}",
+        k + 1
+    );
+}
+
 /// Two plants driven with the same targets at the same steps: bit-identical states and ground
 /// truth, tick by tick.
 #[test]
 fn the_same_targets_give_bit_identical_ground_truth() {
     let (robot, d, start) = case1();
-    let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
     let new = || {
         Physics::new(
             robot,
@@ -167,33 +218,9 @@ fn the_same_targets_give_bit_identical_ground_truth() {
         .unwrap()
     };
     let (mut a, mut b) = (new(), new());
-    let op = scheduler::Operator {
-        head_speed_m_s: 0.05,
-        omega_add_rad_s: 0.0,
-    };
-    let mut plan = start;
+    let mut targets = case1_script(robot, &d, start);
     for k in 0..600u64 {
-        plan = scheduler::step(&plan, &op, &d.regions, &p);
-        let mut t = pipesnake_types::messages::JointTargets::default();
-        t.set_from_control(&pipesnake_control::joints::joint_targets(
-            &d.curve, &plan, &robot,
-        ));
-        t.header.tick = k + 1;
-        let sa = a.cycle(Command::Track(&t), k * 10_000_000, 0.01);
-        let sb = b.cycle(Command::Track(&t), k * 10_000_000, 0.01);
-        assert_eq!(sa, sb, "servo state at tick {}", k + 1);
-        assert_eq!(
-            a.ground_truth(),
-            b.ground_truth(),
-            "ground truth at tick {}",
-            k + 1
-        );
-        let (xa, xb) = (a.plant().state(), b.plant().state());
-        assert!(
-            xa.iter().zip(&xb).all(|(x, y)| x.to_bits() == y.to_bits()),
-            "state at tick {}",
-            k + 1
-        );
+        cycle_both(&mut a, &mut b, &targets(k), k);
     }
     assert!(a.ground_truth().unwrap().head_m[0] > 1.97, "it moved");
 }
@@ -206,24 +233,10 @@ fn the_same_targets_give_bit_identical_ground_truth() {
 #[test]
 fn a_plant_resumed_from_a_snapshot_steps_on_bit_identically() {
     let (robot, d, start) = case1();
-    let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
     let build = |config: PhysicsConfig| {
         Physics::new(robot, d.clone(), config, 4096, Fit::Paper, &start).unwrap()
     };
-    let op = scheduler::Operator {
-        head_speed_m_s: 0.05,
-        omega_add_rad_s: 0.0,
-    };
-    let mut plan = start;
-    let mut targets = |k: u64| {
-        plan = scheduler::step(&plan, &op, &d.regions, &p);
-        let mut t = pipesnake_types::messages::JointTargets::default();
-        t.set_from_control(&pipesnake_control::joints::joint_targets(
-            &d.curve, &plan, &robot,
-        ));
-        t.header.tick = k + 1;
-        t
-    };
+    let mut targets = case1_script(robot, &d, start);
     let mut a = build(PhysicsConfig::default());
     for k in 0..300u64 {
         a.cycle(Command::Track(&targets(k)), k * 10_000_000, 0.01);
@@ -263,26 +276,9 @@ fn a_plant_resumed_from_a_snapshot_steps_on_bit_identically() {
 
     b.resume(&snapshot).unwrap();
     assert_eq!(b.plant_tick(), Some(300));
-    let same = |x: &[f64], y: &[f64]| {
-        x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits())
-    };
-    assert!(same(&b.plant().state(), &moving), "resumed state");
+    assert!(bit_identical(&b.plant().state(), &moving), "resumed state");
     for k in 300..600u64 {
-        let t = targets(k);
-        let sa = a.cycle(Command::Track(&t), k * 10_000_000, 0.01);
-        let sb = b.cycle(Command::Track(&t), k * 10_000_000, 0.01);
-        assert_eq!(sa, sb, "servo state at tick {}", k + 1);
-        assert_eq!(
-            a.ground_truth(),
-            b.ground_truth(),
-            "ground truth at tick {}",
-            k + 1
-        );
-        assert!(
-            same(&a.plant().state(), &b.plant().state()),
-            "state at tick {}",
-            k + 1
-        );
+        cycle_both(&mut a, &mut b, &targets(k), k);
     }
 }
 
