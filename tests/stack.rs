@@ -790,10 +790,12 @@ fn a_full_disk_degrades_the_logger_never_the_robot_and_fails_the_run() {
     );
     assert_eq!(out.status.code(), Some(1));
     assert_eq!(s["finished"], false, "{s}");
-    // Every cause named: the logger's hole, and the planner's state file, on the same disk.
+    // The cause named: the logger's hole. The planner's state slot is on the same disk, but
+    // its blocks were reserved when it was opened: the robot's state was kept all along.
     let reason = s["reason"].as_str().unwrap();
     assert!(reason.contains("the logger could not write"), "{s}");
-    assert!(reason.contains("the planner counted"), "{s}");
+    assert!(!reason.contains("the planner counted"), "{s}");
+    assert_eq!(s["faults"]["planner"], 0, "{s}");
     // The first file reads to its last whole chunk; the second is complete, and its summary
     // counts what was not written.
     let first = std::path::PathBuf::from(s["log"].as_str().unwrap());

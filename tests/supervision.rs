@@ -180,26 +180,18 @@ fn walk(dir: &std::path::Path) -> Vec<String> {
 }
 
 #[test]
-fn a_planner_whose_state_writes_failed_refuses_to_resume_and_the_robot_holds() {
-    let dir = temp_dir("state-write");
+fn a_planner_whose_state_is_not_kept_refuses_to_resume_and_the_robot_holds() {
+    let dir = temp_dir("state-lost");
     let child = start_run(&scenario("case1"), &dir, 8.0);
     let prefix = prefix(&dir);
     wait_for_head(&prefix, 2.2, Duration::from_secs(60));
-    // The state file can no longer be replaced (as on a full disk): a directory where the
-    // planner writes its temporary file. Root ignores permissions, not this.
-    // The planner may be writing that temporary file at this very moment (it renames it at
-    // once): CI once met it there (AlreadyExists); try again until the directory is made.
-    let mut tries = 0;
-    while let Err(e) = std::fs::create_dir(dir.join("planner.tmp")) {
-        assert!(
-            e.kind() == std::io::ErrorKind::AlreadyExists && tries < 1000,
-            "{e}"
-        );
-        tries += 1;
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let saved_then = std::fs::read_to_string(dir.join("planner.state")).unwrap();
-    // Let the robot go on well past the last state that was saved, then kill the planner.
+    // The state slot's file is removed under the running planner (a cleaner, an operator) and
+    // a directory takes its place, so it cannot be made again: what the planner stores reaches
+    // no file (it notices within a second and says so).
+    let state = dir.join("planner.state");
+    std::fs::remove_file(&state).unwrap();
+    std::fs::create_dir(&state).unwrap();
+    // Let the robot go on well past the last state kept, then kill the planner.
     std::thread::sleep(Duration::from_millis(1500));
     let pid = pid_of("pipesnake-planner", &dir).expect("the planner runs");
     kill(pid, libc::SIGKILL);
@@ -212,15 +204,16 @@ fn a_planner_whose_state_writes_failed_refuses_to_resume_and_the_robot_holds() {
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        stderr.contains("the saved planner state") && stderr.contains("refusing"),
+        stderr.contains("the planner state is no longer kept: the state slot")
+            && stderr.contains("planner.state was replaced by another file"),
         "{stderr}"
     );
-    assert_eq!(
-        std::fs::read_to_string(dir.join("planner.state")).unwrap(),
-        saved_then,
-        "the stale file was never overwritten"
+    assert!(
+        stderr.contains("no usable saved planner state") && stderr.contains("refusing"),
+        "{stderr}"
     );
-    // Every restarted planner refused the stale file by name, and the servos held meanwhile:
+    assert!(state.is_dir(), "nothing replaced what was there");
+    // Every restarted planner refused to start without the state, and the servos held meanwhile:
     // the body never moved back.
     let records = log(&dir);
     let truth: Vec<pipesnake_types::messages::GroundTruth> =

@@ -2,8 +2,8 @@
 //! ([`process`]: config, readiness, watchdog, health, signal-driven stop, exit code), the stack's
 //! topics over iceoryx2 (each a publish-subscribe service paired with an event service for
 //! wake-ups), systemd's readiness and watchdog protocol, clean exit on SIGINT/SIGTERM, a
-//! drift-free fixed-rate clock, the real-time set-up of the hot core, state files written off
-//! the tick ([`saver`]) or stored in it through a mapping ([`slot`]), and tracing to stderr.
+//! drift-free fixed-rate clock, the real-time set-up of the hot core, state stored at every tick
+//! through a memory-mapped file ([`slot`]), and tracing to stderr.
 
 #![warn(missing_docs)]
 
@@ -12,7 +12,6 @@ pub mod ipc;
 pub mod notify;
 pub mod process;
 pub mod realtime;
-pub mod saver;
 pub mod signals;
 pub mod slot;
 pub mod station;

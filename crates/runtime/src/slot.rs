@@ -1,12 +1,18 @@
 //! A state kept in a memory-mapped file, stored by the tick itself with a copy into the page
-//! cache: no write call, no thread, no lag. A plant that is killed (SIGKILL, a panic) and
-//! restarted must find the body where it was at its last tick. A [`crate::saver::StateSaver`]
-//! writes off the tick and so may be behind by as long as its thread was kept from running: a
-//! clean-clone CI run, two cores shared with other stacks, saw the kinematic simulator resume
-//! 6 mm (12 ticks) behind the body it had published. Stores into a shared mapping are in the
-//! kernel's page cache the moment they are made and outlive the process that made them; the
-//! kernel writes them back to the disk on its own schedule, so what a whole-machine power loss
-//! leaves is as old as that (as with the saver, which does not `fsync` either).
+//! cache: no write call, no thread, no lag. A process that is killed (SIGKILL, a panic) and
+//! restarted must find the state of its last tick: the planner its plan (or the robot would
+//! replan from an older body and step back), a plant its body. State written off the tick by a
+//! thread of its own was behind by as long as that thread was kept from running: a clean-clone
+//! CI run, two cores shared with other stacks, saw the kinematic simulator resume 6 mm (12 ticks)
+//! behind the body it had published, and the planner a tick behind the plan it had sent. Written
+//! on the tick with `write(2)` instead, a store can block for as long as the kernel throttles
+//! writers with too many dirty pages (seen: 860 ms right after a 4 GB build). Stores into a
+//! shared mapping are in the kernel's page cache the moment they are made and outlive the
+//! process that made them; the kernel writes them back to the disk on its own schedule, so what
+//! a whole-machine power loss leaves is as old as that (nothing here calls `fsync`). A page the
+//! kernel wrote back is write-protected again, and the next store's fault can be throttled like a
+//! write, though only once per writeback of a page, not at every store; a slot on a tmpfs
+//! (`/run`) has no writeback at all (and no state after a reboot).
 //!
 //! Layout (native endianness, every field 8-byte aligned), two records so that a process killed
 //! in the middle of a store leaves the previous record whole:
@@ -144,6 +150,28 @@ impl StateSlot {
         &self.path
     }
 
+    /// Whether the path still names the file this slot stores into. A slot's stores go into the
+    /// file it opened; removed (a cleaner, an operator) or replaced by another file there, they
+    /// reach no one who opens the path, and a restarted process would find no state or a stale
+    /// one. A `stat` and an `fstat`: for a check now and then, not every tick.
+    pub fn check(&self) -> Result<(), String> {
+        use std::os::unix::fs::MetadataExt;
+        let name = self.path.display();
+        let ours = self
+            ._file
+            .metadata()
+            .map_err(|e| format!("reading the state slot {name}: {e}"))?;
+        match std::fs::metadata(&self.path) {
+            Ok(there) if (there.dev(), there.ino()) == (ours.dev(), ours.ino()) => Ok(()),
+            Ok(_) => Err(format!(
+                "the state slot {name} was replaced by another file: what is stored no longer reaches it"
+            )),
+            Err(e) => Err(format!(
+                "the state slot {name} is gone ({e}): what is stored no longer reaches it"
+            )),
+        }
+    }
+
     /// The payload room of a record, bytes.
     pub fn capacity_bytes(&self) -> usize {
         self.capacity_bytes
@@ -261,6 +289,17 @@ mod tests {
         let e = slot.store(7, &[0u8; 101]).unwrap_err();
         assert!(e.contains("101 bytes") && e.contains("plant.state"), "{e}");
         assert_eq!(load(&path), Ok(Some((6, b"tick 6".to_vec()))));
+        // The path named: the slot's own file; removed or replaced, said.
+        assert_eq!(slot.check(), Ok(()));
+        let kept = d.join("kept.state");
+        std::fs::rename(&path, &kept).unwrap();
+        let e = slot.check().unwrap_err();
+        assert!(e.contains("is gone") && e.contains("plant.state"), "{e}");
+        std::fs::write(&path, b"another file").unwrap();
+        let e = slot.check().unwrap_err();
+        assert!(e.contains("replaced"), "{e}");
+        std::fs::rename(&kept, &path).unwrap();
+        assert_eq!(slot.check(), Ok(()));
         // Another capacity: a fresh slot.
         drop(slot);
         let _slot = StateSlot::open(&path, 200).unwrap();

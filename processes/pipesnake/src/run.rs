@@ -551,7 +551,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         // Its faults: state that was not saved (a full disk), servo faults it held on.
         s.finished = false;
         also(&mut s.reason, format!(
-            "the planner counted {n} faults (state not saved, or servo faults it held on): see its log"
+            "the planner counted {n} faults (state not kept, or servo faults it held on): see its log"
         ));
     }
     if let Some(&n) = s

@@ -21,7 +21,7 @@ use pipesnake_control::position::{
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::{DesignedRoute, Fitting, Route};
 use pipesnake_control::scheduler::{self, Mode, Operator, SchedulerParams};
-use pipesnake_control::MAX_UNITS;
+use pipesnake_control::{MAX_SEGMENTS, MAX_UNITS};
 use pipesnake_runtime::Error;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{
@@ -94,8 +94,8 @@ pub enum Servos<'a> {
     Fresh(&'a ServoState),
 }
 
-/// What the state file holds.
-#[derive(Debug, Serialize, Deserialize)]
+/// What a record of the state slot holds.
+#[derive(Debug, Deserialize)]
 struct SavedState {
     route_end_s_m: f64,
     segments: usize,
@@ -579,28 +579,53 @@ impl Planner {
         Some(status)
     }
 
-    /// The resumable state after the plan `msg`, as the state file holds it (written off the
-    /// tick by the process's `StateSaver`, atomically: a temporary file, then a rename).
-    pub fn state_bytes(&self, msg: &Plan) -> Result<Vec<u8>, Error> {
-        let state = SavedState {
+    /// The resumable state after the plan `msg`, as a record of the planner's state slot holds
+    /// it (JSON), into `out` (cleared first; no allocation once it has the room).
+    pub fn encode_state(&self, msg: &Plan, out: &mut Vec<u8>) -> Result<(), Error> {
+        out.clear();
+        let state = SavedStateRef {
             route_end_s_m: self.designed.end_s_m,
             segments: self.designed.curve.segments().len(),
-            plan: *msg,
-            fittings: self.route.fittings.clone(),
+            plan: msg,
+            fittings: &self.route.fittings,
         };
-        serde_json::to_vec(&state).map_err(Error::failed)
+        serde_json::to_writer(&mut *out, &state).map_err(Error::failed)
     }
 }
 
-/// Reads a state file of [`Planner::state_bytes`] for this scenario; `None` if there is none or
-/// it belongs to another route (said in the log). A live route's file holds the fittings chosen
-/// so far: they must begin with the scenario's initially known ones and design to the curve
-/// the file names.
+/// Room for the planner's state in a record of its slot, bytes: the plan as JSON (a number is
+/// at most 24 characters per 8-byte field: four times the message's size) and as many fittings
+/// as the curve has room for segments, each at most [`FITTING_STATE_BYTES`] (a test encodes
+/// the largest such state).
+pub const STATE_CAPACITY_BYTES: usize =
+    4 * std::mem::size_of::<Plan>() + MAX_SEGMENTS * FITTING_STATE_BYTES + 1024;
+
+/// Room for one fitting in [`STATE_CAPACITY_BYTES`]: its variant's name, at most 8 numbers of
+/// 24 characters and their field names.
+pub const FITTING_STATE_BYTES: usize = 512;
+
+/// [`SavedState`] as it is written, borrowing what it holds.
+#[derive(Serialize)]
+struct SavedStateRef<'a> {
+    route_end_s_m: f64,
+    segments: usize,
+    plan: &'a Plan,
+    fittings: &'a [Fitting],
+}
+
+/// Reads the planner's state slot ([`Planner::encode_state`] records) for this scenario; `None`
+/// if there is none or it belongs to another route (said in the log). A live route's record
+/// holds the fittings chosen so far: they must begin with the scenario's initially known ones
+/// and design to the curve the record names.
 pub fn load_state(path: &Path, scenario: &LoadedScenario) -> Option<Resume> {
-    let bytes = std::fs::read(path).ok()?;
     let ignore = |why: String| {
         tracing::warn!("ignoring the planner state {}: {why}", path.display());
         None
+    };
+    let bytes = match pipesnake_runtime::slot::load(path) {
+        Ok(Some((_, bytes))) => bytes,
+        Ok(None) => return None,
+        Err(e) => return ignore(e),
     };
     let state: SavedState = match serde_json::from_slice(&bytes) {
         Ok(s) => s,
@@ -841,6 +866,62 @@ mod position_loop_tests {
 }
 
 #[cfg(test)]
+mod state_tests {
+    use super::*;
+    use pipesnake_control::route::TeeOutlet;
+
+    /// Every number in `v` replaced by the longest JSON an f64 (24 characters) or a u64 (20)
+    /// can have.
+    fn longest(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Number(n) if n.is_f64() => {
+                *v = serde_json::json!(-1.234_567_890_123_456_7e-300)
+            }
+            serde_json::Value::Number(_) => *v = serde_json::json!(u64::MAX),
+            serde_json::Value::Array(a) => a.iter_mut().for_each(longest),
+            serde_json::Value::Object(o) => o.values_mut().for_each(longest),
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn the_largest_state_fits_a_record_of_the_slot() {
+        assert_eq!(
+            serde_json::to_string(&-1.234_567_890_123_456_7e-300)
+                .unwrap()
+                .len(),
+            24
+        );
+        // The largest fitting: a tee, every number at its longest.
+        let tee = Fitting::Tee {
+            outlet: TeeOutlet::Branch,
+            sweep_radius_m: 0.0,
+            branch_angle_rad: 0.0,
+            direction_rad: 0.0,
+            run_length_m: 0.0,
+        };
+        let mut fitting = serde_json::to_value(tee).unwrap();
+        longest(&mut fitting);
+        let fitting_bytes = serde_json::to_vec(&fitting).unwrap().len();
+        assert!(fitting_bytes <= FITTING_STATE_BYTES, "{fitting_bytes}");
+        let plan = Plan::default();
+        let mut state = serde_json::to_value(SavedStateRef {
+            route_end_s_m: 0.0,
+            segments: 0,
+            plan: &plan,
+            fittings: &[tee; MAX_SEGMENTS],
+        })
+        .unwrap();
+        longest(&mut state);
+        let bytes = serde_json::to_vec(&state).unwrap().len();
+        assert!(
+            bytes <= STATE_CAPACITY_BYTES,
+            "{bytes} > {STATE_CAPACITY_BYTES}"
+        );
+    }
+}
+
+#[cfg(test)]
 mod live_route_tests {
     use super::*;
     use pipesnake_types::scenario::Scenario;
@@ -925,7 +1006,11 @@ mod live_route_tests {
         let dir = std::env::temp_dir().join(format!("pipesnake-live-state-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("planner.state");
-        std::fs::write(&file, p.state_bytes(&moved).unwrap()).unwrap();
+        let mut slot =
+            pipesnake_runtime::slot::StateSlot::open(&file, STATE_CAPACITY_BYTES).unwrap();
+        let mut bytes = vec![];
+        p.encode_state(&moved, &mut bytes).unwrap();
+        slot.store(moved.header.tick, &bytes).unwrap();
         let resume = load_state(&file, &sc).expect("the state is for this route");
         assert_eq!(resume.fittings, sc.scenario.route.fittings[..2].to_vec());
         assert_eq!(resume.curve_version, 2);

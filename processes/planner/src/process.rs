@@ -1,12 +1,12 @@
 //! The planner process: the fixed-rate control tick. Each tick it takes the operator's route
 //! choices (a live route: a new curve version, published before the plan that uses it), the
 //! newest operator command and servo state, advances the scheduler, publishes the plan (and
-//! the curve and the route status to late subscribers), and saves its state for a restart.
+//! the curve and the route status to late subscribers), and stores its state for a restart.
 
-use crate::{load_state, robot_status, Planner, Servos};
+use crate::{load_state, robot_status, Planner, Servos, STATE_CAPACITY_BYTES};
 use iceoryx2::service::Service;
 use pipesnake_runtime::clock::Ticker;
-use pipesnake_runtime::saver::StateSaver;
+use pipesnake_runtime::slot::StateSlot;
 use pipesnake_runtime::{Context, Error, Process, Pub, Sub, Vitals};
 use pipesnake_types::codes::{HoldReason, ProcessKind, ProcessState, RouteVerdict};
 use pipesnake_types::messages::{
@@ -14,19 +14,16 @@ use pipesnake_types::messages::{
 };
 use std::path::Path;
 
-/// Saved state this far behind what the robot already did, in wall time, is still resumed from:
-/// the planner saves after it publishes, off the tick (its [`StateSaver`]), so a kill leaves the
-/// file a little behind — a tick or two, more while the writer thread waits for a CPU on a
-/// loaded machine (seen: 4 ticks, 10 ms, a simulator at 4x beside other runs on 2 cores). Wall
-/// time, because that lag is the writer's scheduling: on the robot (100 Hz, time scale 1) it is
-/// 3 ticks, 3 mm of head travel at 0.1 m/s. A file further behind (a disk that stalled or fails)
-/// is refused.
-pub const RESUME_TOLERANCE_NS: u64 = 30_000_000;
+/// How many ticks the saved state may be behind what the servos already applied: one. The
+/// planner stores its state into its slot ([`StateSlot`]) right after it publishes the plan, on
+/// the tick; a kill between the two leaves the state of the tick before, and the restarted
+/// planner sends that tick's plan again. Anything older was not kept (a slot that could not be
+/// opened, a file removed under it) and is refused.
+pub const RESUME_TOLERANCE_TICKS: u64 = 1;
 
-/// [`RESUME_TOLERANCE_NS`] in ticks of `wall_period_ns`, at least 2.
-pub fn resume_tolerance_ticks(wall_period_ns: u64) -> u64 {
-    RESUME_TOLERANCE_NS.div_ceil(wall_period_ns.max(1)).max(2)
-}
+/// How often the slot's file is checked to still be the one stored into, and a slot that could
+/// not be kept is opened again, ns of wall time.
+pub const SLOT_CHECK_PERIOD_NS: u64 = 1_000_000_000;
 
 /// The tick of the joint targets the servos last applied, from the newest servo state on the
 /// bus (its history; the servo loop publishes every 1.5 periods even while it holds): `None`
@@ -48,9 +45,10 @@ fn acted_tick<S: Service>(
 }
 
 /// A restarted planner resumes only from a state at least as new as what the robot already did
-/// (within `tolerance_ticks`: [`resume_tolerance_ticks`]). An older file (its writes failed: a full disk) or none at
-/// all would replan from an earlier body and jump it: refused, so the servos keep holding their
-/// safe state and the failure is named, instead of driving on a stale plan.
+/// (within `tolerance_ticks`: [`RESUME_TOLERANCE_TICKS`]). An older state (not kept: its slot
+/// could not be opened, its file was removed) or none at all would replan from an earlier body
+/// and jump it: refused, so the servos keep holding their safe state and the failure is named,
+/// instead of driving on a stale plan.
 pub fn check_resume(
     saved: Option<u64>,
     acted: Option<u64>,
@@ -67,7 +65,7 @@ pub fn check_resume(
         Some(t) if t + tolerance_ticks >= acted => Ok(()),
         Some(t) => Err(Error::Failed(format!(
             "the saved planner state ({file}) is at tick {t}, but the servos already applied tick {acted} \
-             (more than {tolerance_ticks} ticks later): resuming from it would move the body back; \
+             (more than {tolerance_ticks} tick(s) later): resuming from it would move the body back; \
              refusing (the servos hold their safe state)"
         ))),
         None => Err(Error::Failed(format!(
@@ -75,6 +73,12 @@ pub fn check_resume(
              starting the route over would move the body; refusing (the servos hold their safe state)"
         ))),
     }
+}
+
+/// The planner's state slot at `path` (none configured: `None`); the error names the file.
+fn open_slot(path: Option<&Path>) -> Result<Option<StateSlot>, String> {
+    path.map(|p| StateSlot::open(p, STATE_CAPACITY_BYTES))
+        .transpose()
 }
 
 /// The least wall-clock time servo state may be late before the robot counts as blind, ns.
@@ -100,13 +104,19 @@ pub struct PlannerProcess<S: Service> {
     /// Servo state older than this is blind: the operator's deadline, but never under
     /// [`MIN_SERVO_DEADLINE_NS`] of wall time.
     servo_deadline_ns: u64,
-    saver: Option<StateSaver>,
+    /// The state slot, `None` while it cannot be kept (or none is configured).
+    slot: Option<StateSlot>,
+    state_file: Option<std::path::PathBuf>,
+    /// The newest state's bytes (kept for their room).
+    state: Vec<u8>,
+    /// When the slot was last checked, ns.
+    slot_checked_ns: u64,
     last_op: Option<(OperatorCommand, u64)>,
     last_servo: Option<(ServoState, u64)>,
     last_plan: Plan,
     faults: u64,
-    /// The tick since which saving the state fails (as the saver last reported it).
-    state_failing: Option<u64>,
+    /// The tick since which the state is not kept, and why.
+    state_failing: Option<(u64, String)>,
     rate_hz: f64,
     scenario: String,
 }
@@ -115,6 +125,71 @@ impl<S: Service> PlannerProcess<S> {
     /// The newest plan published.
     pub fn last_plan(&self) -> &Plan {
         &self.last_plan
+    }
+}
+
+impl<S: Service> PlannerProcess<S> {
+    /// Stores the state after the plan `msg` into the slot. Once a second the slot's file is
+    /// checked to be still the one stored into, and a slot not kept is opened again. While the
+    /// state is not kept every tick is a fault (the run fails on it), said once per stretch.
+    fn keep_state(&mut self, msg: &Plan, now: u64) {
+        if self.state_file.is_none() {
+            return;
+        }
+        if now.saturating_sub(self.slot_checked_ns) >= SLOT_CHECK_PERIOD_NS {
+            self.slot_checked_ns = now;
+            if let Some(Err(e)) = self.slot.as_ref().map(StateSlot::check) {
+                self.slot = None;
+                self.not_kept(msg.header.tick, e);
+            }
+            if self.slot.is_none() {
+                match open_slot(self.state_file.as_deref()) {
+                    Ok(slot) => self.slot = slot,
+                    Err(e) => self.not_kept(msg.header.tick, e),
+                }
+            }
+        }
+        let stored = match &mut self.slot {
+            None => Err(None),
+            Some(slot) => self
+                .planner
+                .encode_state(msg, &mut self.state)
+                .map_err(|e| e.to_string())
+                .and_then(|()| slot.store(msg.header.tick, &self.state))
+                .map_err(Some),
+        };
+        match stored {
+            Ok(()) => {
+                if let Some((since, _)) = self.state_failing.take() {
+                    tracing::warn!(
+                        since,
+                        tick = msg.header.tick,
+                        "the planner state is kept again"
+                    );
+                }
+            }
+            Err(e) => {
+                self.faults += 1;
+                if let Some(e) = e {
+                    self.not_kept(msg.header.tick, e);
+                }
+            }
+        }
+    }
+
+    /// The state is not kept since `tick`, for `why`: said when that starts or changes.
+    fn not_kept(&mut self, tick: u64, why: String) {
+        match &mut self.state_failing {
+            Some((_, e)) if *e == why => {}
+            Some((_, e)) => {
+                tracing::error!(tick, "the planner state is not kept: {why}");
+                *e = why;
+            }
+            None => {
+                tracing::error!(tick, "the planner state is no longer kept: {why}");
+                self.state_failing = Some((tick, why));
+            }
+        }
     }
 }
 
@@ -141,7 +216,7 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
         check_resume(
             resume.as_ref().map(|r| r.plan.tick),
             acted,
-            resume_tolerance_ticks(c.wall_period_ns()),
+            RESUME_TOLERANCE_TICKS,
             c.planner.state_file.as_deref(),
         )?;
         if let Some(r) = &resume {
@@ -153,6 +228,14 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             );
         }
         let planner = Planner::new(c, &scenario, resume)?;
+        // Opened once the state was judged: a refused one stays as it was, for the operator.
+        let (slot, state_failing) = match open_slot(c.planner.state_file.as_deref()) {
+            Ok(slot) => (slot, None),
+            Err(e) => {
+                tracing::error!("the planner state will not be kept: {e}");
+                (None, Some((0, e)))
+            }
+        };
         let mut curves = ctx.ipc.publisher::<TargetCurve>()?;
         curves.send(&planner.curve_message())?;
         let mut route = ctx.ipc.publisher::<RouteStatus>()?;
@@ -171,12 +254,15 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
             servo_deadline_ns: c
                 .wall_ns(c.planner.operator_deadline_s)
                 .max(MIN_SERVO_DEADLINE_NS),
-            saver: StateSaver::configured(c.planner.state_file.as_deref())?,
+            slot,
+            state_file: c.planner.state_file.clone(),
+            state: Vec::with_capacity(STATE_CAPACITY_BYTES),
+            slot_checked_ns: pipesnake_types::monotonic_ns(),
             last_op: None,
             last_servo: None,
             last_plan: Plan::default(),
             faults: 0,
-            state_failing: None,
+            state_failing,
             rate_hz: c.rate_hz,
             scenario: scenario.scenario.name,
         })
@@ -254,37 +340,7 @@ impl<S: Service> Process<S> for PlannerProcess<S> {
         msg.deadline_ns = now;
         self.plans.send(&msg)?;
         self.curves.update_connections()?;
-        if let Some(saver) = &self.saver {
-            match self.planner.state_bytes(&msg) {
-                Ok(bytes) => saver.offer(msg.header.tick, bytes),
-                Err(e) => {
-                    self.faults += 1;
-                    tracing::error!(
-                        tick = msg.header.tick,
-                        "the planner state cannot be encoded: {e}"
-                    );
-                }
-            }
-            match saver.status().failing {
-                Some((since, e)) => {
-                    // Counted every tick (the run fails on it), said once per stretch.
-                    self.faults += 1;
-                    if self.state_failing.is_none() {
-                        tracing::error!(since, "the planner state is no longer saved: {e}");
-                    }
-                    self.state_failing = Some(since);
-                }
-                None => {
-                    if let Some(since) = self.state_failing.take() {
-                        tracing::warn!(
-                            since,
-                            tick = msg.header.tick,
-                            "the planner state is saved again"
-                        );
-                    }
-                }
-            }
-        }
+        self.keep_state(&msg, now);
         self.last_plan = msg;
         Ok(())
     }
@@ -322,22 +378,22 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_restart_resumes_from_a_file_a_few_ticks_behind_and_refuses_one_further() {
-        // 100 Hz on the robot: 3 ticks; a simulator at 4x: 12; a slow rate: never under 2.
-        assert_eq!(resume_tolerance_ticks(10_000_000), 3);
-        assert_eq!(resume_tolerance_ticks(2_500_000), 12);
-        assert_eq!(resume_tolerance_ticks(1_000_000_000), 2);
+    fn a_restart_resumes_from_the_tick_before_and_refuses_one_further() {
         let f = Some(Path::new("/var/lib/pipesnake/planner.state"));
-        assert!(check_resume(Some(100), None, 3, f).is_ok(), "a fresh start");
-        assert!(check_resume(Some(100), Some(103), 3, f).is_ok());
-        let e = check_resume(Some(100), Some(104), 3, f)
+        assert!(check_resume(Some(100), None, 1, f).is_ok(), "a fresh start");
+        assert!(check_resume(Some(100), Some(100), 1, f).is_ok());
+        assert!(
+            check_resume(Some(100), Some(101), 1, f).is_ok(),
+            "killed before the store"
+        );
+        let e = check_resume(Some(100), Some(102), 1, f)
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("tick 100") && e.contains("tick 104") && e.contains("more than 3 ticks"),
+            e.contains("tick 100") && e.contains("tick 102") && e.contains("more than 1 tick(s)"),
             "{e}"
         );
-        let e = check_resume(None, Some(5), 3, f).unwrap_err().to_string();
+        let e = check_resume(None, Some(5), 1, f).unwrap_err().to_string();
         assert!(e.contains("no usable saved planner state"), "{e}");
     }
 }
