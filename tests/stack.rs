@@ -323,10 +323,20 @@ fn case1_with_the_on_curve_fit() {
 
 /// Kills `binary` once the head is in the vertical pipe and checks the run still completes.
 fn kill_mid_run(binary: &str, name: &str) -> (std::path::PathBuf, serde_json::Value, Vec<Record>) {
+    kill_mid_run_after(binary, name, |_| {})
+}
+
+/// [`kill_mid_run`], doing `before_kill` with the run's directory first.
+fn kill_mid_run_after(
+    binary: &str,
+    name: &str,
+    before_kill: impl FnOnce(&std::path::Path),
+) -> (std::path::PathBuf, serde_json::Value, Vec<Record>) {
     let dir = temp_dir(name);
     let child = start_run(&scenario("case1"), &dir, SCALE);
     let prefix = prefix(&dir);
     wait_for_head(&prefix, 2.7, Duration::from_secs(120));
+    before_kill(&dir);
     let pid = pid_of(binary, &dir).unwrap_or_else(|| panic!("{binary} is not running"));
     kill(pid, libc::SIGKILL);
     let out = finish(child);
@@ -387,7 +397,27 @@ fn killed_kinematics_is_restarted_and_the_robot_holds_meanwhile() {
 
 #[test]
 fn killed_planner_resumes_where_it_was() {
-    let (_dir, _s, records) = kill_mid_run("pipesnake-planner", "kill-planner");
+    // Its state slot's file removed first (a cleaner, an operator): within its check period
+    // the planner makes it again and keeps its state there, so the restart still resumes.
+    let (_dir, _s, records) = kill_mid_run_after("pipesnake-planner", "kill-planner", |dir| {
+        let state = dir.join("planner.state");
+        std::fs::remove_file(&state).unwrap();
+        let t0 = std::time::Instant::now();
+        let stored = loop {
+            if let Ok(Some((tick, _))) = pipesnake_runtime::slot::load(&state) {
+                break tick;
+            }
+            assert!(
+                t0.elapsed() < Duration::from_secs(5),
+                "the state slot was not made again"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        // And it goes on storing there.
+        std::thread::sleep(Duration::from_millis(200));
+        let (later, _) = pipesnake_runtime::slot::load(&state).unwrap().unwrap();
+        assert!(later > stored, "stored at tick {stored}, then nothing more");
+    });
     let plans: Vec<Plan> = messages(&records, "plan");
     let max_step = 0.1 * 0.01 + 1e-9; // max head speed × dt
     let mut restarts = 0;
