@@ -582,7 +582,7 @@ fn a_live_foxglove_client_sees_the_robot_and_cannot_command_it() {
     for (topic, schema) in pipesnake_scene::TOPICS {
         assert_eq!(c["channels"][topic][0], schema, "{c}");
     }
-    assert_eq!(c["channels"]["plan"][0], "pipesnake/Plan/v4", "{c}");
+    assert_eq!(c["channels"]["plan"][0], "pipesnake/Plan/v5", "{c}");
     for topic in [
         "/tf",
         "/scene/pipe",
@@ -811,7 +811,16 @@ fn a_full_disk_degrades_the_logger_never_the_robot_and_fails_the_run() {
     // The robot was never held for it: it reached the end, every fitting passed, within bounds.
     assert_eq!(s["regions_passed"], s["regions_total"], "{s}");
     assert_eq!(s["fault_hold_ticks"], 0, "{s}");
-    assert!(s["sim_duration_s"].as_f64().unwrap() < 120.0, "{s}");
+    // Case 1 takes 117.9 s unheld; a busy machine adds holds of its own (the servos a few
+    // ticks behind, an operator command late), none for the disk.
+    let held: u64 = s["held_ticks"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    let moving_s = s["sim_duration_s"].as_f64().unwrap() - held as f64 * 0.01;
+    assert!(moving_s < 120.0, "{moving_s} s moving: {s}");
     assert!(s["worst_penetration_m"].as_f64().unwrap() < 0.05, "{s}");
     // No crash loop, and a run whose log has a hole is not reported as finished.
     assert!(

@@ -82,7 +82,7 @@ impl OperatorCommand {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/Plan/v4")]
+#[type_name("pipesnake/Plan/v5")]
 pub struct Plan {
     /// Header; `tick` is the control tick.
     pub header: Header,
@@ -98,10 +98,20 @@ pub struct Plan {
     pub length_m: [f64; MAX_MODULES],
     /// L̇_j over the last tick, m/s.
     pub length_rate_m_s: [f64; MAX_MODULES],
+    /// s_h − s_h of the tick before, m, exactly (the kinematics rebuild the last tick's body
+    /// from it bit for bit; `head_rate_m_s` is it over dt, rounded). Valid when `step_known`.
+    #[serde(default)]
+    pub head_step_m: f64,
+    /// L_j − L_j of the tick before, m. Valid when `step_known`.
+    #[serde(default)]
+    pub length_step_m: [f64; MAX_MODULES],
     /// Mode of each module (`Mode as u8`: 0 anti-slip, 1 extending, 2 normal, 3 contracting).
     pub mode: [u8; MAX_MODULES],
     /// Region each module is passing, 255 for none.
     pub region: [u8; MAX_MODULES],
+    /// Mode of each module at the tick before. Valid when `step_known`.
+    #[serde(default)]
+    pub mode_before: [u8; MAX_MODULES],
     /// Number of modules m.
     pub modules: u32,
     /// Transitions started so far.
@@ -128,8 +138,12 @@ pub struct Plan {
     /// 1 when the servos allowed moving at this tick: fresh state, most servos answering, none
     /// with torque off, out of the safe state, keeping up with the plan (the planner's input).
     pub robot_ready: u8,
+    /// 1: `head_step_m`, `length_step_m` and `mode_before` hold the tick before; 0 in a plan
+    /// logged before v5 (absent there), whose steps are the rates times dt.
+    #[serde(default)]
+    pub step_known: u8,
     /// Padding.
-    pub reserved: [u8; 6],
+    pub reserved: [u8; 5],
     /// `header.seq` of the operator command this tick used (0: none was fresh), so a replay can
     /// re-run the planner from the logged commands.
     pub operator_seq: u64,
@@ -254,6 +268,26 @@ impl Plan {
             mode[j] = Mode::from_u8(self.mode[j])
                 .ok_or_else(|| format!("plan.mode[{j}] = {}: not a mode", self.mode[j]))?;
         }
+        let step = match self.step_known {
+            0 => scheduler::Step::from_rates(self.head_rate_m_s, &self.length_rate_m_s, self.dt_s),
+            1 => {
+                let mut before = [Mode::AntiSlip; MAX_MODULES];
+                for j in 0..modules {
+                    before[j] = Mode::from_u8(self.mode_before[j]).ok_or_else(|| {
+                        format!(
+                            "plan.mode_before[{j}] = {}: not a mode",
+                            self.mode_before[j]
+                        )
+                    })?;
+                }
+                scheduler::Step {
+                    head_m: self.head_step_m,
+                    length_m: self.length_step_m,
+                    mode_before: Some(before),
+                }
+            }
+            k => return Err(format!("plan.step_known = {k}: expected 0 or 1")),
+        };
         Ok(scheduler::Plan {
             tick: self.header.tick,
             dt_s: self.dt_s,
@@ -271,6 +305,7 @@ impl Plan {
             },
             omega_add_rad_s: self.omega_add_rad_s,
             transitions: self.transitions,
+            step,
         })
     }
 
@@ -290,6 +325,20 @@ impl Plan {
         self.anchor = p.anchor as u8;
         self.omega_add_rad_s = p.omega_add_rad_s;
         self.transitions = p.transitions;
+        self.head_step_m = p.step.head_m;
+        self.length_step_m = p.step.length_m;
+        match p.step.mode_before {
+            Some(before) => {
+                for j in 0..MAX_MODULES {
+                    self.mode_before[j] = before[j] as u8;
+                }
+                self.step_known = 1;
+            }
+            None => {
+                self.mode_before = [0; MAX_MODULES];
+                self.step_known = 0;
+            }
+        }
     }
 }
 
@@ -812,7 +861,7 @@ impl RouteStatus {
 // Layout contract: a change here must bump the version in the type name.
 const _: () = assert!(core::mem::size_of::<Header>() == 32);
 const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 64);
-const _: () = assert!(core::mem::size_of::<Plan>() == 336);
+const _: () = assert!(core::mem::size_of::<Plan>() == 416);
 const _: () = assert!(core::mem::size_of::<PositionReport>() == 80);
 const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1312);
 const _: () = assert!(core::mem::size_of::<JointTargets>() == 472);
@@ -902,8 +951,16 @@ mod tests {
             anchor: Anchor::Rear,
             omega_add_rad_s: 0.3,
             transitions: 4,
+            step: scheduler::Step {
+                head_m: 0.0005,
+                length_m: [0.0; MAX_MODULES],
+                mode_before: Some([Mode::AntiSlip; MAX_MODULES]),
+            },
         };
         p.mode[1] = Mode::Contracting;
+        p.step.length_m[1] = -0.0002;
+        p.step.mode_before = Some(p.mode);
+        p.step.mode_before.as_mut().unwrap()[1] = Mode::Normal;
         let mut m = Plan::default();
         m.set_from_control(&p);
         assert_eq!(m.to_control().unwrap(), p);
@@ -911,6 +968,35 @@ mod tests {
         assert!(m.to_control().unwrap_err().contains("plan.mode[0]"));
         let json = serde_json::to_string(&m).unwrap();
         assert_eq!(serde_json::from_str::<Plan>(&json).unwrap(), m);
+        m.mode[0] = 0;
+        m.mode_before[2] = 7;
+        assert!(m.to_control().unwrap_err().contains("plan.mode_before[2]"));
+        m.step_known = 2;
+        assert!(m.to_control().unwrap_err().contains("plan.step_known = 2"));
+    }
+
+    #[test]
+    fn a_plan_logged_before_v5_has_its_steps_from_the_rates() {
+        // What a v4 plan's JSON lacks: the steps and the modes before.
+        let mut m = Plan {
+            modules: 5,
+            dt_s: 0.01,
+            head_s_m: 2.5,
+            head_rate_m_s: 0.05,
+            ..Default::default()
+        };
+        m.length_m = [0.24; MAX_MODULES];
+        m.length_rate_m_s[1] = -0.02;
+        let mut json: serde_json::Value = serde_json::to_value(m).unwrap();
+        for field in ["head_step_m", "length_step_m", "mode_before", "step_known"] {
+            json.as_object_mut().unwrap().remove(field).unwrap();
+        }
+        let v4: Plan = serde_json::from_value(json).unwrap();
+        assert_eq!(v4.step_known, 0);
+        let c = v4.to_control().unwrap();
+        assert_eq!(c.step.head_m, 0.05 * 0.01);
+        assert_eq!(c.step.length_m[1], -0.02 * 0.01);
+        assert_eq!(c.step.mode_before, None, "inferred by Plan::before");
     }
 }
 

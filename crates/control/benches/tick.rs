@@ -4,7 +4,9 @@
 //! the goal (p99 ≤ 2 µs) is stated in.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use pipesnake_control::joints::{joint_targets, on_curve_targets};
+use pipesnake_control::joints::{
+    joint_targets, on_curve_targets, on_curve_targets_reusing, LastFit,
+};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::{DesignedRoute, Route};
 use pipesnake_control::scheduler::{step, Mode, Operator, Plan, SchedulerParams};
@@ -47,17 +49,24 @@ fn bench_tick(c: &mut Criterion) {
         b.iter(|| on_curve_targets(&d.curve, 0.0, black_box(&plan), &robot))
     });
 
-    // Percentiles of single calls over a whole traverse's worth of states, for each fit.
-    for (name, on_curve) in [("paper fit", false), ("on-curve fit", true)] {
+    // Percentiles of single calls over a whole traverse's worth of states, for each fit: the
+    // on-curve fit as the kinematics runs it (the last tick's body kept, one fit a tick) and
+    // fitting both bodies (a tick after a skipped plan).
+    for (name, fit) in [
+        ("paper fit", 0),
+        ("on-curve fit", 1),
+        ("on-curve fit, both bodies fitted", 2),
+    ] {
         let mut samples = Vec::with_capacity(200_000);
         let mut state = plan;
+        let mut last = LastFit::default();
         for _ in 0..200_000 {
             let t0 = Instant::now();
             let next = step(&state, &op, &d.regions, &p);
-            let jt = if on_curve {
-                on_curve_targets(&d.curve, 0.0, &next, &robot)
-            } else {
-                joint_targets(&d.curve, &next, &robot)
+            let jt = match fit {
+                0 => joint_targets(&d.curve, &next, &robot),
+                1 => on_curve_targets_reusing(&d.curve, 0.0, &next, &robot, &mut last),
+                _ => on_curve_targets(&d.curve, 0.0, &next, &robot),
             };
             let dt = t0.elapsed();
             black_box(jt);

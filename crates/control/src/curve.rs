@@ -105,6 +105,20 @@ pub fn local_pose(kappa_p_per_m: f64, kappa_y_per_m: f64, u_m: f64) -> Pose {
     }
 }
 
+/// A point of a curve with the two directions of its frame the on-curve fit uses
+/// ([`Curve::point_at`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurvePoint {
+    /// c(s), m.
+    pub position_m: Vector3<f64>,
+    /// e_r(s), the tangent.
+    pub e_r: Vector3<f64>,
+    /// e_y(s).
+    pub e_y: Vector3<f64>,
+    /// κ_p of the piece at s (0 outside the curve), rad/m.
+    pub kappa_p_per_m: f64,
+}
+
 /// A target curve: an origin pose and up to [`MAX_SEGMENTS`] constant-curvature pieces.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Curve {
@@ -267,6 +281,50 @@ impl Curve {
         }
     }
 
+    /// Position c(s), e_r(s), e_y(s) and κ_p at `s`: [`Curve::pose_and_kappa_p_at`] without
+    /// the whole frame (the on-curve fit's solver needs only these; Rodrigues' formula applied
+    /// to the two unit vectors costs a third of building and composing the rotation).
+    pub fn point_at(&self, s: f64) -> CurvePoint {
+        let (k, u, curved) = if s < 0.0 {
+            (0, s, false)
+        } else {
+            match self.locate(s) {
+                Some(k) => (k, s - self.start_s[k], self.segments[k].is_curved()),
+                None => (self.count, s - self.length_m(), false),
+            }
+        };
+        let start = &self.pose[k];
+        let r = start.rotation.matrix();
+        if !curved {
+            let e_r = r.column(0).into_owned();
+            return CurvePoint {
+                position_m: start.position_m + e_r * u,
+                e_r,
+                e_y: r.column(2).into_owned(),
+                kappa_p_per_m: 0.0,
+            };
+        }
+        let seg = &self.segments[k];
+        // local_pose's construction: axis a = (0, κ_p, κ_y)/κ, angle θ = κu; in the piece's
+        // start frame e_x turns to e_x + sin θ a×e_x + (1 − cos θ) a×(a×e_x), and e_z likewise.
+        let w = Vector3::new(0.0, seg.kappa_p_per_m, seg.kappa_y_per_m);
+        let kappa = w.norm();
+        let a = w / kappa;
+        let (sin, cos) = (kappa * u).sin_cos();
+        let (ex, ez) = (Vector3::x(), Vector3::z());
+        let (a_x, a_z) = (a.cross(&ex), a.cross(&ez));
+        let (a_a_x, a_a_z) = (a.cross(&a_x), a.cross(&a_z));
+        let local_p = ex * u + a_x * ((1.0 - cos) / kappa) + a_a_x * (u - sin / kappa);
+        let local_r = ex + a_x * sin + a_a_x * (1.0 - cos);
+        let local_y = ez + a_z * sin + a_a_z * (1.0 - cos);
+        CurvePoint {
+            position_m: start.position_m + r * local_p,
+            e_r: r * local_r,
+            e_y: r * local_y,
+            kappa_p_per_m: seg.kappa_p_per_m,
+        }
+    }
+
     /// Position c(s) and frame (e_r, e_p, e_y) at `s`, exact.
     pub fn pose_at(&self, s: f64) -> Pose {
         if s < 0.0 {
@@ -333,6 +391,43 @@ mod tests {
             ],
         )
         .unwrap()
+    }
+
+    #[test]
+    fn point_at_is_the_pose_s_position_tangent_and_up() {
+        // Pieces bending about e_p, e_y and both, and the straight extensions at either end.
+        let c = Curve::new(
+            Pose::identity(),
+            &[
+                Segment::straight(0.5),
+                Segment {
+                    length_m: 0.3,
+                    kappa_p_per_m: -4.0,
+                    kappa_y_per_m: 0.0,
+                },
+                Segment {
+                    length_m: 0.4,
+                    kappa_p_per_m: 0.0,
+                    kappa_y_per_m: 3.0,
+                },
+                Segment {
+                    length_m: 0.2,
+                    kappa_p_per_m: 2.5,
+                    kappa_y_per_m: -1.5,
+                },
+                Segment::straight(0.3),
+            ],
+        )
+        .unwrap();
+        for i in 0..=400 {
+            let s = -0.3 + 2.3 * i as f64 / 400.0;
+            let (pose, kappa_p) = c.pose_and_kappa_p_at(s);
+            let pt = c.point_at(s);
+            assert_relative_eq!(pt.position_m, pose.position_m, epsilon = 1e-14);
+            assert_relative_eq!(pt.e_r, pose.rotation * Vector3::x(), epsilon = 1e-14);
+            assert_relative_eq!(pt.e_y, pose.rotation * Vector3::z(), epsilon = 1e-14);
+            assert_eq!(pt.kappa_p_per_m, kappa_p, "at s = {s}");
+        }
     }
 
     #[test]

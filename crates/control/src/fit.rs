@@ -97,6 +97,18 @@ pub struct FittedBody {
 }
 
 impl FittedBody {
+    /// No body: no units, every angle and arc 0.
+    pub const EMPTY: FittedBody = FittedBody {
+        units: 0,
+        yaw_rad: [0.0; MAX_UNITS],
+        pitch_rad: [0.0; MAX_UNITS],
+        axle_s_m: [0.0; MAX_UNITS],
+        wheel_link: [Rotation::from_matrix_unchecked(Matrix3::new(
+            1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0,
+        )); MAX_UNITS],
+        head_s_m: 0.0,
+    };
+
     /// (front, rear) arc of each of `modules` modules, for [`crate::scheduler::step_with`].
     pub fn module_ends(&self, modules: usize) -> crate::scheduler::ModuleEnds {
         let mut ends = [(0.0, 0.0); crate::MAX_MODULES];
@@ -114,7 +126,28 @@ struct ContactLine<'a> {
     offset_m: f64,
 }
 
+/// A point of the contact line: P(s), dP/ds, and the curve's e_r and e_y there.
+#[derive(Clone, Copy)]
+struct LinePoint {
+    p: Vector3<f64>,
+    dp: Vector3<f64>,
+    e_r: Vector3<f64>,
+    e_y: Vector3<f64>,
+}
+
 impl ContactLine<'_> {
+    /// P(s) and dP/ds without the whole frame (the solver's evaluation).
+    fn at(&self, s: f64) -> LinePoint {
+        let c = self.curve.point_at(s);
+        LinePoint {
+            p: c.position_m - c.e_y * self.offset_m,
+            dp: c.e_r * (1.0 - self.offset_m * c.kappa_p_per_m),
+            e_r: c.e_r,
+            e_y: c.e_y,
+        }
+    }
+
+    /// P(s), dP/ds and the curve's frame at s.
     fn point(&self, s: f64) -> (Vector3<f64>, Vector3<f64>, Rotation) {
         let (pose, kp) = self.curve.pose_and_kappa_p_at(s);
         let r = pose.rotation;
@@ -138,18 +171,6 @@ struct Turn {
     rad: f64,
     cos: f64,
     sin: f64,
-}
-
-impl Turn {
-    /// The angle of the direction (x, z) in the x–z plane, without trigonometry for cos and sin.
-    fn of(x: f64, z: f64) -> Turn {
-        let r = (x * x + z * z).sqrt();
-        Turn {
-            rad: z.atan2(x),
-            cos: x / r,
-            sin: z / r,
-        }
-    }
 }
 
 /// Solves h(s) = 0 for s in [lo, hi], where h(lo) < 0 < h(hi), from `guess`, by Newton's
@@ -231,7 +252,7 @@ fn reach_step(
         from_s + 0.5 * chord,
         from_s + 2.0 * chord,
         |s| {
-            let (p, dp, _) = line.point(s);
+            let LinePoint { p, dp, .. } = line.at(s);
             let u = gt * (p - a);
             let du = gt * dp;
             let e = u.norm_squared() - c0;
@@ -250,12 +271,15 @@ fn reach_step(
         cos: cos / r,
         sin: sin / r,
     };
-    let q = Vector3::new(l + w.x * phi.cos + w.y * phi.sin, 0.0, w.z);
-    let (uq, qq) = (Turn::of(u.x, u.z), Turn::of(q.x, q.z));
+    // ψ: the angle from q to u about e_p, from the two directions' dot and cross products in
+    // the x–z plane (one atan2).
+    let (qx, qz) = (l + w.x * phi.cos + w.y * phi.sin, w.z);
+    let (cos, sin) = (u.x * qx + u.z * qz, u.z * qx - u.x * qz);
+    let r = (cos * cos + sin * sin).sqrt();
     let psi = Turn {
-        rad: uq.rad - qq.rad,
-        cos: uq.cos * qq.cos + uq.sin * qq.sin,
-        sin: uq.sin * qq.cos - uq.cos * qq.sin,
+        rad: sin.atan2(cos),
+        cos: cos / r,
+        sin: sin / r,
     };
     Step { s, psi, phi }
 }
@@ -339,10 +363,11 @@ fn fold_step(
             0.0
         } else {
             let s_mean = 0.5 * (from_s + step.s);
-            let (p, dp, _) = line.point(s_mean);
+            let LinePoint { p, dp, .. } = line.at(s_mean);
             let s_foot = s_mean + (middle - p).dot(&dp) / dp.norm_squared();
-            let (p, _, frame) = line.point(s_foot);
-            (frame.inverse() * (middle - p)).y
+            // The e_p component of M − P(s_foot) (e_p = e_y × e_r).
+            let foot = line.at(s_foot);
+            (middle - foot.p).dot(&foot.e_y.cross(&foot.e_r))
         };
         let fs = FoldStep {
             step,
@@ -447,6 +472,19 @@ pub fn fit_on_curve(
     plan: &Plan,
     robot: &RobotParams,
 ) -> FittedBody {
+    let mut out = FittedBody::EMPTY;
+    fit_on_curve_into(curve, contact_offset_m, plan, robot, &mut out);
+    out
+}
+
+/// [`fit_on_curve`] into `out` (all of it is written: what it held before makes no difference).
+pub fn fit_on_curve_into(
+    curve: &Curve,
+    contact_offset_m: f64,
+    plan: &Plan,
+    robot: &RobotParams,
+    out: &mut FittedBody,
+) {
     let l = robot.link_length_m;
     let m = plan.modules;
     let n = 2 * m + 1;
@@ -454,13 +492,9 @@ pub fn fit_on_curve(
         curve,
         offset_m: contact_offset_m,
     };
-    let mut out = FittedBody {
+    *out = FittedBody {
         units: n,
-        yaw_rad: [0.0; MAX_UNITS],
-        pitch_rad: [0.0; MAX_UNITS],
-        axle_s_m: [0.0; MAX_UNITS],
-        wheel_link: [Rotation::identity(); MAX_UNITS],
-        head_s_m: 0.0,
+        ..FittedBody::EMPTY
     };
     // On a curve in one plane the walk stays in it (every turn is about the one e_p): the middle
     // axles of folded modules are across the diameter with φ_f = 0, F6 needs no evaluating.
@@ -528,7 +562,6 @@ pub fn fit_on_curve(
     out.yaw_rad[0] = step.phi.rad;
     out.wheel_link[0] = g * ry_neg(step.psi.cos, step.psi.sin);
     out.head_s_m = step.s;
-    out
 }
 
 /// What the scheduler needs to know of the fit: the curve it walks and the contact offset.

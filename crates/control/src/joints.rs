@@ -40,11 +40,11 @@
 //! body moved between the previous targets and these ones; Ψ̇ is the exact difference
 //! (Ψ(L) − Ψ(L − L̇ dt)) / dt, finite even where dΨ/dL is not (L → 4l).
 
-use crate::curve::{Curve, Vector3};
-use crate::fit::{fit_on_curve, Fit};
+use crate::curve::{Curve, Pose, Segment, Vector3};
+use crate::fit::{fit_on_curve, fit_on_curve_into, Fit, FittedBody};
 use crate::robot::RobotParams;
 use crate::scheduler::{Mode, Plan};
-use crate::MAX_UNITS;
+use crate::{MAX_MODULES, MAX_SEGMENTS, MAX_UNITS};
 
 /// Joint and wheel targets for one tick. Zero-based indices as in the crate docs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -222,31 +222,27 @@ pub fn targets(
     }
 }
 
-/// The plan one tick earlier, from its backward differences. The modes are this tick's except
-/// where the differences show a switch between the folded and the curve-following model: a
-/// normal module still changing length has just finished extending, a contracting module whose
-/// length was 4l has just started.
-fn previous_tick(plan: &Plan, link_length_m: f64) -> Plan {
-    let mut prev = *plan;
-    prev.head_s_m -= plan.head_rate_m_s * plan.dt_s;
-    for j in 0..plan.modules {
-        let rate = plan.length_rate_m_s[j];
-        prev.length_m[j] -= rate * plan.dt_s;
-        if plan.mode[j] == Mode::Normal && rate != 0.0 {
-            prev.mode[j] = Mode::Extending;
-        }
-        if plan.mode[j] == Mode::Contracting && prev.length_m[j] >= 4.0 * link_length_m {
-            prev.mode[j] = Mode::Normal;
-        }
+/// [`targets`], keeping the on-curve fit's last body in `last` for the next tick
+/// ([`on_curve_targets_reusing`]; the paper's fit keeps nothing). The same bits as [`targets`].
+pub fn targets_reusing(
+    fit: Fit,
+    curve: &Curve,
+    contact_offset_m: f64,
+    plan: &Plan,
+    robot: &RobotParams,
+    last: &mut LastFit,
+) -> JointTargets {
+    match fit {
+        Fit::Paper => joint_targets(curve, plan, robot),
+        Fit::OnCurve => on_curve_targets_reusing(curve, contact_offset_m, plan, robot, last),
     }
-    prev
 }
 
 /// Joint angles by the on-curve fit ([`crate::fit`]) and wheel speeds by the rolling condition
-/// of the module docs with v and Ω_link from the fitted bodies of this tick and the last one:
-/// v is the rate of the wheel's foot along the contact line (arc of the line, which is
-/// (1 − d·κ_p) times the curve's arc), Ω_link the rotation rate, about the axle, of the link
-/// that carries the wheel.
+/// of the module docs with v and Ω_link from the fitted bodies of this tick and the last one
+/// ([`Plan::before`]): v is the rate of the wheel's foot along the contact line (arc of the
+/// line, which is (1 − d·κ_p) times the curve's arc), Ω_link the rotation rate, about the axle,
+/// of the link that carries the wheel.
 pub fn on_curve_targets(
     curve: &Curve,
     contact_offset_m: f64,
@@ -257,9 +253,176 @@ pub fn on_curve_targets(
     let before = fit_on_curve(
         curve,
         contact_offset_m,
-        &previous_tick(plan, robot.link_length_m),
+        &plan.before(robot.link_length_m),
         robot,
     );
+    rolling_targets(curve, contact_offset_m, plan, robot, &now, &before)
+}
+
+/// [`on_curve_targets`], taking the last tick's body from `last` when `last` fitted exactly that
+/// body (the tick before, on the same curve: the kinematics' every tick but the first and one
+/// after a skipped plan), and keeping this tick's there for the next. Half the work; the same
+/// bits as [`on_curve_targets`] whether the body is taken or fitted (a fit is a pure function of
+/// what [`LastFit`] compares, bit for bit).
+pub fn on_curve_targets_reusing(
+    curve: &Curve,
+    contact_offset_m: f64,
+    plan: &Plan,
+    robot: &RobotParams,
+    last: &mut LastFit,
+) -> JointTargets {
+    let prev = plan.before(robot.link_length_m);
+    let (same_curve, same_body) = last.compare(curve, contact_offset_m, &prev, robot);
+    // The two bodies: the last one (taken, or fitted here for `prev`) and this tick's, written
+    // into the other slot.
+    let k = last.newest;
+    let [b0, b1] = &mut last.bodies;
+    let (before, now) = if k == 0 { (b0, b1) } else { (b1, b0) };
+    if same_curve && same_body {
+        last.reused += 1;
+    } else {
+        fit_on_curve_into(curve, contact_offset_m, &prev, robot, before);
+    }
+    fit_on_curve_into(curve, contact_offset_m, plan, robot, now);
+    let out = rolling_targets(curve, contact_offset_m, plan, robot, now, before);
+    last.newest = 1 - k;
+    last.keep(curve, contact_offset_m, plan, robot, same_curve);
+    out
+}
+
+/// The body the on-curve fit last put out and everything it was a function of (the curve's
+/// origin and pieces, the contact offset, the link length, the plan's modules, s_h, L_j and
+/// modes), compared bit for bit ([`on_curve_targets_reusing`]).
+#[derive(Debug, Clone)]
+pub struct LastFit {
+    input: Option<FitInput>,
+    /// The last body (`bodies[newest]`) and room for the next.
+    bodies: [FittedBody; 2],
+    newest: usize,
+    /// Ticks whose last body was taken from here, not fitted again.
+    pub reused: u64,
+}
+
+impl Default for LastFit {
+    fn default() -> Self {
+        LastFit {
+            input: None,
+            bodies: [FittedBody::EMPTY; 2],
+            newest: 0,
+            reused: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct FitInput {
+    origin: Pose,
+    count: usize,
+    segments: [Segment; MAX_SEGMENTS],
+    offset_m: f64,
+    link_length_m: f64,
+    modules: usize,
+    head_s_m: f64,
+    length_m: [f64; MAX_MODULES],
+    mode: [Mode; MAX_MODULES],
+}
+
+/// Bit for bit: 0.0 and −0.0 differ, as they may in what a fit computes from them.
+fn same(a: f64, b: f64) -> bool {
+    a.to_bits() == b.to_bits()
+}
+
+impl LastFit {
+    /// Whether the last body was fitted on this curve, offset and link length, and whether for
+    /// this plan's body.
+    fn compare(
+        &self,
+        curve: &Curve,
+        offset_m: f64,
+        plan: &Plan,
+        robot: &RobotParams,
+    ) -> (bool, bool) {
+        let Some(i) = &self.input else {
+            return (false, false);
+        };
+        let origin = curve.origin();
+        let segs = curve.segments();
+        let same_curve = same(i.offset_m, offset_m)
+            && same(i.link_length_m, robot.link_length_m)
+            && i.count == segs.len()
+            && i.segments[..i.count].iter().zip(segs).all(|(a, b)| {
+                same(a.length_m, b.length_m)
+                    && same(a.kappa_p_per_m, b.kappa_p_per_m)
+                    && same(a.kappa_y_per_m, b.kappa_y_per_m)
+            })
+            && i.origin
+                .position_m
+                .iter()
+                .zip(origin.position_m.iter())
+                .chain(
+                    i.origin
+                        .rotation
+                        .matrix()
+                        .iter()
+                        .zip(origin.rotation.matrix().iter()),
+                )
+                .all(|(a, b)| same(*a, *b));
+        let m = plan.modules;
+        let same_body = i.modules == m
+            && same(i.head_s_m, plan.head_s_m)
+            && i.mode[..m] == plan.mode[..m]
+            && i.length_m[..m]
+                .iter()
+                .zip(&plan.length_m[..m])
+                .all(|(a, b)| same(*a, *b));
+        (same_curve, same_body)
+    }
+
+    /// Notes what the newest body was fitted from (the curve's part only when it changed).
+    fn keep(
+        &mut self,
+        curve: &Curve,
+        offset_m: f64,
+        plan: &Plan,
+        robot: &RobotParams,
+        same_curve: bool,
+    ) {
+        let i = match (&mut self.input, same_curve) {
+            (Some(i), true) => i,
+            (input, _) => {
+                let segs = curve.segments();
+                let mut segments = [Segment::default(); MAX_SEGMENTS];
+                segments[..segs.len()].copy_from_slice(segs);
+                input.insert(FitInput {
+                    origin: curve.origin(),
+                    count: segs.len(),
+                    segments,
+                    offset_m,
+                    link_length_m: robot.link_length_m,
+                    modules: 0,
+                    head_s_m: 0.0,
+                    length_m: [0.0; MAX_MODULES],
+                    mode: [Mode::AntiSlip; MAX_MODULES],
+                })
+            }
+        };
+        i.modules = plan.modules;
+        i.head_s_m = plan.head_s_m;
+        i.length_m = plan.length_m;
+        i.mode = plan.mode;
+    }
+}
+
+/// Wheel speeds by the rolling condition from the bodies `now` and `before`, the joint angles
+/// `now`'s (see [`on_curve_targets`]).
+fn rolling_targets(
+    curve: &Curve,
+    contact_offset_m: f64,
+    plan: &Plan,
+    robot: &RobotParams,
+    now: &FittedBody,
+    before: &FittedBody,
+) -> JointTargets {
     let n = now.units;
     let mut out = JointTargets {
         units: n,
@@ -275,7 +438,12 @@ pub fn on_curve_targets(
         let j = (a + 1) / 2 - 1;
         let folded_middle = a % 2 == 1 && plan.mode[j] != Mode::Normal;
         let (s0, s1) = (before.axle_s_m[a], now.axle_s_m[a]);
-        let along_line = (s1 - s0) - contact_offset_m * curve.integral(s0, s1).0;
+        // (With no offset the term is 0: the look-ups are skipped, the bits the same.)
+        let along_line = if contact_offset_m == 0.0 {
+            s1 - s0
+        } else {
+            (s1 - s0) - contact_offset_m * curve.integral(s0, s1).0
+        };
         let v = along_line / dt;
         // The link's turn about the axle: the signed angle between its directions at the two
         // ticks, about the axle (exact for a turn about the axle, its projection otherwise).

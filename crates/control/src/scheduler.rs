@@ -208,6 +208,50 @@ pub struct Plan {
     pub omega_add_rad_s: f64,
     /// Transitions started since the start.
     pub transitions: u32,
+    /// The tick before, exactly: s_h, L_j and the modes this plan was stepped from, as the
+    /// differences s_h − s_h,before and L_j − L_j,before and the modes (at the start, this
+    /// plan's own: no motion). `head_rate_m_s` is the same step over dt_s, rounded; from these
+    /// the fits' backward differences rebuild the last tick's body bit for bit, and the
+    /// kinematics can reuse the fit it computed then ([`Plan::before`]).
+    pub step: Step,
+}
+
+/// The differences of a plan from the plan of the tick before ([`Plan::step`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// s_h − s_h of the tick before, m (exact: two close arcs' difference is, by Sterbenz's
+    /// lemma).
+    pub head_m: f64,
+    /// L_j − L_j of the tick before, m.
+    pub length_m: [f64; MAX_MODULES],
+    /// Modes of the tick before; `None` for a plan that did not carry them (logged before
+    /// `pipesnake/Plan/v5`): [`Plan::before`] then infers them from the rates.
+    pub mode_before: Option<[Mode; MAX_MODULES]>,
+}
+
+impl Step {
+    /// No motion from a plan whose modes were `mode`.
+    pub fn none(mode: [Mode; MAX_MODULES]) -> Step {
+        Step {
+            head_m: 0.0,
+            length_m: [0.0; MAX_MODULES],
+            mode_before: Some(mode),
+        }
+    }
+
+    /// The step a plan of rates only implies (one logged before `pipesnake/Plan/v5`): each rate
+    /// times dt, the modes inferred (as the kinematics of then did, bit for bit).
+    pub fn from_rates(head_rate_m_s: f64, length_rate_m_s: &[f64; MAX_MODULES], dt_s: f64) -> Step {
+        let mut length_m = [0.0; MAX_MODULES];
+        for (d, rate) in length_m.iter_mut().zip(length_rate_m_s) {
+            *d = rate * dt_s;
+        }
+        Step {
+            head_m: head_rate_m_s * dt_s,
+            length_m,
+            mode_before: None,
+        }
+    }
 }
 
 /// Arc positions and rates of the simplified model's joints.
@@ -254,6 +298,7 @@ impl Plan {
             anchor: Anchor::Front,
             omega_add_rad_s: 0.0,
             transitions: 0,
+            step: Step::none([Mode::AntiSlip; MAX_MODULES]),
         };
         for j in params.modules..MAX_MODULES {
             plan.length_m[j] = 0.0;
@@ -291,6 +336,38 @@ impl Plan {
     /// Arc of the tail end, m.
     pub fn tail_s_m(&self, link_length_m: f64) -> f64 {
         self.module_ends(self.modules - 1, link_length_m).1
+    }
+
+    /// The plan of the tick before, as far as the body's shape goes: s_h, L_j and the modes
+    /// taken back by [`Plan::step`] (exactly: the arcs' differences are exact, so
+    /// s_h − (s_h − s_h,before) is s_h,before bit for bit); the other fields are this plan's.
+    ///
+    /// Without the modes ([`Step::from_rates`]) they are this tick's, except where the rates
+    /// show a switch between the folded and the curve-following model: a normal module still
+    /// changing length has just finished extending, a contracting module whose length was 4l
+    /// has just started.
+    pub fn before(&self, link_length_m: f64) -> Plan {
+        let mut prev = *self;
+        prev.head_s_m -= self.step.head_m;
+        for j in 0..self.modules {
+            prev.length_m[j] -= self.step.length_m[j];
+        }
+        match self.step.mode_before {
+            Some(mode) => prev.mode = mode,
+            None => {
+                for j in 0..self.modules {
+                    let rate = self.length_rate_m_s[j];
+                    if self.mode[j] == Mode::Normal && rate != 0.0 {
+                        prev.mode[j] = Mode::Extending;
+                    }
+                    if self.mode[j] == Mode::Contracting && prev.length_m[j] >= 4.0 * link_length_m
+                    {
+                        prev.mode[j] = Mode::Normal;
+                    }
+                }
+            }
+        }
+        prev
     }
 
     /// The module in transition, if any.
@@ -354,6 +431,23 @@ pub fn step(plan: &Plan, op: &Operator, regions: &Regions, p: &SchedulerParams) 
 /// that is longer than the curve, centre mode at the outer wall, leaves a module in the bend
 /// after the plan's arcs have left it).
 pub fn step_with(
+    plan: &Plan,
+    op: &Operator,
+    regions: &Regions,
+    p: &SchedulerParams,
+    fitted: Option<&ModuleEnds>,
+) -> Plan {
+    let mut next = advance(plan, op, regions, p, fitted);
+    next.step.head_m = next.head_s_m - plan.head_s_m;
+    for j in 0..MAX_MODULES {
+        next.step.length_m[j] = next.length_m[j] - plan.length_m[j];
+    }
+    next.step.mode_before = Some(plan.mode);
+    next
+}
+
+/// [`step_with`] but for [`Plan::step`].
+fn advance(
     plan: &Plan,
     op: &Operator,
     regions: &Regions,

@@ -54,13 +54,18 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
     };
     let mut checksum = 0.0;
     let mut seen = [false; 4];
+    let mut last = pipesnake_control::joints::LastFit::default();
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     COUNTED.with(|c| c.set(true));
     for _ in 0..12_000 {
         plan = step(&plan, &op, &d.regions, &p);
         let jt = joint_targets(&d.curve, &plan, &robot);
         let on = pipesnake_control::joints::on_curve_targets(&d.curve, 0.0, &plan, &robot);
+        let kept = pipesnake_control::joints::on_curve_targets_reusing(
+            &d.curve, 0.0, &plan, &robot, &mut last,
+        );
         checksum += jt.pitch_rad[3] + jt.wheel_rad_s[4] + on.pitch_rad[3] + on.wheel_rad_s[4];
+        checksum += kept.wheel_rad_s[4];
         for m in &plan.mode[..5] {
             seen[*m as usize] = true;
         }
@@ -70,5 +75,10 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
     assert!(checksum.is_finite());
     assert_eq!(seen, [true; 4], "the loop must pass through every mode");
     assert_eq!(after - before, 0, "allocations on the per-tick path");
+    assert_eq!(
+        last.reused,
+        12_000 - 1,
+        "the kinematics' path was the one measured"
+    );
     assert_eq!(plan.mode[..5], [Mode::AntiSlip; 5]);
 }

@@ -11,7 +11,7 @@ pub mod process;
 
 use pipesnake_control::curve::Curve;
 use pipesnake_control::fit::Fit;
-use pipesnake_control::joints::targets;
+use pipesnake_control::joints::{targets_reusing, LastFit};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_types::messages::{JointTargets, Plan, TargetCurve};
 
@@ -39,6 +39,10 @@ pub struct Kinematics {
     curve: Option<(u32, Curve, f64)>,
     /// The curve before it.
     previous: Option<(u32, Curve, f64)>,
+    /// The on-curve fit's body of the last plan, the next plan's body before
+    /// ([`pipesnake_control::joints::on_curve_targets_reusing`]: it halves the tick's work and
+    /// changes no bit of its output).
+    last_fit: LastFit,
 }
 
 impl Kinematics {
@@ -49,6 +53,7 @@ impl Kinematics {
             fit,
             curve: None,
             previous: None,
+            last_fit: LastFit::default(),
         }
     }
 
@@ -68,13 +73,19 @@ impl Kinematics {
         Ok(())
     }
 
+    /// Ticks whose last body was taken from the fit of the plan before, not fitted again.
+    pub fn reused_fits(&self) -> u64 {
+        self.last_fit.reused
+    }
+
     /// The version of the curve in use.
     pub fn curve_version(&self) -> Option<u32> {
         self.curve.as_ref().map(|c| c.0)
     }
 
-    /// Joint targets for `plan` (eqs. 3–8): the hot path, no allocation.
-    pub fn targets(&self, plan: &Plan) -> Result<JointTargets, Skip> {
+    /// Joint targets for `plan` (eqs. 3–8): the hot path, no allocation. A pure function of
+    /// the plan and the curve it names (what it keeps of the last plan only saves work).
+    pub fn targets(&mut self, plan: &Plan) -> Result<JointTargets, Skip> {
         let Some((newest, ..)) = &self.curve else {
             return Err(Skip::NoCurve);
         };
@@ -89,7 +100,14 @@ impl Kinematics {
             });
         };
         let p = plan.to_control().map_err(Skip::BadPlan)?;
-        let jt = targets(self.fit, curve, *offset, &p, &self.robot);
+        let jt = targets_reusing(
+            self.fit,
+            curve,
+            *offset,
+            &p,
+            &self.robot,
+            &mut self.last_fit,
+        );
         let mut out = JointTargets::default();
         out.set_from_control(&jt);
         out.header.tick = plan.header.tick;
@@ -151,6 +169,41 @@ mod tests {
             on_curve_targets(&d.curve, 0.0, &p, &robot),
         );
         assert!((0..10).any(|u| (a.pitch_rad[u] - b.pitch_rad[u]).abs() > 1e-3));
+    }
+
+    #[test]
+    fn consecutive_plans_fit_the_body_once_and_give_the_same_bits() {
+        let robot = RobotParams::default();
+        let (plan, curve, d) = in_the_bend();
+        let p0 = plan.to_control().unwrap();
+        let params = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
+        let op = Operator {
+            head_speed_m_s: 0.05,
+            omega_add_rad_s: 0.0,
+        };
+        let p1 = step(&p0, &op, &d.regions, &params);
+        let mut next = plan;
+        next.set_from_control(&p1);
+        let mut kin = Kinematics::new(robot, Fit::OnCurve);
+        kin.set_curve(&curve).unwrap();
+        kin.targets(&plan).unwrap();
+        assert_eq!(kin.reused_fits(), 0);
+        let got = kin.targets(&next).unwrap();
+        assert_eq!(
+            kin.reused_fits(),
+            1,
+            "the body of the plan before was fitted again"
+        );
+        let mut want = JointTargets::default();
+        want.set_from_control(&on_curve_targets(&d.curve, 0.0, &p1, &robot));
+        assert_eq!(
+            got.wheel_rad_s.map(f64::to_bits),
+            want.wheel_rad_s.map(f64::to_bits)
+        );
+        assert_eq!(
+            got.pitch_rad.map(f64::to_bits),
+            want.pitch_rad.map(f64::to_bits)
+        );
     }
 
     #[test]

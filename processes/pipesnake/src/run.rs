@@ -143,6 +143,9 @@ pub struct Summary {
     /// Ticks the planner held because the robot was blind (servo state late, most servos
     /// stale) or a servo had shut itself down: any fails the run.
     pub fault_hold_ticks: u64,
+    /// Ticks the planner held the robot still, by reason (`HoldReason` names; the faults among
+    /// them are `fault_hold_ticks` too): where a run's simulated time went besides the route.
+    pub held_ticks: std::collections::BTreeMap<&'static str, u64>,
     /// Faults each process counted (its newest `Health`), by process name.
     pub faults: HashMap<String, u64>,
     /// Process restarts by unit.
@@ -355,6 +358,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         worst_slip_m_s: 0.0,
         safe_state_ticks: 0,
         fault_hold_ticks: 0,
+        held_ticks: Default::default(),
         faults: HashMap::new(),
         restarts: HashMap::new(),
         log: log.clone(),
@@ -407,6 +411,11 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         }
         let mut first_fault = None;
         plans.drain(|p| {
+            match HoldReason::try_from(p.hold) {
+                Ok(HoldReason::None) => {}
+                Ok(h) => *s.held_ticks.entry(h.name()).or_default() += 1,
+                Err(_) => *s.held_ticks.entry("unknown").or_default() += 1,
+            }
             if let Ok(h @ (HoldReason::ServosBlind | HoldReason::ServoShutdown)) =
                 HoldReason::try_from(p.hold)
             {
@@ -670,6 +679,9 @@ pub fn print_summary(s: &Summary) {
         "fault holds     {} ticks (blind or a servo shut down)",
         s.fault_hold_ticks
     );
+    if !s.held_ticks.is_empty() {
+        println!("holds           {:?} ticks", s.held_ticks);
+    }
     let mut faults: Vec<_> = s.faults.iter().filter(|(_, n)| **n > 0).collect();
     faults.sort();
     if !faults.is_empty() {
