@@ -153,15 +153,29 @@ fn a_late_choice_is_refused_with_its_reason_and_the_robot_holds_at_the_known_end
         furthest <= known_end + 1e-9,
         "s_h {furthest} past {known_end}"
     );
-    // Held there until the run was stopped (its last plans, as the stack shuts down, see the
-    // servos in their safe state).
-    let last = plans
+    // Held there until the run was stopped: from the first plan held at the known end on,
+    // every plan holds the robot still at that end (for the route's end; or for what a busy
+    // machine or the stack's shutdown adds: the servos a few ticks behind the plan, in their
+    // safe state as the stack stops), and the route's end is still the reason in the run's
+    // last second.
+    let first = plans
         .iter()
-        .rev()
-        .find(|p| p.hold != HoldReason::RobotSafe as u8)
+        .position(|p| p.hold == HoldReason::RouteEnd as u8)
+        .expect("never held at the known end");
+    for p in &plans[first..] {
+        assert_ne!(p.hold, HoldReason::None as u8, "moving again: {p:?}");
+        assert!((p.head_s_m - known_end).abs() < 1e-9, "{p:?}");
+    }
+    let last_end = plans
+        .iter()
+        .rposition(|p| p.hold == HoldReason::RouteEnd as u8)
         .unwrap();
-    assert_eq!(last.hold, HoldReason::RouteEnd as u8, "{last:?}");
-    assert!((last.head_s_m - known_end).abs() < 1e-9);
+    let last = plans[last_end];
+    assert!(
+        plans.len() - last_end < 100,
+        "the last {} plans held for other reasons",
+        plans.len() - last_end
+    );
     let held: Vec<&Plan> = plans
         .iter()
         .filter(|p| p.hold == HoldReason::RouteEnd as u8)

@@ -333,6 +333,11 @@ fn same(a: f64, b: f64) -> bool {
 }
 
 impl LastFit {
+    /// The body fitted for the last plan given, if any.
+    pub fn body(&self) -> Option<&FittedBody> {
+        self.input.as_ref().map(|_| &self.bodies[self.newest])
+    }
+
     /// Whether the last body was fitted on this curve, offset and link length, and whether for
     /// this plan's body.
     fn compare(

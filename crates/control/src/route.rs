@@ -220,7 +220,13 @@ impl CentrePiece {
                 }
                 let end = |a: f64| centre_m + (u0 * a.cos() + u1 * a.sin()) * radius;
                 if (0.0..=angle_rad).contains(&phi) {
-                    end(phi)
+                    // u0 cos φ + u1 sin φ is the in-plane direction itself: no trigonometry.
+                    let r_plane = v_plane.norm();
+                    if r_plane > 0.0 {
+                        centre_m + v_plane * (radius / r_plane)
+                    } else {
+                        end(phi)
+                    }
                 } else {
                     let (a, b) = (end(0.0), end(angle_rad));
                     if (p - a).norm() <= (p - b).norm() {
@@ -284,12 +290,42 @@ impl Bore {
             .normalize();
         let e2 = a.cross(&e1);
         let mut worst = f64::NEG_INFINITY;
+        // The rim's directions once for both edges (144 points a wheel: the simulator's ground
+        // truth takes this every tick for every wheel).
+        let mut rim = [Vector3::zeros(); 72];
+        for (k, d) in rim.iter_mut().enumerate() {
+            let (sin, cos) = (k as f64 * std::f64::consts::TAU / 72.0).sin_cos();
+            *d = (e1 * cos + e2 * sin) * radius_m;
+        }
+        // Only the pieces that can be nearest to some rim point: every rim point is within
+        // `reach` of the centre, so a piece further than the nearest one's distance plus twice
+        // that is nearer to none of them (the distances taken are the same, so is the result).
+        let reach = radius_m + rim_offset_m.abs();
+        let centre_distance = |piece: &CentrePiece| (centre_m - piece.nearest(centre_m)).norm();
+        let nearest = self
+            .pieces
+            .iter()
+            .map(centre_distance)
+            .fold(f64::INFINITY, f64::min);
+        let bound = nearest + 2.0 * reach + 1e-9;
+        // Bit i: piece i is a candidate (pieces past the 64th always are).
+        let mut candidates = 0u64;
+        for (i, piece) in self.pieces.iter().enumerate().take(64) {
+            if centre_distance(piece) <= bound {
+                candidates |= 1 << i;
+            }
+        }
         for side in [-1.0, 1.0] {
             let c = centre_m + a * (side * rim_offset_m);
-            for k in 0..72 {
-                let t = k as f64 * std::f64::consts::TAU / 72.0;
-                let p = c + (e1 * t.cos() + e2 * t.sin()) * radius_m;
-                worst = worst.max(self.radial(&p).0 - self.radius_m);
+            for d in &rim {
+                let p = c + d;
+                let mut radial = f64::INFINITY;
+                for (i, piece) in self.pieces.iter().enumerate() {
+                    if i >= 64 || candidates & (1 << i) != 0 {
+                        radial = radial.min((p - piece.nearest(&p)).norm());
+                    }
+                }
+                worst = worst.max(radial - self.radius_m);
             }
         }
         worst

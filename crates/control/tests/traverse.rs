@@ -1,12 +1,13 @@
 //! Whole traverses of the paper's geometries at the control rate: scheduler → joint targets →
 //! forward kinematics placed in the pipe, checked at every tick.
 
-use pipesnake_control::fit::{fit_on_curve, scheduler_step, Fit, FitOn};
+use pipesnake_control::fit::{scheduler_step, Fit, FitOn};
 use pipesnake_control::fk::place_on_curve_at;
-use pipesnake_control::joints::{targets, JointTargets};
+use pipesnake_control::joints::{targets_reusing, JointTargets, LastFit};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::{CurveMode, DesignedRoute, Fitting, Route, TeeOutlet};
 use pipesnake_control::scheduler::{Mode, Operator, Plan, SchedulerParams};
+use pipesnake_control::MAX_UNITS;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
 const ELBOW_RADIUS_M: f64 = 0.15;
@@ -98,11 +99,10 @@ fn run(
     };
     // The braced modules' arcs along the wall: the plan's for the paper's fit, the walk's for
     // the on-curve fit (it puts the modules ahead of a bend where the chords take them).
-    let braced_arcs = |plan: &Plan| match fit {
-        Fit::Paper => plan.arcs(robot.link_length_m).axle_s_m,
-        Fit::OnCurve => fit_on_curve(&d.curve, offset, plan, &robot).axle_s_m,
-    };
-    let mut previous: Option<(Plan, JointTargets)> = None;
+    // (The kinematics' path: the last tick's body kept, its targets bit for bit those of
+    // fitting both, `tests/reuse.rs`; this tick's body is the walk's.)
+    let mut last = LastFit::default();
+    let mut previous: Option<(Plan, JointTargets, [f64; MAX_UNITS])> = None;
     let op = Operator {
         head_speed_m_s: speed_m_s,
         omega_add_rad_s: 0.0,
@@ -129,7 +129,7 @@ fn run(
             .filter(|&j| matches!(plan.mode[j], Mode::Extending | Mode::Contracting))
             .count();
         t.max_simultaneous_transitions = t.max_simultaneous_transitions.max(busy);
-        let jt = targets(fit, &d.curve, offset, &plan, &robot);
+        let jt = targets_reusing(fit, &d.curve, offset, &plan, &robot, &mut last);
         assert!(
             !jt.any_clamped(),
             "tick {}: clamped {jt:?} modes {:?} lengths {:?} head {} regions {:?}",
@@ -149,7 +149,10 @@ fn run(
             plan.tick
         );
         let n = robot.units();
-        let fitted_arcs = braced_arcs(&plan);
+        let fitted_arcs = match fit {
+            Fit::Paper => plan.arcs(robot.link_length_m).axle_s_m,
+            Fit::OnCurve => last.body().expect("fitted above").axle_s_m,
+        };
         for j in 0..robot.modules {
             if plan.mode[j] != Mode::AntiSlip {
                 continue;
@@ -165,7 +168,7 @@ fn run(
             &jt.yaw_rad[..n],
             &jt.pitch_rad[..n - 1],
             &plan,
-            &braced_arcs(&plan),
+            &fitted_arcs,
             &d.curve,
             offset,
             &robot,
@@ -198,7 +201,8 @@ fn run(
         let braced: Vec<usize> = (0..robot.modules)
             .filter(|&k| plan.mode[k] == Mode::AntiSlip)
             .collect();
-        let place_by = |k: usize, p: &Plan, jt: &JointTargets| {
+        // (The braced arcs of each tick fitted once: `fitted_arcs`, and the last tick's.)
+        let place_by = |k: usize, p: &Plan, jt: &JointTargets, p_arcs: &[f64; MAX_UNITS]| {
             let b = pipesnake_control::fk::Body::from_angles(
                 &jt.yaw_rad[..n],
                 &jt.pitch_rad[..n - 1],
@@ -207,7 +211,7 @@ fn run(
             let (pts, tg) = pipesnake_control::fk::simplified_targets_at(
                 &b,
                 p,
-                &braced_arcs(p),
+                p_arcs,
                 &d.curve,
                 offset,
                 &robot,
@@ -215,7 +219,7 @@ fn run(
             );
             b.placed(&pipesnake_control::fk::fit_pose(&pts, &tg))
         };
-        if let Some((_, prev_jt)) = &previous {
+        if let Some((_, prev_jt, _)) = &previous {
             for u in 0..n {
                 t.worst_joint_step_rad = t
                     .worst_joint_step_rad
@@ -227,7 +231,7 @@ fn run(
                     .max((jt.pitch_rad[u] - prev_jt.pitch_rad[u]).abs());
             }
         }
-        if let Some((prev_plan, prev_jt)) = previous {
+        if let Some((prev_plan, prev_jt, prev_arcs)) = previous {
             for a in 1..n {
                 let j = (a + 1) / 2 - 1;
                 let middle = a % 2 == 1;
@@ -263,8 +267,8 @@ fn run(
                     .as_slice()
                     .iter()
                     .any(|r| r.start_s_m < hi && r.end_s_m > lo);
-                let now = place_by(k, &plan, &jt);
-                let prev = place_by(k, &prev_plan, &prev_jt);
+                let now = place_by(k, &plan, &jt, &fitted_arcs);
+                let prev = place_by(k, &prev_plan, &prev_jt, &prev_arcs);
                 let axle = now.axle_direction(a);
                 // The contact point's motion along the wall, as arc on the contact line: the
                 // foot points of the wheel centre at both ticks.
@@ -304,7 +308,7 @@ fn run(
                 }
             }
         }
-        previous = Some((plan, jt));
+        previous = Some((plan, jt, fitted_arcs));
         // Normal-mode joints against the target curve, and their wheel axles against the
         // contact line.
         for j in 0..robot.modules {
