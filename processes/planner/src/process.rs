@@ -126,9 +126,7 @@ impl<S: Service> PlannerProcess<S> {
     pub fn last_plan(&self) -> &Plan {
         &self.last_plan
     }
-}
 
-impl<S: Service> PlannerProcess<S> {
     /// Stores the state after the plan `msg` into the slot. Once a second the slot's file is
     /// checked to be still the one stored into, and a slot not kept is opened again. While the
     /// state is not kept every tick is a fault (the run fails on it), said once per stretch.
