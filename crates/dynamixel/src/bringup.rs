@@ -48,14 +48,22 @@ pub struct Inspection {
     pub position_ticks: i32,
 }
 
-/// One register read (with the retries a lost reply deserves).
+/// One register read (with the retries a lost reply deserves). After a retry the reply to the
+/// attempt that timed out may still be on its way (or the one to the retry, when the late one
+/// was taken for it): it is let in and dropped before the next request, which would read it as
+/// its own.
 fn read<P: Port>(bus: &mut Bus<P>, id: u8, addr: u16, len: u16) -> Result<Vec<u8>, Fault> {
     let mut last = Err(Fault::Timeout);
+    let mut attempts = 0;
     for _ in 0..3 {
+        attempts += 1;
         last = bus.read(id, addr, len);
         if last.is_ok() {
             break;
         }
+    }
+    if attempts > 1 {
+        bus.discard_input(Duration::from_micros(bus.margin_us));
     }
     let s = last?;
     if s.params.len() != len as usize {
@@ -695,6 +703,76 @@ mod tests {
             "brought back"
         );
         assert_eq!(word(table::v1::TORQUE_LIMIT), 1023, "full output again");
+    }
+
+    /// An emulator port whose reply to its `late`-th request arrives only as the next request
+    /// goes out: after the bus's timeout, as a slow adapter or a loaded machine delivers it.
+    struct LatePort {
+        inner: crate::mem::EmulatorPort,
+        late: usize,
+        sent: usize,
+        held: Vec<u8>,
+        ready: Vec<u8>,
+    }
+
+    impl Port for LatePort {
+        fn send(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+            self.ready.append(&mut self.held);
+            self.sent += 1;
+            self.inner.send(bytes)?;
+            if self.sent == self.late {
+                let mut buf = [0u8; 1024];
+                let n = self.inner.recv(&mut buf, Duration::ZERO)?;
+                self.held.extend_from_slice(&buf[..n]);
+            }
+            Ok(())
+        }
+
+        fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> std::io::Result<usize> {
+            if !self.ready.is_empty() {
+                let n = buf.len().min(self.ready.len());
+                buf[..n].copy_from_slice(&self.ready[..n]);
+                self.ready.drain(..n);
+                return Ok(n);
+            }
+            self.inner.recv(buf, timeout)
+        }
+    }
+
+    #[test]
+    fn a_late_reply_is_never_read_as_the_next_registers() {
+        use crate::emulator::Emulator;
+        // Protocol 1.0's inspection: ping, EEPROM head, torque, present position (2 bytes),
+        // voltage and temperature (2 bytes). The position read's first reply comes late: the
+        // retry takes it, and the retry's own reply is there when the voltage is asked for.
+        let emu = Emulator::new(Protocol::V1, &[29]);
+        let (inner, handle) = crate::mem::EmulatorPort::new(emu);
+        let port = LatePort {
+            inner,
+            late: 4,
+            sent: 0,
+            held: vec![],
+            ready: vec![],
+        };
+        let mut bus = Bus::new(port, Protocol::V1, 1_000_000);
+        bus.margin_us = 200;
+        let i = inspect(&mut bus, 29).unwrap();
+        assert!(
+            bus.stats.timeouts > 0,
+            "no reply came late: {:?}",
+            bus.stats
+        );
+        let table = handle.lock().servos[&29].table;
+        assert_eq!(
+            i.voltage_v,
+            table[table::v1::PRESENT_VOLTAGE as usize] as f64 * 0.1
+        );
+        assert_eq!(
+            i.temperature_c,
+            table[table::v1::PRESENT_VOLTAGE as usize + 1]
+        );
+        assert!(i.voltage_v > 10.0, "{i:?}");
+        assert!(bus.stats.discarded > 0, "the retry's reply was not dropped");
     }
 
     #[test]

@@ -126,6 +126,21 @@ impl<P: Port> Bus<P> {
         }
     }
 
+    /// Reads and drops what arrives until `quiet` passes without a byte, and returns how many
+    /// bytes that was (counted as discarded). After a request that timed out its reply may still
+    /// come; on 1.0 a reply names no address, so a late one of the same length would be taken
+    /// for the next request's (seen: a servo's present position read as its voltage).
+    pub fn discard_input(&mut self, quiet: Duration) -> usize {
+        self.rx.clear();
+        let mut buf = [0u8; 256];
+        let mut dropped = 0;
+        while let Ok(n @ 1..) = self.port.recv(&mut buf, quiet) {
+            dropped += n;
+        }
+        self.stats.discarded += dropped as u64;
+        dropped
+    }
+
     /// Sends a packet that gets no reply (SYNC_WRITE, broadcast).
     pub fn send(&mut self, packet: &[u8]) -> Result<(), Fault> {
         self.rx.clear();
