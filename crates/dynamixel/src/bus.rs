@@ -141,9 +141,17 @@ impl<P: Port> Bus<P> {
         dropped
     }
 
-    /// Sends a packet that gets no reply (SYNC_WRITE, broadcast).
+    /// Sends a packet that gets no reply (SYNC_WRITE, broadcast). Whatever has arrived since the
+    /// last transaction is dropped first (counted as discarded): no request is outstanding when
+    /// a packet goes out, so those bytes are replies that came after their timeout, and on 1.0
+    /// (no address in a reply) a late reply of the same id and length would read as the next
+    /// request's — a servo's position of a cycle before, stamped now.
     pub fn send(&mut self, packet: &[u8]) -> Result<(), Fault> {
         self.rx.clear();
+        let mut buf = [0u8; 256];
+        while let Ok(n @ 1..) = self.port.recv(&mut buf, Duration::ZERO) {
+            self.stats.discarded += n as u64;
+        }
         self.stats.sent += 1;
         let sent = self.port.send(packet).map_err(|e| Fault::Io(e.to_string()));
         self.last_sent_ns = pipesnake_types::monotonic_ns();

@@ -348,3 +348,56 @@ fn fired_bus_watchdogs_are_rearmed_and_the_goals_taken_again() {
         st.yaw[0]
     );
 }
+
+/// A bus cycle's replies that come after its timeout (a USB adapter's latency timer, a loaded
+/// machine) are still in the port when the next cycle asks: on 1.0 a reply names no address, so
+/// they are the same ids and lengths as that cycle's own. They must be dropped, never taken for
+/// the next cycle's readings (the servo's position of a cycle before, stamped now).
+#[test]
+fn a_late_cycles_replies_are_never_read_as_the_next_cycles() {
+    for protocol in [Protocol::V1, Protocol::V2] {
+        let ids: Vec<u8> = (1..=31).collect();
+        let (emu, mut d) = setup(protocol, &ids);
+        d.startup().unwrap();
+        d.bus_mut().margin_us = 2_000;
+        let t = targets(0.0, 0.0);
+        let mut st = d.cycle(Command::Track(&t), now(), 0.01);
+        for _ in 0..3 {
+            std::thread::sleep(Duration::from_millis(10));
+            st = cycle_as_the_loop_does(&mut d, st.blind(), &t);
+        }
+        let yaw1 = servos()
+            .iter()
+            .find(|s| s.role == pipesnake_types::config::Role::Yaw(0))
+            .unwrap()
+            .id;
+        assert!(st.yaw[0].position_rad.abs() < 0.05, "{:?}", st.yaw[0]);
+        let faults_before = st.yaw[0].faults;
+        // This cycle's replies come 30 ms late (its timeout: 1.5 wire times + 2 ms): it times out.
+        emu.lock().unwrap().servos.get_mut(&yaw1).unwrap().faults.delay_us = 30_000;
+        st = d.cycle(Command::Track(&t), now(), 0.01);
+        assert!(
+            st.yaw[0].faults > faults_before,
+            "{protocol:?}: the late cycle did not time out"
+        );
+        // By the next cycle they have arrived; meanwhile yaw 1 was moved by hand, 0.9 rad.
+        std::thread::sleep(Duration::from_millis(40));
+        {
+            let mut e = emu.lock().unwrap();
+            e.servos.get_mut(&yaw1).unwrap().faults.delay_us = 0;
+            assert!(e.place(yaw1, 2048 + 590, true));
+        }
+        let faults_late = st.yaw[0].faults;
+        st = d.cycle(Command::Track(&t), now(), 0.01);
+        assert!(
+            st.yaw[0].position_rad.abs() > 0.8,
+            "{protocol:?}: yaw 1 read {:.3} rad, the late cycle's reading, not where it is now",
+            st.yaw[0].position_rad
+        );
+        assert_eq!(
+            st.yaw[0].faults, faults_late,
+            "{protocol:?}: this cycle's own reply was not taken"
+        );
+        assert!(d.stats().discarded > 0, "{protocol:?}: {:?}", d.stats());
+    }
+}
