@@ -209,7 +209,7 @@ impl Curve {
 
     /// Index of the piece containing `s` (pieces are half-open [start, end)), or `None` outside
     /// [0, length).
-    fn locate(&self, s: f64) -> Option<usize> {
+    pub(crate) fn locate(&self, s: f64) -> Option<usize> {
         if !(s >= 0.0 && s < self.length_m()) {
             return None;
         }

@@ -28,7 +28,8 @@
 //!
 //!   so a point P(s) is reachable exactly when (|v|/2l)² + (v_p/|v|)² = 1 (F2): one equation in s,
 //!   solved by Newton's method inside a bracket (at most [`MAX_ITERATIONS`] evaluations;
-//!   three or four suffice). Then
+//!   three or four from a chord's guess; one where the guess is the root in closed form, every
+//!   step of a pitch-plane route: [`reach_arc`]). Then
 //!   φ = −2·asin(v_p/|v|) and ψ = atan2(v_z, v_x) (F3). In a pitch bend this is the chord of 2l
 //!   (φ = 0); in a yaw bend the link pair through each axle is tangent to the line there; at any
 //!   roll both joints share the turn.
@@ -51,7 +52,8 @@ use crate::robot::RobotParams;
 use crate::scheduler::{Mode, Plan};
 use crate::MAX_UNITS;
 
-/// Evaluations per axle at most (Newton's method converges to 1e-12 m in three or four; the
+/// Evaluations per axle at most (Newton's method converges to 1e-12 m in three or four from a
+/// chord's guess, at once from [`reach_arc`]'s exact ones on pitch-plane routes; the
 /// bisection that guards it needs under 40 over its bracket).
 pub const MAX_ITERATIONS: usize = 40;
 
@@ -156,13 +158,38 @@ impl ContactLine<'_> {
     }
 }
 
-/// The elementary rotations of the joints from the cosine and sine of their angle θ:
-/// Ry(−θ) about e_p and Rz(−θ) about e_y (the forward walk turns by minus each joint's angle).
-fn ry_neg(c: f64, s: f64) -> Rotation {
-    Rotation::from_matrix_unchecked(Matrix3::new(c, 0.0, -s, 0.0, 1.0, 0.0, s, 0.0, c))
+/// A frame turned at a joint, from the cosine and sine of its angle θ: g·Ry(−θ) about e_p and
+/// g·Rz(−θ) about e_y (the forward walk turns by minus each joint's angle). Each column of the
+/// product is a combination of two of g's (12 products, not a whole matrix product's 27):
+/// Ry(−θ) = [[c, 0, −s], [0, 1, 0], [s, 0, c]], Rz(−θ) = [[c, s, 0], [−s, c, 0], [0, 0, 1]].
+fn turn_pitch(g: &Rotation, c: f64, s: f64) -> Rotation {
+    let m = g.matrix();
+    let (x, y, z) = (m.column(0), m.column(1), m.column(2));
+    Rotation::from_matrix_unchecked(Matrix3::from_columns(&[
+        x * c + z * s,
+        y.into_owned(),
+        z * c - x * s,
+    ]))
 }
-fn rz_neg(c: f64, s: f64) -> Rotation {
-    Rotation::from_matrix_unchecked(Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0))
+fn turn_yaw(g: &Rotation, c: f64, s: f64) -> Rotation {
+    let m = g.matrix();
+    let (x, y, z) = (m.column(0), m.column(1), m.column(2));
+    Rotation::from_matrix_unchecked(Matrix3::from_columns(&[
+        x * c - y * s,
+        x * s + y * c,
+        z.into_owned(),
+    ]))
+}
+
+/// atan2(sin, cos), without the call where the turn is exactly none (sin = ±0, cos > 0: every
+/// yaw joint of a curve in one plane whose e_p is a world axis, where the walk's lateral
+/// components are exact zeros) — the same bits, ±0 as atan2 gives them.
+fn angle(sin: f64, cos: f64) -> f64 {
+    if sin == 0.0 && cos > 0.0 {
+        sin
+    } else {
+        sin.atan2(cos)
+    }
 }
 
 /// An angle's cosine and sine, with the angle.
@@ -248,7 +275,7 @@ fn reach_step(
     let (c0, w_xy2) = (l * l + w.norm_squared(), w.x * w.x + w.y * w.y);
     let four_l2 = 4.0 * l * l;
     let (s, u) = solve(
-        from_s + chord,
+        from_s + reach_arc(line, from_s, chord),
         from_s + 0.5 * chord,
         from_s + 2.0 * chord,
         |s| {
@@ -267,7 +294,7 @@ fn reach_step(
     let (cos, sin) = (a_x * w.x + u.y * w.y, a_x * w.y - u.y * w.x);
     let r = (cos * cos + sin * sin).sqrt();
     let phi = Turn {
-        rad: sin.atan2(cos),
+        rad: angle(sin, cos),
         cos: cos / r,
         sin: sin / r,
     };
@@ -282,6 +309,72 @@ fn reach_step(
         sin: sin / r,
     };
     Step { s, psi, phi }
+}
+
+/// The solve's guess for a reach of `chord` = c from `from_s` (the arc ahead, m), on pieces of
+/// pitch curvature alone (κ_y = 0; elsewhere the guess is c and Newton's method does the rest).
+/// The contact line on a piece of κ is a circle of curvature κ' = κ / (1 − d·κ) whose arc is
+/// (1 − d·κ) times the curve's:
+///
+/// * within one piece, a chord c spans the line's arc 2·asin(κ'c/2)/κ', the curve's
+///   2·asin(κ'c/2)/κ — the root itself when the axle is on that piece and the chain arrives
+///   in the bend's plane (c at κ = 0: a straight's root);
+/// * from a straight into a bend δ ahead (on the line), the far axle lands at the angle θ = κ't
+///   round the bend with δ² + 2δ·sin θ/κ' + 2(1 − cos θ)/κ'² = c², i.e. A sin θ − cos θ = B − 1
+///   (A = δκ', B = κ'²(c² − δ²)/2): θ = atan2(1, A) + asin((B − 1)/√(A² + 1));
+/// * out of a bend δ before its end, t along the straight with t² + 2t·S + C = c²
+///   (S = sin(κ'δ)/κ', C = 2(1 − cos κ'δ)/κ'²): t = √(S² − C + c²) − S.
+///
+/// These are the roots where the chain arrives in the bend's plane (F2 is then |T − A| = c, the
+/// frame behind the axle does not enter it), so the solve ends at its first evaluation there.
+/// A step across more pieces, or from one bend into another, is guessed at c.
+fn reach_arc(line: ContactLine, from_s: f64, chord: f64) -> f64 {
+    let curve = line.curve;
+    let d = line.offset_m;
+    let (Some(k0), Some(k1)) = (curve.locate(from_s), curve.locate(from_s + chord)) else {
+        return chord;
+    };
+    let segs = curve.segments();
+    let (p0, p1) = (&segs[k0], &segs[k1]);
+    if p0.kappa_y_per_m != 0.0 || p1.kappa_y_per_m != 0.0 {
+        return chord;
+    }
+    let (c0, c1) = (p0.kappa_p_per_m, p1.kappa_p_per_m);
+    if k0 == k1 {
+        let x = 0.5 * chord * c0 / (1.0 - d * c0);
+        return if c0 == 0.0 || x.abs() >= 1.0 {
+            chord
+        } else {
+            2.0 * x.asin() / c0
+        };
+    }
+    if k1 != k0 + 1 || (c0 != 0.0 && c1 != 0.0) {
+        return chord;
+    }
+    let boundary = curve.segment_start_m(k1);
+    if c0 == 0.0 {
+        // Straight into the bend: δ on the straight, θ round the bend's line.
+        let delta = boundary - from_s;
+        let k = (c1 / (1.0 - d * c1)).abs();
+        let (a, b) = (delta * k, 0.5 * k * k * (chord * chord - delta * delta));
+        let x = (b - 1.0) / (a * a + 1.0).sqrt();
+        if x.abs() >= 1.0 {
+            return chord;
+        }
+        let theta = 1f64.atan2(a) + x.asin();
+        delta + theta / k / (1.0 - d * c1)
+    } else {
+        // Out of the bend: δ on the bend's line, t on the straight.
+        let k = (c0 / (1.0 - d * c0)).abs();
+        let delta = (boundary - from_s) * (1.0 - d * c0);
+        let (sin, cos) = (k * delta).sin_cos();
+        let (s_, c_) = (sin / k, 2.0 * (1.0 - cos) / (k * k));
+        let root = s_ * s_ - c_ + chord * chord;
+        if root < 0.0 {
+            return chord;
+        }
+        (boundary - from_s) + root.sqrt() - s_
+    }
 }
 
 /// Evaluations of the front yaw joint's search at most ([`fold_step`]): the one at 0, the scan,
@@ -353,10 +446,10 @@ fn fold_step(
         let (bx, by) = (1.0 + cf, -sf);
         let w = Vector3::new(l + l * bx * cos2, l * by, -l * bx * sin2);
         let step = reach_step(line, a, g, from_s, l, &w, chord);
-        let second_half = g * ry_neg(step.psi.cos, step.psi.sin);
-        let after_yaw = second_half * rz_neg(step.phi.cos, step.phi.sin);
-        let middle_link = after_yaw * ry_neg(cos2, -sin2);
-        let front_link = middle_link * rz_neg(cf, sf);
+        let second_half = turn_pitch(g, step.psi.cos, step.psi.sin);
+        let after_yaw = turn_yaw(&second_half, step.phi.cos, step.phi.sin);
+        let middle_link = turn_pitch(&after_yaw, cos2, -sin2);
+        let front_link = turn_yaw(&middle_link, cf, sf);
         let middle = a + (second_half * Vector3::x() + after_yaw * Vector3::x()) * l;
         let far_axle = middle + (middle_link * Vector3::x() + front_link * Vector3::x()) * l;
         let sideways = if planar {
@@ -492,10 +585,13 @@ pub fn fit_on_curve_into(
         curve,
         offset_m: contact_offset_m,
     };
-    *out = FittedBody {
-        units: n,
-        ..FittedBody::EMPTY
-    };
+    // The walk writes every entry below n; those beyond keep EMPTY's values (not a whole
+    // EMPTY written first: a copy of 1.6 kB a fit).
+    out.units = n;
+    out.yaw_rad[n..].fill(0.0);
+    out.pitch_rad[n - 1..].fill(0.0);
+    out.axle_s_m[n..].fill(0.0);
+    out.wheel_link[n..].fill(FittedBody::EMPTY.wheel_link[0]);
     // On a curve in one plane the walk stays in it (every turn is about the one e_p): the middle
     // axles of folded modules are across the diameter with φ_f = 0, F6 needs no evaluating.
     let planar = curve.is_pitch_planar();
@@ -514,9 +610,9 @@ pub fn fit_on_curve_into(
                     out.pitch_rad[u] = step.psi.rad;
                 }
                 out.yaw_rad[u] = step.phi.rad;
-                let ahead_of_axle = g * ry_neg(step.psi.cos, step.psi.sin);
+                let ahead_of_axle = turn_pitch(&g, step.psi.cos, step.psi.sin);
                 out.wheel_link[u] = ahead_of_axle;
-                g = ahead_of_axle * rz_neg(step.phi.cos, step.phi.sin);
+                g = turn_yaw(&ahead_of_axle, step.phi.cos, step.phi.sin);
                 // The chain's own position (on the line to the solver's tolerance).
                 a += (ahead_of_axle * Vector3::x() + g * Vector3::x()) * l;
                 s = step.s;
@@ -560,7 +656,7 @@ pub fn fit_on_curve_into(
     let step = reach_step(line, &a, &g, s, l, &(Vector3::x() * l), 2.0 * l);
     out.pitch_rad[0] = step.psi.rad;
     out.yaw_rad[0] = step.phi.rad;
-    out.wheel_link[0] = g * ry_neg(step.psi.cos, step.psi.sin);
+    out.wheel_link[0] = turn_pitch(&g, step.psi.cos, step.psi.sin);
     out.head_s_m = step.s;
 }
 
