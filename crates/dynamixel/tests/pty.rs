@@ -155,12 +155,11 @@ fn late_reply_from_9(
     emu.lock().unwrap().servos.get_mut(&9).unwrap().faults = Faults::default();
 }
 
+/// Both protocols one after the other, not as two tests side by side: each emulator busy-waits
+/// out its wire time on a core of its own, and two of them beside the two tests' threads on a
+/// 2-core machine made a reply "500 µs late, inside the 3 ms margin" miss it once.
 #[test]
-fn protocol1_bus_cycle_through_a_pty() {
+fn bus_cycles_through_a_pty_on_both_protocols() {
     cycle(Protocol::V1);
-}
-
-#[test]
-fn protocol2_bus_cycle_through_a_pty() {
     cycle(Protocol::V2);
 }
