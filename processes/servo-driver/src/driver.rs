@@ -139,19 +139,27 @@ pub struct Driver<P: Port> {
     watchdog_fed_ns: u64,
 }
 
-/// A configuration read or write, tried three times: a reply lost or late once (a busy machine,
-/// a noisy bus) is counted by the bus, not a failed start-up. Register writes are idempotent.
+/// A start-up request (a ping, a configuration read or write), tried three times, each try
+/// waiting four times as long for its reply as the one before (the bus's margin ×1, ×4, ×16:
+/// 3, 12, 48 ms by default): a reply lost or late once (a busy machine, a noisy bus, a USB
+/// adapter's 16 ms latency timer) is counted by the bus, not a failed start-up. A late reply is
+/// dropped before the next request goes out (on 1.0 it cannot be told from the next one's), so
+/// a try after a late reply must itself wait longer, not count on the late one. Register writes
+/// are idempotent.
 fn retry<P: Port, T>(
     bus: &mut Bus<P>,
     mut f: impl FnMut(&mut Bus<P>) -> Result<T, Fault>,
 ) -> Result<T, Fault> {
+    let margin_us = bus.margin_us;
     let mut last = f(bus);
-    for _ in 1..3 {
+    for k in 1..3 {
         if last.is_ok() {
             break;
         }
+        bus.margin_us = margin_us.saturating_mul(1 << (2 * k));
         last = f(bus);
     }
+    bus.margin_us = margin_us;
     last
 }
 
@@ -218,7 +226,7 @@ impl<P: Port> Driver<P> {
         let mut missing = vec![];
         for s in &self.servos {
             // Three tries: a single lost reply is a fault to count, not a missing servo.
-            if !(0..3).any(|_| self.bus.ping(s.id).is_ok()) {
+            if retry(&mut self.bus, |b| b.ping(s.id)).is_err() {
                 missing.push(s.name.clone());
             }
         }

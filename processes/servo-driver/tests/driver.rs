@@ -401,3 +401,28 @@ fn a_late_cycles_replies_are_never_read_as_the_next_cycles() {
         assert!(d.stats().discarded > 0, "{protocol:?}: {:?}", d.stats());
     }
 }
+
+/// A servo whose replies come later than the bus's margin (a slow adapter, a starved host) is
+/// still found at start-up: each retry waits longer (×4, ×16), since the late reply of the try
+/// before is dropped, not taken for the retry's (CI: "no answer from yaw 6" beside a spinning
+/// kinematics process). A reply later than even the longest wait is a missing servo's.
+#[test]
+fn start_up_waits_longer_for_a_servo_that_answers_late() {
+    let ids: Vec<u8> = (1..=31).collect();
+    for (delay_us, found) in [(8_000, true), (80_000, false)] {
+        let (emu, mut d) = setup(Protocol::V1, &ids);
+        d.bus_mut().margin_us = 3_000;
+        emu.lock().unwrap().servos.get_mut(&6).unwrap().faults.delay_us = delay_us;
+        let r = d.startup();
+        match (found, r) {
+            (true, Ok(())) => assert!(d.stats().timeouts > 0, "{:?}", d.stats()),
+            // (The emulator answers one request at a time: its 80 ms holds for id 6 make the
+            // next ids' pings miss too, as a servo talking late on a real bus would.)
+            (false, Err(StartupError::Missing(names))) => {
+                assert_eq!(names[0], "yaw 6 (id 6)", "{names:?}")
+            }
+            (_, r) => panic!("{delay_us} µs late: {r:?}"),
+        }
+        assert_eq!(d.bus_mut().margin_us, 3_000, "the margin is the bus's again");
+    }
+}
