@@ -761,3 +761,93 @@ fn backing_out_of_case1() {
         assert!(back.worst_bend_wheel_error_rad_s <= tol.bend_wheel_rad_s);
     }
 }
+
+#[test]
+fn in_a_yaw_bend_the_on_curve_fit_turns_its_heading_error_over_at_every_axle() {
+    // Why case 4's on-curve figures are what they are. In a bend about the yaw axes the pitch
+    // joints at the axles turn the chain out of the bend's plane, so each step of a module that
+    // follows the curve has one joint, the yaw joint between its axles: its two links leave
+    // axle A_k at heading h_k = t_k + e_k (t_k the line's tangent there) and meet at φ_k. With
+    // both axles on the circle of radius R' the chord A_k A_k+1 (direction h_k + φ_k/2, length
+    // 2l cos(φ_k/2)) subtends α_k with h_k + φ_k/2 = t_k + α_k/2, so the heading leaving A_k+1,
+    // h_k + φ_k, is off the tangent t_k + α_k by e_k+1 = e_k + φ_k − α_k = −e_k: whatever
+    // heading error the chain brings into the bend it keeps, turned over at every axle, and
+    // the yaw joints alternate about the bend's turn (φ_k = α_k − 2e_k). Checked on every pair
+    // of normal-mode steps inside case 4's bend over its whole traverse.
+    let robot = RobotParams::default();
+    let r = route(-FRAC_PI_2, CurveMode::Wall, vec![elbow(0.0)]);
+    let d = r.design(&robot).unwrap();
+    let offset = if d.curve == d.contact_curve {
+        0.0
+    } else {
+        d.anti_slip.contact_offset_m
+    };
+    let p = params(&robot, &d);
+    // The bend: the piece with yaw curvature (the robot rolled against an elbow up).
+    let segs = d.curve.segments();
+    let k = (0..segs.len())
+        .find(|&k| segs[k].kappa_y_per_m != 0.0)
+        .expect("a yaw bend");
+    assert!(
+        segs[k].kappa_p_per_m.abs() < 1e-9 * segs[k].kappa_y_per_m.abs(),
+        "a bend about the yaw axes alone: {:?}",
+        segs[k]
+    );
+    let (s0, s1) = (
+        d.curve.segment_start_m(k),
+        d.curve.segment_start_m(k) + segs[k].length_m,
+    );
+    let on = FitOn {
+        fit: Fit::OnCurve,
+        curve: &d.curve,
+        contact_offset_m: offset,
+    };
+    let op = Operator {
+        head_speed_m_s: 0.05,
+        omega_add_rad_s: 0.0,
+    };
+    let mut plan = Plan::initial(&p, &d.regions, d.regions.as_slice()[0].start_s_m - 0.05).unwrap();
+    let heading_error = |fit: &pipesnake_control::fit::FittedBody, a: usize| {
+        let c = d.curve.point_at(fit.axle_s_m[a]);
+        let h = fit.wheel_link[a] * nalgebra::Vector3::x();
+        c.e_r.cross(&h).dot(&c.e_y).atan2(c.e_r.dot(&h))
+    };
+    let (mut pairs, mut worst_law, mut worst_error) = (0, 0.0f64, 0.0f64);
+    while plan.head_s_m < d.end_s_m - 1e-9 {
+        plan = scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
+        let fit = pipesnake_control::fit::fit_on_curve(&d.curve, offset, &plan, &robot);
+        let inside = |a: usize| fit.axle_s_m[a] > s0 + 1e-9 && fit.axle_s_m[a] < s1 - 1e-9;
+        for j in 0..plan.modules {
+            if plan.mode[j] != Mode::Normal {
+                continue;
+            }
+            // Module j's steps: rear axle 2j+2 → middle 2j+1 → front 2j.
+            for a in [2 * j + 2, 2 * j + 1] {
+                if !(inside(a) && inside(a - 1)) {
+                    continue;
+                }
+                let (e, e_next) = (heading_error(&fit, a), heading_error(&fit, a - 1));
+                worst_law = worst_law.max((e + e_next).abs());
+                worst_error = worst_error.max(e.abs());
+                pairs += 1;
+            }
+        }
+    }
+    println!(
+        "{pairs} steps inside the yaw bend: heading errors up to {worst_error:.3} rad, e_k+1 + e_k at most {worst_law:.1e} rad"
+    );
+    assert!(pairs > 500, "{pairs} steps");
+    assert!(worst_law < 1e-6, "e_k+1 = −e_k broken by {worst_law} rad");
+    // The error comes in where the chain enters: from an axle on the straight, heading along
+    // it, the V reaches the circle (radius R', centre R' to the side of the bend's start) at
+    // φ − θ off its tangent. Worst with the yaw joint at the bend's start (the axle l before
+    // it): then |T − C| = R' gives sin φ = l/2R' and θ = atan2(l cos φ, R' − l sin φ).
+    let (r_line, l) = (1.0 / segs[k].kappa_y_per_m.abs(), robot.link_length_m);
+    let phi = (l / (2.0 * r_line)).asin();
+    let entry = phi - (l * phi.cos()).atan2(r_line - l * phi.sin());
+    println!("entering with the yaw joint at the bend's start: {entry:.4} rad (R' {r_line:.3} m)");
+    assert!(
+        (worst_error - entry.abs()).abs() < 0.005,
+        "{worst_error} rad measured, {entry} rad at the entry"
+    );
+}
