@@ -374,7 +374,13 @@ fn a_late_cycles_replies_are_never_read_as_the_next_cycles() {
         assert!(st.yaw[0].position_rad.abs() < 0.05, "{:?}", st.yaw[0]);
         let faults_before = st.yaw[0].faults;
         // This cycle's replies come 30 ms late (its timeout: 1.5 wire times + 2 ms): it times out.
-        emu.lock().unwrap().servos.get_mut(&yaw1).unwrap().faults.delay_us = 30_000;
+        emu.lock()
+            .unwrap()
+            .servos
+            .get_mut(&yaw1)
+            .unwrap()
+            .faults
+            .delay_us = 30_000;
         st = d.cycle(Command::Track(&t), now(), 0.01);
         assert!(
             st.yaw[0].faults > faults_before,
@@ -412,7 +418,13 @@ fn start_up_waits_longer_for_a_servo_that_answers_late() {
     for (delay_us, found) in [(8_000, true), (80_000, false)] {
         let (emu, mut d) = setup(Protocol::V1, &ids);
         d.bus_mut().margin_us = 3_000;
-        emu.lock().unwrap().servos.get_mut(&6).unwrap().faults.delay_us = delay_us;
+        emu.lock()
+            .unwrap()
+            .servos
+            .get_mut(&6)
+            .unwrap()
+            .faults
+            .delay_us = delay_us;
         let r = d.startup();
         match (found, r) {
             (true, Ok(())) => assert!(d.stats().timeouts > 0, "{:?}", d.stats()),
@@ -423,6 +435,10 @@ fn start_up_waits_longer_for_a_servo_that_answers_late() {
             }
             (_, r) => panic!("{delay_us} µs late: {r:?}"),
         }
-        assert_eq!(d.bus_mut().margin_us, 3_000, "the margin is the bus's again");
+        assert_eq!(
+            d.bus_mut().margin_us,
+            3_000,
+            "the margin is the bus's again"
+        );
     }
 }
