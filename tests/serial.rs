@@ -5,7 +5,8 @@
 //! failed even though it reaches the end once the bus is back; and it must not go limp: no
 //! torque-off write reaches a servo, no joint moves across a driver restart. A binary of its
 //! own, one stack at a time: the emulator answers in real time, and a starved driver is late,
-//! which is a fault by the rules under test. Time scale 2.
+//! which is a fault by the rules under test. Time scale 4 (the driver keeps its 400 Hz: a bus
+//! cycle on the pty takes well under its 2.5 ms).
 
 use pipesnake_e2e::*;
 use pipesnake_log::messages;
@@ -35,7 +36,7 @@ fn start_serial_run_on(
             "--protocol",
             &protocol.to_string(),
             "--time-scale",
-            "2",
+            "4",
             "--scenario",
         ])
         .arg(root().join("tests/scenarios/case1-short.toml"))
@@ -79,7 +80,7 @@ fn bus_cut(protocol: u8) {
     wait_for_head(&prefix, 2.05, Duration::from_secs(120));
     let control = emu.stdin.as_mut().unwrap();
     writeln!(control, "cut").unwrap();
-    // 2 s of wall time without a bus: 4 s of robot time at this scale.
+    // 2 s of wall time without a bus: 8 s of robot time at this scale.
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(2) {
         std::thread::sleep(Duration::from_millis(50));

@@ -36,11 +36,23 @@ fn every_topic_without_gaps(records: &[Record]) {
     assert_eq!(topics.len(), 9);
 }
 
+/// Case 1 run once at [`SCALE`] for the tests that read a whole case-1 run (its log checked in
+/// every reader, and one of the determinism test's two runs): the first test to ask starts it,
+/// another waits for it. Its log directory and `run`'s output.
+fn case1_run() -> &'static (std::path::PathBuf, std::process::Output) {
+    static RUN: std::sync::OnceLock<(std::path::PathBuf, std::process::Output)> =
+        std::sync::OnceLock::new();
+    RUN.get_or_init(|| {
+        let dir = temp_dir("case1");
+        let out = finish(start_run(&scenario("case1"), &dir, SCALE));
+        (dir, out)
+    })
+}
+
 #[test]
 fn case1_runs_to_completion() {
-    let dir = temp_dir("case1");
-    let out = finish(start_run(&scenario("case1"), &dir, SCALE));
-    let s = assert_finished(&out, &dir);
+    let (dir, out) = case1_run();
+    let s = assert_finished(out, dir);
     assert_eq!(s["transitions"], 10, "5 modules × (extend + contract)");
     let records = log(&dir);
     every_topic_without_gaps(&records);
@@ -972,47 +984,55 @@ fn case1_twice_gives_bit_identical_joint_targets() {
     // (waiting for the simulator at the start, a heartbeat late on a loaded machine) are other
     // inputs, and a plan the kinematics skipped because a newer one was already waiting has no
     // targets; neither is a different output for the same input.
-    let runs: Vec<(Vec<(u64, [u64; 8])>, std::collections::HashMap<usize, Row>)> = (0..2)
-        .map(|k| {
-            let dir = temp_dir(&format!("determinism{k}"));
-            let out = finish(start_run(&scenario("case1"), &dir, 4.0));
-            assert_finished(&out, &dir);
-            let records = log(&dir);
-            let plans: Vec<Plan> = messages(&records, "plan");
-            let moving: Vec<&Plan> = plans
-                .iter()
-                .filter(|p| p.head_rate_m_s != 0.0 || p.length_rate_m_s.iter().any(|r| *r != 0.0))
-                .collect();
-            let ordinal: std::collections::HashMap<u64, usize> = moving
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (p.header.tick, i))
-                .collect();
-            let targets: Vec<JointTargets> = messages(&records, "joint_targets");
-            let by_ordinal = targets
-                .iter()
-                .filter_map(|t| {
-                    ordinal.get(&t.header.tick).map(|&i| {
-                        (
-                            i,
-                            (
-                                t.yaw_rad.map(f64::to_bits),
-                                t.pitch_rad.map(f64::to_bits),
-                                t.wheel_rad_s.map(f64::to_bits),
-                            ),
-                        )
-                    })
-                })
-                .collect();
-            (
-                moving
+    // A run of its own, beside (or after) the shared one the other case-1 test reads.
+    let dir = temp_dir("determinism");
+    let own = (
+        dir.clone(),
+        finish(start_run(&scenario("case1"), &dir, SCALE)),
+    );
+    let runs: Vec<(Vec<(u64, [u64; 8])>, std::collections::HashMap<usize, Row>)> =
+        [&own, case1_run()]
+            .into_iter()
+            .map(|(dir, out)| {
+                assert_finished(out, dir);
+                let records = log(dir);
+                let plans: Vec<Plan> = messages(&records, "plan");
+                let moving: Vec<&Plan> = plans
                     .iter()
-                    .map(|p| (p.head_s_m.to_bits(), p.length_m.map(f64::to_bits)))
-                    .collect(),
-                by_ordinal,
-            )
-        })
-        .collect();
+                    .filter(|p| {
+                        p.head_rate_m_s != 0.0 || p.length_rate_m_s.iter().any(|r| *r != 0.0)
+                    })
+                    .collect();
+                let ordinal: std::collections::HashMap<u64, usize> = moving
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| (p.header.tick, i))
+                    .collect();
+                let targets: Vec<JointTargets> = messages(&records, "joint_targets");
+                let by_ordinal = targets
+                    .iter()
+                    .filter_map(|t| {
+                        ordinal.get(&t.header.tick).map(|&i| {
+                            (
+                                i,
+                                (
+                                    t.yaw_rad.map(f64::to_bits),
+                                    t.pitch_rad.map(f64::to_bits),
+                                    t.wheel_rad_s.map(f64::to_bits),
+                                ),
+                            )
+                        })
+                    })
+                    .collect();
+                (
+                    moving
+                        .iter()
+                        .map(|p| (p.head_s_m.to_bits(), p.length_m.map(f64::to_bits)))
+                        .collect(),
+                    by_ordinal,
+                )
+            })
+            .collect();
     let (plans_a, targets_a) = &runs[0];
     let (plans_b, targets_b) = &runs[1];
     assert!(plans_a.len() > 5000, "{}", plans_a.len());

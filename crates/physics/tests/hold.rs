@@ -119,11 +119,19 @@ const JUDGED: [(f64, f64); 6] = [
 const AT_MU_1: [(f64, f64); 3] = [(7.3, 1.0), (2.0, 1.0), (1.0, 1.0)];
 
 /// Each row's eq. 13 verdict and friction/weight margin, and the plant's slide and link contacts.
+/// The rows' plants are independent models: each runs on a thread of its own (the 2 cores share
+/// them), and the rows come back in order.
 fn sweep(rows: &[(f64, f64)]) -> Vec<(f64, f64, bool, f64, f64, usize)> {
+    let slides: Vec<(f64, usize)> = std::thread::scope(|scope| {
+        let runs: Vec<_> = rows
+            .iter()
+            .map(|&(tau, mu)| scope.spawn(move || slide_m(tau, mu, 10.0)))
+            .collect();
+        runs.into_iter().map(|r| r.join().unwrap()).collect()
+    });
     let mut out = vec![];
-    for &(tau, mu) in rows {
+    for (&(tau, mu), &(slide, jammed)) in rows.iter().zip(&slides) {
         let (holds, margin) = eq13(tau, mu);
-        let (slide, jammed) = slide_m(tau, mu, 10.0);
         eprintln!(
             "τ {tau} N·m, μ {mu}: eq. 13 friction/weight {margin:.2} ({}), physics slid {:.1} mm in 10 s, {jammed} link contacts",
             if holds { "holds" } else { "slips" },
