@@ -44,6 +44,12 @@ fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its
     assert_eq!(s["regions_passed"], s["regions_total"], "{stdout}");
     assert_eq!(s["transitions"], 10, "{stdout}");
     assert_eq!(s["fault_hold_ticks"], 0, "{s}");
+    // In real time the plant kept the stack's pace (now and then a tick lost: 20 and 27 of 10 700 measured).
+    let (lost, ticks) = (
+        s["plant_lost_ticks"].as_u64().unwrap(),
+        s["plant_ticks"].as_u64().unwrap(),
+    );
+    assert!(ticks > 10_000 && lost * 100 <= ticks, "{s}");
     let records = log(&dir);
     let truth: Vec<GroundTruth> = messages(&records, "ground_truth");
     let plans: Vec<Plan> = messages(&records, "plan");
@@ -361,6 +367,48 @@ fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--seconds"));
 }
 
+/// A physics run at a time scale the host cannot give the plant (20x: it steps at about 3x on
+/// one core of this VM) fails, and says why: the plant skipped robot time, so its motion is not
+/// the robot's. A 6 s scenario: the run ends on its time limit either way.
+#[test]
+fn a_physics_plant_that_cannot_keep_the_stacks_pace_fails_the_run() {
+    let _one = one_at_a_time();
+    let dir = temp_dir("physics-pace");
+    let case1 = std::fs::read_to_string(scenario("case1")).unwrap();
+    let short = dir.join("case1-6s.toml");
+    std::fs::write(
+        &short,
+        case1.replace("time_limit_s = 900.0", "time_limit_s = 6.0"),
+    )
+    .unwrap();
+    let out = finish(start_run_args(
+        &short,
+        &dir,
+        20.0,
+        Some(&root().join("deploy/physics.toml")),
+        &["--driver", "physics"],
+    ));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    let s = summary(&dir);
+    let lost = s["plant_lost_ticks"].as_u64().unwrap();
+    let ticks = s["plant_ticks"].as_u64().unwrap();
+    // Some 600 ticks in 6 s at 100 Hz: most were never stepped.
+    assert!(ticks > 400 && lost * 2 > ticks, "{s}");
+    let reason = s["reason"].as_str().unwrap();
+    assert!(
+        reason.contains(&format!("did not step {lost} of its {ticks} ticks"))
+            && reason.contains("--time-scale 20"),
+        "{reason}"
+    );
+    assert!(
+        stdout.contains(&format!(
+            "plant pace      {lost} of {ticks} ticks not stepped"
+        )),
+        "{stdout}"
+    );
+}
+
 /// A physics plant killed mid-run is restarted by the supervisor and resumes its whole state
 /// from its slot (velocities, contacts, the wheel servos' integrators): the body does not jump
 /// and the wheels' accumulated angles go on from where they were (a plant rebuilt standing at the
@@ -417,6 +465,12 @@ fn a_restarted_physics_plant_resumes_its_motion() {
         .max_by_key(|&(_, gap)| gap)
         .unwrap();
     assert!(gap > 300_000_000, "no outage seen: longest gap {gap} ns");
+    // The ticks the stack ran while no plant stepped are counted as robot time not simulated.
+    let lost = s["plant_lost_ticks"].as_u64().unwrap();
+    assert!(
+        lost as f64 >= 0.9 * gap as f64 / 1e7,
+        "{lost} ticks lost over a {gap} ns outage"
+    );
     let (before, after) = (&servo[at], &servo[at + 1]);
     let mut turned = 0.0_f64;
     for u in 1..before.units as usize {

@@ -643,6 +643,13 @@ pub struct SimulatorConfig {
     /// did not (it slipped or stalled). The kinematic plant moves in lockstep with the plan;
     /// the physics plant pushes back.
     pub max_head_lag_m: f64,
+    /// A physics run whose plant did not step in more than this fraction of its ticks (its
+    /// steps came more than a period late: a time scale the host cannot give it) has failed
+    /// (`pipesnake run`): the wheels rolled less than they were driven and the joints were sent
+    /// targets the body had no time to follow. 0.01 by default: in real time on a 2-core VM a
+    /// tick or two is lost now and then (20 and 27 of case 1's 10 700 measured, the planner waits
+    /// them out as servos behind the plan); at twice real time 12 %.
+    pub max_lost_fraction: f64,
     /// Belt slip of each active wheel, 0..0.9: the wheel turns at (1 − slip) of its motor's
     /// speed, and the body advances by that (the paper's timing belts slipped in the vertical
     /// pipe); the servos read their motors. 0 by default: the body moves with the plan. The
@@ -661,6 +668,7 @@ impl Default for SimulatorConfig {
             ticks_per_turn: 4096,
             max_penetration_m: 0.05,
             max_head_lag_m: 0.05,
+            max_lost_fraction: 0.01,
             belt_slip: 0.0,
             state_file: None,
         }
@@ -685,6 +693,14 @@ impl SimulatorConfig {
             1.0,
         )?;
         in_range(at, "max_head_lag_m", self.max_head_lag_m, 0.0, true, 100.0)?;
+        in_range(
+            at,
+            "max_lost_fraction",
+            self.max_lost_fraction,
+            0.0,
+            false,
+            1.0,
+        )?;
         in_range(at, "belt_slip", self.belt_slip, 0.0, false, 0.9)?;
         Ok(())
     }

@@ -27,11 +27,13 @@
 
 pub mod conformance;
 mod limits;
+mod pace;
 mod plans;
 pub mod serve;
 pub mod silence;
 
 pub use limits::{Limited, Limiter, ServoLimits};
+pub use pace::Pace;
 pub use plans::{PlanRing, PLAN_RING};
 
 use pipesnake_types::codes::Backend;

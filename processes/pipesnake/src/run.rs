@@ -169,6 +169,13 @@ pub struct Summary {
     pub worst_contact_force_n: f64,
     /// Simulated seconds per wall second of the run.
     pub real_time_factor: f64,
+    /// Ticks of wall time the plant did not step in (it fell behind the stack's clock, or was
+    /// down): robot time never simulated. A physics run that lost more than `[simulator]
+    /// max_lost_fraction` of its ticks has failed.
+    pub plant_lost_ticks: u64,
+    /// The ticks of wall time the plant should have stepped in, from its first that applied
+    /// joint targets.
+    pub plant_ticks: u64,
 }
 
 /// Each module's mode as a letter: A anti-slip, e extending, N normal, c contracting.
@@ -376,7 +383,10 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         saturated_ticks: 0,
         worst_contact_force_n: 0.0,
         real_time_factor: 0.0,
+        plant_lost_ticks: 0,
+        plant_ticks: 0,
     };
+    let mut pace = pipesnake_servo::Pace::new(config.wall_period_ns());
     // The recent plans, to judge each ground truth against the plan of its own tick.
     let mut recent = pipesnake_servo::PlanRing::default();
     let wall_limit =
@@ -457,6 +467,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
             }
         })?;
         truths.drain(|t| {
+            pace.truth(t.header.seq, t.header.tick, t.header.stamp_ns);
             s.worst_tracking_m = s.worst_tracking_m.max(t.tracking_error_m);
             for a in 0..t.units as usize {
                 s.worst_penetration_m = s.worst_penetration_m.max(t.penetration_m[a]);
@@ -541,6 +552,16 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
         also(&mut s.reason, format!(
             "the robot's head ended {:.3} m ahead of the plan's, more than [simulator] max_head_lag_m = {:.3} m: the body is not where the plan thinks it is",
             -s.final_head_lag_m, lag_bound
+        ));
+    }
+    (s.plant_lost_ticks, s.plant_ticks) = (pace.lost_ticks(), pace.ticks());
+    let lost = s.plant_lost_ticks as f64 / s.plant_ticks.max(1) as f64;
+    if s.plant == "physics" && lost > config.simulator.max_lost_fraction {
+        // Its motion is not the robot's: the verdicts above judged a plant that skipped time.
+        s.finished = false;
+        also(&mut s.reason, format!(
+            "the physics plant did not step {} of its {} ticks ({:.1} %, more than [simulator] max_lost_fraction = {} %): it fell behind the stack's clock at --time-scale {} (or was down), so its motion is not the robot's",
+            s.plant_lost_ticks, s.plant_ticks, lost * 100.0, config.simulator.max_lost_fraction * 100.0, config.time_scale
         ));
     }
     let bound = config.simulator.max_penetration_m;
@@ -674,6 +695,12 @@ pub fn print_summary(s: &Summary) {
         "real time       {:.2}x (simulated seconds per wall second)",
         s.real_time_factor
     );
+    if s.plant != "none" {
+        println!(
+            "plant pace      {} of {} ticks not stepped (the plant behind the stack's clock, or down)",
+            s.plant_lost_ticks, s.plant_ticks
+        );
+    }
     println!("safe state      {} ticks", s.safe_state_ticks);
     println!(
         "fault holds     {} ticks (blind or a servo shut down)",
