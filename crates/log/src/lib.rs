@@ -25,8 +25,10 @@ use pipesnake_types::messages::Header;
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;
 use std::collections::{BTreeMap, HashMap};
-use std::io::{Seek, Write};
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 /// A log's contents, in the order written.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -126,20 +128,73 @@ pub const CHUNK_BYTES: u64 = 1 << 20;
 
 /// Writes a run's MCAP file. It closes chunks itself (at [`CHUNK_BYTES`] and at each
 /// [`Writer::flush`]), so it knows which messages are only in the open chunk: those a file that
-/// ends now (a full disk, a kill) loses ([`Writer::unwritten`]).
+/// ends now (a full disk, a kill) may lose ([`Writer::unwritten`]), and where the last closed
+/// chunk ends ([`Writer::closed_bytes`]), so that [`Writer::abandon`] can read back which of them
+/// the file kept after all.
 pub struct Writer<W: Write + Seek> {
-    mcap: mcap::Writer<W>,
+    mcap: mcap::Writer<Tracked<W>>,
     channels: HashMap<String, u16>,
     sequence: u32,
-    /// Messages per channel in the open chunk.
+    /// Messages per channel given since the last chunk closed (the open chunk's).
     open: HashMap<u16, u64>,
     /// Their JSON bytes.
     open_bytes: u64,
+    /// The output's stream position, kept by [`Tracked`].
+    position: Arc<AtomicU64>,
+    /// The file's length when the last chunk closed (0 before the first).
+    closed_bytes: u64,
+}
+
+/// The output with its stream position kept where the [`Writer`] can read it (the mcap writer
+/// owns the output and does not say).
+struct Tracked<W> {
+    inner: W,
+    position: Arc<AtomicU64>,
+}
+
+impl<W: Write> Write for Tracked<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.position.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl<W: Seek> Seek for Tracked<W> {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        let at = self.inner.seek(pos)?;
+        self.position.store(at, Ordering::Relaxed);
+        Ok(at)
+    }
+
+    // The output's own (a `BufWriter`'s does not flush, where the default `seek` would).
+    fn stream_position(&mut self) -> std::io::Result<u64> {
+        self.inner.stream_position()
+    }
+}
+
+/// What [`Writer::abandon`] found of a file whose write failed.
+#[derive(Debug)]
+pub struct Abandoned {
+    /// Messages per channel given to the writer that are not in the file.
+    pub lost: HashMap<u16, u64>,
+    /// Why the file could not be read back, in which case `lost` counts every message of the
+    /// open chunk (the file may have kept some: counted lost rather than claimed).
+    pub read_error: Option<std::io::Error>,
 }
 
 impl<W: Write + Seek> Writer<W> {
     /// Starts the file with the run's metadata and attachments.
-    pub fn new(out: W, prefix: &str, config: &str, scenario: &str) -> Result<Self, Error> {
+    pub fn new(mut out: W, prefix: &str, config: &str, scenario: &str) -> Result<Self, Error> {
+        let position = Arc::new(AtomicU64::new(out.stream_position()?));
+        let out = Tracked {
+            inner: out,
+            position: position.clone(),
+        };
         let mut mcap = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(None)
@@ -179,6 +234,8 @@ impl<W: Write + Seek> Writer<W> {
             sequence: 0,
             open: HashMap::new(),
             open_bytes: 0,
+            position,
+            closed_bytes: 0,
         })
     }
 
@@ -222,7 +279,9 @@ impl<W: Write + Seek> Writer<W> {
         Ok(id)
     }
 
-    /// Appends one message (its JSON) on a declared channel.
+    /// Appends one message (its JSON) on a declared channel. It counts in the open chunk
+    /// ([`Writer::unwritten`]) even when this fails: whether it reached the file then is for
+    /// [`Writer::abandon`] to find out.
     pub fn message(
         &mut self,
         channel: u16,
@@ -230,10 +289,14 @@ impl<W: Write + Seek> Writer<W> {
         publish_ns: u64,
         json: &[u8],
     ) -> Result<(), Error> {
-        // Closed before, not after: an error then means this message is not in the file.
-        if self.open_bytes >= CHUNK_BYTES {
-            self.flush()?;
-        }
+        // Closed before, not after: a full chunk closes even if this message then fails.
+        let closed = if self.open_bytes >= CHUNK_BYTES {
+            self.flush()
+        } else {
+            Ok(())
+        };
+        *self.open.entry(channel).or_default() += 1;
+        closed?;
         self.sequence = self.sequence.wrapping_add(1);
         self.mcap.write_to_known_channel(
             &mcap::records::MessageHeader {
@@ -244,7 +307,6 @@ impl<W: Write + Seek> Writer<W> {
             },
             json,
         )?;
-        *self.open.entry(channel).or_default() += 1;
         self.open_bytes += json.len() as u64;
         Ok(())
     }
@@ -260,13 +322,46 @@ impl<W: Write + Seek> Writer<W> {
         self.mcap.flush()?;
         self.open.clear();
         self.open_bytes = 0;
+        self.closed_bytes = self.position.load(Ordering::Relaxed);
         Ok(())
     }
 
-    /// Messages on `channel` accepted since the last chunk was closed: in no closed chunk, so
+    /// Messages on `channel` given since the last chunk was closed: in no closed chunk, so
     /// lost if the file ends before the next [`Writer::flush`].
     pub fn unwritten(&self, channel: u16) -> u64 {
         self.open.get(&channel).copied().unwrap_or(0)
+    }
+
+    /// The file's length when its last chunk closed (0 before the first): everything up to
+    /// here is in the file whatever happens next.
+    pub fn closed_bytes(&self) -> u64 {
+        self.closed_bytes
+    }
+
+    /// Gives up a file whose write failed (`path` is the file `W` writes). Dropped, the mcap
+    /// writer ends it with whatever the disk still takes; then the file is read back from
+    /// [`Writer::closed_bytes`] on, to count which messages of the open chunk it kept after
+    /// all. A flush can fail after its chunk reached the disk whole (on the message indexes
+    /// after it, or the buffer's last write): those messages are in the file, not lost.
+    pub fn abandon(self, path: &Path) -> Abandoned {
+        let (closed, mut lost) = (self.closed_bytes, self.open.clone());
+        drop(self);
+        match messages_after(path, closed) {
+            Ok(kept) => {
+                for (channel, n) in lost.iter_mut() {
+                    *n = n.saturating_sub(kept.get(channel).copied().unwrap_or(0));
+                }
+                lost.retain(|_, n| *n > 0);
+                Abandoned {
+                    lost,
+                    read_error: None,
+                }
+            }
+            Err(e) => Abandoned {
+                lost,
+                read_error: Some(e),
+            },
+        }
     }
 
     /// Writes the summary of a clean stop, the MCAP summary section and footer.
@@ -286,7 +381,7 @@ impl<W: Write + Seek> Writer<W> {
             metadata,
         })?;
         self.mcap.finish()?;
-        Ok(self.mcap.into_inner())
+        Ok(self.mcap.into_inner().inner)
     }
 }
 
@@ -297,12 +392,16 @@ pub const MAX_RECORD_BYTES: usize = 64 << 20;
 /// The records of an MCAP file, chunks unpacked, every length bounded by [`MAX_RECORD_BYTES`]
 /// (the mcap crate's own `ChunkFlattener` reserves what a damaged chunk header claims: a
 /// fuzz case asked for 2·10¹⁷ bytes and aborted the process).
+/// `mid_file`: `buf` starts at a record boundary after the file's start (no magic).
 fn bounded_records(
     mut buf: &[u8],
+    mid_file: bool,
 ) -> impl Iterator<Item = mcap::McapResult<mcap::records::Record<'static>>> + '_ {
     use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
     let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default().with_record_length_limit(MAX_RECORD_BYTES),
+        LinearReaderOptions::default()
+            .with_record_length_limit(MAX_RECORD_BYTES)
+            .with_skip_start_magic(mid_file),
     );
     let mut done = false;
     std::iter::from_fn(move || {
@@ -359,6 +458,26 @@ fn attachment_fits(body: &[u8]) -> bool {
         .is_some_and(|end| end <= body.len() as u64)
 }
 
+/// Messages per channel in the whole records of `path` from byte `offset` on (a record
+/// boundary: [`Writer::closed_bytes`]), read as [`read`] reads them.
+pub fn messages_after(path: &Path, offset: u64) -> std::io::Result<HashMap<u16, u64>> {
+    let mut file = std::fs::File::open(path)?;
+    file.seek(SeekFrom::Start(offset))?;
+    let mut bytes = Vec::new();
+    file.read_to_end(&mut bytes)?;
+    let mut kept: HashMap<u16, u64> = HashMap::new();
+    for rec in bounded_records(&bytes, offset > 0) {
+        match rec {
+            Ok(mcap::records::Record::Message { header, .. }) => {
+                *kept.entry(header.channel_id).or_default() += 1
+            }
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    Ok(kept)
+}
+
 /// Reads every complete record of a log. A file cut short (a killed logger) yields everything
 /// up to its last complete chunk, with where it was torn as the second element.
 pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
@@ -371,7 +490,7 @@ pub fn read(path: &Path) -> std::io::Result<(Vec<Record>, Option<String>)> {
     let mut meta_at = None;
     let mut torn = None;
     let mut footer = false;
-    for rec in bounded_records(&bytes) {
+    for rec in bounded_records(&bytes, false) {
         match rec {
             Ok(mcap::records::Record::Channel(c)) => {
                 if c.message_encoding != "json" {
@@ -506,7 +625,7 @@ pub fn channels(path: &Path) -> std::io::Result<Vec<ChannelInfo>> {
     let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
     let mut out: Vec<ChannelInfo> = Vec::new();
     let mut index: HashMap<u16, usize> = HashMap::new();
-    for rec in bounded_records(&bytes) {
+    for rec in bounded_records(&bytes, false) {
         match rec {
             Ok(mcap::records::Record::Schema { header, .. }) => {
                 schemas.insert(header.id, (header.name, header.encoding));
@@ -783,5 +902,104 @@ mod tests {
         assert!(torn.is_some(), "a cut file is reported torn");
         let plans: Vec<Plan> = messages(&records, "plan");
         assert!(plans.len() >= 3 && plans[..3] == [plan(1, 0.25), plan(2, 0.5), plan(3, 0.75)]);
+    }
+
+    /// A file with room for `limit` bytes: what lies beyond is refused as a full disk would
+    /// (a write across the limit is cut at it, the next one fails).
+    struct Room {
+        file: std::fs::File,
+        limit: std::rc::Rc<std::cell::Cell<u64>>,
+    }
+
+    impl Write for Room {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            let at = self.file.stream_position()?;
+            let room = self.limit.get().saturating_sub(at).min(buf.len() as u64) as usize;
+            if room == 0 && !buf.is_empty() {
+                return Err(std::io::ErrorKind::StorageFull.into());
+            }
+            self.file.write(&buf[..room])
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            self.file.flush()
+        }
+    }
+
+    impl Seek for Room {
+        fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+            self.file.seek(pos)
+        }
+    }
+
+    /// Wherever the disk fills during a chunk (its data, its header rewritten, the message
+    /// indexes after it, the buffer's last write), every message given to the writer is either
+    /// in the file as [`read`] reads it or counted lost by [`Writer::abandon`]: never both,
+    /// never neither. (A flush that failed on the indexes after a whole chunk once counted the
+    /// chunk lost while the file kept it.)
+    #[test]
+    fn a_disk_full_anywhere_in_a_chunk_loses_exactly_what_the_file_lacks() {
+        let dir = std::env::temp_dir().join(format!("pipesnake-log-full-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("log.mcap");
+        let (mut torn_kept_some, mut torn_lost_some) = (false, false);
+        for buffer in [64, 4096] {
+            for extra in 0u64.. {
+                let limit = std::rc::Rc::new(std::cell::Cell::new(u64::MAX));
+                let file = std::fs::File::create(&path).unwrap();
+                let out = std::io::BufWriter::with_capacity(
+                    buffer,
+                    Room {
+                        file,
+                        limit: limit.clone(),
+                    },
+                );
+                let mut w = Writer::new(out, "p", "", "").unwrap();
+                let ch = w
+                    .channel("plan", "pipesnake/Plan/v3", &serde_json::json!({}))
+                    .unwrap();
+                let mut seq = 0;
+                let mut give = |w: &mut Writer<_>| {
+                    seq += 1;
+                    let json = serde_json::to_vec(&plan(seq, seq as f64 * 1e-3)).unwrap();
+                    w.message(ch, seq, seq, &json)
+                };
+                for _ in 0..20 {
+                    give(&mut w).unwrap();
+                }
+                w.flush().unwrap();
+                limit.set(w.closed_bytes() + extra);
+                // The logger's way: the first error ends the file; the rest is not given.
+                let mut given = 20;
+                let mut failed = false;
+                for _ in 0..20 {
+                    given += 1;
+                    if give(&mut w).is_err() {
+                        failed = true;
+                        break;
+                    }
+                }
+                let failed = failed || w.flush().is_err();
+                if !failed {
+                    // Room for the whole second chunk: every tear point before it was tried.
+                    assert!(extra > 100, "a chunk of 20 plans in {extra} bytes?");
+                    break;
+                }
+                let ended = w.abandon(&path);
+                assert!(ended.read_error.is_none(), "{:?}", ended.read_error);
+                let lost = ended.lost.get(&ch).copied().unwrap_or(0);
+                let (records, _) = read(&path).unwrap();
+                let kept = messages::<Plan>(&records, "plan").len() as u64;
+                assert_eq!(
+                    kept + lost,
+                    given,
+                    "buffer {buffer}, room {extra} bytes past the first chunk: {kept} kept, {lost} lost"
+                );
+                assert!(kept >= 20, "the closed chunk is kept");
+                torn_kept_some |= kept > 20;
+                torn_lost_some |= lost > 0;
+            }
+        }
+        // Both kinds of tear were met: the chunk lost, and the chunk kept by a failed flush.
+        assert!(torn_lost_some && torn_kept_some);
     }
 }

@@ -61,7 +61,8 @@ where
     }
 
     /// Writes every message waiting into `w`; with no file, counts them as unrecorded. The
-    /// first write error leaves the rest of this drain unrecorded too. `seen` sees every
+    /// first write error leaves the rest of this drain unrecorded too (the message it failed on
+    /// is in the writer's open chunk, for [`Logger::fail`] to settle). `seen` sees every
     /// message, written or not.
     fn drain(
         &mut self,
@@ -77,15 +78,11 @@ where
                 return;
             };
             json.clear();
-            let r = serde_json::to_writer(&mut *json, m)
-                .map_err(|e| e.to_string())
-                .and_then(|()| {
-                    out.message(channel, monotonic_ns(), m.header().stamp_ns, json)
-                        .map_err(|e| e.to_string())
-                });
-            if let Err(e) = r {
+            if let Err(e) = serde_json::to_writer(&mut *json, m) {
                 *unrecorded += 1;
-                err = Some(e);
+                err = Some(e.to_string());
+            } else if let Err(e) = out.message(channel, monotonic_ns(), m.header().stamp_ns, json) {
+                err = Some(e.to_string());
             }
         })?;
         Ok(err)
@@ -247,21 +244,28 @@ impl<S: Service> Logger<S> {
         Ok(())
     }
 
-    /// Stops writing after a failed write; the file keeps what reached it.
+    /// Stops writing after a failed write; the file keeps what reached it. The messages of
+    /// the open chunk that did not reach it count as unrecorded.
     fn fail(&mut self, reason: String) {
-        // The messages of the open chunk are lost with it: unrecorded too. Dropped, the writer
-        // tries to end the file with whatever the disk still takes; the file reads to its last
-        // whole chunk, the tear named.
-        if let Some(f) = self.file.take() {
-            self.operator.unrecorded += f.w.unwritten(self.operator.channel);
-            self.plan.unrecorded += f.w.unwritten(self.plan.channel);
-            self.curve.unrecorded += f.w.unwritten(self.curve.channel);
-            self.targets.unrecorded += f.w.unwritten(self.targets.channel);
-            self.servo.unrecorded += f.w.unwritten(self.servo.channel);
-            self.truth.unrecorded += f.w.unwritten(self.truth.channel);
-            self.health.unrecorded += f.w.unwritten(self.health.channel);
-            self.choice.unrecorded += f.w.unwritten(self.choice.channel);
-            self.route.unrecorded += f.w.unwritten(self.route.channel);
+        if let Some(File { w, sync }) = self.file.take() {
+            drop(sync);
+            let ended = w.abandon(&self.path);
+            if let Some(e) = &ended.read_error {
+                tracing::error!(path = %self.path.display(), error = %e, "cannot read back what reached the file: its open chunk counted unrecorded");
+            }
+            for (channel, unrecorded) in [
+                (self.operator.channel, &mut self.operator.unrecorded),
+                (self.plan.channel, &mut self.plan.unrecorded),
+                (self.curve.channel, &mut self.curve.unrecorded),
+                (self.targets.channel, &mut self.targets.unrecorded),
+                (self.servo.channel, &mut self.servo.unrecorded),
+                (self.truth.channel, &mut self.truth.unrecorded),
+                (self.health.channel, &mut self.health.unrecorded),
+                (self.choice.channel, &mut self.choice.unrecorded),
+                (self.route.channel, &mut self.route.unrecorded),
+            ] {
+                *unrecorded += ended.lost.get(&channel).copied().unwrap_or(0);
+            }
         }
         let now = monotonic_ns();
         tracing::error!(path = %self.path.display(), %reason, "the log cannot be written: counting messages as unrecorded until the disk has room");
