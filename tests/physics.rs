@@ -511,3 +511,111 @@ fn a_restarted_physics_plant_resumes_its_motion() {
         after.header.tick
     );
 }
+
+/// The paper's Fig. 4 through the stack: with `[planner] shift = "link-wise"` (the shift
+/// control of its refs. [22, 29]: the starting shape slid link by link) the braced robot slips
+/// down the vertical pipe, where the paper's module-wise control, on the same plant with the
+/// same script, climbs. The kinematic simulator, which would show it standing, refuses it.
+#[test]
+fn the_link_wise_shift_slips_down_the_vertical_pipe_where_the_module_wise_control_climbs() {
+    let _one = one_at_a_time();
+    let dir = temp_dir("physics-fig4");
+    let climb = root().join("tests/scenarios/vertical-climb.toml");
+    let physics = std::fs::read_to_string(root().join("deploy/physics.toml")).unwrap();
+    let link_wise = dir.join("link-wise.toml");
+    std::fs::write(
+        &link_wise,
+        format!("{physics}\n[planner]\nshift = \"link-wise\"\n"),
+    )
+    .unwrap();
+    let kinematic = dir.join("link-wise-kinematic.toml");
+    std::fs::write(&kinematic, "[planner]\nshift = \"link-wise\"\n").unwrap();
+    let out = Command::new(bin_dir().join("pipesnake"))
+        .args(["run", "--scenario"])
+        .arg(&climb)
+        .arg("--config")
+        .arg(&kinematic)
+        .arg("--log-dir")
+        .arg(dir.join("refused"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("planner.shift = \"link-wise\" on the kinematic simulator")
+            && stderr.contains("--driver physics"),
+        "{stderr}"
+    );
+    // Each run: the head's rise from when the operator drives (3 s) to the end, the plan's
+    // advance over it, the least wall force on all wheels meanwhile, and the plans.
+    let drive = |name: &str, config: &std::path::Path| {
+        let logs = dir.join(name);
+        let out = finish(start_run_args(
+            &climb,
+            &logs,
+            1.0,
+            Some(config),
+            &["--driver", "physics"],
+        ));
+        // Neither reaches the route's end in 9 s: both end on the time limit.
+        assert_eq!(out.status.code(), Some(1));
+        let records = log(&logs);
+        let truth: Vec<GroundTruth> = messages(&records, "ground_truth");
+        let plans: Vec<Plan> = messages(&records, "plan");
+        let driving: Vec<&GroundTruth> = truth.iter().filter(|g| g.header.tick >= 300).collect();
+        let (first, last) = (driving[0], driving[driving.len() - 1]);
+        let least_force_n = driving
+            .iter()
+            .map(|g| g.contact_force_n.iter().sum::<f64>())
+            .fold(f64::INFINITY, f64::min);
+        let plan_at = |tick: u64| plans.iter().find(|p| p.header.tick >= tick).unwrap();
+        let advance_m = {
+            let (a, b) = (plan_at(first.header.tick), plan_at(last.header.tick));
+            (b.head_s_m + b.shift_m) - (a.head_s_m + a.shift_m)
+        };
+        (
+            last.head_m[2] - first.head_m[2],
+            advance_m,
+            least_force_n,
+            plans,
+        )
+    };
+    let (module_rise, module_advance, module_force, module_plans) =
+        drive("module-wise", &root().join("deploy/physics.toml"));
+    let (link_rise, link_advance, link_force, link_plans) = drive("link-wise", &link_wise);
+    eprintln!(
+        "module-wise: rose {:.1} mm of {:.1} mm planned, least wall force {module_force:.0} N; \
+         link-wise: {:.1} mm of {:.1} mm, least {link_force:.1} N",
+        module_rise * 1e3,
+        module_advance * 1e3,
+        link_rise * 1e3,
+        link_advance * 1e3
+    );
+    assert!(module_plans
+        .iter()
+        .all(|p| p.method == 0 && p.shift_m == 0.0));
+    // Link-wise, every plan is the starting one and the slide grows with the operator's speed.
+    let s0 = link_plans[0].head_s_m;
+    assert!(
+        link_plans
+            .iter()
+            .all(|p| p.method == 1 && p.head_s_m == s0 && p.transitions == 0),
+        "a link-wise plan moved its head or switched a mode"
+    );
+    // Both were driven most of the 0.3 m the script asks for (holds aside).
+    assert!(
+        module_advance > 0.2 && link_advance > 0.2,
+        "{module_advance} {link_advance}"
+    );
+    assert!(
+        module_rise > 0.8 * module_advance,
+        "module-wise rose {module_rise} m of {module_advance}"
+    );
+    assert!(link_rise < -0.05, "link-wise rose {link_rise} m");
+    // The cause: slid by a link, the zigzag averages to a straight body and the wheels leave
+    // the wall.
+    assert!(
+        link_force < 0.05 * module_force,
+        "link-wise: {link_force} N on the wall at worst, module-wise {module_force} N"
+    );
+}

@@ -594,7 +594,7 @@ fn a_live_foxglove_client_sees_the_robot_and_cannot_command_it() {
     for (topic, schema) in pipesnake_scene::TOPICS {
         assert_eq!(c["channels"][topic][0], schema, "{c}");
     }
-    assert_eq!(c["channels"]["plan"][0], "pipesnake/Plan/v5", "{c}");
+    assert_eq!(c["channels"]["plan"][0], "pipesnake/Plan/v6", "{c}");
     for topic in [
         "/tf",
         "/scene/pipe",

@@ -6,6 +6,7 @@ use crate::names::validate_prefix;
 pub use pipesnake_control::fit::Fit;
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::{Fitting, Route, TeeOutlet};
+pub use pipesnake_control::shift::ShiftMethod;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -399,6 +400,11 @@ pub struct PlannerConfig {
     /// The position loop (`[planner.position_loop]`): the robot estimates its own lag behind
     /// the plan and supplies ω_add (`pipesnake_control::position`).
     pub position_loop: PositionLoopConfig,
+    /// How the body is moved: `"module-wise"`, the paper's control, or `"link-wise"`, the shift
+    /// control of its refs. [22, 29] (`pipesnake_control::shift`), kept for the comparison of the
+    /// paper's Fig. 4: in a vertical pipe it slips down. Link-wise has no modes to schedule, so
+    /// the route's fittings are never judged passed and a run ends on its time limit.
+    pub shift: ShiftMethod,
 }
 
 impl Default for PlannerConfig {
@@ -409,6 +415,7 @@ impl Default for PlannerConfig {
             operator_deadline_s: 0.25,
             state_file: None,
             position_loop: PositionLoopConfig::default(),
+            shift: ShiftMethod::ModuleWise,
         }
     }
 }
@@ -514,6 +521,13 @@ impl PlannerConfig {
             true,
             10.0,
         )?;
+        if self.shift == ShiftMethod::LinkWise && self.position_loop.enabled {
+            return Err(FieldError::new(
+                join(at, "shift"),
+                "\"link-wise\" with [planner.position_loop] enabled: the loop estimates the body \
+                 against the module-wise plan; switch one of them off",
+            ));
+        }
         self.position_loop.validate(&join(at, "position_loop"))
     }
 }
@@ -1736,6 +1750,17 @@ mod tests {
         assert_eq!(c.kinematics.fit, Fit::OnCurve);
         let e = parse("[kinematics]\nfit = \"chords\"\n").unwrap_err();
         assert_eq!(e.field, "kinematics.fit", "{e}");
+        // The shift: the paper's module-wise by default; link-wise without the position loop.
+        assert_eq!(parse("").unwrap().planner.shift, ShiftMethod::ModuleWise);
+        let c = parse("[planner]\nshift = \"link-wise\"\n").unwrap();
+        assert_eq!(c.planner.shift, ShiftMethod::LinkWise);
+        let e = parse("[planner]\nshift = \"by-link\"\n").unwrap_err();
+        assert_eq!(e.field, "planner.shift", "{e}");
+        let e =
+            parse("[planner]\nshift = \"link-wise\"\n[planner.position_loop]\nenabled = true\n")
+                .unwrap_err();
+        assert_eq!(e.field, "planner.shift", "{e}");
+        assert!(e.problem.contains("position_loop"), "{e}");
         // The kinematic simulator's section no longer holds the contract's settings.
         let e = parse("[simulator]\ntargets_deadline_s = 0.2\n").unwrap_err();
         assert_eq!(e.field, "simulator.targets_deadline_s", "{e}");

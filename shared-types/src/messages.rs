@@ -82,7 +82,7 @@ impl OperatorCommand {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/Plan/v5")]
+#[type_name("pipesnake/Plan/v6")]
 pub struct Plan {
     /// Header; `tick` is the control tick.
     pub header: Header,
@@ -142,8 +142,14 @@ pub struct Plan {
     /// logged before v5 (absent there), whose steps are the rates times dt.
     #[serde(default)]
     pub step_known: u8,
+    /// How the body is moved (`ShiftMethod as u8`: 0 the paper's module-wise control, 1 the
+    /// link-wise shift of its refs. [22, 29], `pipesnake_control::shift`). Link-wise, every
+    /// plan is the starting one carried on unmoved and the body slides `shift_m` along it.
+    /// Absent before v6: module-wise.
+    #[serde(default)]
+    pub method: u8,
     /// Padding.
-    pub reserved: [u8; 5],
+    pub reserved: [u8; 4],
     /// `header.seq` of the operator command this tick used (0: none was fresh), so a replay can
     /// re-run the planner from the logged commands.
     pub operator_seq: u64,
@@ -152,6 +158,13 @@ pub struct Plan {
     pub deadline_ns: u64,
     /// The position loop this tick: its estimate, its ω_add and the operator's.
     pub position: PositionReport,
+    /// Link-wise shift: how far the body has slid along its backbone since the start, d, m
+    /// (0 module-wise; absent before v6).
+    #[serde(default)]
+    pub shift_m: f64,
+    /// ḋ over the last tick, m/s (0 module-wise; absent before v6).
+    #[serde(default)]
+    pub shift_rate_m_s: f64,
 }
 
 /// What the planner's position loop (`pipesnake_control::position`) estimated and did in one
@@ -861,7 +874,7 @@ impl RouteStatus {
 // Layout contract: a change here must bump the version in the type name.
 const _: () = assert!(core::mem::size_of::<Header>() == 32);
 const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 64);
-const _: () = assert!(core::mem::size_of::<Plan>() == 416);
+const _: () = assert!(core::mem::size_of::<Plan>() == 432);
 const _: () = assert!(core::mem::size_of::<PositionReport>() == 80);
 const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1312);
 const _: () = assert!(core::mem::size_of::<JointTargets>() == 472);

@@ -29,11 +29,66 @@
 //! turn only while the zigzag shifts through them, and the method of [22, 29] is not the subject.
 //!
 //! [`link_shift_targets`] is a pure function of its inputs and allocates nothing.
+//!
+//! # As a planner option
+//! `[planner] shift = "link-wise"` ([`ShiftMethod`]) drives the stack by it: the planner keeps
+//! the starting plan as it was ([`still`]: modes, lengths and s_h,0 frozen, the backbone's start)
+//! and advances the slide d by the operator's speed; each plan carries d and its rate
+//! (`shift_m`, `shift_rate_m_s`), so the kinematics computes the targets from the plan alone, as
+//! for the module-wise control: the frozen plan's own targets are the backbone's start.
 
 use crate::curve::Curve;
 use crate::joints::JointTargets;
 use crate::robot::RobotParams;
+use crate::scheduler::Plan;
 use crate::MAX_UNITS;
+
+/// How the planner moves the body: the paper's module-wise control, or the link-wise shift of
+/// its refs. [22, 29] for the comparison of its Fig. 4 (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[repr(u8)]
+pub enum ShiftMethod {
+    /// The paper's: braced modules keep their zigzag, shifted module by module (eqs. 2–8).
+    #[default]
+    ModuleWise = 0,
+    /// Refs. [22, 29]: the starting shape slid link by link along a world-fixed backbone
+    /// ([`link_shift_targets`]); in a vertical pipe the robot slips down.
+    LinkWise = 1,
+}
+
+impl ShiftMethod {
+    /// The name used in configs and logs (`module-wise`, `link-wise`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ShiftMethod::ModuleWise => "module-wise",
+            ShiftMethod::LinkWise => "link-wise",
+        }
+    }
+
+    /// Decodes the `repr(u8)` value.
+    pub fn from_u8(v: u8) -> Option<ShiftMethod> {
+        match v {
+            0 => Some(ShiftMethod::ModuleWise),
+            1 => Some(ShiftMethod::LinkWise),
+            _ => None,
+        }
+    }
+}
+
+/// The plan of the tick after `plan` with nothing of it moving: the same s_h, lengths, modes and
+/// regions, no rates, `omega_add_rad_s` passed through. Under the link-wise shift every plan is
+/// the starting one carried on this way (the backbone's start), the slide carried beside it.
+pub fn still(plan: &Plan, omega_add_rad_s: f64) -> Plan {
+    Plan {
+        tick: plan.tick + 1,
+        head_rate_m_s: 0.0,
+        length_rate_m_s: [0.0; crate::MAX_MODULES],
+        omega_add_rad_s,
+        step: crate::scheduler::Step::none(plan.mode),
+        ..*plan
+    }
+}
 
 /// Where the robot started and the backbone it slides along.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -204,5 +259,36 @@ mod tests {
         let a = link_shift_targets(&bb, &curve, 0.1234, 0.05, 0.2, &robot);
         let b = link_shift_targets(&bb, &curve, 0.1234, 0.05, 0.2, &robot);
         assert_eq!(a, b);
+    }
+
+    /// Carried on unmoved, the plan keeps its shape to the bit: the same targets, one tick on.
+    #[test]
+    fn a_still_plan_is_the_same_shape_one_tick_on() {
+        let robot = RobotParams::default();
+        let route = Route::paper_case1();
+        let d = route.design(&robot).unwrap();
+        let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
+        let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
+        let op = crate::scheduler::Operator {
+            head_speed_m_s: 0.05,
+            omega_add_rad_s: 0.0,
+        };
+        // Moving, so that the rates and step it carries are not already zero.
+        for _ in 0..50 {
+            plan = crate::scheduler::step(&plan, &op, &d.regions, &p);
+        }
+        let next = still(&plan, 0.3);
+        assert_eq!(next.tick, plan.tick + 1);
+        assert_eq!(next.head_s_m, plan.head_s_m);
+        assert_eq!((next.length_m, next.mode), (plan.length_m, plan.mode));
+        assert_eq!(next.head_rate_m_s, 0.0);
+        assert_eq!(next.length_rate_m_s, [0.0; crate::MAX_MODULES]);
+        assert_eq!(next.step, crate::scheduler::Step::none(plan.mode));
+        assert_eq!(next.omega_add_rad_s, 0.3);
+        let (a, b) = (
+            crate::joints::joint_targets(&d.curve, &plan, &robot),
+            crate::joints::joint_targets(&d.curve, &next, &robot),
+        );
+        assert_eq!((a.yaw_rad, a.pitch_rad), (b.yaw_rad, b.pitch_rad));
     }
 }

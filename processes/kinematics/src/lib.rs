@@ -13,6 +13,7 @@ use pipesnake_control::curve::Curve;
 use pipesnake_control::fit::Fit;
 use pipesnake_control::joints::{targets_reusing, LastFit};
 use pipesnake_control::robot::RobotParams;
+use pipesnake_control::shift::{link_shift_targets, Backbone, ShiftMethod};
 use pipesnake_types::messages::{JointTargets, Plan, TargetCurve};
 
 /// Why no targets could be computed for a plan.
@@ -83,8 +84,9 @@ impl Kinematics {
         self.curve.as_ref().map(|c| c.0)
     }
 
-    /// Joint targets for `plan` (eqs. 3–8): the hot path, no allocation. A pure function of
-    /// the plan and the curve it names (what it keeps of the last plan only saves work).
+    /// Joint targets for `plan` (eqs. 3–8, or the link-wise shift of a plan that says so): the
+    /// hot path, no allocation. A pure function of the plan and the curve it names (what it
+    /// keeps of the last plan only saves work).
     pub fn targets(&mut self, plan: &Plan) -> Result<JointTargets, Skip> {
         let Some((newest, ..)) = &self.curve else {
             return Err(Skip::NoCurve);
@@ -100,7 +102,13 @@ impl Kinematics {
             });
         };
         let p = plan.to_control().map_err(Skip::BadPlan)?;
-        let jt = targets_reusing(
+        let method = ShiftMethod::from_u8(plan.method).ok_or_else(|| {
+            Skip::BadPlan(format!(
+                "plan.method = {}: expected 0 (module-wise) or 1 (link-wise)",
+                plan.method
+            ))
+        })?;
+        let mut jt = targets_reusing(
             self.fit,
             curve,
             *offset,
@@ -108,6 +116,27 @@ impl Kinematics {
             &self.robot,
             &mut self.last_fit,
         );
+        if method == ShiftMethod::LinkWise {
+            if !(plan.shift_m.is_finite() && plan.shift_rate_m_s.is_finite()) {
+                return Err(Skip::BadPlan(format!(
+                    "plan.shift_m = {}, shift_rate_m_s = {}: expected finite numbers",
+                    plan.shift_m, plan.shift_rate_m_s
+                )));
+            }
+            // The plan is the starting one: its targets are the backbone's start.
+            let backbone = Backbone {
+                start: jt,
+                start_head_s_m: p.head_s_m,
+            };
+            jt = link_shift_targets(
+                &backbone,
+                curve,
+                plan.shift_m,
+                plan.shift_rate_m_s,
+                p.omega_add_rad_s,
+                &self.robot,
+            );
+        }
         let mut out = JointTargets::default();
         out.set_from_control(&jt);
         out.header.tick = plan.header.tick;
@@ -203,6 +232,62 @@ mod tests {
         assert_eq!(
             got.pitch_rad.map(f64::to_bits),
             want.pitch_rad.map(f64::to_bits)
+        );
+    }
+
+    /// A link-wise plan's targets are the shift's of the backbone its own targets start; a
+    /// plan with another method code or a slide that is not a number is refused by name.
+    #[test]
+    fn a_link_wise_plan_is_the_shift_of_its_own_targets_and_a_bad_one_is_refused() {
+        let robot = RobotParams::default();
+        let (mut plan, curve, d) = in_the_bend();
+        plan.method = ShiftMethod::LinkWise as u8;
+        plan.shift_m = 0.123;
+        plan.shift_rate_m_s = 0.05;
+        let p = plan.to_control().unwrap();
+        let mut kin = Kinematics::new(robot, Fit::Paper);
+        kin.set_curve(&curve).unwrap();
+        let got = kin.targets(&plan).unwrap();
+        let backbone = Backbone {
+            start: joint_targets(&d.curve, &p, &robot),
+            start_head_s_m: p.head_s_m,
+        };
+        let mut want = JointTargets::default();
+        want.set_from_control(&link_shift_targets(
+            &backbone,
+            &d.curve,
+            0.123,
+            0.05,
+            p.omega_add_rad_s,
+            &robot,
+        ));
+        assert_eq!(
+            got.pitch_rad.map(f64::to_bits),
+            want.pitch_rad.map(f64::to_bits)
+        );
+        assert_eq!(
+            got.yaw_rad.map(f64::to_bits),
+            want.yaw_rad.map(f64::to_bits)
+        );
+        assert_eq!(
+            got.wheel_rad_s.map(f64::to_bits),
+            want.wheel_rad_s.map(f64::to_bits)
+        );
+        // Not the module-wise targets of the same plan.
+        plan.method = 0;
+        let module = kin.targets(&plan).unwrap();
+        assert!((0..10).any(|u| (module.pitch_rad[u] - got.pitch_rad[u]).abs() > 1e-3));
+        plan.method = 2;
+        assert_eq!(
+            kin.targets(&plan),
+            Err(Skip::BadPlan(
+                "plan.method = 2: expected 0 (module-wise) or 1 (link-wise)".into()
+            ))
+        );
+        plan.method = 1;
+        plan.shift_m = f64::NAN;
+        assert!(
+            matches!(kin.targets(&plan), Err(Skip::BadPlan(m)) if m.contains("plan.shift_m = NaN"))
         );
     }
 

@@ -2,7 +2,7 @@
 //!
 //! # Bytes
 //! Every message crosses as postcard (serde, little-endian varints; f64 bit for bit, NaN
-//! included) with its versioned type name (`pipesnake/Plan/v5`) as the sample's attachment, so
+//! included) with its versioned type name (`pipesnake/Plan/v6`) as the sample's attachment, so
 //! a station and a robot of different message versions refuse each other's messages by name
 //! instead of misreading them. Key expressions are `<namespace>/<topic>` (`pipesnake/plan`),
 //! `<namespace>/ping` for the robot's pings.

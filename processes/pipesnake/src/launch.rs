@@ -87,6 +87,10 @@ pub fn launch(
             },
         )));
     }
+    if driver == Driver::Sim {
+        crate::run::refuse_link_wise_on_the_kinematic_plant(&cfg)
+            .map_err(|e| Failure::input(format!("{}: {e}", config.display())))?;
+    }
     if let Some(s) = &cfg.scenario {
         let loaded = Scenario::load(s, &cfg.robot).map_err(Failure::input)?;
         if physics && driver == Driver::Physics {

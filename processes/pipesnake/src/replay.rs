@@ -455,6 +455,7 @@ fn seeded(
             plan,
             fittings: known.clone(),
             curve_version: at.curve_version,
+            shift_m: at.shift_m,
         }),
     )?)
 }

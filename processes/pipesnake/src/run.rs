@@ -235,6 +235,9 @@ pub fn prepare(
     if opts.driver == Driver::Physics {
         config.simulator.model = PlantModel::Physics;
     }
+    if opts.driver == Driver::Sim {
+        refuse_link_wise_on_the_kinematic_plant(&config).map_err(Failure::input)?;
+    }
     if config.simulator.model == PlantModel::Physics && opts.driver != Driver::Serial {
         if let Some(why) = pipesnake_physics::model::rim_mismatch(&loaded.robot, &config.physics) {
             return Err(Failure::input(why));
@@ -718,4 +721,20 @@ pub fn print_summary(s: &Summary) {
         println!("restarts        {:?}", s.restarts);
     }
     println!("log             {}", s.log.display());
+}
+
+/// The kinematic simulator places the body on the module-wise plan (a link-wise plan is the
+/// starting one, unmoved): it cannot show the link-wise shift, and would show a robot standing
+/// still as if that were what it did. `Err` names the field and what to use instead.
+pub fn refuse_link_wise_on_the_kinematic_plant(config: &StackConfig) -> Result<(), String> {
+    if config.planner.shift == pipesnake_types::config::ShiftMethod::LinkWise
+        && config.simulator.model == PlantModel::Kinematic
+    {
+        return Err(
+            "planner.shift = \"link-wise\" on the kinematic simulator: it places the body by the \
+             module-wise plan; run it on the physics plant (--driver physics) or the servos"
+                .into(),
+        );
+    }
+    Ok(())
 }

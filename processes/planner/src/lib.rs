@@ -21,6 +21,7 @@ use pipesnake_control::position::{
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::{DesignedRoute, Fitting, Route};
 use pipesnake_control::scheduler::{self, Mode, Operator, SchedulerParams};
+use pipesnake_control::shift::ShiftMethod;
 use pipesnake_control::{MAX_SEGMENTS, MAX_UNITS};
 use pipesnake_runtime::Error;
 use pipesnake_types::config::StackConfig;
@@ -64,6 +65,11 @@ pub struct Planner {
     loop_on: bool,
     /// An operator command with an unknown switch code was seen (said once).
     bad_switch_seen: bool,
+    /// How the body is moved (`[planner] shift`).
+    shift: ShiftMethod,
+    /// Link-wise: the slide d along the backbone, m, and its rate over the last tick, m/s.
+    shift_m: f64,
+    shift_rate_m_s: f64,
 }
 
 /// Plans kept for the position loop, by tick: the servo state names the tick of the targets it
@@ -115,6 +121,8 @@ pub struct Resume {
     pub fittings: Vec<Fitting>,
     /// The curve version they were published as.
     pub curve_version: u32,
+    /// The link-wise shift's slide then, m (0 module-wise).
+    pub shift_m: f64,
 }
 
 /// How many ticks the plan may run ahead of the targets the servos last applied (planner →
@@ -166,6 +174,10 @@ impl Planner {
             })?
         };
         let curve_version = resume.as_ref().map_or(1, |r| r.curve_version);
+        let shift_m = match config.planner.shift {
+            ShiftMethod::LinkWise => resume.as_ref().map_or(0.0, |r| r.shift_m),
+            ShiftMethod::ModuleWise => 0.0,
+        };
         let resume = resume.map(|r| r.plan);
         let params = SchedulerParams::for_route(
             &robot,
@@ -215,6 +227,9 @@ impl Planner {
             switch: LoopSwitch::Config,
             loop_on: config.planner.position_loop.enabled,
             bad_switch_seen: false,
+            shift: config.planner.shift,
+            shift_m,
+            shift_rate_m_s: 0.0,
             position: {
                 let c = &config.planner.position_loop;
                 Position {
@@ -257,7 +272,8 @@ impl Planner {
                 }
             };
         }
-        let on = self.switch.on(self.loop_configured);
+        // The link-wise shift has no module-wise plan for the loop to estimate against.
+        let on = self.switch.on(self.loop_configured) && self.shift == ShiftMethod::ModuleWise;
         if on != self.loop_on {
             tracing::info!(on, switch = ?self.switch, "position loop switched");
             if !on {
@@ -483,14 +499,24 @@ impl Planner {
             curve: &self.designed.curve,
             contact_offset_m: self.designed.curve_contact_offset_m,
         };
-        self.plan = scheduler_step(
-            on,
-            &self.robot,
-            &self.plan,
-            &command,
-            &self.designed.regions,
-            &self.params,
-        );
+        self.plan = match self.shift {
+            ShiftMethod::ModuleWise => scheduler_step(
+                on,
+                &self.robot,
+                &self.plan,
+                &command,
+                &self.designed.regions,
+                &self.params,
+            ),
+            ShiftMethod::LinkWise => {
+                // The starting plan carried on unmoved; the body slides along it, never back
+                // past where it started (behind the starting tail the backbone is straight).
+                let step = (command.head_speed_m_s * self.plan.dt_s).max(-self.shift_m);
+                self.shift_m += step;
+                self.shift_rate_m_s = step / self.plan.dt_s;
+                pipesnake_control::shift::still(&self.plan, command.omega_add_rad_s)
+            }
+        };
         self.position.history[(self.plan.tick % PLAN_HISTORY as u64) as usize] = Some(self.plan);
         let mut msg = Plan::default();
         msg.set_from_control(&self.plan);
@@ -507,6 +533,9 @@ impl Planner {
         msg.operator_seq = op.map(|c| c.header.seq).unwrap_or(0);
         msg.hold = hold as u8;
         msg.robot_ready = robot_ready as u8;
+        msg.method = self.shift as u8;
+        msg.shift_m = self.shift_m;
+        msg.shift_rate_m_s = self.shift_rate_m_s;
         msg.finished = (self.plan.head_s_m >= self.designed.end_s_m - 1e-9
             && self.plan.mode[..self.plan.modules]
                 .iter()
@@ -655,6 +684,7 @@ pub fn load_state(path: &Path, scenario: &LoadedScenario) -> Option<Resume> {
             plan,
             fittings: route.fittings,
             curve_version: state.plan.curve_version.max(1),
+            shift_m: state.plan.shift_m,
         }),
         Err(e) => ignore(e),
     }
@@ -918,6 +948,81 @@ mod state_tests {
             bytes <= STATE_CAPACITY_BYTES,
             "{bytes} > {STATE_CAPACITY_BYTES}"
         );
+    }
+}
+
+#[cfg(test)]
+mod link_wise_tests {
+    use super::*;
+    use pipesnake_types::scenario::Scenario;
+
+    /// Link-wise, the plan stays the starting one (its tick goes on) and the slide advances by
+    /// the operator's speed, stops with a hold, never goes back past the start; the plan says
+    /// so, and a planner resumed from its saved state goes on from the slide it had.
+    #[test]
+    fn link_wise_the_plan_stays_the_start_and_the_body_slides_by_the_operators_speed() {
+        let mut config = StackConfig::default();
+        config.planner.shift = ShiftMethod::LinkWise;
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../deploy/scenarios/case1.toml");
+        let scenario = Scenario::load(&path, &config.robot).unwrap();
+        let mut planner = Planner::new(&config, &scenario, None).unwrap();
+        let start = *planner.plan();
+        let command = |speed: f64, enable: u8, k: u64| {
+            let mut c = OperatorCommand {
+                enable,
+                head_speed_m_s: speed,
+                omega_add_rad_s: 0.25,
+                // The operator asks for the loop: link-wise has none.
+                position_loop: LoopSwitch::On as u8,
+                ..Default::default()
+            };
+            c.header.origin_stamp_ns = 1 + k;
+            c
+        };
+        let mut last = Plan::default();
+        for k in 0..100 {
+            last = planner.tick(Some(&command(0.05, 1, k)), Ok(()), Servos::Absent);
+        }
+        assert_eq!(last.method, ShiftMethod::LinkWise as u8);
+        assert_eq!(last.header.tick, start.tick + 100);
+        assert_eq!(last.head_s_m, start.head_s_m);
+        assert_eq!(last.head_rate_m_s, 0.0);
+        assert_eq!(last.transitions, 0);
+        assert!(
+            (last.shift_m - 100.0 * 0.05 * 0.01).abs() < 1e-12,
+            "{}",
+            last.shift_m
+        );
+        assert_eq!(last.shift_rate_m_s, 0.05);
+        assert_eq!(last.omega_add_rad_s, 0.25);
+        assert_eq!(last.position.state, LoopState::Off as u8);
+        // Held (the dead-man let go): no slide.
+        let held = planner.tick(Some(&command(0.05, 0, 100)), Ok(()), Servos::Absent);
+        assert_eq!((held.shift_m, held.shift_rate_m_s), (last.shift_m, 0.0));
+        // Backing: down to the start, not past it.
+        let mut back = held;
+        for k in 0..200 {
+            back = planner.tick(Some(&command(-0.05, 1, 101 + k)), Ok(()), Servos::Absent);
+        }
+        assert_eq!(back.shift_m, 0.0);
+        // Resumed from the saved state: the slide goes on from where it was.
+        for k in 0..10 {
+            last = planner.tick(Some(&command(0.05, 1, 301 + k)), Ok(()), Servos::Absent);
+        }
+        let mut bytes = Vec::new();
+        planner.encode_state(&last, &mut bytes).unwrap();
+        let dir = std::env::temp_dir().join(format!("pipesnake-link-wise-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let slot = dir.join("state");
+        let mut w = pipesnake_runtime::slot::StateSlot::open(&slot, STATE_CAPACITY_BYTES).unwrap();
+        w.store(last.header.tick, &bytes).unwrap();
+        let resume = load_state(&slot, &scenario).expect("the saved state");
+        assert_eq!(resume.shift_m, last.shift_m);
+        let mut again = Planner::new(&config, &scenario, Some(resume)).unwrap();
+        let next = again.tick(Some(&command(0.05, 1, 400)), Ok(()), Servos::Absent);
+        assert_eq!(next.shift_m, last.shift_m + 0.05 * 0.01);
+        assert_eq!(next.head_s_m, start.head_s_m);
     }
 }
 
