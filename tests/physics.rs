@@ -560,6 +560,19 @@ fn the_link_wise_shift_slips_down_the_vertical_pipe_where_the_module_wise_contro
         // Neither reaches the route's end in 9 s: both end on the time limit.
         assert_eq!(out.status.code(), Some(1));
         let records = log(&logs);
+        // Replay re-plans and recomputes every target from the log, either method.
+        let s = summary(&logs);
+        let verify = pipesnake(&["replay", "--verify", s["log"].as_str().unwrap()]);
+        let text = String::from_utf8_lossy(&verify.stdout);
+        assert!(
+            verify.status.success(),
+            "{text}{}",
+            String::from_utf8_lossy(&verify.stderr)
+        );
+        assert!(
+            text.contains("recomputed bit for bit") && text.contains("re-planned"),
+            "{text}"
+        );
         let truth: Vec<GroundTruth> = messages(&records, "ground_truth");
         let plans: Vec<Plan> = messages(&records, "plan");
         let driving: Vec<&GroundTruth> = truth.iter().filter(|g| g.header.tick >= 300).collect();
