@@ -546,6 +546,28 @@ fn the_link_wise_shift_slips_down_the_vertical_pipe_where_the_module_wise_contro
             && stderr.contains("--driver physics"),
         "{stderr}"
     );
+    // And by the simulator process itself, launched by hand with such a config.
+    let by_hand = dir.join("by-hand.toml");
+    std::fs::write(
+        &by_hand,
+        format!(
+            "prefix = \"fig4x{}\"\nscenario = \"{}\"\n[planner]\nshift = \"link-wise\"\n",
+            std::process::id(),
+            climb.display()
+        ),
+    )
+    .unwrap();
+    let out = Command::new(bin_dir().join("pipesnake-simulator"))
+        .arg("--config")
+        .arg(&by_hand)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("planner.shift = \"link-wise\" with [simulator] model = \"kinematic\""),
+        "{stderr}"
+    );
     // Each run: the head's rise from when the operator drives (3 s) to the end, the plan's
     // advance over it, the least wall force on all wheels meanwhile, and the plans.
     let drive = |name: &str, config: &std::path::Path| {

@@ -185,7 +185,7 @@ pub fn scenario_of<S: Service>(ctx: &Context<S>, needs: &str) -> Result<LoadedSc
 
 /// The newest plan on the bus (its history), if the stack is already running: a planner
 /// publishes one every tick. `None` at a fresh start.
-fn newest_plan<S: Service>(ctx: &Context<S>) -> Result<Option<SchedPlan>, Error> {
+fn newest_plan<S: Service>(ctx: &Context<S>) -> Result<Option<(SchedPlan, f64)>, Error> {
     let mut plans = ctx.ipc.subscriber::<pipesnake_types::messages::Plan>(4)?;
     let give_up = pipesnake_types::monotonic_ns() + 4 * ctx.config.wall_period_ns().max(10_000_000);
     while pipesnake_types::monotonic_ns() < give_up {
@@ -193,7 +193,7 @@ fn newest_plan<S: Service>(ctx: &Context<S>) -> Result<Option<SchedPlan>, Error>
             if p.header.tick == 0 {
                 return Ok(None);
             }
-            return p.to_control().map(Some).map_err(|e| {
+            return p.to_control().map(|c| Some((c, p.shift_m))).map_err(|e| {
                 Error::Failed(format!(
                     "the newest plan on the bus (tick {}): {e}",
                     p.header.tick
@@ -217,12 +217,26 @@ impl<S: Service> Process<S> for Simulator<S> {
         let params = SchedulerParams::for_route(&robot, d, c.planner.transition_rate_m_s, c.dt_s());
         let initial = SchedPlan::initial(&params, &d.regions, scenario.scenario.start.head_s_m)
             .map_err(Error::config)?;
-        // A stack whose plan has not moved from the scenario's start is a fresh start.
-        let moved = newest_plan(ctx)?.filter(|p| p.head_s_m != initial.head_s_m);
+        // The kinematic simulator places the body by the module-wise plan: a link-wise one
+        // (the starting plan, unmoved) would show the robot standing (`pipesnake run` and
+        // `launch` refuse the pair before starting anything; this is for a hand-made launch).
+        if c.simulator.model == PlantModel::Kinematic
+            && c.planner.shift == pipesnake_types::config::ShiftMethod::LinkWise
+        {
+            return Err(Error::Config(format!(
+                "{}: planner.shift = \"link-wise\" with [simulator] model = \"kinematic\": it places \
+                 the body by the module-wise plan; use the physics plant",
+                ctx.config_path.display()
+            )));
+        }
+        // A stack whose plan has not moved from the scenario's start (nor slid along it, under
+        // the link-wise shift) is a fresh start.
+        let moved = newest_plan(ctx)?
+            .filter(|(p, shift_m)| p.head_s_m != initial.head_s_m || *shift_m != 0.0);
         let (start, saved_physics) = match moved {
             // Restarted mid-run: the body is where it was (the plant saved), or, with nothing
             // saved, where the stack's newest plan has it — never the start.
-            Some(newest) => match saved_plant(c.simulator.state_file.as_deref()) {
+            Some((newest, shift_m)) => match saved_plant(c.simulator.state_file.as_deref()) {
                 Some(saved) => {
                     tracing::warn!(
                         tick = saved.plan.tick,
@@ -230,6 +244,13 @@ impl<S: Service> Process<S> for Simulator<S> {
                         "resuming the plant where the body was"
                     );
                     (saved.plan, saved.physics)
+                }
+                None if shift_m != 0.0 => {
+                    // The plant is built from a module-wise plan; a slid body is not one.
+                    return Err(Error::Config(format!(
+                        "restarted {shift_m} m into a link-wise shift with no saved plant state \
+                         ([simulator] state_file): the body cannot be placed where it slid"
+                    )));
                 }
                 None => {
                     tracing::warn!(
