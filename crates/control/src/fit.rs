@@ -422,9 +422,10 @@ struct FoldStep {
 /// chain, φ_f = 0 would put the middle wheel beside the diameter; and as Ψ → 0 (a module
 /// starting to contract, or ending its extension) F6 becomes "the middle axle on the line",
 /// which is what a module that follows the curve does: the fit is continuous across the mode
-/// switch. φ_f's roots are bracketed on a grid over ±1.6 rad and refined by regula falsi, and
-/// the one whose yaw joints turn least is taken, at most [`MAX_FRONT_YAW_ITERATIONS`]
-/// evaluations; the foot s_M is one Newton step from the mean of the ends' arcs.
+/// switch. φ_f's roots are bracketed on a grid over ±1.6 rad, scanned outward from 0 until no
+/// root further out could turn less, and refined by regula falsi, and the one whose yaw joints
+/// turn least is taken, at most [`MAX_FRONT_YAW_ITERATIONS`] evaluations; the foot s_M is one
+/// Newton step from the mean of the ends' arcs.
 fn fold_step(
     line: ContactLine,
     a: &Vector3<f64>,
@@ -491,19 +492,36 @@ fn fold_step(
     let mut root: Option<(f64, FoldStep)> = None;
     let mut evaluations = 1;
     let step = 2.0 * FRONT_YAW_SCAN_RAD / (FRONT_YAW_GRID - 1) as f64;
-    let (mut x_prev, mut f_prev) = (-FRONT_YAW_SCAN_RAD, f64::NAN);
-    for k in 0..FRONT_YAW_GRID {
-        let x = -FRONT_YAW_SCAN_RAD + step * k as f64;
-        let (f, fs) = eval(x);
-        evaluations += 1;
-        if f.abs() < best_err {
-            (best, best_err) = (fs, f.abs());
-        }
-        if k > 0 && f.is_finite() && f_prev.is_finite() && f.signum() != f_prev.signum() {
-            // Refine [x_prev, x].
+    // The grid is scanned outward from φ_f = 0, both ways in turn, and a side stops once its
+    // inner point lies further out than the best root's deflection: a root beyond has a larger
+    // |φ_f|, so it cannot be the one taken (the same root as a whole scan's, in fewer
+    // evaluations). (Starting each point's reach solve at its neighbour's root was tried and
+    // is not done: from there Newton's method can take F2's other root, the chain folded back,
+    // and case 4's traverse then clamped its wheels at the tick the scan was made for.)
+    let half = (FRONT_YAW_GRID - 1) / 2;
+    // Per side: the last point (φ_f, F6) and whether the side is done.
+    let mut sides: [(f64, f64, bool); 2] = [(0.0, f0, false); 2];
+    for k in 1..=half {
+        for (side, sign) in [1.0, -1.0].into_iter().enumerate() {
+            let (x_prev, f_prev, done) = sides[side];
+            if done || root.as_ref().is_some_and(|(d, _)| x_prev.abs() > *d) {
+                sides[side].2 = true;
+                continue;
+            }
+            let x = sign * step * k as f64;
+            let (f, fs) = eval(x);
+            evaluations += 1;
+            if f.abs() < best_err {
+                (best, best_err) = (fs, f.abs());
+            }
+            sides[side] = (x, f, false);
+            if !(f.is_finite() && f_prev.is_finite() && f.signum() != f_prev.signum()) {
+                continue;
+            }
+            // Refine the bracket between the two points.
             let (mut lo, mut f_lo, mut hi, mut f_hi) = (x_prev, f_prev, x, f);
             let mut found: Option<(f64, FoldStep)> = None;
-            let mut side = 0;
+            let mut last = 0;
             for _ in 0..FRONT_YAW_REFINE {
                 let xm = (lo * f_hi - hi * f_lo) / (f_hi - f_lo);
                 if !xm.is_finite() {
@@ -518,18 +536,19 @@ fn fold_step(
                 if err < 1e-12 {
                     break;
                 }
+                // Illinois rule: the end kept twice in a row has its value halved.
                 if fm.signum() == f_lo.signum() {
                     (lo, f_lo) = (xm, fm);
-                    if side == -1 {
+                    if last == -1 {
                         f_hi *= 0.5;
                     }
-                    side = -1;
+                    last = -1;
                 } else {
                     (hi, f_hi) = (xm, fm);
-                    if side == 1 {
+                    if last == 1 {
                         f_lo *= 0.5;
                     }
-                    side = 1;
+                    last = 1;
                 }
             }
             if let Some((_, fs)) = found {
@@ -538,7 +557,6 @@ fn fold_step(
                 }
             }
         }
-        (x_prev, f_prev) = (x, f);
     }
     debug_assert!(evaluations <= MAX_FRONT_YAW_ITERATIONS);
     match root {
