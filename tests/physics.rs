@@ -608,16 +608,29 @@ fn the_link_wise_shift_slips_down_the_vertical_pipe_where_the_module_wise_contro
             let (a, b) = (plan_at(first.header.tick), plan_at(last.header.tick));
             (b.head_s_m + b.shift_m) - (a.head_s_m + a.shift_m)
         };
+        // The run judges the head against the plan's, the slide included: the lag it reports
+        // is the last plan's head (s_h + d) less the body's. (Within 0.1 m: `run` stops at the
+        // time limit a few ticks before the log's last ground truth, and a falling body moves
+        // 20-35 mm in them; without the slide the link-wise figure would be 0.3 m off.)
+        let last_plan = plan_at(last.header.tick);
+        let lag_m = last_plan.head_s_m + last_plan.shift_m - last.head_s_m;
+        let reported = s["final_head_lag_m"].as_f64().unwrap();
+        assert!(
+            (reported - lag_m).abs() < 0.1,
+            "reported {reported} m, {lag_m} m from the log"
+        );
         (
             last.head_m[2] - first.head_m[2],
             advance_m,
             least_force_n,
             plans,
+            lag_m,
         )
     };
-    let (module_rise, module_advance, module_force, module_plans) =
+    let (module_rise, module_advance, module_force, module_plans, module_lag) =
         drive("module-wise", &root().join("deploy/physics.toml"));
-    let (link_rise, link_advance, link_force, link_plans) = drive("link-wise", &link_wise);
+    let (link_rise, link_advance, link_force, link_plans, link_lag) =
+        drive("link-wise", &link_wise);
     eprintln!(
         "module-wise: rose {:.1} mm of {:.1} mm planned, least wall force {module_force:.0} N; \
          link-wise: {:.1} mm of {:.1} mm, least {link_force:.1} N",
@@ -647,6 +660,9 @@ fn the_link_wise_shift_slips_down_the_vertical_pipe_where_the_module_wise_contro
         "module-wise rose {module_rise} m of {module_advance}"
     );
     assert!(link_rise < -0.05, "link-wise rose {link_rise} m");
+    // Judged against where each plan has the head: module-wise on it, link-wise far behind.
+    assert!(module_lag.abs() < 0.05, "module-wise {module_lag} m behind");
+    assert!(link_lag > 0.3, "link-wise only {link_lag} m behind");
     // The cause: slid by a link, the zigzag averages to a straight body and the wheels leave
     // the wall.
     assert!(

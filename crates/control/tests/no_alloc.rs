@@ -1,4 +1,5 @@
-//! The per-tick path (scheduler step + joint targets) allocates nothing: counted by a global
+//! The per-tick path (scheduler step + joint targets, either fit, and the link-wise shift's
+//! targets) allocates nothing: counted by a global
 //! allocator over a whole traverse of case 1, after the set-up that may allocate. Only the test's
 //! own thread is counted: the test harness allocates on its threads meanwhile (seen: 4 in one
 //! run of 100).
@@ -66,6 +67,15 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
         );
         checksum += jt.pitch_rad[3] + jt.wheel_rad_s[4] + on.pitch_rad[3] + on.wheel_rad_s[4];
         checksum += kept.wheel_rad_s[4];
+        // The link-wise shift's targets, as the kinematics computes them for a link-wise plan.
+        let backbone = pipesnake_control::shift::Backbone {
+            start: jt,
+            start_head_s_m: plan.head_s_m,
+        };
+        let shifted = pipesnake_control::shift::link_shift_targets(
+            &backbone, &d.curve, 0.1, 0.05, 0.2, &robot,
+        );
+        checksum += shifted.pitch_rad[3] + shifted.wheel_rad_s[4];
         for m in &plan.mode[..5] {
             seen[*m as usize] = true;
         }

@@ -154,8 +154,11 @@ fn plant_figure(
     t_end: f64,
 ) -> Result<Vec<PathBuf>> {
     let dt = plans[0].dt_s;
-    let plan_head: std::collections::HashMap<u64, f64> =
-        plans.iter().map(|p| (p.header.tick, p.head_s_m)).collect();
+    // The plan's head: s_h plus the link-wise shift's slide (0 module-wise).
+    let plan_head: std::collections::HashMap<u64, f64> = plans
+        .iter()
+        .map(|p| (p.header.tick, p.head_s_m + p.shift_m))
+        .collect();
     let t = |g: &GroundTruth| g.header.tick as f64 * dt;
     let lag_mm: Vec<(f64, f64)> = truth
         .iter()

@@ -485,7 +485,9 @@ pub fn run(opts: &RunOptions) -> Result<Summary, Failure> {
                 .of(t.header.tick)
                 .filter(|p| p.header.tick == t.header.tick)
             {
-                s.final_head_lag_m = p.head_s_m - t.head_s_m;
+                // The plan's head: s_h, and under the link-wise shift the slide along the
+                // backbone too (its plans keep the starting s_h).
+                s.final_head_lag_m = p.head_s_m + p.shift_m - t.head_s_m;
                 s.worst_head_lag_m = s.worst_head_lag_m.max(s.final_head_lag_m.abs());
             }
         })?;
