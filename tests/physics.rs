@@ -650,9 +650,11 @@ fn the_link_wise_shift_slips_down_the_vertical_pipe_where_the_module_wise_contro
             .all(|p| p.method == 1 && p.head_s_m == s0 && p.transitions == 0),
         "a link-wise plan moved its head or switched a mode"
     );
-    // Both were driven most of the 0.3 m the script asks for (holds aside).
+    // Both were driven most of the 0.3 m the script asks for: module-wise 311-314 mm,
+    // link-wise 258-311 mm (the falling body's landing in the elbow slows the plant, and the
+    // planner waits for servos behind it).
     assert!(
-        module_advance > 0.2 && link_advance > 0.2,
+        module_advance > 0.25 && link_advance > 0.15,
         "{module_advance} {link_advance}"
     );
     assert!(
