@@ -672,3 +672,76 @@ fn the_link_wise_shift_slips_down_the_vertical_pipe_where_the_module_wise_contro
         "link-wise: {link_force} N on the wall at worst, module-wise {module_force} N"
     );
 }
+
+/// A physics plant killed mid-slide under the link-wise shift resumes its saved state: the
+/// plans keep the starting s_h, so "the plan has moved" must count the slide, or the plant
+/// would take the restart for a fresh start and put the fallen body back at the top.
+#[test]
+fn a_plant_restarted_mid_slide_resumes_where_the_body_fell() {
+    let _one = one_at_a_time();
+    let dir = temp_dir("physics-fig4-restart");
+    let climb = root().join("tests/scenarios/vertical-climb.toml");
+    let physics = std::fs::read_to_string(root().join("deploy/physics.toml")).unwrap();
+    let link_wise = dir.join("link-wise.toml");
+    std::fs::write(
+        &link_wise,
+        format!("{physics}\n[planner]\nshift = \"link-wise\"\n"),
+    )
+    .unwrap();
+    let child = start_run_args(
+        &climb,
+        &dir,
+        1.0,
+        Some(&link_wise),
+        &["--driver", "physics"],
+    );
+    // Kill the plant once the body has slid 0.1 m (about 2 s into the drive).
+    let ipc = pipesnake_runtime::Ipc::new(&prefix(&dir), "e2e").unwrap();
+    let mut plans = ipc.subscriber::<Plan>(16).unwrap();
+    let t0 = std::time::Instant::now();
+    loop {
+        if plans.latest().unwrap().is_some_and(|p| p.shift_m > 0.1) {
+            break;
+        }
+        assert!(t0.elapsed().as_secs() < 60, "the body never slid 0.1 m");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let pid = pid_of("pipesnake-simulator", &dir).expect("the plant runs");
+    kill(pid, libc::SIGKILL);
+    let out = finish(child);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("resuming the physics plant's state"),
+        "{stderr}"
+    );
+    let truth: Vec<GroundTruth> = messages(&log(&dir), "ground_truth");
+    // Across the outage the head goes on from where it was: the fall of a tick or two, not
+    // back to the top (it had fallen more than that by the kill: asserted).
+    let (at, _) = truth
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| (i, w[1].header.stamp_ns.saturating_sub(w[0].header.stamp_ns)))
+        .max_by_key(|&(_, gap)| gap)
+        .unwrap();
+    let (before, after) = (truth[at], truth[at + 1]);
+    let fallen = truth.iter().map(|g| g.head_m[2]).fold(f64::MIN, f64::max) - before.head_m[2];
+    let jump = (0..3)
+        .map(|k| (after.head_m[k] - before.head_m[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    eprintln!(
+        "fallen {:.1} mm by the kill; the head moved {:.1} mm across the restart",
+        fallen * 1e3,
+        jump * 1e3
+    );
+    assert!(
+        fallen > 0.02,
+        "the body had fallen only {fallen} m by the kill"
+    );
+    assert!(
+        jump < 0.01 && jump < 0.5 * fallen,
+        "the head jumped {jump} m across the restart (ticks {} -> {})",
+        before.header.tick,
+        after.header.tick
+    );
+}
