@@ -1068,6 +1068,9 @@ pub struct PhysicsConfig {
     pub joint_damping_nm_s_per_rad: f64,
     /// Reflected rotor inertia of a servo (200:1 gear), kg·m².
     pub joint_armature_kg_m2: f64,
+    /// Reflected rotor inertia on an active wheel (its servo's rotor through the 200:1 gear and
+    /// the belt), kg·m². The passive wheels have only their own.
+    pub wheel_armature_kg_m2: f64,
     /// Velocity gain of a wheel servo, N·m·s/rad. Compliant (3): wheels on opposite walls whose
     /// speeds disagree a little give way instead of fighting at full torque (at 100, case 1's
     /// wheels fought, lost the wall and the robot slid back out of the elbow). A velocity servo
@@ -1135,6 +1138,7 @@ impl Default for PhysicsConfig {
             joint_stiffness_nm_per_rad: 60.0,
             joint_damping_nm_s_per_rad: 1.0,
             joint_armature_kg_m2: 0.01,
+            wheel_armature_kg_m2: 0.0001,
             wheel_gain_nm_s_per_rad: 3.0,
             wheel_integral_gain_nm_per_rad: 20.0,
             wheel_integral_limit_nm: 1.0,
@@ -1193,6 +1197,14 @@ impl PhysicsConfig {
             at,
             "joint_armature_kg_m2",
             self.joint_armature_kg_m2,
+            0.0,
+            false,
+            10.0,
+        )?;
+        in_range(
+            at,
+            "wheel_armature_kg_m2",
+            self.wheel_armature_kg_m2,
             0.0,
             false,
             10.0,

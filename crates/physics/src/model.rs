@@ -20,9 +20,12 @@
 //! limited to `robot.joint_torque_nm` — the MX-64's stall torque), every active wheel a PI
 //! velocity servo (a velocity actuator and a motor for its integral term, together limited to
 //! `robot.wheel_torque_nm`). A joint servo's rotor, seen through its gear, is
-//! `joint_armature_kg_m2` of reflected inertia on its joint; the wheels have none (with 0.002 or
-//! 0.01 kg·m² on the active wheels a braced robot stopped sliding even where eq. 13 says it must:
-//! not understood, so not adopted; see the conformance suite's unloaded-wheel defect).
+//! `joint_armature_kg_m2` of reflected inertia on its joint; an active wheel's is
+//! `wheel_armature_kg_m2`, by default almost none (1e-4 kg·m²: with it an unloaded or stiffly
+//! braked wheel chatters, the conformance suite's defect; an MX-64's rotor through its gear,
+//! 0.004, cures that, and `tests/hold.rs` brakes with it, but as the default it leaves a
+//! stopped wheel a speed unit off 0 for a while — the PI loop's slow pole — and every physics
+//! figure would have to be measured again).
 //!
 //! # The pipe
 //!
@@ -344,9 +347,15 @@ pub fn generate(
                     "{pad}  <body name=\"{name}\" pos=\"{} {y} 0\" childclass=\"wheel\">",
                     -l
                 );
+                // An active wheel with a servo carries its rotor through the gear and belt.
+                let armature = if kind == 'a' && i >= 2 {
+                    format!(" armature=\"{}\"", physics.wheel_armature_kg_m2)
+                } else {
+                    String::new()
+                };
                 let _ = writeln!(
                     w,
-                    "{pad}    <joint name=\"{name}\" type=\"hinge\" axis=\"0 1 0\"/>"
+                    "{pad}    <joint name=\"{name}\" type=\"hinge\" axis=\"0 1 0\"{armature}/>"
                 );
                 let _ = writeln!(
                     w,

@@ -132,12 +132,14 @@ fn limits_clamp_and_are_counted() {
 /// force limit clamps from the first step (an error above 2.4 rad/s at 3 N·m·s/rad), MuJoCo
 /// then integrates it explicitly, and kv·dt / J = 3 × 0.001 / 1.35e-4 = 22 ≫ 2: the wheel
 /// chatters by ±50 rad/s per step (measured: the actuator's velocity 40.9 rad/s where the
-/// joint's, a step later, was −13). With an armature of 0.002 or 0.01 kg·m² on the active
-/// wheels (a rotor behind its gear, as the joints have) it tracks and this passes, but then a
-/// braced robot in the vertical pipe stops sliding even with 0.2 N·m joints, where eq. 13 says
-/// it must slide (`hold.rs` fails): not understood, so the plant keeps its wheels without
-/// armature. A wheel on the wall is loaded and does not chatter, which is why no run in a pipe
-/// showed it.
+/// joint's, a step later, was −13). With `wheel_armature_kg_m2` = 0.004 (an MX-64's rotor
+/// through its 200:1 gear) it tracks and this passes, but then `stop_leaves_the_safe_state`
+/// fails: a wheel stopped from 2 rad/s reads −0.024 rad/s (one speed unit) a cycle later, the
+/// PI loop's slow pole (ki/kv = 6.7 /s) unwinding what its integral gathered. The same brake
+/// armature is what `hold.rs` needed (without it a braked wheel chattered at up to 53 rad/s and
+/// the robot rolled down on it, or at μ 1.0 climbed); as the plant's default it waits for every
+/// physics figure to be measured again. A wheel on the wall is loaded and does not chatter,
+/// which is why no run in a pipe showed it.
 #[test]
 #[ignore = "plant defect (issue 11): an unloaded wheel servo chatters (no armature on the wheels, force-clamped)"]
 fn fields_mean_what_the_contract_says() {

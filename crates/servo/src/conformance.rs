@@ -421,7 +421,11 @@ pub fn stop_leaves_the_safe_state(mut rig: impl Rig) {
     for (role, r) in readings(&st) {
         assert_eq!(r.torque_on, 1, "{role}: torque on after stop");
         if role.is_wheel() {
-            assert!(r.speed_rad_s.abs() <= 1e-9, "{role} stopped after stop");
+            assert!(
+                r.speed_rad_s.abs() <= 1e-9,
+                "{role} stopped after stop: {} rad/s",
+                r.speed_rad_s
+            );
         }
     }
 }
