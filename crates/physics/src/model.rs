@@ -30,7 +30,9 @@
 //! # The pipe
 //!
 //! With `[physics] scene = "bench"` there is none, and no gravity: the servos alone, as a bench
-//! rig that carries the robot's weight tests them (the servo contract's conformance suite).
+//! rig that carries the robot's weight tests them (the servo contract's conformance suite); the
+//! links and wheels there weigh next to nothing, so that what moves is the servos' rotors and the
+//! wheels' spin, not the free chain's swing.
 //! Otherwise:
 //!
 //! Rings of `wall_boxes` boxes around the route's centre line (MuJoCo collides a mesh as its
@@ -59,6 +61,12 @@ use pipesnake_control::robot::RobotParams;
 use pipesnake_control::route::DesignedRoute;
 use pipesnake_types::config::{PhysicsConfig, Scene};
 use std::fmt::Write;
+
+/// Mass of a link and of a wheel on the bench, kg: next to nothing (see [`generate`]).
+pub const BENCH_MASS_KG: f64 = 1e-3;
+
+/// Reflected inertia on a wheel without a servo (its bearing, a passive wheel, unit 1's), kg·m².
+const WHEEL_BEARING_ARMATURE_KG_M2: f64 = 1e-4;
 
 /// How far the pipe model continues behind the route's start and beyond its end, m.
 pub const ENTRY_EXTENSION_M: f64 = 0.3;
@@ -224,6 +232,20 @@ pub fn generate(
         ));
     }
     let link_kg = (robot.mass_kg - wheels_kg) / links as f64;
+    // On the bench (no wall, no gravity) the servos turn their rotors and the wheels, not the
+    // chain. Moved all at once, a free chain swings in its lowest mode — measured: about 0.6 s,
+    // ζ ≈ 0.06 against the joints' 60 N·m/rad and 1 N·m·s/rad, pitch joints 0.47 rad off their
+    // goals at their torque limit — which is the links' physics, not a servo's, and which no
+    // bench rig lets happen. So there the links and wheels weigh [`BENCH_MASS_KG`] and each wheel
+    // keeps its spin inertia, ½ m r², on its joint as armature.
+    let (link_kg, wheel_kg, wheel_spin_kg_m2) = match physics.scene {
+        Scene::Pipe => (link_kg, physics.wheel_mass_kg, 0.0),
+        Scene::Bench => (
+            BENCH_MASS_KG,
+            BENCH_MASS_KG,
+            0.5 * (physics.wheel_mass_kg - BENCH_MASS_KG).max(0.0) * robot.wheel_radius_m.powi(2),
+        ),
+    };
     let mu = physics.friction;
 
     let mut x = String::with_capacity(256 * 1024);
@@ -258,7 +280,7 @@ pub fn generate(
     );
     let _ = writeln!(
         w,
-        "    <default class=\"wheel\"><joint armature=\"0.0001\" damping=\"0.001\"/><geom type=\"cylinder\" rgba=\"0.15 0.15 0.15 1\"/></default>"
+        "    <default class=\"wheel\"><joint damping=\"0.001\"/><geom type=\"cylinder\" rgba=\"0.15 0.15 0.15 1\"/></default>"
     );
     let _ = writeln!(w, "  </default>");
     let _ = writeln!(w, "  <worldbody>");
@@ -348,11 +370,12 @@ pub fn generate(
                     -l
                 );
                 // An active wheel with a servo carries its rotor through the gear and belt.
-                let armature = if kind == 'a' && i >= 2 {
-                    format!(" armature=\"{}\"", physics.wheel_armature_kg_m2)
+                let rotor = if kind == 'a' && i >= 2 {
+                    physics.wheel_armature_kg_m2
                 } else {
-                    String::new()
+                    WHEEL_BEARING_ARMATURE_KG_M2
                 };
+                let armature = format!(" armature=\"{}\"", rotor + wheel_spin_kg_m2);
                 let _ = writeln!(
                     w,
                     "{pad}    <joint name=\"{name}\" type=\"hinge\" axis=\"0 1 0\"{armature}/>"
@@ -361,7 +384,7 @@ pub fn generate(
                     w,
                     "{pad}    <geom name=\"{name}\" size=\"{r} {}\" zaxis=\"0 1 0\" mass=\"{}\"/>",
                     ww / 2.0,
-                    physics.wheel_mass_kg
+                    wheel_kg
                 );
                 let _ = writeln!(w, "{pad}  </body>");
                 qpos.push(0.0);

@@ -84,10 +84,10 @@ impl Rig for PhysicsRig {
     }
 }
 
-// The suite, assertion by assertion: the plant passes three of its seven and fails four, each for a
-// defect of its servo models that the suite found (run them with `--ignored` to see the figures). Fixing
-// them changes the plant's dynamics, so every physics figure in the README is measured again
-// with the fix (issue 11 stays open for it).
+// The suite, assertion by assertion: the plant passes five of its seven and fails two, each for
+// a defect of its servo models that the suite found (run them with `--ignored` to see the
+// figures). Fixing them changes the plant's dynamics in the pipe, so every physics figure in the
+// README is to be measured again with the fix (issue 11 stays open for it).
 use pipesnake_servo::conformance as suite;
 
 #[test]
@@ -100,30 +100,32 @@ fn a_silent_servo_is_stale_with_its_age() {
     suite::a_silent_servo_is_stale_with_its_age(PhysicsRig::new());
 }
 
-/// Defect: yaw 2 ends 11 mrad beyond its target after 1 s (the suite allows 2 ticks, 3 mrad).
-/// Not a lone servo ringing: moved all at once, the free chain swings in its lowest mode
-/// (measured: a period of about 0.6 s, pitch joints up to 0.47 rad off their goals at their
-/// torque limit 0.5 s in, 11–16 mrad still after 1 s), an inertia of the order of 1 kg·m² about
-/// a middle joint against 60 N·m/rad, so ζ = c / (2√(K·J)) ≈ 1 / (2√60) ≈ 0.06 with the 1
-/// N·m·s/rad of damping (about an MX-64's back-EMF, τ_stall / ω_no-load = 7.3 / 8.2). A real
-/// chain in free fall would swing too; what damps it on a bench is the bench (or a servo D gain),
-/// which this scene does not have.
+/// Passes on the bench as it is now: the links and wheels weigh next to nothing there. With the
+/// robot's own masses the free chain, moved all at once, swings in its lowest mode (measured: a
+/// period of about 0.6 s, pitch joints 0.47 rad off their goals at their torque limit 0.5 s in,
+/// yaw 2 still 11 mrad past its target after 1 s): an inertia of the order of 1 kg·m² about a
+/// middle joint against 60 N·m/rad and 1 N·m·s/rad, ζ ≈ 0.06 — what a real chain floating free
+/// would do too, and not the servos' behaviour, which is what the suite tests.
 #[test]
-#[ignore = "plant defect (issue 11): the free chain swings in its lowest mode (about 0.6 s, zeta about 0.06)"]
 fn tracks_without_a_jump() {
     suite::tracks_without_a_jump(PhysicsRig::new());
 }
 
-/// Defect: joints drift a tick (1.5 mrad) in the safe state after motion: the same swing.
+/// Passes on the light bench for the same reason (with the robot's masses the chain's swing
+/// drifted a joint by a tick in the safe state after motion).
 #[test]
-#[ignore = "plant defect (issue 11): joints drift one tick in the safe state after motion (the chain's swing)"]
 fn stale_targets_hold_joints_and_stop_wheels() {
     suite::stale_targets_hold_joints_and_stop_wheels(PhysicsRig::new());
 }
 
-/// Defect: yaw 3 overshoots its limit (the limiter clamps the goal; the chain swings past it).
+/// Defect: yaw 3, driven to its limit, overshoots it by 2.0 mrad at cycle 37 (the suite allows
+/// one tick, 1.5 mrad). A servo alone on the bench is its rotor's 0.01 kg·m² against 60 N·m/rad
+/// and 1 N·m·s/rad of damping, ζ = c / (2√(K·J)) = 0.65, underdamped; with 2 N·m·s/rad
+/// (ζ 1.3) this passes. What an MX-64 has besides its back-EMF (about
+/// 1 N·m·s/rad) is its gear train's friction, which the plant does not model yet; more damping
+/// would change every figure in the pipe.
 #[test]
-#[ignore = "plant defect (issue 11): a joint held at its limit overshoots it (the chain's swing)"]
+#[ignore = "plant defect (issue 11): a servo alone overshoots its limit by 2 mrad (zeta 0.65 with the rotor and 1 N m s/rad)"]
 fn limits_clamp_and_are_counted() {
     suite::limits_clamp_and_are_counted(PhysicsRig::new());
 }

@@ -281,7 +281,11 @@ pub fn limits_clamp_and_are_counted(mut rig: impl Rig) {
     for k in 0..400 {
         t.header.tick = 2 + k;
         st = run.cycle(Command::Track(&t));
-        assert!(st.yaw[2].position_rad <= hi + res, "yaw 3 beyond its limit");
+        assert!(
+            st.yaw[2].position_rad <= hi + res,
+            "yaw 3 beyond its limit {hi} at cycle {k}: {}",
+            st.yaw[2].position_rad
+        );
     }
     assert!(
         (st.yaw[2].position_rad - hi).abs() <= 2.0 * res,
