@@ -31,6 +31,12 @@ fn force_reproduces_the_papers_figures() {
     assert_eq!(v["can_lift"], true);
     assert!(v["friction_force_n"].as_f64().unwrap() > 0.0);
     assert!(v["no_slip"].is_boolean());
+    // The virtual-work bound is twice eq. (13)'s friction.
+    let (f, vw) = (
+        v["friction_force_n"].as_f64().unwrap(),
+        v["virtual_work_friction_force_n"].as_f64().unwrap(),
+    );
+    assert!((vw - 2.0 * f).abs() < 1e-9 * f, "{v}");
     // A slippery wall with one braced module does not hold the robot: eq. (13) fails.
     let out = analyze(&["force", "--anti-slip", "1", "--mu", "0.1", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();

@@ -46,6 +46,14 @@ pub struct ForceReport {
     pub wheel_force_n: f64,
     /// Eq. (13) holds: Σ f_i ≥ M_m g.
     pub no_slip: bool,
+    /// Σ f_i as eq. (12) takes it (μ/2 of each normal force) with the normal forces the same
+    /// joint torques make by virtual work, N: turning the fold θ by dθ turns each joint i =
+    /// 2..2m' by 2 dθ and moves every wheel l cos θ dθ into the wall (neighbouring axles are 2l
+    /// apart), so Σ N = 2(2m' − 1) τ / (l cos θ), twice eq. (10)'s Σ|N_i|. The physics plant's
+    /// wall forces are these (`crates/physics/tests/hold.rs`).
+    pub virtual_work_friction_force_n: f64,
+    /// The same bound with [`ForceReport::virtual_work_friction_force_n`].
+    pub virtual_work_no_slip: bool,
     /// Eq. (14) holds: F_wheel ≥ M_m g.
     pub can_lift: bool,
 }
@@ -125,6 +133,10 @@ pub fn analyze(input: &ForceInput) -> Result<ForceReport, Error> {
         .map(|n| input.friction_coefficient * n.abs() / 2.0)
         .sum();
     let weight_n = input.mass_kg * STANDARD_GRAVITY_M_S2;
+    let joints = (2 * input.anti_slip_modules - 1) as f64;
+    let virtual_work_friction_force_n = input.friction_coefficient / 2.0
+        * (2.0 * joints * input.joint_torque_nm)
+        / (input.link_length_m * input.theta_rad.cos());
     let wheel_force_n =
         (2 * input.anti_slip_modules + 1) as f64 * input.wheel_torque_nm / input.wheel_radius_m;
     Ok(ForceReport {
@@ -133,6 +145,8 @@ pub fn analyze(input: &ForceInput) -> Result<ForceReport, Error> {
         weight_n,
         wheel_force_n,
         no_slip: friction_force_n >= weight_n,
+        virtual_work_friction_force_n,
+        virtual_work_no_slip: virtual_work_friction_force_n >= weight_n,
         can_lift: wheel_force_n >= weight_n,
     })
 }
@@ -181,6 +195,38 @@ mod tests {
                 r.normal_forces_n.iter().sum::<f64>().abs(),
                 0.0,
                 epsilon = 1e-9
+            );
+        }
+    }
+
+    #[test]
+    fn the_virtual_work_of_a_v_is_twice_eq9() {
+        // One module braced: a V of two struts 2l long at θ to the axis, its middle joint at
+        // 2θ pushing with τ. Its width across the pipe is w = 2l sin θ; by virtual work the
+        // middle wheel bears τ d(2θ)/dw and each end half of it. Differentiated numerically here,
+        // not by the formula under test.
+        let i = paper(1);
+        let (l, th, tau) = (i.link_length_m, i.theta_rad, i.joint_torque_nm);
+        let h = 1e-6;
+        let w = |t: f64| 2.0 * l * t.sin();
+        let n_mid = tau * (2.0 * h) / (w(th + h) - w(th - h)) * 2.0;
+        let total = 2.0 * n_mid;
+        let r = analyze(&i).unwrap();
+        assert_relative_eq!(
+            r.virtual_work_friction_force_n,
+            i.friction_coefficient / 2.0 * total,
+            max_relative = 1e-6
+        );
+        let eq9: f64 = r.normal_forces_n.iter().map(|n| n.abs()).sum();
+        assert_relative_eq!(total, 2.0 * eq9, max_relative = 1e-6);
+        // And for m' modules it stays twice eq. (10)'s Σ|N_i|.
+        for mp in 2..=5 {
+            let r = analyze(&paper(mp)).unwrap();
+            let eq10: f64 = r.normal_forces_n.iter().map(|n| n.abs()).sum();
+            assert_relative_eq!(
+                r.virtual_work_friction_force_n,
+                2.0 * i.friction_coefficient / 2.0 * eq10,
+                max_relative = 1e-12
             );
         }
     }

@@ -162,6 +162,8 @@ pub fn run(a: &Analyze) -> Result<()> {
                         "weight_n": r.weight_n,
                         "wheel_force_n": r.wheel_force_n,
                         "no_slip": r.no_slip,
+                        "virtual_work_friction_force_n": r.virtual_work_friction_force_n,
+                        "virtual_work_no_slip": r.virtual_work_no_slip,
                         "can_lift": r.can_lift,
                     })
                 );
@@ -181,6 +183,11 @@ pub fn run(a: &Analyze) -> Result<()> {
                 );
                 println!("F_wheel   = {:8.2} N   (eq. 14)", r.wheel_force_n);
                 println!("eq. (13) Σ f_i ≥ M_m g: {}", yes(r.no_slip));
+                println!(
+                    "Σ f_i     = {:8.2} N   (the same with the joints' virtual work: twice eq. 10's normal forces) {}",
+                    r.virtual_work_friction_force_n,
+                    yes(r.virtual_work_no_slip)
+                );
                 println!("eq. (14) F_wheel ≥ M_m g: {}", yes(r.can_lift));
             }
         }
