@@ -706,6 +706,29 @@ fn a_plant_restarted_mid_slide_resumes_where_the_body_fell() {
         assert!(t0.elapsed().as_secs() < 60, "the body never slid 0.1 m");
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
+    // A plant started now with no saved state to resume from refuses (exit 2) rather than
+    // place the body at the unmoved starting plan: the stack's own config without the
+    // simulator's state file, beside the running stack.
+    let stack = std::fs::read_to_string(dir.join("stack.toml")).unwrap();
+    let no_state: String = stack
+        .lines()
+        .filter(|l| !(l.starts_with("state_file") && l.contains("simulator")))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert!(no_state.len() < stack.len(), "{stack}");
+    let no_state_toml = dir.join("no-state.toml");
+    std::fs::write(&no_state_toml, no_state).unwrap();
+    let refused = Command::new(bin_dir().join("pipesnake-simulator"))
+        .arg("--config")
+        .arg(&no_state_toml)
+        .output()
+        .unwrap();
+    let why = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{why}");
+    assert!(
+        why.contains("into a link-wise shift with no saved plant state"),
+        "{why}"
+    );
     let pid = pid_of("pipesnake-simulator", &dir).expect("the plant runs");
     kill(pid, libc::SIGKILL);
     let out = finish(child);
