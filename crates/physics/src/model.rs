@@ -24,8 +24,8 @@
 //! `wheel_armature_kg_m2`, by default almost none (1e-4 kg·m²: with it an unloaded or stiffly
 //! braked wheel chatters, the conformance suite's defect; an MX-64's rotor through its gear,
 //! 0.004, cures that, and `tests/hold.rs` brakes with it, but as the default it leaves a
-//! stopped wheel a speed unit off 0 for a while — the PI loop's slow pole — and every physics
-//! figure would have to be measured again).
+//! stopped wheel a speed unit off 0 a cycle after the stop (taken for the PI loop's slow pole),
+//! and every physics figure would have to be measured again).
 //!
 //! # The pipe
 //!

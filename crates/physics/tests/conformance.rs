@@ -136,8 +136,9 @@ fn limits_clamp_and_are_counted() {
 /// chatters by ±50 rad/s per step (measured: the actuator's velocity 40.9 rad/s where the
 /// joint's, a step later, was −13). With `wheel_armature_kg_m2` = 0.004 (an MX-64's rotor
 /// through its 200:1 gear) it tracks and this passes, but then `stop_leaves_the_safe_state`
-/// fails: a wheel stopped from 2 rad/s reads −0.024 rad/s (one speed unit) a cycle later, the
-/// PI loop's slow pole (ki/kv = 6.7 /s) unwinding what its integral gathered. The same brake
+/// fails: a wheel stopped from 2 rad/s reads −0.024 rad/s (one speed unit) a cycle later — we
+/// take it for the PI loop's slow pole (ki/kv = 6.7 /s) unwinding what its integral gathered,
+/// which is not checked beyond an estimate (README). The same brake
 /// armature is what `hold.rs` needed (without it a braked wheel chattered at up to 53 rad/s and
 /// the robot rolled down on it, or at μ 1.0 climbed); as the plant's default it waits for every
 /// physics figure to be measured again. A wheel on the wall is loaded and does not chatter,
