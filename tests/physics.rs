@@ -521,13 +521,7 @@ fn the_link_wise_shift_slips_down_the_vertical_pipe_where_the_module_wise_contro
     let _one = one_at_a_time();
     let dir = temp_dir("physics-fig4");
     let climb = root().join("tests/scenarios/vertical-climb.toml");
-    let physics = std::fs::read_to_string(root().join("deploy/physics.toml")).unwrap();
-    let link_wise = dir.join("link-wise.toml");
-    std::fs::write(
-        &link_wise,
-        format!("{physics}\n[planner]\nshift = \"link-wise\"\n"),
-    )
-    .unwrap();
+    let link_wise = link_wise_physics_config(&dir);
     let kinematic = dir.join("link-wise-kinematic.toml");
     std::fs::write(&kinematic, "[planner]\nshift = \"link-wise\"\n").unwrap();
     let out = Command::new(bin_dir().join("pipesnake"))
@@ -681,13 +675,7 @@ fn a_plant_restarted_mid_slide_resumes_where_the_body_fell() {
     let _one = one_at_a_time();
     let dir = temp_dir("physics-fig4-restart");
     let climb = root().join("tests/scenarios/vertical-climb.toml");
-    let physics = std::fs::read_to_string(root().join("deploy/physics.toml")).unwrap();
-    let link_wise = dir.join("link-wise.toml");
-    std::fs::write(
-        &link_wise,
-        format!("{physics}\n[planner]\nshift = \"link-wise\"\n"),
-    )
-    .unwrap();
+    let link_wise = link_wise_physics_config(&dir);
     let child = start_run_args(
         &climb,
         &dir,
@@ -767,4 +755,16 @@ fn a_plant_restarted_mid_slide_resumes_where_the_body_fell() {
         before.header.tick,
         after.header.tick
     );
+}
+
+/// `deploy/physics.toml` with `[planner] shift = "link-wise"`, written into `dir`.
+fn link_wise_physics_config(dir: &std::path::Path) -> std::path::PathBuf {
+    let physics = std::fs::read_to_string(root().join("deploy/physics.toml")).unwrap();
+    let path = dir.join("link-wise.toml");
+    std::fs::write(
+        &path,
+        format!("{physics}\n[planner]\nshift = \"link-wise\"\n"),
+    )
+    .unwrap();
+    path
 }
