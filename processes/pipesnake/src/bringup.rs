@@ -9,7 +9,7 @@ use crate::failure::{Failure, Result};
 use crate::flags::BusFlags;
 use anyhow::anyhow;
 use pipesnake_dynamixel::bringup;
-use pipesnake_dynamixel::bus::Bus;
+use pipesnake_dynamixel::bus::{Bus, Fault, Port};
 use pipesnake_dynamixel::table::{self, Calibration, Protocol};
 use pipesnake_types::config::{Limits, Role, ServoSpec, StackConfig};
 use std::io::BufRead;
@@ -83,9 +83,32 @@ fn calibration(s: &ServoSpec) -> Calibration {
     }
 }
 
-/// A servo is asked this many times before `check` calls it silent: one lost reply (noise on a
-/// real bus; an emulator late on a loaded machine, seen in CI) is not a missing servo.
+/// A servo is asked this many times before `check` or `calibrate` calls it silent: one lost
+/// reply (noise on a real bus; an emulator late on a loaded machine, seen in CI) is not a
+/// missing servo.
 const INSPECT_ATTEMPTS: usize = 3;
+
+/// The pause before a servo is inspected again. Each inspection already asks each register up
+/// to three times back to back (1.5 ms apart); what that cannot ride out is a stall of tens of
+/// milliseconds (a USB adapter's latency timer, a loaded machine: CI saw yaw 1 and yaw 2 both
+/// silent through every back-to-back retry, yaw 3 onward answering), so the next attempt waits.
+const INSPECT_PAUSE: Duration = Duration::from_millis(50);
+
+/// [`bringup::inspect`] up to [`INSPECT_ATTEMPTS`] times, [`INSPECT_PAUSE`] apart; with how
+/// many times the servo was asked again.
+fn inspect_patiently<P: Port>(
+    bus: &mut Bus<P>,
+    id: u8,
+) -> (std::result::Result<bringup::Inspection, Fault>, usize) {
+    let mut inspected = bringup::inspect(bus, id);
+    let mut again = 0;
+    while inspected.is_err() && again + 1 < INSPECT_ATTEMPTS {
+        std::thread::sleep(INSPECT_PAUSE);
+        again += 1;
+        inspected = bringup::inspect(bus, id);
+    }
+    (inspected, again)
+}
 
 /// `pipesnake dxl check`.
 pub fn check(config: &Path, flags: &BusFlags, rounds: usize) -> Result {
@@ -109,14 +132,8 @@ pub fn check(config: &Path, flags: &BusFlags, rounds: usize) -> Result {
     let mut silent: Vec<ServoSpec> = vec![];
     let mut asked_again = 0;
     for spec in &s.specs {
-        let mut inspected = bringup::inspect(&mut bus, spec.id);
-        for _ in 1..INSPECT_ATTEMPTS {
-            if inspected.is_ok() {
-                break;
-            }
-            asked_again += 1;
-            inspected = bringup::inspect(&mut bus, spec.id);
-        }
+        let (inspected, again) = inspect_patiently(&mut bus, spec.id);
+        asked_again += again;
         match inspected {
             Ok(i) => {
                 let f = bringup::findings(spec, &i, s.protocol, s.baud, &port_name);
@@ -382,7 +399,7 @@ pub fn calibrate(config: &Path, flags: &BusFlags) -> Result {
     let mut refusals = vec![];
     let mut changes: Vec<(Role, &str, f64)> = vec![];
     for spec in s.specs.iter().filter(|x| !x.role.is_wheel()) {
-        let i = match bringup::inspect(&mut bus, spec.id) {
+        let i = match inspect_patiently(&mut bus, spec.id).0 {
             Ok(i) => i,
             Err(f) => {
                 refusals.push(format!("{} (id {}): no answer ({f:?})", spec.role, spec.id));

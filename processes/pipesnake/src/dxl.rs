@@ -98,7 +98,10 @@ pub fn set(port: &Path, baud: u32, protocol: u8, id: u8, new: NewValues) -> Resu
         mode,
     } = new;
     let mut bus = open(port, baud, protocol)?;
-    bus.ping(id).map_err(|f| {
+    // Each step is asked again on a lost reply, as a scan is (a write of the same value is
+    // harmless twice); the rate and the id change what the servo answers to, so those two are
+    // checked differently below.
+    retried(SCAN_TRIES, || bus.ping(id)).map_err(|f| {
         anyhow!("servo {id} does not answer at {baud} bps, protocol {protocol}: {f:?}")
     })?;
     let (a_id, a_baud, a_delay) = match bus.protocol {
@@ -117,28 +120,36 @@ pub fn set(port: &Path, baud: u32, protocol: u8, id: u8, new: NewValues) -> Resu
             bail!("--mode {m}: expected 1 (velocity, wheels), 3 (position, joints) or 4 (extended position)");
         }
         // EEPROM: the servo takes it only with torque off.
-        bus.write(id, table::v2::TORQUE_ENABLE, &[0])
+        retried(SCAN_TRIES, || bus.write(id, table::v2::TORQUE_ENABLE, &[0]))
             .map_err(|f| anyhow!("torque off: {f:?}"))?;
-        bus.write(id, table::v2::OPERATING_MODE, &[m])
-            .map_err(|f| anyhow!("operating mode: {f:?}"))?;
+        retried(SCAN_TRIES, || {
+            bus.write(id, table::v2::OPERATING_MODE, &[m])
+        })
+        .map_err(|f| anyhow!("operating mode: {f:?}"))?;
         println!("id {id}: operating mode = {m} (torque off)");
     }
     if let Some(d) = return_delay {
-        bus.write(id, a_delay, &[d])
+        retried(SCAN_TRIES, || bus.write(id, a_delay, &[d]))
             .map_err(|f| anyhow!("return delay: {f:?}"))?;
         println!("id {id}: return delay register = {d}");
     }
     if let Some(b) = baud_register {
-        bus.write(id, a_baud, &[b])
-            .map_err(|f| anyhow!("baud rate: {f:?}"))?;
+        // Not asked again: once the servo took the register it no longer hears this rate.
+        bus.write(id, a_baud, &[b]).map_err(|f| {
+            anyhow!("baud rate: {f:?} (the servo may have taken it: scan at the new rate)")
+        })?;
         println!("id {id}: baud rate register = {b} (reconnect at the new rate)");
     }
     if let Some(n) = new_id {
         if n >= 253 {
             bail!("--new-id {n}: ids are 0..=252");
         }
-        bus.write(id, a_id, &[n])
-            .map_err(|f| anyhow!("id: {f:?}"))?;
+        // A lost reply to the id write: the servo may answer by its new id already.
+        retried(SCAN_TRIES, || {
+            bus.write(id, a_id, &[n])
+                .or_else(|f| bus.ping(n).map_err(|_| f))
+        })
+        .map_err(|f| anyhow!("id: {f:?} (neither id {id} nor id {n} answers)"))?;
         println!("id {id} -> {n}");
     }
     Ok(())
