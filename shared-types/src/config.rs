@@ -1069,7 +1069,9 @@ pub struct PhysicsConfig {
     /// Reflected rotor inertia of a servo (200:1 gear), kg·m².
     pub joint_armature_kg_m2: f64,
     /// Reflected rotor inertia on an active wheel (its servo's rotor through the 200:1 gear and
-    /// the belt), kg·m². The passive wheels have only their own.
+    /// the belt), kg·m²: 0.004, an MX-64's rotor of about 1e-7 kg·m² times 200². The passive
+    /// wheels have only their own. (Until 2026-12-21 it was 1e-4, almost none: an unloaded or
+    /// stiffly braked wheel servo then chattered, clamped at its torque, by tens of rad/s.)
     pub wheel_armature_kg_m2: f64,
     /// Velocity gain of a wheel servo, N·m·s/rad. Compliant (3): wheels on opposite walls whose
     /// speeds disagree a little give way instead of fighting at full torque (at 100, case 1's
@@ -1138,7 +1140,7 @@ impl Default for PhysicsConfig {
             joint_stiffness_nm_per_rad: 60.0,
             joint_damping_nm_s_per_rad: 1.0,
             joint_armature_kg_m2: 0.01,
-            wheel_armature_kg_m2: 0.0001,
+            wheel_armature_kg_m2: 0.004,
             wheel_gain_nm_s_per_rad: 3.0,
             wheel_integral_gain_nm_per_rad: 20.0,
             wheel_integral_limit_nm: 1.0,

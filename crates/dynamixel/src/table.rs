@@ -180,6 +180,13 @@ pub const COMMON_BAUDS: [u32; 7] = [
 pub const V1_SPEED_RAD_S: f64 = 0.114 * TAU / 60.0;
 /// rad/s per protocol 2.0 velocity unit.
 pub const V2_VELOCITY_RAD_S: f64 = 0.229 * TAU / 60.0;
+/// rad/s per present-speed unit of `protocol` (the resolution of a speed reading).
+pub fn speed_unit_rad_s(protocol: Protocol) -> f64 {
+    match protocol {
+        Protocol::V1 => V1_SPEED_RAD_S,
+        Protocol::V2 => V2_VELOCITY_RAD_S,
+    }
+}
 /// Protocol 2.0 present current unit, A (MX-64(2.0): 3.36 mA).
 pub const V2_CURRENT_A: f64 = 0.00336;
 /// MX-64 stall current at 14.8 V, A: the current of the stall torque (7.3 N·m).

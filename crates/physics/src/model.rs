@@ -21,11 +21,10 @@
 //! velocity servo (a velocity actuator and a motor for its integral term, together limited to
 //! `robot.wheel_torque_nm`). A joint servo's rotor, seen through its gear, is
 //! `joint_armature_kg_m2` of reflected inertia on its joint; an active wheel's is
-//! `wheel_armature_kg_m2`, by default almost none (1e-4 kg·m²: with it an unloaded or stiffly
-//! braked wheel chatters, the conformance suite's defect; an MX-64's rotor through its gear,
-//! 0.004, cures that, and `tests/hold.rs` brakes with it, but as the default it leaves a
-//! stopped wheel a speed unit off 0 a cycle after the stop (taken for the PI loop's slow pole),
-//! and every physics figure would have to be measured again).
+//! `wheel_armature_kg_m2`, by default an MX-64's rotor through its 200:1 gear (0.004 kg·m²;
+//! with almost none, 1e-4, an unloaded or stiffly braked wheel servo clamped at its torque
+//! chattered by tens of rad/s a step: the conformance suite found it, and `tests/hold.rs`'s
+//! brake let the robot roll down).
 //!
 //! # The pipe
 //!

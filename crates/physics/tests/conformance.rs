@@ -32,13 +32,18 @@ fn robot() -> RobotParams {
 
 impl PhysicsRig {
     fn new() -> Self {
+        Self::with(PhysicsConfig::default())
+    }
+
+    /// The bench with `config`'s servos.
+    fn with(config: PhysicsConfig) -> Self {
         let robot = robot();
         let d = Route::paper_case1().design(&robot).unwrap();
         let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
         let start = Plan::initial(&p, &d.regions, 1.95).unwrap();
         let config = PhysicsConfig {
             scene: Scene::Bench,
-            ..Default::default()
+            ..config
         };
         PhysicsRig {
             physics: Physics::new(robot, d, config, TICKS_PER_TURN, Fit::Paper, &start)
@@ -68,6 +73,9 @@ impl Rig for PhysicsRig {
     }
     fn resolution_rad(&self) -> f64 {
         std::f64::consts::TAU / TICKS_PER_TURN as f64
+    }
+    fn speed_resolution_rad_s(&self) -> f64 {
+        pipesnake_physics::plant::SPEED_UNIT_RAD_S
     }
     fn stale_after_s(&self) -> f64 {
         STALE_AFTER_NS as f64 * 1e-9
@@ -130,30 +138,87 @@ fn limits_clamp_and_are_counted() {
     suite::limits_clamp_and_are_counted(PhysicsRig::new());
 }
 
-/// Defect: a wheel commanded to −3 rad/s with nothing touching it reads +21 rad/s. Its servo's
-/// force limit clamps from the first step (an error above 2.4 rad/s at 3 N·m·s/rad), MuJoCo
-/// then integrates it explicitly, and kv·dt / J = 3 × 0.001 / 1.35e-4 = 22 ≫ 2: the wheel
-/// chatters by ±50 rad/s per step (measured: the actuator's velocity 40.9 rad/s where the
-/// joint's, a step later, was −13). With `wheel_armature_kg_m2` = 0.004 (an MX-64's rotor
-/// through its 200:1 gear) it tracks and this passes, but then `stop_leaves_the_safe_state`
-/// fails: a wheel stopped from 2 rad/s reads −0.024 rad/s (one speed unit) a cycle later — we
-/// take it for the PI loop's slow pole (ki/kv = 6.7 /s) unwinding what its integral gathered,
-/// which is not checked beyond an estimate (README). The same brake
-/// armature is what `hold.rs` needed (without it a braked wheel chattered at up to 53 rad/s and
-/// the robot rolled down on it, or at μ 1.0 climbed); as the plant's default it waits for every
-/// physics figure to be measured again. A wheel on the wall is loaded and does not chatter,
-/// which is why no run in a pipe showed it.
+/// Passes since the wheel servos carry their rotor (`wheel_armature_kg_m2` = 0.004, the
+/// default since 2026-12-21). With almost none (1e-4) a wheel commanded to −3 rad/s with nothing
+/// touching it read +21 rad/s: its force limit clamps from the first step (an error above 2.4
+/// rad/s at 3 N·m·s/rad), MuJoCo then integrates it explicitly, and kv·dt / J = 3 × 0.001 /
+/// 1.35e-4 = 22 ≫ 2, so it chattered by ±50 rad/s a step ([`an_unloaded_wheel_without_its_rotor_chatters`]).
 #[test]
-#[ignore = "plant defect (issue 11): an unloaded wheel servo chatters (no armature on the wheels, force-clamped)"]
 fn fields_mean_what_the_contract_says() {
     suite::fields_mean_what_the_contract_says(PhysicsRig::new());
 }
 
-/// A stopped wheel reads 0: speeds are reported in whole MX-64 units (0.229 rpm, 0.024 rad/s),
-/// as the servo does (before, MuJoCo's −0.0095 rad/s came through and this failed).
+/// The cause the test above names, kept as a test: without the rotor the same suite fails, on
+/// the unloaded wheel's speed ("wheel 2 speed 21.1 of -3").
+#[test]
+#[should_panic(expected = " speed ")]
+fn an_unloaded_wheel_without_its_rotor_chatters() {
+    suite::fields_mean_what_the_contract_says(PhysicsRig::with(PhysicsConfig {
+        wheel_armature_kg_m2: 1e-4,
+        ..Default::default()
+    }));
+}
+
+/// Speeds are reported in whole MX-64 units (0.229 rpm, 0.024 rad/s), as the servo does; a
+/// wheel stopped from 2 rad/s reads one unit for a few cycles and then 0, within the suite's
+/// [`suite::STOP_SETTLE_S`].
 #[test]
 fn stop_leaves_the_safe_state() {
     suite::stop_leaves_the_safe_state(PhysicsRig::new());
+}
+
+/// Why a stopped wheel reads one speed unit for a while: its servo's integral term. The PI
+/// loop that brakes the wheel gathers −ki·∫ω dt on the way down (the rotor's angle while it
+/// stops), and that torque then turns the wheel back against the P term, decaying at the
+/// slow pole ki/kv = 20/3 = 6.7 /s. Without the integral term the same stop reads 0 at once.
+#[test]
+fn a_stopped_wheel_reads_a_unit_only_while_its_integral_term_unwinds() {
+    use pipesnake_servo::{Command, HoldCause, ServoBackend};
+    let cycles_to_zero = |physics: PhysicsConfig| {
+        let mut rig = PhysicsRig::with(physics);
+        rig.physics.start().unwrap();
+        let mut t = pipesnake_types::messages::JointTargets {
+            units: robot().units() as u32,
+            ..Default::default()
+        };
+        for u in 1..robot().units() {
+            t.wheel_rad_s[u] = 2.0;
+        }
+        let dt = 0.01;
+        let mut now = 0;
+        for k in 0..20 {
+            t.header.tick = k + 1;
+            now += 10_000_000;
+            rig.physics.cycle(Command::Track(&t), now, dt);
+        }
+        rig.physics.stop(now, dt).unwrap();
+        let mut first = None;
+        let mut readings = vec![];
+        for k in 0..40 {
+            now += 10_000_000;
+            let st = rig.physics.cycle(Command::Hold(HoldCause::Stale), now, dt);
+            let worst = (1..robot().units())
+                .map(|u| st.wheel[u].speed_rad_s.abs())
+                .fold(0.0, f64::max);
+            readings.push(worst);
+            if worst == 0.0 && first.is_none() {
+                first = Some(k);
+            }
+        }
+        (first, readings)
+    };
+    let (with_i, r) = cycles_to_zero(PhysicsConfig::default());
+    let unit = pipesnake_physics::plant::SPEED_UNIT_RAD_S;
+    assert!(
+        matches!(with_i, Some(k) if (2..20).contains(&k)),
+        "with the integral term: {with_i:?} {r:?}"
+    );
+    assert!(r[0] > 0.5 * unit && r[0] < 1.5 * unit, "{r:?}");
+    let (without_i, r) = cycles_to_zero(PhysicsConfig {
+        wheel_integral_gain_nm_per_rad: 0.0,
+        ..Default::default()
+    });
+    assert_eq!(without_i, Some(0), "P only: {r:?}");
 }
 
 /// The bench scene is what the suite needs it to be: with no wall and no gravity a held robot

@@ -43,8 +43,8 @@ fn slide_m(joint_torque_nm: f64, friction: f64, seconds: f64) -> Slide {
     // The brake needs its motor's rotor: the active wheel alone (1.35e-4 kg·m²) under a
     // 100 N·m·s/rad servo clamped at its torque limit chattered at up to 53 rad/s and let the
     // robot roll down on its "braked" wheels (0.83 m of rim at 1 N·m, μ 0.6), and at μ 1.0 it
-    // walked the robot up the pipe. 0.004 kg·m² is an MX-64's rotor (about 1e-7 kg·m²)
-    // through its 200:1 gear.
+    // walked the robot up the pipe. The plant's default, 0.004 kg·m², is an MX-64's rotor
+    // (about 1e-7 kg·m²) through its 200:1 gear; the test says so rather than relying on it.
     let physics = PhysicsConfig {
         friction,
         wheel_gain_nm_s_per_rad: 100.0,
@@ -52,6 +52,10 @@ fn slide_m(joint_torque_nm: f64, friction: f64, seconds: f64) -> Slide {
         wheel_armature_kg_m2: BRAKE_ARMATURE_KG_M2,
         ..Default::default()
     };
+    assert_eq!(
+        BRAKE_ARMATURE_KG_M2,
+        PhysicsConfig::default().wheel_armature_kg_m2
+    );
     slide_with(joint_torque_nm, physics, seconds)
 }
 

@@ -33,6 +33,8 @@ pub trait Rig {
     fn limits(&self) -> ServoLimits;
     /// Resolution of a position reading, rad.
     fn resolution_rad(&self) -> f64;
+    /// Resolution of a speed reading, rad/s (0 for a backend that reports speeds exactly).
+    fn speed_resolution_rad_s(&self) -> f64;
     /// After this long without an answer a servo is stale, s.
     fn stale_after_s(&self) -> f64;
     /// Lets `dt_s` of plant time pass between two cycles.
@@ -238,28 +240,96 @@ pub fn stale_targets_hold_joints_and_stop_wheels(mut rig: impl Rig) {
         t.header.tick = 2 + k;
         run.cycle(Command::Track(&t));
     }
-    // One cycle for the stop to reach the servos, then nothing moves.
+    // One cycle for the stop to reach the servos, then nothing moves (a wheel's speed reading
+    // settles as [`WheelsStopping`] allows).
     let first = run.hold();
     assert_eq!(first.safe_state, 1);
+    let mut stopping = WheelsStopping::new(run.rig);
+    // A wheel may turn as far as its settling speed reading allows (one unit for at most
+    // STOP_SETTLE_S): with the MX-64's units, 4.8 mrad, 0.2 mm of rim.
+    let wheel_settle_rad = res + stopping.unit_rad_s * STOP_SETTLE_S;
     let settled = run.hold();
+    stopping.observe(&settled);
     for _ in 0..30 {
         let st = run.hold();
         assert_eq!(st.safe_state, 1);
         for ((role, r), (_, r0)) in readings(&st).into_iter().zip(readings(&settled)) {
             assert_eq!(r.torque_on, 1, "{role}: torque stays on in the safe state");
+            let allowed = if role.is_wheel() {
+                wheel_settle_rad
+            } else {
+                res
+            };
             assert!(
-                (r.position_rad - r0.position_rad).abs() <= res,
+                (r.position_rad - r0.position_rad).abs() <= allowed,
                 "{role} moved in the safe state: {} then {}",
                 r0.position_rad,
                 r.position_rad
             );
-            if role.is_wheel() {
-                assert!(
-                    r.speed_rad_s.abs() <= 1e-9,
-                    "{role} stopped: {}",
+        }
+        stopping.observe(&st);
+    }
+    stopping.all_stopped();
+}
+
+/// Wheels told to stop, watched cycle by cycle: each reads within one unit of its speed
+/// reading from the first cycle on, reads 0 within [`STOP_SETTLE_S`], and stays at 0.
+struct WheelsStopping {
+    unit_rad_s: f64,
+    cycle: usize,
+    stopped_at: Vec<Option<usize>>,
+    /// What the cycles said, for the failure message.
+    seen: Vec<f64>,
+}
+
+impl WheelsStopping {
+    fn new(rig: &impl Rig) -> Self {
+        WheelsStopping {
+            unit_rad_s: rig.speed_resolution_rad_s(),
+            cycle: 0,
+            stopped_at: vec![None; rig.units()],
+            seen: vec![],
+        }
+    }
+
+    fn observe(&mut self, st: &ServoState) {
+        let k = self.cycle;
+        let mut worst = 0.0f64;
+        for (role, r) in readings(st) {
+            let Role::Wheel(u) = role else { continue };
+            let speed = r.speed_rad_s.abs();
+            worst = worst.max(speed);
+            assert!(
+                speed <= self.unit_rad_s + 1e-9,
+                "{role}, cycle {k} of the stop: {} rad/s, more than one speed unit ({})",
+                r.speed_rad_s,
+                self.unit_rad_s
+            );
+            match self.stopped_at[u] {
+                None if speed <= 1e-9 => self.stopped_at[u] = Some(k),
+                Some(at) => assert!(
+                    speed <= 1e-9,
+                    "{role} read 0 at cycle {at} of the stop and {} rad/s at {k}",
                     r.speed_rad_s
-                );
+                ),
+                None => {}
             }
+        }
+        self.seen.push(worst);
+        self.cycle += 1;
+    }
+
+    /// Every wheel read 0 within [`STOP_SETTLE_S`] (call after at least that long).
+    fn all_stopped(&self) {
+        let settle_cycles = (STOP_SETTLE_S / DT_S).round() as usize;
+        assert!(self.cycle >= settle_cycles, "watched too briefly");
+        for (u, at) in self.stopped_at.iter().enumerate().skip(1) {
+            assert!(
+                at.is_some_and(|k| k < settle_cycles),
+                "{}: read 0 at cycle {at:?} of the stop, {STOP_SETTLE_S} s allowed (worst speed each cycle: {:?})",
+                Role::Wheel(u),
+                self.seen
+            );
         }
     }
 }
@@ -405,7 +475,15 @@ pub fn a_silent_servo_is_stale_with_its_age(mut rig: impl Rig) {
     }
 }
 
-/// Stopping leaves the safe state: wheels stopped, joints held with torque on.
+/// How long a wheel servo may take to read 0 after a stop, s. A servo's velocity loop settles:
+/// a PI loop (the MX-64's) that braked a wheel from speed has gathered a little integral on the
+/// way down and unwinds it at its slow pole (the physics plant's wheel, with an MX-64's rotor
+/// through its gear, reads one speed unit for 70 ms after a stop from 2 rad/s, then 0).
+pub const STOP_SETTLE_S: f64 = 0.2;
+
+/// Stopping leaves the safe state: joints held with torque on, and the wheels stopped — within
+/// one unit of the servo's speed reading a cycle after the stop, at 0 within [`STOP_SETTLE_S`],
+/// and staying there.
 pub fn stop_leaves_the_safe_state(mut rig: impl Rig) {
     let n = rig.units();
     let mut run = Run::start(&mut rig);
@@ -421,17 +499,18 @@ pub fn stop_leaves_the_safe_state(mut rig: impl Rig) {
     let now = run.now_ns;
     run.rig.backend().stop(now, DT_S).expect("stop");
     run.rig.advance(DT_S);
-    let st = run.hold();
-    for (role, r) in readings(&st) {
-        assert_eq!(r.torque_on, 1, "{role}: torque on after stop");
-        if role.is_wheel() {
-            assert!(
-                r.speed_rad_s.abs() <= 1e-9,
-                "{role} stopped after stop: {} rad/s",
-                r.speed_rad_s
+    let mut stopping = WheelsStopping::new(run.rig);
+    for k in 0..2 * (STOP_SETTLE_S / DT_S).round() as usize {
+        let st = run.hold();
+        for (role, r) in readings(&st) {
+            assert_eq!(
+                r.torque_on, 1,
+                "{role}: torque on, cycle {k} after the stop"
             );
         }
+        stopping.observe(&st);
     }
+    stopping.all_stopped();
 }
 
 /// Instantiates every assertion of the suite as a `#[test]` for the rig `$make` builds.

@@ -47,6 +47,8 @@ enum Clock {
 /// The driver on a port to the bus emulator, both protocols.
 struct DriverRig<P: Port> {
     driver: Driver<P>,
+    /// rad/s per present-speed unit of the bus's protocol.
+    speed_unit_rad_s: f64,
     clock: Clock,
     /// Time the emulator has been advanced by, s.
     plant_s: f64,
@@ -55,6 +57,7 @@ struct DriverRig<P: Port> {
 fn rig<P: Port>(mut bus: Bus<P>, margin_us: u64, clock: Clock) -> DriverRig<P> {
     bus.margin_us = margin_us;
     DriverRig {
+        speed_unit_rad_s: pipesnake_dynamixel::table::speed_unit_rad_s(bus.protocol),
         driver: Driver::new(bus, &specs(), 11, STALE_AFTER),
         clock,
         plant_s: 0.0,
@@ -105,6 +108,9 @@ impl<P: Port> Rig for DriverRig<P> {
     }
     fn resolution_rad(&self) -> f64 {
         RAD_PER_TICK
+    }
+    fn speed_resolution_rad_s(&self) -> f64 {
+        self.speed_unit_rad_s
     }
     fn stale_after_s(&self) -> f64 {
         STALE_AFTER.as_secs_f64()

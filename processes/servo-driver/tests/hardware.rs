@@ -42,6 +42,8 @@ static ONE_BUS: Mutex<()> = Mutex::new(());
 struct BusRig {
     _one: std::sync::MutexGuard<'static, ()>,
     driver: Driver<Serial>,
+    /// rad/s per present-speed unit of the bus's protocol.
+    speed_unit_rad_s: f64,
     stale_after: Duration,
     /// Servos silenced, with the status return level to put back.
     silenced: Vec<(u8, u8)>,
@@ -70,6 +72,7 @@ fn rig(path: &str, baud: u32, protocol: Protocol, stale_after: Duration, margin_
     bus.margin_us = margin_us;
     BusRig {
         _one: one,
+        speed_unit_rad_s: table::speed_unit_rad_s(protocol),
         driver: Driver::new(bus, &specs(), 11, stale_after),
         stale_after,
         silenced: vec![],
@@ -134,6 +137,9 @@ impl Rig for BusRig {
     }
     fn resolution_rad(&self) -> f64 {
         RAD_PER_TICK
+    }
+    fn speed_resolution_rad_s(&self) -> f64 {
+        self.speed_unit_rad_s
     }
     fn stale_after_s(&self) -> f64 {
         self.stale_after.as_secs_f64()

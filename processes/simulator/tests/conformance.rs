@@ -56,6 +56,10 @@ impl Rig for SimRig {
     fn resolution_rad(&self) -> f64 {
         self.sim.resolution_rad()
     }
+    fn speed_resolution_rad_s(&self) -> f64 {
+        // The kinematic simulator reports the speeds it applies, exactly.
+        0.0
+    }
     fn stale_after_s(&self) -> f64 {
         STALE_AFTER_NS as f64 * 1e-9
     }
