@@ -90,7 +90,9 @@ pub struct FittedBody {
     /// Pitch joint angles ψ, rad (n − 1).
     pub pitch_rad: [f64; MAX_UNITS],
     /// Arc s on the target curve of each wheel axle's foot on the contact line, m (index n − 1:
-    /// the tail end). The middle axle of a folded module: the mean of its ends.
+    /// the tail end). The middle axle of a folded module: its foot on the line off the pitch
+    /// plane (one Newton step from the mean of its ends' arcs, as F6 takes it), and the mean of
+    /// its ends' arcs on a pitch-plane route (there the fit keeps its bits as before).
     pub axle_s_m: [f64; MAX_UNITS],
     /// Frame of the link that carries each wheel (link 2a+1, the one ahead of axle a), world.
     pub wheel_link: [Rotation; MAX_UNITS],
@@ -405,6 +407,9 @@ struct FoldStep {
     middle_link: Rotation,
     front_link: Rotation,
     far_axle: Vector3<f64>,
+    /// Arc of the middle axle's foot on the line (off the pitch plane: where F6 measures its
+    /// sideways offset; in it, the mean of the ends' arcs).
+    middle_s: f64,
 }
 
 /// The step across a folded module from axle `a` (frame `g` behind it): the zigzag of eq. 6 in
@@ -453,15 +458,15 @@ fn fold_step(
         let front_link = turn_yaw(&middle_link, cf, sf);
         let middle = a + (second_half * Vector3::x() + after_yaw * Vector3::x()) * l;
         let far_axle = middle + (middle_link * Vector3::x() + front_link * Vector3::x()) * l;
-        let sideways = if planar {
-            0.0
+        let s_mean = 0.5 * (from_s + step.s);
+        let (sideways, middle_s) = if planar {
+            (0.0, s_mean)
         } else {
-            let s_mean = 0.5 * (from_s + step.s);
             let LinePoint { p, dp, .. } = line.at(s_mean);
             let s_foot = s_mean + (middle - p).dot(&dp) / dp.norm_squared();
             // The e_p component of M − P(s_foot) (e_p = e_y × e_r).
             let foot = line.at(s_foot);
-            (middle - foot.p).dot(&foot.e_y.cross(&foot.e_r))
+            ((middle - foot.p).dot(&foot.e_y.cross(&foot.e_r)), s_foot)
         };
         let fs = FoldStep {
             step,
@@ -474,6 +479,7 @@ fn fold_step(
             middle_link,
             front_link,
             far_axle,
+            middle_s,
         };
         (sideways, fs)
     };
@@ -663,7 +669,7 @@ pub fn fit_on_curve_into(
             out.yaw_rad[rear - 1] = fs.front_yaw.rad;
             out.wheel_link[rear] = fs.second_half;
             out.wheel_link[rear - 1] = fs.middle_link;
-            out.axle_s_m[rear - 1] = 0.5 * (s + fs.step.s);
+            out.axle_s_m[rear - 1] = fs.middle_s;
             a = fs.far_axle;
             g = fs.front_link;
             s = fs.step.s;

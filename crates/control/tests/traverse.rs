@@ -647,12 +647,21 @@ fn case3_on_curve_keeps_the_wheels_on_the_wall() {
     // What the on-curve fit reaches in case 3 so far (measured: 1.15 mm beyond the margin,
     // normal-mode axles 2.63 mm off the line, against the paper fit's 26.2 and 49.6 mm): the
     // traverse completes, every mode cycle once, no joint or wheel clamped, no joint stepping
-    // further than a servo can. Its wheel speeds are not bounded here: they are not yet the
-    // rolling ones (up to 2.9 rad/s off on the braced modules ahead of the bend while the tail
-    // modules are in it).
+    // further than a servo can. Its wheel speeds are not yet the rolling ones: 2.36 rad/s off
+    // at worst, on the middle wheel of the braced head module at the tick the module behind it
+    // starts contracting (tick 4830: eq. 5 folds it by Ψ = 0.034 rad in its first 0.2 mm and
+    // the braced module ahead re-seats in one tick), bounded here at what it measures; until the
+    // fit took a folded module's middle axle at its foot on the line (where F6 measures it)
+    // rather than at the mean of its ends' arcs, 2.9 rad/s.
     let r = route(-FRAC_PI_4, CurveMode::Centre, vec![elbow(0.0)]);
     let (d, t) = forward_traverse(Fit::OnCurve, &r);
     report("case 3 (roll -pi/4, centre)", Fit::OnCurve, &d, &t);
+    assert!(
+        t.worst_wheel_error_rad_s <= 2.4,
+        "wheel speed {} rad/s off the rolling ({})",
+        t.worst_wheel_error_rad_s,
+        t.worst_wheel_at
+    );
     assert_cycles(&t, 1);
     let over = t.worst_penetration_m - d.anti_slip.press_margin_m;
     assert!(over <= 0.0012, "penetration {over}");
@@ -674,10 +683,17 @@ fn case4_on_curve_traverses_without_a_clamp() {
     // clamped, no joint stepping further than a servo can; but the chain's heading still
     // alternates through the yaw bend (module docs), and its figures are not the goals:
     // measured 5.80 mm beyond the margin, normal-mode axles 8.83 mm off the line, wheel speeds
-    // up to 9.5 rad/s off the rolling ones (the paper fit: 1.15 mm, 25.5 mm, 4e-6 rad/s).
+    // up to 6.2 rad/s off the rolling ones (9.5 before the middle axles' arcs were their feet;
+    // the paper fit: 1.15 mm, 25.5 mm, 4e-6 rad/s).
     let r = route(-FRAC_PI_2, CurveMode::Wall, vec![elbow(0.0)]);
     let (d, t) = forward_traverse(Fit::OnCurve, &r);
     report("case 4 (roll -pi/2)", Fit::OnCurve, &d, &t);
+    assert!(
+        t.worst_wheel_error_rad_s <= 6.3,
+        "wheel speed {} rad/s off the rolling ({})",
+        t.worst_wheel_error_rad_s,
+        t.worst_wheel_at
+    );
     assert_cycles(&t, 1);
     let over = t.worst_penetration_m - d.anti_slip.press_margin_m;
     assert!(over <= 0.0059, "penetration {over}");
