@@ -746,7 +746,8 @@ impl Physics {
     }
 }
 
-/// The model of `robot` standing at `start`: its angles from `fit`, placed on the wall.
+/// The model of `robot` standing at `start`: its angles from `fit`, placed on the wall, its
+/// braced modules at bare contact ([`inserted_at_bare_contact`]).
 pub fn start_model(
     robot: &RobotParams,
     designed: &DesignedRoute,
@@ -756,6 +757,7 @@ pub fn start_model(
 ) -> Result<Model, PlantError> {
     let n = robot.units();
     let (curve, offset) = (&designed.curve, designed.curve_contact_offset_m);
+    let start = &inserted_at_bare_contact(designed, start);
     let jt = targets(fit, curve, offset, start, robot);
     let braced = match fit {
         Fit::Paper => start.arcs(robot.link_length_m).axle_s_m,
@@ -781,6 +783,25 @@ pub fn start_model(
         },
     )
     .map_err(PlantError::Model)
+}
+
+/// `start` as the robot is put into the pipe: every braced module folded only as far as bare
+/// contact (L = 4l cos Ψ_c: end wheels on the wall, the middle wheel touching the opposite
+/// one), not to the commanded fold, whose press margin δ would start the middle wheels δ inside
+/// the wall. The first targets then press them through the joints' torque, as a robot is
+/// braced. (Started at the commanded fold, every run began with the wall throwing the wheels
+/// out: 1.6–1.8 kN on one axle in the first 30 ms, the largest force of most runs.)
+pub fn inserted_at_bare_contact(
+    designed: &DesignedRoute,
+    start: &scheduler::Plan,
+) -> scheduler::Plan {
+    let mut bare = *start;
+    for j in 0..bare.modules {
+        if bare.mode[j] == scheduler::Mode::AntiSlip {
+            bare.length_m[j] = designed.anti_slip.l_contact_m;
+        }
+    }
+    bare
 }
 
 impl ServoBackend for Physics {

@@ -40,12 +40,18 @@ fn the_model_has_the_robots_mass_and_mujoco_accepts_it() {
 fn held_in_the_horizontal_pipe_the_robot_stays_braced() {
     let (robot, d, start) = case1();
     let physics = PhysicsConfig::default();
+    let mut braced = pipesnake_types::messages::JointTargets::default();
+    braced.set_from_control(&pipesnake_control::joints::joint_targets(
+        &d.curve, &start, &robot,
+    ));
     let mut sim = Physics::new(robot, d, physics, 4096, Fit::Paper, &start).unwrap();
     let t0 = std::time::Instant::now();
-    // The press margin settles in the first few tenths of a second (the wheels start 3 mm
-    // into the wall by design); from then on the braced robot must not move.
+    // Inserted at bare contact, the robot is braced by its start plan's targets (the joints
+    // press the middle wheels the 3 mm margin into the wall) for half a second, then held in
+    // the safe state: from then on it must not move.
     for k in 0..50 {
-        sim.cycle(Command::Hold(HoldCause::Stale), k * 10_000_000, 0.01);
+        braced.header.tick = k + 1;
+        sim.cycle(Command::Track(&braced), k * 10_000_000, 0.01);
     }
     let first = sim.ground_truth().unwrap();
     for k in 50..300 {
