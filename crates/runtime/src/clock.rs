@@ -7,6 +7,9 @@ use pipesnake_types::monotonic_ns;
 pub struct Ticker {
     period_ns: u64,
     next_ns: u64,
+    /// How many periods behind the schedule a tick may start before the schedule restarts
+    /// (the periods in between skipped); until then late ticks run back to back.
+    catch_up_periods: u64,
     /// Ticks whose deadline had already passed when the loop asked to wait.
     pub overruns: u64,
 }
@@ -21,7 +24,22 @@ impl Ticker {
         Ticker {
             period_ns,
             next_ns: monotonic_ns() + period_ns,
+            catch_up_periods: 1,
             overruns: 0,
+        }
+    }
+
+    /// A ticker that, behind its schedule by up to `periods` periods, runs the late ticks back
+    /// to back instead of skipping them (at least 1, [`Ticker::new`]'s). For a plant: each tick
+    /// is robot time, and one slow step (a contact-heavy MuJoCo step, the host busy for a few
+    /// tens of milliseconds) must not drop the periods after it while the plant can step faster
+    /// than real time on average; a plant slower than that for longer still falls behind by
+    /// more than `periods` and restarts, and the skipped periods are counted where they are
+    /// judged (`pipesnake_servo::Pace`).
+    pub fn with_catch_up(period_ns: u64, periods: u64) -> Self {
+        Ticker {
+            catch_up_periods: periods.max(1),
+            ..Ticker::new(period_ns)
         }
     }
 
@@ -30,7 +48,7 @@ impl Ticker {
     pub fn wait(&mut self) -> u64 {
         let deadline = self.next_ns;
         let now = monotonic_ns();
-        if now > deadline + self.period_ns {
+        if now > deadline + self.catch_up_periods * self.period_ns {
             self.overruns += 1;
             // Far behind (a stopped process, a suspended machine): restart the schedule.
             self.next_ns = now + self.period_ns;
@@ -58,5 +76,47 @@ pub fn sleep_until(deadline_ns: u64) {
             &ts,
             std::ptr::null_mut(),
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const P: u64 = 2_000_000;
+
+    /// Ticks started after a stall of `stall_periods` periods, and how many of the next
+    /// `ticks` ticks' deadlines were in the past (run back to back).
+    fn after_a_stall(mut t: Ticker, stall_periods: u64, ticks: usize) -> (u64, usize) {
+        t.wait();
+        sleep_until(monotonic_ns() + stall_periods * P);
+        let mut late = 0;
+        for _ in 0..ticks {
+            let before = monotonic_ns();
+            let deadline = t.wait();
+            if deadline < before {
+                late += 1;
+            }
+        }
+        (t.overruns, late)
+    }
+
+    #[test]
+    fn a_ticker_skips_the_periods_of_a_stall_longer_than_one() {
+        let (overruns, late) = after_a_stall(Ticker::new(P), 5, 3);
+        assert_eq!(overruns, 1);
+        // The schedule restarted at the first tick after the stall: none late after it.
+        assert!(late <= 1, "{late}");
+    }
+
+    #[test]
+    fn a_catching_up_ticker_runs_the_stalled_periods_back_to_back() {
+        let (overruns, late) = after_a_stall(Ticker::with_catch_up(P, 10), 5, 8);
+        assert_eq!(overruns, 0);
+        // The five periods of the stall are run late, one after the other.
+        assert!(late >= 4, "{late}");
+        // Beyond its budget it restarts like the plain ticker.
+        let (overruns, _) = after_a_stall(Ticker::with_catch_up(P, 3), 8, 3);
+        assert_eq!(overruns, 1);
     }
 }

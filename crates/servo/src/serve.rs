@@ -26,6 +26,14 @@ pub enum Pacing {
     },
 }
 
+/// How far behind its schedule a plant's loop may fall and still run its late periods (back to
+/// back) rather than skip them: 25 periods, 0.25 s at 100 Hz. The physics plant steps 2.5–3× as
+/// fast as real time on average on the 2-vCPU VM, but single steps (contact-heavy ones, or the
+/// host busy) take longer than a period; when a tick more than one period late restarted the
+/// schedule, case 1 lost 3–13 % of its ticks in real time on a slow day (2026-12-21: 284 and
+/// 1 432 of 10 665 and 10 999), each a period of robot motion never simulated.
+pub const PLANT_CATCH_UP_PERIODS: u64 = 25;
+
 /// The loop around a backend `B`.
 pub struct ServoLoop<B: ServoBackend, S: Service> {
     backend: Limited<B>,
@@ -62,7 +70,8 @@ impl<B: ServoBackend, S: Service> ServoLoop<B, S> {
                 deadline_ns: c.wall_ns(c.servo.targets_deadline_s),
                 units,
             },
-            ticker: Ticker::new(c.wall_period_ns()),
+            // Paced by its own ticker, the loop is a plant's: its late periods are caught up.
+            ticker: Ticker::with_catch_up(c.wall_period_ns(), PLANT_CATCH_UP_PERIODS),
             period: Duration::from_nanos(c.wall_period_ns()),
             dt_s: c.dt_s(),
             // Only the newest targets are applied; the depth lets the gap count see every one.
