@@ -294,6 +294,34 @@ fn sim_export_writes_the_model_mujoco_loads_and_names_a_robot_that_does_not_fit(
 
 #[test]
 fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
+    // A drive (and `sim omega-add`'s search of many) stops at a signal, not at its end.
+    {
+        let mut child = Command::new(bin_dir().join("pipesnake"))
+            .args(["sim", "bench", "--scenario"])
+            .arg(scenario("case1"))
+            .arg("--config")
+            .arg(root().join("deploy/physics.toml"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_secs(2));
+        kill(child.id() as i32, libc::SIGTERM);
+        let t0 = std::time::Instant::now();
+        let out = loop {
+            if child.try_wait().unwrap().is_some() {
+                break child.wait_with_output().unwrap();
+            }
+            assert!(
+                t0.elapsed().as_secs() < 5,
+                "sim bench went on for 5 s after SIGTERM"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        };
+        let why = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{why}");
+        assert!(why.contains("stopped by a signal"), "{why}");
+    }
     // Three simulated seconds of case 1 (the robot starts driving at once): the report names
     // the simulated and wall time and both real-time factors; the figures themselves are the
     // benchmark's (README), not this test's.

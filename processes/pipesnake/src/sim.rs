@@ -226,6 +226,15 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
     let t0 = std::time::Instant::now();
     let mut tick: u64 = 0;
     while (tick as f64) * dt < limit_s {
+        // A drive takes tens of seconds and a search many drives: SIGINT or SIGTERM (the
+        // handlers `main` installed) stop it at the next tick, the CSV so far kept.
+        if pipesnake_runtime::signals::terminating() {
+            return Err(Failure::Failed(anyhow::anyhow!(
+                "stopped by a signal {:.2} s into {} (of {limit_s:.1} s)",
+                tick as f64 * dt,
+                scenario.display()
+            )));
+        }
         tick += 1;
         let step = loaded.scenario.operator.at(tick as f64 * dt);
         let moving = step.enable && !step.estop;
