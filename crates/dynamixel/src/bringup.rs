@@ -594,10 +594,15 @@ pub fn nudge<P: Port>(
 /// Asks again, up to [`WRITE_ATTEMPTS`] times in all, when a reply is lost or garbled: every
 /// request of a nudge is idempotent (a write of the same value, a read), and one lost reply on
 /// a busy bus is no reason to stop half way — least of all before the write that stops a wheel
-/// or brings a joint back. A port that failed is not asked again.
+/// or brings a joint back. A port that failed is not asked again. The attempts are
+/// [`AGAIN_PAUSE`] apart: what loses a reply is often a stall of tens of milliseconds (a USB
+/// adapter, a loaded host; CI saw a freshly started emulator miss three back-to-back writes).
 fn again<T>(mut request: impl FnMut() -> Result<T, Fault>) -> Result<T, Fault> {
     let mut last = Fault::Timeout;
-    for _ in 0..WRITE_ATTEMPTS {
+    for attempt in 0..WRITE_ATTEMPTS {
+        if attempt > 0 {
+            std::thread::sleep(AGAIN_PAUSE);
+        }
         match request() {
             Ok(v) => return Ok(v),
             Err(f @ (Fault::Timeout | Fault::Corrupt(_))) => last = f,
@@ -609,6 +614,9 @@ fn again<T>(mut request: impl FnMut() -> Result<T, Fault>) -> Result<T, Fault> {
 
 /// Requests of a nudge asked at most this many times (see [`again`]).
 pub const WRITE_ATTEMPTS: usize = 3;
+
+/// The pause before a nudge's request is asked again (see [`again`]).
+pub const AGAIN_PAUSE: Duration = Duration::from_millis(25);
 
 fn write_goal<P: Port>(bus: &mut Bus<P>, id: u8, ticks: i32) -> Result<(), Fault> {
     again(|| match bus.protocol {
