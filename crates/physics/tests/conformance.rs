@@ -92,10 +92,10 @@ impl Rig for PhysicsRig {
     }
 }
 
-// The suite, assertion by assertion: the plant passes five of its seven and fails two, each for
-// a defect of its servo models that the suite found (run them with `--ignored` to see the
-// figures). Fixing them changes the plant's dynamics in the pipe, so every physics figure in the
-// README is to be measured again with the fix (issue 11 stays open for it).
+// The suite, assertion by assertion: the plant passes six of its seven and fails one, a defect
+// of its joint servo model that the suite found (run it with `--ignored` to see the figure). The
+// other defect it found, the unloaded wheel's chatter, was fixed with the wheels' rotors
+// (2026-12-21), and every physics figure in the README measured again with it.
 use pipesnake_servo::conformance as suite;
 
 #[test]
