@@ -492,7 +492,14 @@ fn a_restarted_physics_plant_resumes_its_motion() {
         .map(|(i, w)| (i, w[1].header.stamp_ns.saturating_sub(w[0].header.stamp_ns)))
         .max_by_key(|&(_, gap)| gap)
         .unwrap();
-    assert!(gap > 300_000_000, "no outage seen: longest gap {gap} ns");
+    // No servo state can come sooner than the unit's RestartSec after the kill (the supervisor
+    // waits that long before it starts the plant again), and the stack's period is 10 ms: a gap
+    // of RestartSec is the outage, never a slow tick. (CI saw 291 ms; 300 ms was too tight.)
+    let restart_ns = restart_sec_ns("pipesnake-simulator.service");
+    assert!(
+        gap >= restart_ns,
+        "no outage seen: longest gap {gap} ns, RestartSec {restart_ns} ns"
+    );
     // The ticks the stack ran while no plant stepped are counted as robot time not simulated
     // (not to the period: the new plant's schedule starts at its own phase, and its steps
     // before the planner's next targets; measured 27 over a 30-period outage, 46 in another run).

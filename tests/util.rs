@@ -40,6 +40,16 @@ pub fn scenario(name: &str) -> PathBuf {
     root().join("deploy/scenarios").join(format!("{name}.toml"))
 }
 
+/// The `RestartSec=` of the shipped unit `name` (deploy/systemd), read by the supervisor's own
+/// parser, in ns: how long the supervisor waits before it starts a failed unit again.
+pub fn restart_sec_ns(name: &str) -> u64 {
+    let path = root().join("deploy/systemd").join(name);
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let unit = pipesnake_supervisor::Unit::parse(name, &text)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    unit.restart_sec.as_nanos() as u64
+}
+
 /// A fresh directory for one test.
 pub fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("pipesnake-e2e-{name}-{}", std::process::id()));
