@@ -57,7 +57,7 @@
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use pipesnake_control::curve::{Curve, Pose};
 use pipesnake_control::robot::RobotParams;
-use pipesnake_control::route::DesignedRoute;
+use pipesnake_control::route::{Bore, CentrePiece, DesignedRoute};
 use pipesnake_types::config::{PhysicsConfig, Scene};
 use std::fmt::Write;
 
@@ -578,6 +578,35 @@ fn write_pipe(
         }
     }
     Ok(count)
+}
+
+/// The bore of the pipe the plant builds: the route's, with the straight [`ENTRY_EXTENSION_M`]
+/// of pipe behind its start and after its end that the walls have too. The ground truth
+/// measures the wheels against this, so that a body run past the route's end (into the
+/// extension) is measured against the wall around it, not against the circle about the route's
+/// last point (which read a head 170 mm past the end as a wheel 57 mm beyond the wall).
+pub fn built_bore(designed: &DesignedRoute) -> Bore {
+    let centre = &designed.centre_curve;
+    let (entry, exit) = (
+        pose_beyond(centre, -ENTRY_EXTENSION_M),
+        centre.pose_at(centre.length_m()),
+    );
+    let mut pieces = Vec::with_capacity(designed.bore.pieces.len() + 2);
+    pieces.push(CentrePiece::Line {
+        start_m: entry.position_m,
+        direction: entry.rotation * Vector3::x(),
+        length_m: ENTRY_EXTENSION_M,
+    });
+    pieces.extend(designed.bore.pieces.iter().cloned());
+    pieces.push(CentrePiece::Line {
+        start_m: exit.position_m,
+        direction: exit.rotation * Vector3::x(),
+        length_m: ENTRY_EXTENSION_M,
+    });
+    Bore {
+        pieces,
+        radius_m: designed.bore.radius_m,
+    }
 }
 
 /// The centre line's pose at `s`, continued straight beyond its two ends.

@@ -24,7 +24,7 @@ use pipesnake_control::fit::{fit_on_curve, Fit};
 use pipesnake_control::fk::{place_on_curve_at, tracking_error_m, Body};
 use pipesnake_control::joints::targets;
 use pipesnake_control::robot::RobotParams;
-use pipesnake_control::route::DesignedRoute;
+use pipesnake_control::route::{Bore, DesignedRoute};
 use pipesnake_control::scheduler;
 use pipesnake_control::MAX_UNITS;
 use pipesnake_servo::silence::Silencer;
@@ -513,6 +513,8 @@ pub struct Physics {
     plant: Plant,
     robot: RobotParams,
     designed: DesignedRoute,
+    /// The pipe the model's walls are ([`model::built_bore`]): what the wheels are measured in.
+    bore: Bore,
     physics: PhysicsConfig,
     model: Model,
     resolution_rad: f64,
@@ -566,6 +568,7 @@ impl Physics {
         Ok(Physics {
             plant,
             robot,
+            bore: model::built_bore(&designed),
             designed,
             physics,
             model,
@@ -701,7 +704,7 @@ impl Physics {
         for a in 0..n {
             truth.axle_m[a] = body.axle_m[a].into();
             // The pair's outer rim edges, as the kinematic plant measures them.
-            let pen = self.designed.bore.wheel_penetration_m(
+            let pen = self.bore.wheel_penetration_m(
                 &body.axle_m[a],
                 &body.axle_direction(a),
                 r,

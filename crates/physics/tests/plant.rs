@@ -369,6 +369,35 @@ fn a_wheel_cannot_leave_the_pipe_through_its_wall() {
     );
 }
 
+/// The wheels are measured in the pipe the walls make, which goes on for
+/// `ENTRY_EXTENSION_M` past both ends of the route: a point near the wall in that extension is
+/// inside it, where the route's own bore (its centre line clamped at the last point) puts it
+/// beyond the wall; past the extension both agree.
+#[test]
+fn the_ground_truth_measures_the_wheels_in_the_pipe_the_walls_make() {
+    use pipesnake_physics::model::{built_bore, ENTRY_EXTENSION_M};
+    let (_, d, _) = case1();
+    let built = built_bore(&d);
+    let r = d.bore.radius_m;
+    let (entry, end) = (d.centre_curve.pose_at(0.0), d.centre_curve.length_m());
+    let exit = d.centre_curve.pose_at(end);
+    for (pose, along) in [(exit, 1.0), (entry, -1.0)] {
+        let m = pose.rotation.matrix();
+        let (t, side) = (m.column(0).into_owned(), m.column(1).into_owned());
+        let near_wall =
+            |beyond_m: f64| pose.position_m + t * (along * beyond_m) + side * (r - 0.01);
+        let inside = near_wall(0.2);
+        assert!((built.radial(&inside).0 - (r - 0.01)).abs() < 1e-9);
+        assert!(
+            d.bore.radial(&inside).0 > r + 0.1,
+            "{}",
+            d.bore.radial(&inside).0
+        );
+        let out = near_wall(ENTRY_EXTENSION_M + 0.1);
+        assert!((built.radial(&out).0 - (0.1f64.hypot(r - 0.01))).abs() < 1e-9);
+    }
+}
+
 #[test]
 fn a_fitting_has_its_bore_step_and_a_gap_at_each_joint() {
     // Case 1's elbow (centre line 2.0–2.236 m) 3 mm narrower than the pipe, a 20 mm gap 6.5 mm
