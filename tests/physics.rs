@@ -371,6 +371,21 @@ fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
         if lag_mm >= 0.0 { "behind" } else { "ahead of" }
     );
     assert!(stdout.contains(&reported), "{reported} in {stdout}");
+    // Then each axle's force, slip and lag: the largest force is the one named, the tail's lag
+    // the tail end axle's.
+    let n = 11;
+    assert_eq!(header.len(), 13 + 3 * n, "{header:?}");
+    let num = |name: &str| col(name).parse::<f64>().unwrap();
+    let forces: Vec<f64> = (0..n).map(|a| num(&format!("force_{a}_n"))).collect();
+    let worst = forces.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(worst, num("worst_wall_force_n"));
+    assert_eq!(forces[col("force_axle").parse::<usize>().unwrap()], worst);
+    assert_eq!(num(&format!("lag_{}_m", n - 1)), num("tail_lag_m"));
+    assert!(
+        num("slip_5_m_s").abs() < 0.05,
+        "a braced wheel rolls: {}",
+        num("slip_5_m_s")
+    );
     // The ω_add search refuses a belt that slips more than it turns, naming the flag.
     let out = pipesnake(&[
         "sim",

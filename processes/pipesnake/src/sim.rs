@@ -98,7 +98,7 @@ impl BenchReport {
 pub struct DriveOptions {
     /// A CSV file to write a line per tick to: the plan's and the body's head, the lag, the
     /// deepest wheel and its axle, the largest wall force and its axle, the joints at their
-    /// limit, the modes.
+    /// limit, the modes; then each axle's wall force, slip and lag.
     pub csv: Option<std::path::PathBuf>,
     /// Stop after this much simulated time, s.
     pub seconds: Option<f64>,
@@ -218,7 +218,12 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
                 Failure::input(format!("--csv {}: cannot create it: {e}", path.display()))
             })?;
             let mut w = std::io::BufWriter::new(file);
-            writeln!(w, "t_s,plan_head_s_m,body_head_s_m,head_lag_m,tail_lag_m,worst_penetration_m,penetration_axle,worst_wall_force_n,force_axle,saturated_joints,link_contacts,wheels_off_wall,modes")
+            // Then per axle a (0 the head's): the wall's force on its wheels, its active
+            // wheel's slip and its lag behind its planned arc.
+            let per_axle = (0..robot.units())
+                .map(|a| format!(",force_{a}_n,slip_{a}_m_s,lag_{a}_m"))
+                .collect::<String>();
+            writeln!(w, "t_s,plan_head_s_m,body_head_s_m,head_lag_m,tail_lag_m,worst_penetration_m,penetration_axle,worst_wall_force_n,force_axle,saturated_joints,link_contacts,wheels_off_wall,modes{per_axle}")
                 .map_err(|e| Failure::input(format!("--csv {}: {e}", path.display())))?;
             Some((path.clone(), w))
         }
@@ -277,23 +282,37 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
                 let argmax = |v: &[f64]| {
                     (0..v.len()).fold(0, |best, a| if v[a] > v[best] { a } else { best })
                 };
-                // The tail end axle's lag, as the head's: plan arc minus the body's.
-                let plan_tail = plan.arcs(robot.link_length_m).axle_s_m[units - 1];
-                let a = t.axle_m[units - 1];
-                let body_tail = d.curve.nearest_arc(
-                    &pipesnake_control::curve::Vector3::new(a[0], a[1], a[2]),
-                    plan_tail,
-                );
+                // Each axle's lag, as the head's: plan arc minus the body's (the arc nearest the
+                // axle, searched from the planned one).
+                let planned = plan.arcs(robot.link_length_m).axle_s_m;
+                let lag = |a: usize| {
+                    let p = t.axle_m[a];
+                    planned[a]
+                        - d.curve.nearest_arc(
+                            &pipesnake_control::curve::Vector3::new(p[0], p[1], p[2]),
+                            planned[a],
+                        )
+                };
+                let per_axle = (0..units)
+                    .map(|a| {
+                        format!(
+                            ",{:.1},{:.4},{:.6}",
+                            t.contact_force_n[a],
+                            t.slip_m_s[a],
+                            lag(a)
+                        )
+                    })
+                    .collect::<String>();
                 let pa = argmax(&t.penetration_m[..units]);
                 let fa = argmax(&t.contact_force_n[..units]);
                 writeln!(
                     w,
-                    "{:.2},{:.6},{:.6},{:.6},{:.6},{:.6},{pa},{:.1},{fa},{},{},{},{}",
+                    "{:.2},{:.6},{:.6},{:.6},{:.6},{:.6},{pa},{:.1},{fa},{},{},{},{}{per_axle}",
                     tick as f64 * dt,
                     plan.head_s_m,
                     t.head_s_m,
                     plan.head_s_m - t.head_s_m,
-                    plan_tail - body_tail,
+                    lag(units - 1),
                     t.penetration_m[pa],
                     t.contact_force_n[fa],
                     t.saturated_joints,
