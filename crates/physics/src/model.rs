@@ -245,7 +245,12 @@ pub fn generate(
             0.5 * (physics.wheel_mass_kg - BENCH_MASS_KG).max(0.0) * robot.wheel_radius_m.powi(2),
         ),
     };
-    let mu = physics.friction;
+    // The wheels' friction on the wall is theirs (priority 1 over the wall's); a link's is the
+    // larger of the link's and the wall's, both `link_friction`.
+    let (mu, link_mu) = (
+        physics.friction,
+        physics.link_friction.unwrap_or(physics.friction),
+    );
 
     let mut x = String::with_capacity(256 * 1024);
     let w = &mut x;
@@ -265,7 +270,7 @@ pub fn generate(
     let _ = writeln!(w, "  <default>");
     let _ = writeln!(
         w,
-        "    <geom contype=\"1\" conaffinity=\"2\" condim=\"3\" friction=\"{mu} 0.005 0.0001\" solimp=\"0.99 0.999 0.001\" solref=\"{} 1\"/>",
+        "    <geom contype=\"1\" conaffinity=\"2\" condim=\"3\" friction=\"{link_mu} 0.005 0.0001\" solimp=\"0.99 0.999 0.001\" solref=\"{} 1\"/>",
         physics.contact_time_constant_s
     );
     let _ = writeln!(
@@ -279,7 +284,7 @@ pub fn generate(
     );
     let _ = writeln!(
         w,
-        "    <default class=\"wheel\"><joint damping=\"0.001\"/><geom type=\"cylinder\" rgba=\"0.15 0.15 0.15 1\"/></default>"
+        "    <default class=\"wheel\"><joint damping=\"0.001\"/><geom type=\"cylinder\" priority=\"1\" friction=\"{mu} 0.005 0.0001\" rgba=\"0.15 0.15 0.15 1\"/></default>"
     );
     let _ = writeln!(w, "  </default>");
     let _ = writeln!(w, "  <worldbody>");

@@ -385,6 +385,23 @@ impl Plant {
             .count()
     }
 
+    /// The sliding friction MuJoCo gave each contact of the last step, with whether a wheel
+    /// (rather than a link) made it: what `[physics] friction` and `link_friction` became.
+    pub fn contact_frictions(&self) -> Vec<(bool, f64)> {
+        let geom_body = self.data.model().geom_bodyid();
+        let wheel = |g: i32| self.ids.wheel_g.iter().flatten().any(|w| *w as i32 == g);
+        self.data
+            .contact()
+            .iter()
+            .filter(|c| {
+                [c.geom1, c.geom2]
+                    .iter()
+                    .any(|g| wheel(*g) || self.ids.link_b.contains(&(geom_body[*g as usize] as usize)))
+            })
+            .map(|c| (wheel(c.geom1) || wheel(c.geom2), c.friction[0]))
+            .collect()
+    }
+
     /// Which of axle `u`'s two wheels (active, passive) touch the wall in the last step.
     pub fn wheels_touching(&self, u: usize) -> [bool; 2] {
         let mut touching = [false; 2];

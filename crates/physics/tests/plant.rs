@@ -36,6 +36,47 @@ fn the_model_has_the_robots_mass_and_mujoco_accepts_it() {
     assert!(model.wall_boxes > 24 * 3, "{}", model.wall_boxes);
 }
 
+/// The wheels grip with `friction` whatever the links do: their contacts take the wheel's μ
+/// (priority over the wall's), a link's the link's (`link_friction`).
+#[test]
+fn the_wheels_grip_with_their_friction_and_the_links_with_theirs() {
+    let (robot, d, start) = case1();
+    let physics = PhysicsConfig {
+        friction: 0.9,
+        link_friction: Some(0.3),
+        ..PhysicsConfig::default()
+    };
+    let model = start_model(&robot, &d, &physics, Fit::Paper, &start).unwrap();
+    let mut plant = Plant::new(&model, &physics).unwrap();
+    plant.hold_here();
+    plant.step(200).unwrap();
+    let contacts = plant.contact_frictions();
+    let wheels: Vec<f64> = contacts.iter().filter(|c| c.0).map(|c| c.1).collect();
+    assert!(wheels.len() >= 10, "{contacts:?}");
+    assert!(wheels.iter().all(|m| *m == 0.9), "{wheels:?}");
+    // The compiled model: every link's geom and every wall box at 0.3, every wheel at 0.9 with
+    // the priority that makes a wheel's contact its own (a link's contact mixes by the larger).
+    let m = mujoco_rs::prelude::MjModel::from_xml_string(&model.xml).unwrap();
+    let body = |name: &str| m.name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, name).unwrap() as i32;
+    let links: Vec<i32> = (1..=robot.units() * 2).map(|k| body(&pipesnake_physics::model::names::link(k))).collect();
+    let (mut n_link, mut n_wheel, mut n_wall) = (0, 0, 0);
+    for g in 0..m.geom_bodyid().len() {
+        let (b, mu, prio) = (m.geom_bodyid()[g], m.geom_friction()[g][0], m.geom_priority()[g]);
+        if b == 0 {
+            n_wall += 1;
+            assert_eq!((mu, prio), (0.3, 0), "wall geom {g}");
+        } else if links.contains(&b) {
+            n_link += 1;
+            assert_eq!((mu, prio), (0.3, 0), "link geom {g}");
+        } else if m.geom_type()[g] == mujoco_rs::prelude::MjtGeomBase::mjGEOM_CYLINDER {
+            n_wheel += 1;
+            assert_eq!((mu, prio), (0.9, 1), "wheel geom {g}");
+        }
+    }
+    assert_eq!(n_wheel, 2 * robot.units());
+    assert!(n_link >= robot.units() * 2 && n_wall == model.wall_boxes, "{n_link} {n_wall}");
+}
+
 #[test]
 fn held_in_the_horizontal_pipe_the_robot_stays_braced() {
     let (robot, d, start) = case1();
