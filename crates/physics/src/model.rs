@@ -52,7 +52,9 @@
 //! The contacts are soft: a lone wheel-sized ball of 0.8 kg pressed on the wall with 100 N
 //! sinks 9 mm into it (`tests/plant.rs`), hence walls 30 mm thick; the braced robot's wheels,
 //! pressed by their joints, sink about 0.1–0.7 mm beyond the 3 mm press margin. The robot does
-//! not collide with itself (contype 1 / conaffinity 2; the walls 2 / 1).
+//! not collide with itself (contype 1 / conaffinity 2; the walls 2 / 1). A wheel grips the wall
+//! with `friction` (its geom has priority, so the contact is the wheel's), a link that rubs it
+//! with `link_friction` (the walls' too; unset, the same μ).
 
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use pipesnake_control::curve::{Curve, Pose};
