@@ -374,13 +374,18 @@ fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
     // Then each axle's force, slip and lag: the largest force is the one named, the tail's lag
     // the tail end axle's.
     let n = 11;
-    assert_eq!(header.len(), 13 + 3 * n, "{header:?}");
+    assert_eq!(header.len(), 13 + 4 * n, "{header:?}");
     let num = |name: &str| col(name).parse::<f64>().unwrap();
     let forces: Vec<f64> = (0..n).map(|a| num(&format!("force_{a}_n"))).collect();
     let worst = forces.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(worst, num("worst_wall_force_n"));
     assert_eq!(forces[col("force_axle").parse::<usize>().unwrap()], worst);
     assert_eq!(num(&format!("lag_{}_m", n - 1)), num("tail_lag_m"));
+    let head_arc = num("body_head_s_m");
+    assert!(
+        (0..n).all(|a| num(&format!("arc_{a}_m")) < head_arc),
+        "axles behind the head"
+    );
     assert!(
         num("slip_5_m_s").abs() < 0.05,
         "a braced wheel rolls: {}",

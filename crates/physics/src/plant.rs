@@ -394,9 +394,9 @@ impl Plant {
             .contact()
             .iter()
             .filter(|c| {
-                [c.geom1, c.geom2]
-                    .iter()
-                    .any(|g| wheel(*g) || self.ids.link_b.contains(&(geom_body[*g as usize] as usize)))
+                [c.geom1, c.geom2].iter().any(|g| {
+                    wheel(*g) || self.ids.link_b.contains(&(geom_body[*g as usize] as usize))
+                })
             })
             .map(|c| (wheel(c.geom1) || wheel(c.geom2), c.friction[0]))
             .collect()

@@ -57,11 +57,20 @@ fn the_wheels_grip_with_their_friction_and_the_links_with_theirs() {
     // The compiled model: every link's geom and every wall box at 0.3, every wheel at 0.9 with
     // the priority that makes a wheel's contact its own (a link's contact mixes by the larger).
     let m = mujoco_rs::prelude::MjModel::from_xml_string(&model.xml).unwrap();
-    let body = |name: &str| m.name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, name).unwrap() as i32;
-    let links: Vec<i32> = (1..=robot.units() * 2).map(|k| body(&pipesnake_physics::model::names::link(k))).collect();
+    let body = |name: &str| {
+        m.name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, name)
+            .unwrap() as i32
+    };
+    let links: Vec<i32> = (1..=robot.units() * 2)
+        .map(|k| body(&pipesnake_physics::model::names::link(k)))
+        .collect();
     let (mut n_link, mut n_wheel, mut n_wall) = (0, 0, 0);
     for g in 0..m.geom_bodyid().len() {
-        let (b, mu, prio) = (m.geom_bodyid()[g], m.geom_friction()[g][0], m.geom_priority()[g]);
+        let (b, mu, prio) = (
+            m.geom_bodyid()[g],
+            m.geom_friction()[g][0],
+            m.geom_priority()[g],
+        );
         if b == 0 {
             n_wall += 1;
             assert_eq!((mu, prio), (0.3, 0), "wall geom {g}");
@@ -74,7 +83,10 @@ fn the_wheels_grip_with_their_friction_and_the_links_with_theirs() {
         }
     }
     assert_eq!(n_wheel, 2 * robot.units());
-    assert!(n_link >= robot.units() * 2 && n_wall == model.wall_boxes, "{n_link} {n_wall}");
+    assert!(
+        n_link >= robot.units() * 2 && n_wall == model.wall_boxes,
+        "{n_link} {n_wall}"
+    );
 }
 
 #[test]

@@ -427,7 +427,8 @@ pub enum Sim {
         seconds: Option<f64>,
         /// Write a line per tick to this CSV file: the plan's and the body's head arc, the
         /// lag, the deepest wheel and the largest wall force with their axles, the joints at
-        /// their limit, the modes; then each axle's wall force, slip and lag behind its arc.
+        /// their limit, the modes; then each axle's wall force, slip, arc and lag behind its
+        /// planned arc.
         #[arg(long)]
         csv: Option<PathBuf>,
     },

@@ -98,7 +98,7 @@ impl BenchReport {
 pub struct DriveOptions {
     /// A CSV file to write a line per tick to: the plan's and the body's head, the lag, the
     /// deepest wheel and its axle, the largest wall force and its axle, the joints at their
-    /// limit, the modes; then each axle's wall force, slip and lag.
+    /// limit, the modes; then each axle's wall force, slip, arc and lag.
     pub csv: Option<std::path::PathBuf>,
     /// Stop after this much simulated time, s.
     pub seconds: Option<f64>,
@@ -219,9 +219,9 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
             })?;
             let mut w = std::io::BufWriter::new(file);
             // Then per axle a (0 the head's): the wall's force on its wheels, its active
-            // wheel's slip and its lag behind its planned arc.
+            // wheel's slip, its arc on the curve and its lag behind its planned arc.
             let per_axle = (0..robot.units())
-                .map(|a| format!(",force_{a}_n,slip_{a}_m_s,lag_{a}_m"))
+                .map(|a| format!(",force_{a}_n,slip_{a}_m_s,arc_{a}_m,lag_{a}_m"))
                 .collect::<String>();
             writeln!(w, "t_s,plan_head_s_m,body_head_s_m,head_lag_m,tail_lag_m,worst_penetration_m,penetration_axle,worst_wall_force_n,force_axle,saturated_joints,link_contacts,wheels_off_wall,modes{per_axle}")
                 .map_err(|e| Failure::input(format!("--csv {}: {e}", path.display())))?;
@@ -285,20 +285,21 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
                 // Each axle's lag, as the head's: plan arc minus the body's (the arc nearest the
                 // axle, searched from the planned one).
                 let planned = plan.arcs(robot.link_length_m).axle_s_m;
-                let lag = |a: usize| {
+                let arc = |a: usize| {
                     let p = t.axle_m[a];
-                    planned[a]
-                        - d.curve.nearest_arc(
-                            &pipesnake_control::curve::Vector3::new(p[0], p[1], p[2]),
-                            planned[a],
-                        )
+                    d.curve.nearest_arc(
+                        &pipesnake_control::curve::Vector3::new(p[0], p[1], p[2]),
+                        planned[a],
+                    )
                 };
+                let lag = |a: usize| planned[a] - arc(a);
                 let per_axle = (0..units)
                     .map(|a| {
                         format!(
-                            ",{:.1},{:.4},{:.6}",
+                            ",{:.1},{:.4},{:.6},{:.6}",
                             t.contact_force_n[a],
                             t.slip_m_s[a],
+                            arc(a),
                             lag(a)
                         )
                     })
