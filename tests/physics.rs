@@ -391,6 +391,66 @@ fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
         "a braced wheel rolls: {}",
         num("slip_5_m_s")
     );
+    // Belts slipping 0.2 leave the driving robot behind; its motors at 1/(1 − 0.2) of their
+    // wheels' speeds make it up wheel by wheel: the same 3 s end within a millimetre of the
+    // drive without slip (the CSV's last head lag above).
+    let slipping = dir.join("slip.toml");
+    std::fs::write(
+        &slipping,
+        std::fs::read_to_string(root().join("deploy/physics.toml")).unwrap()
+            + "\n[physics]\nbelt_slip = 0.2\n",
+    )
+    .unwrap();
+    let lag_with = |gain: Option<&str>| {
+        let csv = dir.join("slip.csv");
+        let (case1, config) = (scenario("case1"), slipping.clone());
+        let mut args = vec![
+            "sim",
+            "bench",
+            "--scenario",
+            case1.to_str().unwrap(),
+            "--config",
+            config.to_str().unwrap(),
+            "--seconds",
+            "3",
+            "--csv",
+            csv.to_str().unwrap(),
+        ];
+        if let Some(g) = gain {
+            args.extend(["--motor-gain", g]);
+        }
+        let out = pipesnake(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let last: Vec<&str> = text.lines().last().unwrap().split(',').collect();
+        last[header.iter().position(|h| *h == "head_lag_m").unwrap()]
+            .parse::<f64>()
+            .unwrap()
+            * 1e3
+    };
+    let (slipped_mm, made_up_mm) = (lag_with(None), lag_with(Some("1.25")));
+    assert!(
+        slipped_mm > lag_mm + 10.0,
+        "slipping belts: {slipped_mm} mm against {lag_mm} mm"
+    );
+    assert!(
+        (made_up_mm - lag_mm).abs() < 1.0,
+        "motors at 1.25: {made_up_mm} mm against {lag_mm} mm"
+    );
+    let out = pipesnake(&[
+        "sim",
+        "bench",
+        "--scenario",
+        scenario("case1").to_str().unwrap(),
+        "--motor-gain",
+        "0",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--motor-gain 0"));
     // The ω_add search refuses a belt that slips more than it turns, naming the flag.
     let out = pipesnake(&[
         "sim",

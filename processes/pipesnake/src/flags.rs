@@ -431,6 +431,11 @@ pub enum Sim {
         /// planned arc.
         #[arg(long)]
         csv: Option<PathBuf>,
+        /// Command each wheel motor at this many times its wheel's speed: 1/(1 − σ) makes up
+        /// `[physics] belt_slip` σ wheel by wheel, where ω_add adds one speed to every wheel
+        /// (default 1).
+        #[arg(long)]
+        motor_gain: Option<f64>,
     },
     /// The ω_add the scripted operator needs when the belts slip (the paper's Fig. 18): the
     /// scenario driven through the plant in-process (as `sim bench`) with `[physics]

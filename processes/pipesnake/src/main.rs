@@ -125,8 +125,15 @@ fn dispatch(command: Command) -> Result {
             config,
             seconds,
             csv,
+            motor_gain,
         }) => {
-            let r = sim::bench(&scenario, config.as_deref(), seconds, csv.as_deref())?;
+            let r = sim::bench(
+                &scenario,
+                config.as_deref(),
+                seconds,
+                csv.as_deref(),
+                motor_gain,
+            )?;
             println!(
                 "{}: {:.1} s simulated ({} ticks, plan {}) in {:.1} s wall on one core: {:.2}x real time; MuJoCo's steps alone {:.2}x",
                 scenario.display(),

@@ -106,6 +106,10 @@ pub struct DriveOptions {
     pub omega_add_rad_s: Option<f64>,
     /// `[physics] belt_slip` instead of the config's.
     pub belt_slip: Option<f64>,
+    /// Each wheel motor commanded at this many times its wheel's speed (eq. 7, relative to its
+    /// link): 1/(1 − σ) is the belts' own law, which makes up a slip σ wheel by wheel, where an
+    /// ω_add adds the same speed to every wheel, the standing ones too.
+    pub motor_gain: Option<f64>,
 }
 
 /// Drives `scenario` through the physics plant in this thread as fast as it steps: each tick
@@ -118,11 +122,13 @@ pub fn bench(
     config: Option<&Path>,
     seconds: Option<f64>,
     csv: Option<&Path>,
+    motor_gain: Option<f64>,
 ) -> Result<BenchReport> {
     let config = load_config(config)?;
     let opts = DriveOptions {
         seconds,
         csv: csv.map(Path::to_path_buf),
+        motor_gain,
         ..DriveOptions::default()
     };
     drive(scenario, &config, opts)
@@ -158,6 +164,12 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
                 config.robot.wheel_speed_limit_rad_s
             )));
         }
+    }
+    let motor_gain = opts.motor_gain.unwrap_or(1.0);
+    if !(motor_gain.is_finite() && (0.1..=10.0).contains(&motor_gain)) {
+        return Err(Failure::input(format!(
+            "--motor-gain {motor_gain}: expected a factor in [0.1, 10] on the wheel motors' speeds"
+        )));
     }
     let mut physics_config = config.physics.clone();
     if let Some(b) = opts.belt_slip {
@@ -264,6 +276,10 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
             &robot,
         ));
         targets_msg.header.tick = tick;
+        // (Beyond the wheels' speed limit the plant clamps and counts it, as a servo does.)
+        for w in &mut targets_msg.wheel_rad_s {
+            *w *= motor_gain;
+        }
         physics.cycle(Command::Track(&targets_msg), tick * (dt * 1e9) as u64, dt);
         if physics.failure().is_some() {
             break;
