@@ -441,38 +441,23 @@ fn sim_bench_drives_a_scenario_through_the_plant_and_reports_its_speed() {
         (made_up_mm - lag_mm).abs() < 1.0,
         "motors at 1.25: {made_up_mm} mm against {lag_mm} mm"
     );
-    let out = pipesnake(&[
-        "sim",
-        "bench",
-        "--scenario",
-        scenario("case1").to_str().unwrap(),
-        "--motor-gain",
-        "0",
-    ]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--motor-gain 0"));
-    // The ω_add search refuses a belt that slips more than it turns, naming the flag.
-    let out = pipesnake(&[
-        "sim",
-        "omega-add",
-        "--scenario",
-        scenario("case1").to_str().unwrap(),
-        "--belt-slip",
-        "0.95",
-    ]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--belt-slip 0.95"));
-    // A time that is no time: exit 2, the flag named.
-    let out = pipesnake(&[
-        "sim",
-        "bench",
-        "--scenario",
-        scenario("case1").to_str().unwrap(),
-        "--seconds",
-        "0",
-    ]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--seconds"));
+    // Bad flags: exit 2, the flag and its value named. A motor gain of 0 (the wheels would
+    // stand); a belt that slips more than it turns (the ω_add search); a time that is no time.
+    let case1 = scenario("case1");
+    let case1 = case1.to_str().unwrap();
+    for (args, named) in [
+        (["sim", "bench", "--motor-gain", "0"], "--motor-gain 0"),
+        (
+            ["sim", "omega-add", "--belt-slip", "0.95"],
+            "--belt-slip 0.95",
+        ),
+        (["sim", "bench", "--seconds", "0"], "--seconds 0"),
+    ] {
+        let out = pipesnake(&[args[0], args[1], "--scenario", case1, args[2], args[3]]);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let why = String::from_utf8_lossy(&out.stderr);
+        assert!(why.contains(named), "{args:?}: {why}");
+    }
 }
 
 /// A physics run at a time scale the host cannot give the plant (20x: it steps at about 3x on
