@@ -776,7 +776,15 @@ fn the_link_wise_shift_slips_down_the_vertical_pipe_where_the_module_wise_contro
 fn a_plant_restarted_mid_slide_resumes_where_the_body_fell() {
     let _one = one_at_a_time();
     let dir = temp_dir("physics-fig4-restart");
-    let climb = root().join("tests/scenarios/vertical-climb.toml");
+    // Fig. 4's climb given 14 s instead of 9: the planner holds its shift while the servo
+    // state is stale, so on a loaded machine the plant falling behind (a CI run lost 257 of
+    // 901 ticks) slows the plan's slide (0.077 m by 9 s there); 11 s of drive leave room.
+    let scenario = std::fs::read_to_string(root().join("tests/scenarios/vertical-climb.toml"))
+        .unwrap();
+    let longer = scenario.replace("time_limit_s = 9.0", "time_limit_s = 14.0");
+    assert_ne!(longer, scenario, "the climb's time limit moved");
+    let climb = dir.join("vertical-climb-14s.toml");
+    std::fs::write(&climb, longer).unwrap();
     let link_wise = link_wise_physics_config(&dir);
     let child = start_run_args(
         &climb,
