@@ -1048,14 +1048,16 @@ pub struct PhysicsConfig {
     /// robot's weight; the servo contract's conformance suite runs the plant so).
     pub scene: Scene,
     /// Integration step, s (MuJoCo `timestep`); the control period is a whole number of them.
+    /// 2 ms, MuJoCo's own default (1 ms until 2026-12-21: the plant's tests give the same
+    /// verdicts and figures within their scatter at both, and 2 ms steps twice as fast).
     pub timestep_s: f64,
     /// Sliding friction μ of urethane on PVC (no published value: sweep 0.6–1.0): the wheels'.
     pub friction: f64,
     /// Sliding friction of a link (the servo housings and frames) on PVC, where a link rubs the
-    /// wall; unset, `friction` (the links grip as the urethane wheels do). No published value
-    /// either: hard plastic or aluminium on PVC is commonly put at 0.3–0.5.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub link_friction: Option<f64>,
+    /// wall. No published value either: hard plastic or aluminium on PVC is commonly put at
+    /// 0.3–0.5, hence 0.4 (until 2026-12-21 the links had the wheels' urethane μ, which held the
+    /// rolled cases back where links rub: the README's μ sweep; set it to `friction` for that).
+    pub link_friction: f64,
     /// Belt slip of each active wheel: the wheel turns at (1 − slip) of its motor's speed.
     pub belt_slip: f64,
     /// Width of each wheel, m.
@@ -1135,9 +1137,9 @@ impl Default for PhysicsConfig {
     fn default() -> Self {
         PhysicsConfig {
             scene: Scene::Pipe,
-            timestep_s: 0.001,
+            timestep_s: 0.002,
             friction: 0.8,
-            link_friction: None,
+            link_friction: 0.4,
             belt_slip: 0.0,
             wheel_width_m: 0.015,
             wheel_mass_kg: 0.05,
@@ -1180,9 +1182,7 @@ impl PhysicsConfig {
     pub fn validate(&self, at: &str) -> Result<(), FieldError> {
         in_range(at, "timestep_s", self.timestep_s, 0.0, true, 0.01)?;
         in_range(at, "friction", self.friction, 0.0, true, 3.0)?;
-        if let Some(f) = self.link_friction {
-            in_range(at, "link_friction", f, 0.0, true, 3.0)?;
-        }
+        in_range(at, "link_friction", self.link_friction, 0.0, true, 3.0)?;
         in_range(at, "belt_slip", self.belt_slip, 0.0, false, 0.9)?;
         in_range(at, "wheel_width_m", self.wheel_width_m, 0.0, true, 0.2)?;
         in_range(at, "wheel_mass_kg", self.wheel_mass_kg, 0.0, true, 10.0)?;

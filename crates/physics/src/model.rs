@@ -54,7 +54,7 @@
 //! pressed by their joints, sink about 0.1–0.7 mm beyond the 3 mm press margin. The robot does
 //! not collide with itself (contype 1 / conaffinity 2; the walls 2 / 1). A wheel grips the wall
 //! with `friction` (its geom has priority, so the contact is the wheel's), a link that rubs it
-//! with `link_friction` (the walls' too; unset, the same μ).
+//! with `link_friction` (the walls' too).
 
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use pipesnake_control::curve::{Curve, Pose};
@@ -249,10 +249,7 @@ pub fn generate(
     };
     // The wheels' friction on the wall is theirs (priority 1 over the wall's); a link's is the
     // larger of the link's and the wall's, both `link_friction`.
-    let (mu, link_mu) = (
-        physics.friction,
-        physics.link_friction.unwrap_or(physics.friction),
-    );
+    let (mu, link_mu) = (physics.friction, physics.link_friction);
 
     let mut x = String::with_capacity(256 * 1024);
     let w = &mut x;

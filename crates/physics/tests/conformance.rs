@@ -155,6 +155,8 @@ fn fields_mean_what_the_contract_says() {
 fn an_unloaded_wheel_without_its_rotor_chatters() {
     suite::fields_mean_what_the_contract_says(PhysicsRig::with(PhysicsConfig {
         wheel_armature_kg_m2: 1e-4,
+        // The step the figures above are for (at 2 ms it fails too, on the wheel's travel).
+        timestep_s: 0.001,
         ..Default::default()
     }));
 }

@@ -43,7 +43,7 @@ fn the_wheels_grip_with_their_friction_and_the_links_with_theirs() {
     let (robot, d, start) = case1();
     let physics = PhysicsConfig {
         friction: 0.9,
-        link_friction: Some(0.3),
+        link_friction: 0.3,
         ..PhysicsConfig::default()
     };
     let model = start_model(&robot, &d, &physics, Fit::Paper, &start).unwrap();
