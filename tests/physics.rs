@@ -779,8 +779,8 @@ fn a_plant_restarted_mid_slide_resumes_where_the_body_fell() {
     // Fig. 4's climb given 14 s instead of 9: the planner holds its shift while the servo
     // state is stale, so on a loaded machine the plant falling behind (a CI run lost 257 of
     // 901 ticks) slows the plan's slide (0.077 m by 9 s there); 11 s of drive leave room.
-    let scenario = std::fs::read_to_string(root().join("tests/scenarios/vertical-climb.toml"))
-        .unwrap();
+    let scenario =
+        std::fs::read_to_string(root().join("tests/scenarios/vertical-climb.toml")).unwrap();
     let longer = scenario.replace("time_limit_s = 9.0", "time_limit_s = 14.0");
     assert_ne!(longer, scenario, "the climb's time limit moved");
     let climb = dir.join("vertical-climb-14s.toml");

@@ -126,16 +126,27 @@ fn stale_targets_hold_joints_and_stop_wheels() {
     suite::stale_targets_hold_joints_and_stop_wheels(PhysicsRig::new());
 }
 
-/// Defect: yaw 3, driven to its limit, overshoots it by 2.0 mrad at cycle 37 (the suite allows
-/// one tick, 1.5 mrad). A servo alone on the bench is its rotor's 0.01 kg·m² against 60 N·m/rad
-/// and 1 N·m·s/rad of damping, ζ = c / (2√(K·J)) = 0.65, underdamped; with 2 N·m·s/rad
-/// (ζ 1.3) this passes. What an MX-64 has besides its back-EMF (about
-/// 1 N·m·s/rad) is its gear train's friction, which the plant does not model yet; more damping
-/// would change every figure in the pipe.
+/// Defect: yaw 3, driven to its limit, overshoots it by 3.6 mrad at cycle 37 (2.0 mrad with
+/// 1 ms steps; the suite allows one tick, 1.5 mrad). A servo alone on the bench is its rotor's
+/// 0.01 kg·m² against 60 N·m/rad and 1 N·m·s/rad of damping, ζ = c / (2√(K·J)) = 0.65,
+/// underdamped; with 2 N·m·s/rad (ζ 1.3) it passes
+/// ([`limits_clamp_with_the_servos_critically_damped`]). What an MX-64 has besides its
+/// back-EMF (about 1 N·m·s/rad) is its gear train's friction, which the plant does not model
+/// yet; more damping would change every figure in the pipe.
 #[test]
-#[ignore = "plant defect (issue 11): a servo alone overshoots its limit by 2 mrad (zeta 0.65 with the rotor and 1 N m s/rad)"]
+#[ignore = "plant defect (issue 11): a servo alone overshoots its limit by 3.6 mrad (zeta 0.65 with the rotor and 1 N m s/rad)"]
 fn limits_clamp_and_are_counted() {
     suite::limits_clamp_and_are_counted(PhysicsRig::new());
+}
+
+/// The cause the test above names, kept as a test: with twice the damping (ζ 1.3) the same
+/// servo stops at its limit.
+#[test]
+fn limits_clamp_with_the_servos_critically_damped() {
+    suite::limits_clamp_and_are_counted(PhysicsRig::with(PhysicsConfig {
+        joint_damping_nm_s_per_rad: 2.0,
+        ..Default::default()
+    }));
 }
 
 /// Passes since the wheel servos carry their rotor (`wheel_armature_kg_m2` = 0.004, the

@@ -277,8 +277,8 @@ fn the_zigzag_holds_where_its_joints_friction_bears_the_weight_and_slides_where_
         }
     }
     // Where it is under 2/3 of the weight the plant slides: 0.5 N·m at μ 0.8, 0.2 N·m at μ 1.0,
-    // 0.05 N·m at μ 0.6 (measured 558, 39 and 75 mm; the weaker two jam again once their
-    // struts fold). Two such rows jam instead and are left out (`a_limp_zigzag_jams`).
+    // 0.05 N·m at μ 0.6 (measured 645, 50 and 76 mm with 2 ms steps, 558, 39 and 75 with 1 ms;
+    // the weaker two jam again once their struts fold). Two such rows jam instead and are left out (`a_limp_zigzag_jams`).
     for r in rows.iter().filter(|r| r.statics_margin <= 0.67) {
         assert!(
             r.slide.slid_m > 0.005,
@@ -293,8 +293,9 @@ fn the_zigzag_holds_where_its_joints_friction_bears_the_weight_and_slides_where_
 }
 
 /// Two rows where the joints' friction bears half the weight or less and the plant's zigzag
-/// holds all the same: 0.5 N·m at μ 0.6 (2.3 mm in 10 s, where at μ 0.8 it slides 558 mm) and
-/// 0.2 N·m at μ 0.6 (1.0 mm, with 0.8–1.3 kN on its wheels, six times what its joints press).
+/// holds all the same: 0.5 N·m at μ 0.6 (with 2 ms steps 8.9 mm in 10 s, then it stops; 2.3 mm
+/// with 1 ms; where at μ 0.8 it slides 645 mm) and 0.2 N·m at μ 0.6 (1.7 mm; 1.0 mm with 1 ms,
+/// with 0.8–1.3 kN on its wheels, six times what its joints press).
 /// The nearly limp struts fold under the robot's weight into a wedge that friction locks.
 /// Whether a real robot jams so, or the soft contacts make it, is not known; eq. (13) knows no
 /// wedge.
