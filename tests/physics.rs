@@ -1,6 +1,7 @@
 //! The stack on the physics plant: `pipesnake run --driver physics` through case 1 in real
-//! time (the plant runs at about 3× real time on one core; faster time scales starve it on 2
-//! cores shared with the rest of the stack), and `pipesnake sim export`.
+//! time (the plant runs at 4–8× real time on one core, but faster time scales starve it on 2
+//! cores shared with the rest of the stack), `pipesnake sim export`, and in-process drives
+//! (`sim bench`) of case 6.
 
 use pipesnake_e2e::*;
 use pipesnake_log::messages;
@@ -878,6 +879,52 @@ fn a_plant_restarted_mid_slide_resumes_where_the_body_fell() {
         before.header.tick,
         after.header.tick
     );
+}
+
+/// Case 6 on the plant (README, "Why case 6 runs ahead"): without a correction the body grows
+/// ahead of its plan, its braced modules longer than planned once the module that follows the
+/// elbow has sunk below the axis, and the run is judged not finished, more than the 50 mm bound
+/// ahead; with the operator's ω_add of `deploy/scenarios/case6-operator.toml` (the paper ran its
+/// case 6 so, correcting through its interface) it finishes. In-process drives, deterministic.
+#[test]
+fn case6_grows_ahead_of_its_plan_and_finishes_with_the_operators_correction() {
+    let _one = one_at_a_time();
+    let bench = |name: &str| {
+        let out = pipesnake(&[
+            "sim",
+            "bench",
+            "--scenario",
+            scenario(name).to_str().unwrap(),
+            "--config",
+            root().join("deploy/physics.toml").to_str().unwrap(),
+        ]);
+        let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+        assert!(
+            out.status.success(),
+            "{stdout}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // "…; head 163.5 mm ahead of the plan at the end …": the head's lead, m.
+        let verdict = stdout
+            .lines()
+            .find(|l| l.contains("mm at worst"))
+            .unwrap_or_else(|| panic!("{stdout}"))
+            .to_string();
+        let mm: f64 = verdict
+            .split("head ")
+            .nth(1)
+            .and_then(|t| t.split(" mm").next())
+            .and_then(|t| t.parse().ok())
+            .unwrap_or_else(|| panic!("{verdict}"));
+        let ahead = verdict.contains("mm ahead of the plan at the end");
+        (verdict, if ahead { mm * 1e-3 } else { -mm * 1e-3 })
+    };
+    let (plain, lead_m) = bench("case6");
+    assert!(plain.starts_with("not finished;"), "{plain}");
+    assert!(lead_m > 0.1, "{plain}");
+    let (corrected, lead_m) = bench("case6-operator");
+    assert!(corrected.starts_with("finished;"), "{corrected}");
+    assert!(lead_m.abs() <= 0.05, "{corrected}");
 }
 
 /// `deploy/physics.toml` with `[planner] shift = "link-wise"`, written into `dir`.

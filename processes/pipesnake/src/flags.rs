@@ -439,9 +439,10 @@ pub enum Sim {
     },
     /// The ω_add the scripted operator needs when the belts slip (the paper's Fig. 18): the
     /// scenario driven through the plant in-process (as `sim bench`) with `[physics]
-    /// belt_slip` set, first without ω_add, then with the belt model's prediction, then
-    /// around the least ω_add that brings the head's final lag within `[simulator]
-    /// max_head_lag_m`; each run's figures, and the least ω_add that finished.
+    /// belt_slip` set, first without ω_add, then with the belt model's prediction (or, for a
+    /// head that ends ahead of its plan, a negative ω_add from its lead), then around the
+    /// least ω_add that brings the head's final lag within `[simulator] max_head_lag_m`; each
+    /// run's figures, and the least ω_add that finished.
     OmegaAdd {
         /// The scenario (route, start and operator script; its own ω_add is replaced).
         #[arg(long)]

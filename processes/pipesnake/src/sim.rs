@@ -389,18 +389,23 @@ pub struct OmegaAddReport {
     pub averaged_rad_s: f64,
     /// The runs, in the order made (the first without ω_add).
     pub runs: Vec<BenchReport>,
-    /// The least ω_add tried that finished, rad/s (`None`: none of the runs did).
+    /// The least ω_add in size tried that finished, rad/s (negative where the head ran ahead
+    /// without it; `None`: none of the runs did).
     pub needed_rad_s: Option<f64>,
 }
 
-/// The least ω_add a case needs with belt slip σ (`belt_slip`), to `resolution_rad_s`, searched
-/// with whole runs of [`drive`]: without ω_add (if that finishes, 0 is the answer); with the
-/// belt model's prediction, doubled until the head's final lag is within `run`'s bound (or
-/// until more ω_add no longer takes lag off: then there is no answer); then a
-/// bisection of the final lag (it falls as ω_add grows) between the last ω_add that left the
-/// head too far behind and the least that did not, until they are one step apart. The figure
-/// reported is bracketed by two runs, one step apart, that the report holds; it counts only if
-/// that run also finished (too much ω_add runs the head ahead, a wheel into the wall).
+/// The least ω_add (in size) a case needs with belt slip σ (`belt_slip`), to
+/// `resolution_rad_s`, searched with whole runs of [`drive`]: without ω_add (if that finishes, 0
+/// is the answer); then, where the head ended too far *behind*, with the belt model's
+/// prediction, doubled until the head's final lag is within `run`'s bound (or until more ω_add
+/// no longer takes lag off: then there is no answer); where it ended too far *ahead* (a body
+/// that grows longer than its plan, case 6's sag), the same with negative ω_add from the lead
+/// spread over the run's moving time, −|Δ|/(r·T) (what the operator of the paper's cases 5 and 6
+/// did through its interface); then a bisection of the final lag (monotone in ω_add) between
+/// the last ω_add that left the head too far off and the least that did not, until they are one
+/// step apart. The figure reported is bracketed by two runs, one step apart, that the report
+/// holds; it counts only if that run also finished (too much ω_add runs the head the other way,
+/// a wheel into the wall).
 pub fn omega_add(
     scenario: &Path,
     config: Option<&Path>,
@@ -423,7 +428,8 @@ pub fn omega_add(
         .filter(|s| s.enable && !s.estop)
         .map(|s| s.head_speed_m_s.abs())
         .fold(0.0, f64::max);
-    let predicted_rad_s = belt_slip / (1.0 - belt_slip) * v / config.robot.wheel_radius_m;
+    let r_wheel = config.robot.wheel_radius_m;
+    let predicted_rad_s = belt_slip / (1.0 - belt_slip) * v / r_wheel;
     let mut runs: Vec<BenchReport> = Vec::new();
     let mut run = |w: f64, runs: &mut Vec<BenchReport>| -> Result<BenchReport> {
         let opts = DriveOptions {
@@ -436,53 +442,17 @@ pub fn omega_add(
         runs.push(r.clone());
         Ok(r)
     };
-    let step = |w: f64| (w / resolution_rad_s).round() as i64;
-    let at = |k: i64| k as f64 * resolution_rad_s;
     let r0 = run(0.0, &mut runs)?;
-    let bound = r0.head_lag_bound_m;
-    if !r0.finished() && r0.final_head_lag_m > bound {
-        // Steps of the grid: `lo` left the head too far behind, `hi` did not.
-        let (mut lo, mut hi) = (0i64, None);
-        let mut k = step(predicted_rad_s).max(1);
-        let mut last_lag_m = r0.final_head_lag_m;
-        for _ in 0..4 {
-            if at(k) > config.robot.wheel_speed_limit_rad_s {
-                break;
-            }
-            let r = run(at(k), &mut runs)?;
-            if r.final_head_lag_m <= bound && r.failure.is_none() {
-                hi = Some(k);
-                break;
-            }
-            if r.final_head_lag_m >= last_lag_m {
-                // More ω_add left the head no less behind (the wheels slip the more): doubling
-                // again will not reach the bound; the runs so far say so.
-                break;
-            }
-            last_lag_m = r.final_head_lag_m;
-            lo = k;
-            k *= 2;
-        }
-        if let Some(mut h) = hi {
-            while h - lo > 1 {
-                let mid = (lo + h) / 2;
-                let r = run(at(mid), &mut runs)?;
-                if r.final_head_lag_m <= bound && r.failure.is_none() {
-                    h = mid;
-                } else {
-                    lo = mid;
-                }
-            }
-        }
-    }
-    let needed_rad_s = runs
-        .iter()
-        .filter(|r| r.finished())
-        .filter_map(|r| r.omega_add_rad_s)
-        .fold(None, |m: Option<f64>, w| Some(m.map_or(w, |m| m.min(w))));
+    let needed_rad_s = search(
+        &r0,
+        predicted_rad_s,
+        r_wheel,
+        resolution_rad_s,
+        config.robot.wheel_speed_limit_rad_s,
+        |w| run(w, &mut runs),
+    )?;
     let averaged_rad_s = if r0.moving_s > 0.0 {
-        belt_slip / (1.0 - belt_slip) * r0.plan_travel_m
-            / (config.robot.wheel_radius_m * r0.moving_s)
+        belt_slip / (1.0 - belt_slip) * r0.plan_travel_m / (r_wheel * r0.moving_s)
     } else {
         0.0
     };
@@ -493,6 +463,83 @@ pub fn omega_add(
         runs,
         needed_rad_s,
     })
+}
+
+/// The search of [`omega_add`] after its first run `r0` (without ω_add): `first_behind_rad_s`
+/// the first try for a head behind, the lead spread over the moving time, −|Δ|/(r·T), for one
+/// ahead; then doubled and bisected on a grid of `resolution_rad_s` within ±`limit_rad_s`, each
+/// further run made by `run(ω_add)`. The least ω_add in size whose run finished (0 if `r0` did).
+fn search(
+    r0: &BenchReport,
+    first_behind_rad_s: f64,
+    wheel_radius_m: f64,
+    resolution_rad_s: f64,
+    limit_rad_s: f64,
+    mut run: impl FnMut(f64) -> Result<BenchReport>,
+) -> Result<Option<f64>> {
+    let step = |w: f64| (w / resolution_rad_s).round() as i64;
+    let at = |k: i64| k as f64 * resolution_rad_s;
+    let bound = r0.head_lag_bound_m;
+    // The way ω_add must go: +1 for a head behind, −1 for one ahead; `off(r)` is the lag that
+    // way (too far off while above the bound).
+    let sign = if r0.final_head_lag_m >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    };
+    let off = |r: &BenchReport| sign * r.final_head_lag_m;
+    let mut finished: Option<f64> = r0.finished().then_some(0.0);
+    let mut try_one = |k: i64| -> Result<BenchReport> {
+        let w = sign * at(k);
+        let r = run(w)?;
+        if r.finished() && finished.is_none_or(|f: f64| w.abs() < f.abs()) {
+            finished = Some(w);
+        }
+        Ok(r)
+    };
+    if !r0.finished() && off(r0) > bound {
+        // Steps of the grid, in size: `lo` left the head too far off, `hi` did not.
+        let (mut lo, mut hi) = (0i64, None);
+        let first_rad_s = if sign > 0.0 {
+            first_behind_rad_s
+        } else if r0.moving_s > 0.0 {
+            off(r0) / (wheel_radius_m * r0.moving_s)
+        } else {
+            0.0
+        };
+        let mut k = step(first_rad_s).max(1);
+        let mut last_off_m = off(r0);
+        for _ in 0..4 {
+            if at(k) > limit_rad_s {
+                break;
+            }
+            let r = try_one(k)?;
+            if off(&r) <= bound && r.failure.is_none() {
+                hi = Some(k);
+                break;
+            }
+            if off(&r) >= last_off_m {
+                // More ω_add left the head no nearer (the wheels slip the more): doubling again
+                // will not reach the bound; the runs so far say so.
+                break;
+            }
+            last_off_m = off(&r);
+            lo = k;
+            k *= 2;
+        }
+        if let Some(mut h) = hi {
+            while h - lo > 1 {
+                let mid = (lo + h) / 2;
+                let r = try_one(mid)?;
+                if off(&r) <= bound && r.failure.is_none() {
+                    h = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+        }
+    }
+    Ok(finished)
 }
 
 /// A run's figures on one line, its verdict first.
@@ -508,4 +555,88 @@ pub fn figures(r: &BenchReport) -> String {
         r.worst_wheel_force_n,
         r.saturated_ticks
     )
+}
+
+#[cfg(test)]
+mod tests {
+    //! The ω_add search's logic on a stand-in for the plant: a final lag linear in ω_add (the
+    //! plant's own runs are `tests/physics.rs`' and the README's).
+    use super::*;
+
+    /// A finished-or-not report of a run whose head ended `lag_m` behind (negative: ahead).
+    fn report(w: f64, lag_m: f64) -> BenchReport {
+        BenchReport {
+            simulated_s: 100.0,
+            ticks: 10_000,
+            wall_s: 10.0,
+            plant_real_time_factor: 10.0,
+            reached_end: true,
+            failure: None,
+            omega_add_rad_s: Some(w),
+            final_head_lag_m: lag_m,
+            worst_head_lag_m: lag_m.abs(),
+            worst_penetration_m: 0.001,
+            worst_wheel_force_n: 300.0,
+            saturated_ticks: 0,
+            plan_travel_m: 2.4,
+            moving_s: 100.0,
+            head_lag_bound_m: 0.05,
+            penetration_bound_m: 0.01,
+        }
+    }
+
+    /// The search on a plant whose final lag is `lag(ω)`: the answer and the ω_adds tried.
+    fn searched(first_behind_rad_s: f64, lag: impl Fn(f64) -> f64) -> (Option<f64>, Vec<f64>) {
+        let mut tried = Vec::new();
+        let r0 = report(0.0, lag(0.0));
+        let found = search(&r0, first_behind_rad_s, 0.0375, 0.01, 10.0, |w| {
+            tried.push(w);
+            Ok(report(w, lag(w)))
+        })
+        .unwrap();
+        (found, tried)
+    }
+
+    #[test]
+    fn a_head_behind_gets_the_least_positive_omega_add_that_finishes() {
+        // 300 mm behind without, 2 m of lag taken off per rad/s: 0.13 rad/s leaves 40 mm.
+        let (found, tried) = searched(0.333, |w| 0.3 - 2.0 * w);
+        assert_eq!(found.map(|w| (w * 100.0).round()), Some(13.0), "{tried:?}");
+        assert!(
+            tried.iter().any(|w| (w * 100.0).round() == 12.0),
+            "the step below is in the report: {tried:?}"
+        );
+    }
+
+    #[test]
+    fn a_head_ahead_gets_the_least_negative_omega_add_that_finishes() {
+        // Case 6's shape: 163 mm ahead without, a lead of 2 m per rad/s taken back; the first
+        // try is the lead over the moving time, −0.163 / (0.0375 · 100) = −0.04 rad/s.
+        let (found, tried) = searched(0.0, |w| -0.163 - 2.0 * w);
+        assert_eq!(
+            tried.first().map(|w| (w * 100.0).round()),
+            Some(-4.0),
+            "{tried:?}"
+        );
+        assert_eq!(found.map(|w| (w * 100.0).round()), Some(-6.0), "{tried:?}");
+        assert!(tried.iter().all(|w| *w < 0.0), "{tried:?}");
+        assert!(
+            tried.iter().any(|w| (w * 100.0).round() == -5.0),
+            "the step below is in the report: {tried:?}"
+        );
+    }
+
+    #[test]
+    fn a_head_within_its_bound_needs_none_and_more_that_takes_no_lag_off_finds_none() {
+        let (found, tried) = searched(0.333, |_| 0.02);
+        assert_eq!((found, tried.len()), (Some(0.0), 0));
+        // Wheels that slip the more the faster they turn: the lag does not fall, no answer.
+        let (found, tried) = searched(0.1, |w| 0.3 + w);
+        assert_eq!(found, None, "{tried:?}");
+        assert_eq!(
+            tried.len(),
+            1,
+            "stops once more ω_add takes no lag off: {tried:?}"
+        );
+    }
 }
