@@ -72,6 +72,14 @@ fn every_shipped_scenario_completes_on_the_control_core() {
     names.sort();
     assert_eq!(
         names,
-        ["case1", "case2", "case3", "case4", "case5", "case6"]
+        [
+            "case1",
+            "case2",
+            "case3",
+            "case4",
+            "case5",
+            "case6",
+            "case6-operator"
+        ]
     );
 }
