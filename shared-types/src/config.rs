@@ -1073,7 +1073,11 @@ pub struct PhysicsConfig {
     pub joint_stiffness_nm_per_rad: f64,
     /// Joint damping, N·m·s/rad.
     pub joint_damping_nm_s_per_rad: f64,
-    /// Reflected rotor inertia of a servo (200:1 gear), kg·m².
+    /// Reflected rotor inertia of a joint servo, kg·m²: 0.004, the same MX-64 rotor (about
+    /// 1e-7 kg·m²) through the same 200:1 gear as a wheel's. With that, 60 N·m/rad and the
+    /// motor's back-EMF (1 N·m·s/rad: 7.3 N·m stall over 8.2 rad/s no-load) a servo alone is
+    /// damped at ζ = c / (2√(K·J)) = 1.02. (Until 2026-12-21 it was 0.01, a first guess: ζ 0.65,
+    /// and a servo driven to its limit overshot it by 3.6 mrad.)
     pub joint_armature_kg_m2: f64,
     /// Reflected rotor inertia on an active wheel (its servo's rotor through the 200:1 gear and
     /// the belt), kg·m²: 0.004, an MX-64's rotor of about 1e-7 kg·m² times 200². The passive
@@ -1147,7 +1151,7 @@ impl Default for PhysicsConfig {
             link_height_m: 0.05,
             joint_stiffness_nm_per_rad: 60.0,
             joint_damping_nm_s_per_rad: 1.0,
-            joint_armature_kg_m2: 0.01,
+            joint_armature_kg_m2: 0.004,
             wheel_armature_kg_m2: 0.004,
             wheel_gain_nm_s_per_rad: 3.0,
             wheel_integral_gain_nm_per_rad: 20.0,

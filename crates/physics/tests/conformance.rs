@@ -126,25 +126,23 @@ fn stale_targets_hold_joints_and_stop_wheels() {
     suite::stale_targets_hold_joints_and_stop_wheels(PhysicsRig::new());
 }
 
-/// Defect: yaw 3, driven to its limit, overshoots it by 3.6 mrad at cycle 37 (2.0 mrad with
-/// 1 ms steps; the suite allows one tick, 1.5 mrad). A servo alone on the bench is its rotor's
-/// 0.01 kg·m² against 60 N·m/rad and 1 N·m·s/rad of damping, ζ = c / (2√(K·J)) = 0.65,
-/// underdamped; with 2 N·m·s/rad (ζ 1.3) it passes
-/// ([`limits_clamp_with_the_servos_critically_damped`]). What an MX-64 has besides its
-/// back-EMF (about 1 N·m·s/rad) is its gear train's friction, which the plant does not model
-/// yet; more damping would change every figure in the pipe.
+/// Passes since each joint servo carries the MX-64's own rotor, 0.004 kg·m² through its 200:1
+/// gear as on the wheels (`joint_armature_kg_m2`, the default since 2026-12-21): against 60
+/// N·m/rad and the motor's back-EMF, 1 N·m·s/rad, a servo alone is damped at
+/// ζ = c / (2√(K·J)) = 1.02 and stops at its limit.
 #[test]
-#[ignore = "plant defect (issue 11): a servo alone overshoots its limit by 3.6 mrad (zeta 0.65 with the rotor and 1 N m s/rad)"]
 fn limits_clamp_and_are_counted() {
     suite::limits_clamp_and_are_counted(PhysicsRig::new());
 }
 
-/// The cause the test above names, kept as a test: with twice the damping (ζ 1.3) the same
-/// servo stops at its limit.
+/// The cause the test above names, kept as a test: with the plant's first guess at the rotor,
+/// 0.01 kg·m² (ζ 0.65, underdamped), yaw 3 driven to its limit overshoots it by 3.6 mrad at
+/// cycle 37 (the suite allows one step of the position's resolution, 1.5 mrad).
 #[test]
-fn limits_clamp_with_the_servos_critically_damped() {
+#[should_panic(expected = "beyond its limit")]
+fn an_underdamped_servo_overshoots_its_limit() {
     suite::limits_clamp_and_are_counted(PhysicsRig::with(PhysicsConfig {
-        joint_damping_nm_s_per_rad: 2.0,
+        joint_armature_kg_m2: 0.01,
         ..Default::default()
     }));
 }

@@ -248,14 +248,17 @@ fn the_zigzag_holds_where_its_joints_friction_bears_the_weight_and_slides_where_
     let rows = sweep(&ROWS);
     for r in &rows {
         let (tau, mu, slid) = (r.tau, r.mu, r.slide.slid_m);
-        // At the MX-64's stall torque the joints press the wall with their virtual work, about
-        // twice eq. (10)'s forces (measured 0.2 s in, at a fifth of gravity: 1 975–2 006 N
-        // against 2 138 N; eq. (10) 1 013 N). Weaker joints press harder than their virtual
-        // work (1 N·m: 424–441 N against 293 N): the robot's weight on the struts adds to it.
+        // At the MX-64's stall torque the joints press the wall with most of their virtual
+        // work, about twice eq. (10)'s forces (measured 0.2 s in, at a fifth of gravity, with
+        // the servos' 0.004 kg·m² rotors: 1 759, 1 837 and 1 911 N at μ 0.6, 0.8 and 1.0
+        // against 2 138 N; eq. (10) 1 013 N; with 0.01 kg·m² rotors 1 930 N at μ 0.8: what the
+        // wheels' friction takes as the zigzag spreads depends on how it spreads). Weaker
+        // joints press harder than their virtual work (1 N·m: 331–340 N against 293 N): the
+        // robot's weight on the struts adds to it.
         if tau >= 7.0 {
             let vw = virtual_work_wall_n(tau);
             assert!(
-                (r.slide.early_wall_n - vw).abs() <= 0.15 * vw,
+                (r.slide.early_wall_n - vw).abs() <= 0.2 * vw,
                 "τ {tau}, μ {mu}: wall {} N, virtual work {vw} N",
                 r.slide.early_wall_n
             );
