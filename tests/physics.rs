@@ -1,6 +1,7 @@
-//! The stack on the physics plant: `pipesnake run --driver physics` through case 1 in real
-//! time (the plant runs at 4–8× real time on one core, but faster time scales starve it on 2
-//! cores shared with the rest of the stack), `pipesnake sim export`, and in-process drives
+//! The stack on the physics plant: `pipesnake run --driver physics` through case 1 at half real
+//! time (the plant runs at 3–8× real time on one core, depending on this VM's hour, but faster
+//! time scales starve it on 2 cores shared with the rest of the stack, and in a slow hour even
+//! real time did), `pipesnake sim export`, and in-process drives
 //! (`sim bench`) of case 6.
 
 use pipesnake_e2e::*;
@@ -13,13 +14,18 @@ fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its
     // A real-time stack each: not beside the other (2 cores).
     let _one = one_at_a_time();
     let dir = temp_dir("physics-case1");
+    // At half speed: in this VM's slow hours the plant runs at about 3× real time on one core
+    // and, beside the stack's other processes at 1×, did not step 1.8 % of its ticks (206 of
+    // 11 600, the run then failed by `max_lost_fraction`); in its fast hours 20–27. What this
+    // test judges is the plant through the stack, not the machine's speed (the README's
+    // real-time factors are that).
     let out = Command::new(bin_dir().join("pipesnake"))
         .args([
             "run",
             "--driver",
             "physics",
             "--time-scale",
-            "1",
+            "0.5",
             "--config",
         ])
         .arg(root().join("deploy/physics.toml"))
@@ -45,7 +51,7 @@ fn case1_on_the_physics_plant_climbs_into_the_vertical_pipe_and_is_judged_by_its
     assert_eq!(s["regions_passed"], s["regions_total"], "{stdout}");
     assert_eq!(s["transitions"], 10, "{stdout}");
     assert_eq!(s["fault_hold_ticks"], 0, "{s}");
-    // In real time the plant kept the stack's pace (now and then a tick lost: 20 and 27 of 10 700 measured).
+    // The plant kept the stack's pace (now and then a tick lost: 20 and 27 of 10 700 measured at 1× in a fast hour).
     let (lost, ticks) = (
         s["plant_lost_ticks"].as_u64().unwrap(),
         s["plant_ticks"].as_u64().unwrap(),
