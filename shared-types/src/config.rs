@@ -627,6 +627,22 @@ impl ServoContractConfig {
     }
 }
 
+/// Which yaw servos run their integral term (the physics plant's `[physics]
+/// yaw_integral_gain_nm_per_rad_s`, the driver's `[driver] yaw_i_gain`), by the joint targets'
+/// `braced_yaw` bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum YawIntegralJoints {
+    /// Only the yaw joints of braced modules (the default): it holds a braced zigzag across
+    /// the pipe, and a module that follows the curve or changes length keeps its give, so the
+    /// braced chain is not made stiff against torsion through it (README, "The braced body
+    /// twists round the pipe").
+    #[default]
+    Braced,
+    /// Every yaw joint, whatever its module does.
+    All,
+}
+
 /// Which plant the simulator process runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -774,6 +790,11 @@ pub struct DriverConfig {
     /// (set it from a bench test of a yaw joint loaded sideways). README, "The braced body
     /// twists round the pipe", for what it does and what it costs.
     pub yaw_i_gain: Option<u16>,
+    /// Which yaw servos get that I gain: `"braced"` (the default: start-up writes 0 into every
+    /// yaw servo, and each cycle the gain into those the joint targets' `braced_yaw` bits name
+    /// and 0 into the rest, one sync write when the set changes) or `"all"` (the gain into
+    /// every yaw servo at start-up, nothing after).
+    pub yaw_i_gain_joints: YawIntegralJoints,
     /// The servos; empty: the default map for the robot (yaw i → id i, pitch i → id n + i,
     /// wheel i → id 2n − 2 + i for i = 2..n, i.e. ids 1..31 for the paper's robot).
     pub servos: Vec<ServoConfig>,
@@ -788,6 +809,7 @@ impl Default for DriverConfig {
             stale_after_s: 0.1,
             spin_wait: false,
             yaw_i_gain: None,
+            yaw_i_gain_joints: YawIntegralJoints::Braced,
             servos: vec![],
         }
     }
@@ -1133,6 +1155,10 @@ pub struct PhysicsConfig {
     /// stay within `robot.joint_torque_nm` whatever this is (the I term gets what the P term
     /// leaves).
     pub yaw_integral_limit_nm: f64,
+    /// Which yaw servos have that integral term: `"braced"` (the default: those of braced
+    /// modules, as the joint targets' `braced_yaw` bits name them, each one's term 0 while its
+    /// module does anything else) or `"all"`.
+    pub yaw_integral_joints: YawIntegralJoints,
     /// Boxes around the pipe's circumference in its wall model.
     pub wall_boxes: u32,
     /// Largest bend of one wall ring in a curved fitting, rad.
@@ -1193,6 +1219,7 @@ impl Default for PhysicsConfig {
             wheel_integral_limit_nm: 1.0,
             yaw_integral_gain_nm_per_rad_s: 0.0,
             yaw_integral_limit_nm: 5.0,
+            yaw_integral_joints: YawIntegralJoints::Braced,
             wall_boxes: 24,
             wall_ring_angle_rad: 5f64.to_radians(),
             wall_thickness_m: 0.03,

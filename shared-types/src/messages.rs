@@ -465,12 +465,20 @@ fn nalgebra_matrix(r: &[f64; 9]) -> pipesnake_control::curve::Rotation {
     )
 }
 
+/// What a `JointTargets` read from a log written before `pipesnake/JointTargets/v3` has for
+/// `braced_yaw` (which it did not record; no robot has 32 yaw joints).
+pub const BRACED_YAW_NOT_LOGGED: u32 = u32::MAX;
+
+fn braced_yaw_not_logged() -> u32 {
+    BRACED_YAW_NOT_LOGGED
+}
+
 /// Joint and wheel targets for one tick (eqs. 3–8), kinematics → servo-driver | simulator.
 #[derive(
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/JointTargets/v2")]
+#[type_name("pipesnake/JointTargets/v3")]
 pub struct JointTargets {
     /// Header; `tick` is the plan's tick.
     pub header: Header,
@@ -490,10 +498,18 @@ pub struct JointTargets {
     pub wheel_clamped: u32,
     /// Version of the curve used.
     pub curve_version: u32,
+    /// Bit i: yaw joint i+1 belongs to a module braced in anti-slip mode (the head unit's yaw
+    /// joint goes with module 1; `pipesnake_control::joints::braced_yaw_joints`). A backend
+    /// whose yaw servos have an integral term runs it on these (`[physics]
+    /// yaw_integral_joints`, `[driver] yaw_i_gain_joints`): braced, a yaw servo that gives
+    /// under the wheels' sideways forces lets the body twist round the pipe. Logs from before
+    /// `JointTargets/v3` read [`BRACED_YAW_NOT_LOGGED`].
+    #[serde(default = "braced_yaw_not_logged")]
+    pub braced_yaw: u32,
     /// 1: hold the joints where they are and stop the wheels (estop, stale operator).
     pub hold: u8,
     /// Padding.
-    pub reserved: [u8; 3],
+    pub reserved: [u8; 7],
     /// When the kinematics process took the plan of `header.tick` in, CLOCK_MONOTONIC ns
     /// (`header.stamp_ns` minus this is the computation, eqs. 3–8).
     pub plan_received_ns: u64,
@@ -877,7 +893,7 @@ const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 64);
 const _: () = assert!(core::mem::size_of::<Plan>() == 432);
 const _: () = assert!(core::mem::size_of::<PositionReport>() == 80);
 const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1312);
-const _: () = assert!(core::mem::size_of::<JointTargets>() == 472);
+const _: () = assert!(core::mem::size_of::<JointTargets>() == 480);
 const _: () = assert!(core::mem::size_of::<ServoReading>() == 48);
 const _: () = assert!(core::mem::size_of::<ServoState>() == 2504);
 const _: () = assert!(core::mem::size_of::<GroundTruth>() == 904);

@@ -91,6 +91,26 @@ pub fn fold_angle_rad(length_m: f64, link_length_m: f64) -> f64 {
     (length_m / (4.0 * link_length_m)).clamp(-1.0, 1.0).acos()
 }
 
+/// The yaw joints of the modules braced in anti-slip mode, as bits (bit i: yaw joint i+1,
+/// zero-based index i as in the crate docs): module j's two inner yaw joints 2j+1 and 2j+2
+/// (between its rear and middle axles and between its middle and front ones) and, with
+/// module 0, the head unit's yaw joint 0. A backend whose yaw servos have an integral term runs
+/// it on these: braced, a yaw servo that gives under the wheels' sideways forces steers them,
+/// and the body twists round the pipe as it climbs (README, "The braced body twists round the
+/// pipe"); a module that follows the curve or changes length keeps its servos' give.
+pub fn braced_yaw_joints(plan: &Plan) -> u32 {
+    let mut bits = 0u32;
+    for j in 0..plan.modules {
+        if plan.mode[j] == Mode::AntiSlip {
+            bits |= 0b11 << (2 * j + 1);
+            if j == 0 {
+                bits |= 1;
+            }
+        }
+    }
+    bits
+}
+
 #[inline]
 fn clamp(v: f64, limit: f64, mask: &mut u32, bit: usize) -> f64 {
     if v > limit {

@@ -30,7 +30,7 @@ use pipesnake_control::MAX_UNITS;
 use pipesnake_servo::silence::Silencer;
 use pipesnake_servo::{BackendError, Command, PlanRing, ServoBackend};
 use pipesnake_types::codes::Backend;
-use pipesnake_types::config::{PhysicsConfig, Role};
+use pipesnake_types::config::{PhysicsConfig, Role, YawIntegralJoints};
 use pipesnake_types::messages::{GroundTruth, Plan, ServoReading, ServoState};
 
 /// Most control periods one cycle simulates to catch up with targets that skipped ticks: a
@@ -96,9 +96,9 @@ struct Ids {
 /// What of MuJoCo's state a snapshot holds: everything its integration depends on.
 const STATE_SPEC: u32 = MjtState::mjSTATE_INTEGRATION as u32;
 
-/// First value of a [`Physics::snapshot_into`] (the bits of b"psphys02": since 2026-12-22 a
-/// snapshot holds the yaw servos' integral terms too).
-const SNAPSHOT_MAGIC: u64 = u64::from_le_bytes(*b"psphys02");
+/// First value of a [`Physics::snapshot_into`] (the bits of b"psphys03": since 2026-12-22 a
+/// snapshot holds the yaw servos' integral terms too, since 2026-12-24 which of them run).
+const SNAPSHOT_MAGIC: u64 = u64::from_le_bytes(*b"psphys03");
 
 /// Values of a snapshot's header: magic, model fingerprint, plant tick (`u64::MAX`: none),
 /// holding, the head's arc guess, ticks in the safe state.
@@ -134,6 +134,10 @@ pub struct Plant {
     /// In the safe state the yaw servos' integral terms hold what they have
     /// ([`Plant::hold_yaw_integrals`]).
     yaw_i_held: bool,
+    /// Which yaw servos have their integral term ([`Plant::set_braced_yaw`]): bit u for yaw
+    /// joint u; a servo without it has a term of 0.
+    yaw_i_joints: YawIntegralJoints,
+    yaw_i_on: u32,
     /// A yaw servo's stall torque, N·m (its P and I terms together stay within it).
     yaw_torque_nm: f64,
 }
@@ -207,6 +211,11 @@ impl Plant {
             yaw_i_limit_nm: physics.yaw_integral_limit_nm,
             yaw_i_nm: [0.0; MAX_UNITS],
             yaw_i_held: false,
+            yaw_i_joints: physics.yaw_integral_joints,
+            yaw_i_on: match physics.yaw_integral_joints {
+                YawIntegralJoints::All => u32::MAX,
+                YawIntegralJoints::Braced => 0,
+            },
             yaw_torque_nm,
         };
         plant.hold_here();
@@ -247,6 +256,16 @@ impl Plant {
     /// what the term had still to take up: at most [`YAW_INTEGRAL_BAND_RAD`]).
     pub fn hold_yaw_integrals(&mut self, held: bool) {
         self.yaw_i_held = held;
+    }
+
+    /// The yaw joints of braced modules (the joint targets' `braced_yaw` bits): with
+    /// `[physics] yaw_integral_joints = "braced"` their servos run the integral term and the
+    /// others have none (an I gain of 0: their terms drop to 0 and start from it again); with
+    /// `"all"` every one runs it and this changes nothing.
+    pub fn set_braced_yaw(&mut self, bits: u32) {
+        if self.yaw_i_joints == YawIntegralJoints::Braced {
+            self.yaw_i_on = bits;
+        }
     }
 
     /// Sets every wheel's speed to 0; the joints keep their goals.
@@ -305,7 +324,10 @@ impl Plant {
             let goal = self.data.ctrl()[a];
             let error = goal - self.data.qpos()[self.ids.yaw_q[u]];
             let i = &mut self.yaw_i_nm[u];
-            if goal <= lo || goal >= hi {
+            if self.yaw_i_on & (1 << u) == 0 {
+                // Not this servo's: an MX-64 whose I gain is 0 adds nothing.
+                *i = 0.0;
+            } else if goal <= lo || goal >= hi {
                 // A goal at either end of the joint's range or beyond: the P term holds the
                 // joint at its end, an I term would press it past.
                 *i = 0.0;
@@ -545,16 +567,17 @@ impl Plant {
         self.data.model().body_mass()
     }
 
-    /// Values in a [`Plant::snapshot_into`]: MuJoCo's integration state and one integral term
-    /// per wheel servo and per yaw servo.
+    /// Values in a [`Plant::snapshot_into`]: MuJoCo's integration state, one integral term
+    /// per wheel servo and per yaw servo, and which yaw servos run theirs.
     pub fn snapshot_len(&self) -> usize {
-        self.data.model().state_size(STATE_SPEC) + 2 * self.units
+        self.data.model().state_size(STATE_SPEC) + 2 * self.units + 1
     }
 
     /// Appends the plant's whole state to `out` ([`Plant::snapshot_len`] values): MuJoCo's
     /// integration state (`mjSTATE_INTEGRATION`: time, positions, velocities, actuator states,
     /// the solver's warm start, the controls, applied forces), the wheel servos' integral
-    /// terms and the yaw servos'. No allocation once `out` has the room.
+    /// terms and the yaw servos', and the bits of the yaw servos that run theirs
+    /// ([`Plant::set_braced_yaw`]). No allocation once `out` has the room.
     pub fn snapshot_into(&self, out: &mut Vec<f64>) {
         let at = out.len();
         let mj = self.data.model().state_size(STATE_SPEC);
@@ -562,6 +585,7 @@ impl Plant {
         self.data.read_state_into(STATE_SPEC, &mut out[at..]);
         out.extend_from_slice(&self.wheel_i_nm[..self.units]);
         out.extend_from_slice(&self.yaw_i_nm[..self.units]);
+        out.push(f64::from_bits(u64::from(self.yaw_i_on)));
     }
 
     /// Puts the plant in the state `values` (a [`Plant::snapshot_into`] of a plant of the same
@@ -571,22 +595,32 @@ impl Plant {
     pub fn restore(&mut self, values: &[f64]) -> Result<(), String> {
         let mj = self.data.model().state_size(STATE_SPEC);
         let n = self.units;
-        if values.len() != mj + 2 * n {
+        if values.len() != mj + 2 * n + 1 {
             return Err(format!(
                 "{} state values, this model has {} ({mj} MuJoCo's, {n} wheel servos', {n} yaw \
-                 servos')",
+                 servos', the yaw servos' integral bits)",
                 values.len(),
-                mj + 2 * n
+                mj + 2 * n + 1
             ));
         }
-        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+        let bits = values[mj + 2 * n].to_bits();
+        let Ok(yaw_i_on) = u32::try_from(bits) else {
+            return Err(format!(
+                "the yaw servos' integral bits {bits:#x} are beyond 32 servos"
+            ));
+        };
+        if let Some(k) = values[..mj + 2 * n].iter().position(|v| !v.is_finite()) {
             return Err(format!("state value {k} is not finite"));
         }
         self.data
             .set_state(&values[..mj], STATE_SPEC)
             .map_err(|e| format!("MuJoCo refused the state: {e}"))?;
         self.wheel_i_nm[..n].copy_from_slice(&values[mj..mj + n]);
-        self.yaw_i_nm[..n].copy_from_slice(&values[mj + n..]);
+        self.yaw_i_nm[..n].copy_from_slice(&values[mj + n..mj + 2 * n]);
+        // (A plant configured for every yaw servo keeps them all, whatever the snapshot's.)
+        if self.yaw_i_joints == YawIntegralJoints::Braced {
+            self.yaw_i_on = yaw_i_on;
+        }
         self.set_gravity();
         self.data.forward();
         Ok(())
@@ -934,6 +968,7 @@ impl ServoBackend for Physics {
                 }
                 self.plant
                     .set_goals(&t.yaw_rad[..n], &t.pitch_rad[..n - 1], &wheel[..n]);
+                self.plant.set_braced_yaw(t.braced_yaw);
                 self.holding = false;
                 self.plant.hold_yaw_integrals(false);
                 (periods, tick, false)

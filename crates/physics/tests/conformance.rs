@@ -264,7 +264,7 @@ fn on_the_bench_nothing_touches_the_robot() {
 }
 
 /// The yaw servos with their integral term (`[physics] yaw_integral_gain_nm_per_rad_s`, README
-/// "The braced body twists round the pipe") keep the contract too: they track without a jump,
+/// "The braced body twists round the pipe"), all of them running it, keep the contract too: they track without a jump,
 /// hold still in the safe state (the plant holds the terms there), and a goal beyond a joint's
 /// range stops at its end (no term winds up towards it: with one that did, yaw 3 went 2 mrad
 /// past its limit at cycle 38–105, 2026-12-22).
@@ -273,6 +273,8 @@ fn the_contract_holds_with_the_yaw_servos_integral_term() {
     let with_i = || PhysicsConfig {
         yaw_integral_gain_nm_per_rad_s: 300.0,
         yaw_integral_limit_nm: 5.0,
+        // On every yaw servo: the suite's targets name no braced module.
+        yaw_integral_joints: pipesnake_types::config::YawIntegralJoints::All,
         ..Default::default()
     };
     suite::tracks_without_a_jump(PhysicsRig::with(with_i()));

@@ -323,9 +323,14 @@ fn a_plant_resumed_from_a_snapshot_steps_on_bit_identically() {
     let err = b.resume(&[0.0; 8]).unwrap_err();
     assert!(err.contains("not a physics plant snapshot"), "{err}");
     let mut poisoned = snapshot.clone();
-    *poisoned.last_mut().unwrap() = f64::NAN;
+    let last = poisoned.len() - 1;
+    poisoned[last - 1] = f64::NAN; // the tail's yaw servo's integral term
     let err = b.resume(&poisoned).unwrap_err();
     assert!(err.contains("not finite"), "{err}");
+    let mut poisoned = snapshot.clone();
+    poisoned[last] = f64::from_bits(1 << 40); // which yaw servos run it: 32 bits at most
+    let err = b.resume(&poisoned).unwrap_err();
+    assert!(err.contains("integral bits"), "{err}");
     assert_eq!(
         b.plant().state(),
         fresh,

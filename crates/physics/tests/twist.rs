@@ -30,8 +30,9 @@ struct Climb {
 }
 
 /// 28 s up the vertical pipe of case 1's route, every module braced from the start (the head
-/// 1.56 m above the elbow's end), the head at 0.05 m/s.
-fn climb(physics: PhysicsConfig) -> Climb {
+/// 1.56 m above the elbow's end), the head at 0.05 m/s; the targets name the braced modules'
+/// yaw joints (`name_braced`, as the kinematics does) or none.
+fn climb(physics: PhysicsConfig, name_braced: bool) -> Climb {
     let robot = RobotParams {
         wheel_rim_offset_m: 0.03,
         ..Default::default()
@@ -55,7 +56,12 @@ fn climb(physics: PhysicsConfig) -> Climb {
     for tick in 1..=2800u64 {
         plan = scheduler::step(&plan, &op, &d.regions, &p);
         assert!(plan.mode[..5].iter().all(|m| *m == Mode::AntiSlip));
-        let g = common::track(&mut sim, &d, &plan, &robot, tick, DT_S);
+        let bits = if name_braced {
+            pipesnake_control::joints::braced_yaw_joints(&plan)
+        } else {
+            0
+        };
+        let g = common::track_naming(&mut sim, &d, &plan, &robot, tick, DT_S, bits);
         let axle = |a: usize| Vector3::new(g.axle_m[a][0], g.axle_m[a][1], g.axle_m[a][2]);
         for a in 0..11 {
             let c = &d.centre_curve;
@@ -71,16 +77,18 @@ fn climb(physics: PhysicsConfig) -> Climb {
 
 #[test]
 fn braced_in_a_climb_the_body_twists_round_the_pipe_unless_its_yaw_servos_integrate() {
-    let (with_i, p_only) = std::thread::scope(|s| {
-        let a = s.spawn(|| {
-            climb(PhysicsConfig {
-                yaw_integral_gain_nm_per_rad_s: 300.0,
-                yaw_integral_limit_nm: 5.0,
-                ..Default::default()
-            })
-        });
-        let b = s.spawn(|| climb(PhysicsConfig::default()));
-        (a.join().unwrap(), b.join().unwrap())
+    let with = || PhysicsConfig {
+        yaw_integral_gain_nm_per_rad_s: 300.0,
+        yaw_integral_limit_nm: 5.0,
+        ..Default::default()
+    };
+    let (with_i, p_only, unnamed) = std::thread::scope(|s| {
+        let a = s.spawn(|| climb(with(), true));
+        let b = s.spawn(|| climb(PhysicsConfig::default(), true));
+        // The term on braced yaw servos only (the default), but no module named braced: none
+        // runs it, and the body twists as with P-only servos.
+        let c = s.spawn(|| climb(with(), false));
+        (a.join().unwrap(), b.join().unwrap(), c.join().unwrap())
     });
     let braced_chord_m = with_i.front_chord_m;
     println!(
@@ -109,5 +117,15 @@ fn braced_in_a_climb_the_body_twists_round_the_pipe_unless_its_yaw_servos_integr
         p_only.front_chord_m > braced_chord_m + 0.015,
         "{} m against {braced_chord_m} m",
         p_only.front_chord_m
+    );
+    println!(
+        "the I term on braced yaw servos, none named: {:.1} mm sideways, chord {:.1} mm",
+        unnamed.worst_sideways_m * 1e3,
+        unnamed.front_chord_m * 1e3
+    );
+    assert!(
+        unnamed.worst_sideways_m > 0.025,
+        "{} m",
+        unnamed.worst_sideways_m
     );
 }

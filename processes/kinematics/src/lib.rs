@@ -11,7 +11,7 @@ pub mod process;
 
 use pipesnake_control::curve::Curve;
 use pipesnake_control::fit::Fit;
-use pipesnake_control::joints::{targets_reusing, LastFit};
+use pipesnake_control::joints::{braced_yaw_joints, targets_reusing, LastFit};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::shift::{link_shift_targets, Backbone, ShiftMethod};
 use pipesnake_types::messages::{JointTargets, Plan, TargetCurve};
@@ -142,6 +142,7 @@ impl Kinematics {
         out.header.tick = plan.header.tick;
         out.header.origin_stamp_ns = plan.header.origin_stamp_ns;
         out.curve_version = *version;
+        out.braced_yaw = braced_yaw_joints(&p);
         out.hold = plan.estop;
         Ok(out)
     }
@@ -172,6 +173,22 @@ mod tests {
         msg.curve_version = 1;
         let curve = TargetCurve::from_control(1, &d.curve, &d.regions, d.end_s_m, 0.0);
         (msg, curve, d)
+    }
+
+    /// The targets name the yaw joints of the braced modules (bit i: yaw joint i+1): module j's
+    /// 2j+2 and 2j+3, and the head unit's yaw joint 1 with module 1.
+    #[test]
+    fn the_targets_name_the_braced_modules_yaw_joints() {
+        let robot = RobotParams::default();
+        let (mut plan, curve, _) = in_the_bend();
+        let mut kin = Kinematics::new(robot, Fit::Paper);
+        kin.set_curve(&curve).unwrap();
+        // Module 1 follows the curve, modules 2–5 are braced: yaw joints 4–11.
+        assert_eq!(&plan.mode[..5], &[2, 0, 0, 0, 0]);
+        assert_eq!(kin.targets(&plan).unwrap().braced_yaw, 0b111_1111_1000);
+        // Module 1 braced, module 3 contracting, the tail module extending: yaw 1–5 and 8–9.
+        plan.mode[..5].copy_from_slice(&[0, 0, 3, 0, 1]);
+        assert_eq!(kin.targets(&plan).unwrap().braced_yaw, 0b001_1001_1111);
     }
 
     #[test]

@@ -21,7 +21,7 @@ use pipesnake_types::codes::HoldReason;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{
     JointTargets, LoopLost, OperatorCommand, Plan, RouteChoice, RouteStatus, ServoState,
-    TargetCurve,
+    TargetCurve, BRACED_YAW_NOT_LOGGED,
 };
 use pipesnake_types::scenario::Scenario;
 use std::collections::HashMap;
@@ -73,6 +73,13 @@ fn first_difference(a: &JointTargets, b: &JointTargets) -> Option<String> {
         if x != y {
             return Some(format!("{name}: logged {x:#x} recomputed {y:#x}"));
         }
+    }
+    // (A log from before `JointTargets/v3` did not record the braced yaw joints.)
+    if a.braced_yaw != BRACED_YAW_NOT_LOGGED && a.braced_yaw != b.braced_yaw {
+        return Some(format!(
+            "braced_yaw: logged {:#x} recomputed {:#x}",
+            a.braced_yaw, b.braced_yaw
+        ));
     }
     (a.hold != b.hold).then(|| format!("hold: logged {} recomputed {}", a.hold, b.hold))
 }

@@ -282,6 +282,7 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
             &robot,
         ));
         targets_msg.header.tick = tick;
+        targets_msg.braced_yaw = pipesnake_control::joints::braced_yaw_joints(&plan);
         // (Beyond the wheels' speed limit the plant clamps and counts it, as a servo does.)
         for w in &mut targets_msg.wheel_rad_s {
             *w *= motor_gain;

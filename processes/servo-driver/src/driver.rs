@@ -32,7 +32,7 @@ use pipesnake_dynamixel::bus::{Bus, Fault, Port};
 use pipesnake_dynamixel::table::{self, Calibration, Protocol};
 use pipesnake_servo::{BackendError, Command, ErrorKind, ServoBackend};
 use pipesnake_types::codes::Backend;
-use pipesnake_types::config::{Role, ServoSpec};
+use pipesnake_types::config::{Role, ServoSpec, YawIntegralJoints};
 use pipesnake_types::messages::{ServoReading, ServoState};
 use std::time::Duration;
 
@@ -137,8 +137,12 @@ pub struct Driver<P: Port> {
     /// Wall time (monotonic) of the last cycle's packets, which every servo hears and which
     /// feed its bus watchdog; 0 before the watchdogs are armed.
     watchdog_fed_ns: u64,
-    /// The I gain start-up writes into the yaw servos (None: their own kept).
+    /// The I gain written into the yaw servos (None: their own kept) and which of them get it.
     yaw_i_gain: Option<u16>,
+    yaw_i_gain_joints: YawIntegralJoints,
+    /// With `YawIntegralJoints::Braced`: the yaw servos (bit i: yaw joint i+1) the gain was
+    /// last written into, the rest having 0 (None: not known, every one written next).
+    yaw_i_written: Option<u32>,
 }
 
 /// A start-up request (a ping, a configuration read or write), tried three times, each try
@@ -207,13 +211,70 @@ impl<P: Port> Driver<P> {
             readback_next: 0,
             watchdog_fed_ns: 0,
             yaw_i_gain: None,
+            yaw_i_gain_joints: YawIntegralJoints::Braced,
+            yaw_i_written: None,
         }
     }
 
-    /// The I gain start-up writes into every yaw servo (`[driver] yaw_i_gain`; None, a new
-    /// driver's: each keeps its own).
-    pub fn set_yaw_i_gain(&mut self, gain: Option<u16>) {
+    /// The yaw servos' I gain (`[driver] yaw_i_gain`; None, a new driver's: each keeps its
+    /// own) and which of them get it (`[driver] yaw_i_gain_joints`): `All`, written into every
+    /// yaw servo at start-up; `Braced` (a new driver's), 0 into every one at start-up and then
+    /// the gain into those the joint targets' `braced_yaw` bits name, 0 into the others, by one
+    /// sync write in each cycle where the set changes.
+    pub fn set_yaw_i_gain(&mut self, gain: Option<u16>, joints: YawIntegralJoints) {
         self.yaw_i_gain = gain;
+        self.yaw_i_gain_joints = joints;
+        self.yaw_i_written = None;
+    }
+
+    /// The register and width of a yaw servo's I gain, and `gain`'s bytes in it.
+    fn i_gain_bytes(&self, gain: u16) -> (u16, Vec<u8>) {
+        match self.bus.protocol {
+            Protocol::V1 => (table::v1::I_GAIN as u16, vec![gain.min(254) as u8]),
+            Protocol::V2 => (table::v2::POSITION_I_GAIN, gain.to_le_bytes().to_vec()),
+        }
+    }
+
+    /// With the gain going to braced yaw servos only: writes it into the yaw servos `braced`
+    /// names and 0 into the others where that differs from what was last written (one sync
+    /// write, no replies; a bus error leaves the set unknown, so the next cycle writes all).
+    fn write_braced_i_gains(&mut self, braced: u32) {
+        let (Some(gain), YawIntegralJoints::Braced) = (self.yaw_i_gain, self.yaw_i_gain_joints)
+        else {
+            return;
+        };
+        let yaw_bits = self
+            .servos
+            .iter()
+            .filter_map(|s| match s.role {
+                Role::Yaw(i) => Some(1u32 << i),
+                _ => None,
+            })
+            .fold(0, |a, b| a | b);
+        let want = braced & yaw_bits;
+        let changed = match self.yaw_i_written {
+            Some(had) if had == want => return,
+            Some(had) => had ^ want,
+            None => yaw_bits,
+        };
+        let items: Vec<(u8, Vec<u8>)> = self
+            .servos
+            .iter()
+            .filter_map(|s| match s.role {
+                Role::Yaw(i) if changed & (1 << i) != 0 => {
+                    let g = if want & (1 << i) != 0 { gain } else { 0 };
+                    Some((s.id, self.i_gain_bytes(g).1))
+                }
+                _ => None,
+            })
+            .collect();
+        let (addr, bytes) = self.i_gain_bytes(0);
+        let refs: Vec<(u8, &[u8])> = items.iter().map(|(i, d)| (*i, d.as_slice())).collect();
+        self.yaw_i_written = self
+            .bus
+            .sync_write(addr, bytes.len() as u16, &refs)
+            .is_ok()
+            .then_some(want);
     }
 
     /// Busy-poll the bus for replies (see [`Bus::spin`]).
@@ -381,16 +442,14 @@ impl<P: Port> Driver<P> {
             }
             // The yaw servos' integral term: without it a braced body's yaw joints give under
             // the wheels' sideways forces and the body twists round the pipe as it climbs.
+            // Braced only: 0 into every one here, the gain into the braced ones by the cycles.
             if let (Some(gain), Role::Yaw(_)) = (self.yaw_i_gain, self.servos[i].role) {
-                match protocol {
-                    Protocol::V1 => retry(&mut self.bus, |b| {
-                        b.write(id, table::v1::I_GAIN as u16, &[gain.min(254) as u8])
-                    }),
-                    Protocol::V2 => retry(&mut self.bus, |b| {
-                        b.write(id, table::v2::POSITION_I_GAIN, &gain.to_le_bytes())
-                    }),
-                }
-                .map_err(cfg)?;
+                let gain = match self.yaw_i_gain_joints {
+                    YawIntegralJoints::All => gain,
+                    YawIntegralJoints::Braced => 0,
+                };
+                let (addr, bytes) = self.i_gain_bytes(gain);
+                retry(&mut self.bus, |b| b.write(id, addr, &bytes)).map_err(cfg)?;
             }
         }
 
@@ -464,6 +523,9 @@ impl<P: Port> Driver<P> {
             Vec::new()
         };
         self.feed_watchdogs();
+        if let (true, Command::Track(t)) = (self.torque_on, command) {
+            self.write_braced_i_gains(t.braced_yaw);
+        }
         self.read_back(&goals, now_ns);
         if self.torque_on {
             self.check_torque(now_ns);

@@ -44,7 +44,7 @@ impl<S: Service> Process<S> for ServoDriver<S> {
         bus.spin = d.spin_wait;
         let stale = Duration::from_secs_f64(d.stale_after_s / c.time_scale);
         let mut driver = driver::Driver::new(bus, &servos, c.robot.units(), stale);
-        driver.set_yaw_i_gain(d.yaw_i_gain);
+        driver.set_yaw_i_gain(d.yaw_i_gain, d.yaw_i_gain_joints);
         let limits =
             ServoLimits::for_robot(&c.robot, c.servo.joint_speed_limit_rad_s).with_servos(&servos);
         let pacing = Pacing::OnTargets { spin: d.spin_wait };

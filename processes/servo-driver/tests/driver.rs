@@ -6,7 +6,7 @@ use pipesnake_dynamixel::emulator::{Emulator, Faults};
 use pipesnake_dynamixel::table::Protocol;
 use pipesnake_servo::{Command, HoldCause, ServoBackend};
 use pipesnake_servo_driver::driver::{Driver, StartupError};
-use pipesnake_types::config::DriverConfig;
+use pipesnake_types::config::{DriverConfig, YawIntegralJoints};
 use pipesnake_types::messages::JointTargets;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -446,9 +446,10 @@ fn start_up_waits_longer_for_a_servo_that_answers_late() {
     }
 }
 
-/// Start-up writes the yaw servos' I gain when `[driver] yaw_i_gain` sets one (README, "The
-/// braced body twists round the pipe"): on protocol 1.0 into register 27 of every yaw servo and
-/// of no other, on protocol 2.0 into register 82; with none set (the default) nothing.
+/// Start-up writes the yaw servos' I gain when `[driver] yaw_i_gain` sets one for every yaw
+/// servo (`yaw_i_gain_joints = "all"`; README, "The braced body twists round the pipe"): on
+/// protocol 1.0 into register 27 of every yaw servo and of no other, on protocol 2.0 into
+/// register 82; with none set (the default) nothing.
 #[test]
 fn start_up_gives_the_yaw_servos_the_configured_integral_term() {
     let ids: Vec<u8> = (1..=31).collect();
@@ -457,7 +458,7 @@ fn start_up_gives_the_yaw_servos_the_configured_integral_term() {
         let before: Vec<u8> = (1..=31u8)
             .map(|id| emu.lock().unwrap().servos[&id].table[27])
             .collect();
-        d.set_yaw_i_gain(gain);
+        d.set_yaw_i_gain(gain, YawIntegralJoints::All);
         d.startup().unwrap();
         let e = emu.lock().unwrap();
         for id in 1..=31u8 {
@@ -471,7 +472,7 @@ fn start_up_gives_the_yaw_servos_the_configured_integral_term() {
     for (gain, expect) in [(Some(120u16), Some(120u16)), (None, None)] {
         let (emu, mut d) = setup(Protocol::V2, &ids);
         let before = emu.lock().unwrap().servos[&3].table[82..84].to_vec();
-        d.set_yaw_i_gain(gain);
+        d.set_yaw_i_gain(gain, YawIntegralJoints::All);
         d.startup().unwrap();
         let e = emu.lock().unwrap();
         let read = |id: u8| u16::from_le_bytes([e.servos[&id].table[82], e.servos[&id].table[83]]);
@@ -485,6 +486,73 @@ fn start_up_gives_the_yaw_servos_the_configured_integral_term() {
                 before[..],
                 "yaw 3 keeps its own"
             ),
+        }
+    }
+}
+
+/// With the gain for braced yaw servos only (`yaw_i_gain_joints = "braced"`, the default),
+/// start-up writes 0 into every yaw servo, and each cycle's targets put the gain into the yaw
+/// servos their `braced_yaw` bits name and 0 into the others (one sync write when the set
+/// changes); the safe state changes nothing, and no other servo's register is touched. Both
+/// protocols, the registers read back from the emulated servos.
+#[test]
+fn the_yaw_i_gain_follows_the_braced_modules() {
+    let ids: Vec<u8> = (1..=31).collect();
+    for (protocol, gain, reg, width) in [(Protocol::V1, 41u16, 27, 1), (Protocol::V2, 120, 82, 2)] {
+        let (emu, mut d) = setup(protocol, &ids);
+        // Every servo's register set to 7 first, so that a write of 0 shows.
+        for id in 1..=31u8 {
+            emu.lock().unwrap().servos.get_mut(&id).unwrap().table[reg..reg + width].fill(7);
+        }
+        d.set_yaw_i_gain(Some(gain), YawIntegralJoints::Braced);
+        d.startup().unwrap();
+        let read = |emu: &Arc<Mutex<Emulator>>, id: u8| {
+            let e = emu.lock().unwrap();
+            let t = &e.servos[&id].table;
+            if width == 1 {
+                t[reg] as u16
+            } else {
+                u16::from_le_bytes([t[reg], t[reg + 1]])
+            }
+        };
+        let seven = if width == 1 { 7 } else { 0x0707 };
+        for id in 1..=11 {
+            assert_eq!(read(&emu, id), 0, "{protocol:?}: yaw {id} at start-up");
+        }
+        for id in 12..=31 {
+            assert_eq!(read(&emu, id), seven, "{protocol:?}: id {id} untouched");
+        }
+        // Modules 2 and 3 braced: yaw joints 4–7 (bits 3–6); then module 1 braced as well,
+        // which brings the head unit's yaw joint (bit 0) and yaw joints 2, 3; then none.
+        for bits in [0b111_1000u32, 0b111_1111, 0] {
+            let mut t = targets(0.0, 0.0);
+            t.braced_yaw = bits;
+            for _ in 0..3 {
+                d.cycle(Command::Track(&t), now(), 0.01);
+            }
+            for i in 0..11u8 {
+                let want = if bits & (1 << i) != 0 { gain } else { 0 };
+                assert_eq!(
+                    read(&emu, i + 1),
+                    want,
+                    "{protocol:?} bits {bits:#b}: yaw {}",
+                    i + 1
+                );
+            }
+            for id in 12..=31 {
+                assert_eq!(read(&emu, id), seven, "{protocol:?}: id {id} untouched");
+            }
+        }
+        // The safe state keeps whatever the last targets set.
+        let mut t = targets(0.0, 0.0);
+        t.braced_yaw = 0b110;
+        d.cycle(Command::Track(&t), now(), 0.01);
+        for _ in 0..3 {
+            d.cycle(Command::Hold(HoldCause::NoTargets), now(), 0.01);
+        }
+        for i in 0..11u8 {
+            let want = if 0b110 & (1 << i) != 0 { gain } else { 0 };
+            assert_eq!(read(&emu, i + 1), want, "{protocol:?} held: yaw {}", i + 1);
         }
     }
 }
