@@ -6,7 +6,9 @@
 //! of the diameter and the module grows, and the modules behind follow. With the MX-64's I term
 //! on the yaw servos (`[physics] yaw_integral_gain_nm_per_rad_s` = 300, not the default: the
 //! servos ship without it, and it has a failure of its own, README) they hold their goals under
-//! that load and the zigzags stay across the diameter.
+//! that load and the zigzags stay across the diameter. The term runs on the yaw servos the
+//! targets name braced (`braced_yaw`, `[physics] yaw_integral_joints = "braced"`, the default):
+//! with no module named, the same plant twists as P-only servos do.
 
 use pipesnake_control::curve::Vector3;
 mod common;
