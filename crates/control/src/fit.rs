@@ -264,6 +264,12 @@ struct Step {
 /// ψ is the angle from q to u about e_p. For a module that follows the curve w = l·x̂ (this is
 /// F1–F3); for a folded one w is the rest of its zigzag, so its rear yaw joint takes up a
 /// sideways error of the chain behind it and its far end lands on the line too (F4).
+///
+/// `guess`: where to start the solve instead (the root of a neighbouring chain a refinement
+/// of F6 has just solved: its Newton steps then start next to their root); `angles`: whether
+/// to compute ψ and φ themselves (an F6 search needs only their cosines and sines until it has
+/// its root, [`Step::with_angles`]).
+#[allow(clippy::too_many_arguments)]
 fn reach_step(
     line: ContactLine,
     a: &Vector3<f64>,
@@ -272,31 +278,38 @@ fn reach_step(
     l: f64,
     w: &Vector3<f64>,
     chord: f64,
+    guess: Option<f64>,
+    angles: bool,
 ) -> Step {
     let gt = g.inverse();
     let (c0, w_xy2) = (l * l + w.norm_squared(), w.x * w.x + w.y * w.y);
     let four_l2 = 4.0 * l * l;
-    let (s, u) = solve(
-        from_s + reach_arc(line, from_s, chord),
-        from_s + 0.5 * chord,
-        from_s + 2.0 * chord,
-        |s| {
-            let LinePoint { p, dp, .. } = line.at(s);
-            let u = gt * (p - a);
-            let du = gt * dp;
-            let e = u.norm_squared() - c0;
-            let h = e * e + four_l2 * (u.y * u.y - w_xy2);
-            let dh = 4.0 * e * u.dot(&du) + 2.0 * four_l2 * u.y * du.y;
-            (h, dh, u)
-        },
-    );
+    let eval = |s: f64| {
+        let LinePoint { p, dp, .. } = line.at(s);
+        let u = gt * (p - a);
+        let du = gt * dp;
+        let e = u.norm_squared() - c0;
+        let h = e * e + four_l2 * (u.y * u.y - w_xy2);
+        let dh = 4.0 * e * u.dot(&du) + 2.0 * four_l2 * u.y * du.y;
+        (h, dh, u)
+    };
+    let (lo, hi) = (from_s + 0.5 * chord, from_s + 2.0 * chord);
+    let cold = || from_s + reach_arc(line, from_s, chord);
+    let (mut s, mut u) = solve(guess.unwrap_or_else(cold), lo, hi, eval);
+    // A refinement's start is the root of a chain within a fraction of a radian of this one:
+    // its root is millimetres away. One further than a tenth of the chord is another branch
+    // (the chain folded back on itself, F2's other root), and the solve is done again from the
+    // chord's guess, as without a start.
+    if guess.is_some_and(|g| (s - g).abs() > 0.1 * chord) {
+        (s, u) = solve(cold(), lo, hi, eval);
+    }
     // Rz(−φ) turns (w_x, w_y) onto (A, u_p), A = (|u|² − l² − |w|²)/2l: φ is the angle from
     // (A, u_p) back to (w_x, w_y) (with w_y = 0: cos φ = A/w_x, sin φ = −u_p/w_x, F5).
     let a_x = (u.norm_squared() - c0) / (2.0 * l);
     let (cos, sin) = (a_x * w.x + u.y * w.y, a_x * w.y - u.y * w.x);
     let r = (cos * cos + sin * sin).sqrt();
     let phi = Turn {
-        rad: angle(sin, cos),
+        rad: if angles { angle(sin, cos) } else { f64::NAN },
         cos: cos / r,
         sin: sin / r,
     };
@@ -306,11 +319,21 @@ fn reach_step(
     let (cos, sin) = (u.x * qx + u.z * qz, u.z * qx - u.x * qz);
     let r = (cos * cos + sin * sin).sqrt();
     let psi = Turn {
-        rad: sin.atan2(cos),
+        rad: if angles { sin.atan2(cos) } else { f64::NAN },
         cos: cos / r,
         sin: sin / r,
     };
     Step { s, psi, phi }
+}
+
+impl Step {
+    /// The step with ψ and φ from their cosines and sines (one of [`reach_step`] without its
+    /// angles).
+    fn with_angles(mut self) -> Step {
+        self.psi.rad = self.psi.sin.atan2(self.psi.cos);
+        self.phi.rad = angle(self.phi.sin, self.phi.cos);
+        self
+    }
 }
 
 /// The solve's guess for a reach of `chord` = c from `from_s` (the arc ahead, m), on pieces of
@@ -445,13 +468,13 @@ fn fold_step(
         chord_m: chord,
         planar,
     } = fold;
-    let eval = |phi_f: f64| {
+    let eval = |phi_f: f64, guess: Option<f64>, angles: bool| {
         let (cf, sf) = (phi_f.cos(), phi_f.sin());
         // After the rear yaw joint: one link, the middle pitch joint (−2Ψ), one link, the front
         // yaw joint, one link: w = l·x̂ + l·Ry(2Ψ)·(x̂ + Rz(−φ_f)·x̂).
         let (bx, by) = (1.0 + cf, -sf);
         let w = Vector3::new(l + l * bx * cos2, l * by, -l * bx * sin2);
-        let step = reach_step(line, a, g, from_s, l, &w, chord);
+        let step = reach_step(line, a, g, from_s, l, &w, chord, guess, angles);
         let second_half = turn_pitch(g, step.psi.cos, step.psi.sin);
         let after_yaw = turn_yaw(&second_half, step.phi.cos, step.phi.sin);
         let middle_link = turn_pitch(&after_yaw, cos2, -sin2);
@@ -483,9 +506,16 @@ fn fold_step(
         };
         (sideways, fs)
     };
-    let (f0, at_zero) = eval(0.0);
+    let done = |mut fs: FoldStep| {
+        if fs.step.phi.rad.is_nan() {
+            fs.step = fs.step.with_angles();
+        }
+        fs
+    };
+    // (In the pitch plane this is the step, its angles as every other step's.)
+    let (f0, at_zero) = eval(0.0, None, planar);
     if f0.abs() < 1e-12 {
-        return at_zero;
+        return done(at_zero);
     }
     // Where the chain behind arrives turned (a yaw bend) F6 can have several roots, and the one
     // nearest φ_f = 0 is not always the body's: in case 4 a pair of roots born near 0 turned the
@@ -493,7 +523,10 @@ fn fold_step(
     // FRONT_YAW_GRID points over ±FRONT_YAW_SCAN_RAD is refined (regula falsi, Illinois rule)
     // and the root whose two yaw joints turn least (the larger of |φ_f|, |φ_rear|) is taken; with
     // no sign change, the least |F6| seen.
-    let deflection = |fs: &FoldStep| fs.front_yaw.rad.abs().max(fs.step.phi.rad.abs());
+    let deflection = |fs: &FoldStep| {
+        let phi = &fs.step.phi;
+        fs.front_yaw.rad.abs().max(angle(phi.sin, phi.cos).abs())
+    };
     let (mut best, mut best_err) = (at_zero, f0.abs());
     let mut root: Option<(f64, FoldStep)> = None;
     let mut evaluations = 1;
@@ -503,7 +536,10 @@ fn fold_step(
     // |φ_f|, so it cannot be the one taken (the same root as a whole scan's, in fewer
     // evaluations). (Starting each point's reach solve at its neighbour's root was tried and
     // is not done: from there Newton's method can take F2's other root, the chain folded back,
-    // and case 4's traverse then clamped its wheels at the tick the scan was made for.)
+    // and case 4's traverse then clamped its wheels at the tick the scan was made for. Inside
+    // a bracket, where the points are a fraction of the grid's step apart, each refinement's
+    // solve starts at the root of the point before it: case 4's p99 35 → 22 µs, the same roots
+    // over every traverse.)
     let half = (FRONT_YAW_GRID - 1) / 2;
     // Per side: the last point (φ_f, F6) and whether the side is done.
     let mut sides: [(f64, f64, bool); 2] = [(0.0, f0, false); 2];
@@ -515,7 +551,8 @@ fn fold_step(
                 continue;
             }
             let x = sign * step * k as f64;
-            let (f, fs) = eval(x);
+            let (f, fs) = eval(x, None, false);
+            let mut near_s = fs.step.s;
             evaluations += 1;
             if f.abs() < best_err {
                 (best, best_err) = (fs, f.abs());
@@ -533,7 +570,11 @@ fn fold_step(
                 if !xm.is_finite() {
                     break;
                 }
-                let (fm, fsm) = eval(xm);
+                // The reach solve starts at the root of the point before it in this bracket
+                // (within 0.2 rad of φ_f: its Newton steps start next to their root, on its
+                // branch).
+                let (fm, fsm) = eval(xm, Some(near_s), false);
+                near_s = fsm.step.s;
                 evaluations += 1;
                 let err = fm.abs();
                 if found.as_ref().is_none_or(|(e, _)| err < *e) {
@@ -565,10 +606,10 @@ fn fold_step(
         }
     }
     debug_assert!(evaluations <= MAX_FRONT_YAW_ITERATIONS);
-    match root {
+    done(match root {
         Some((_, fs)) => fs,
         None => best,
-    }
+    })
 }
 
 /// Half-width of the front yaw joint's scan for F6's roots, rad (the MX-64's ±150° travel is
@@ -629,7 +670,7 @@ pub fn fit_on_curve_into(
         let has_joint = rear < n - 1; // the tail end axle has no pitch joint
         if plan.mode[j] == Mode::Normal {
             for u in [rear, rear - 1] {
-                let step = reach_step(line, &a, &g, s, l, &(Vector3::x() * l), 2.0 * l);
+                let step = reach_step(line, &a, &g, s, l, &(Vector3::x() * l), 2.0 * l, None, true);
                 if u < n - 1 {
                     out.pitch_rad[u] = step.psi.rad;
                 }
@@ -677,7 +718,7 @@ pub fn fit_on_curve_into(
         }
     }
     // The head unit: the tip on the line through pitch joint 1 and yaw joint 1.
-    let step = reach_step(line, &a, &g, s, l, &(Vector3::x() * l), 2.0 * l);
+    let step = reach_step(line, &a, &g, s, l, &(Vector3::x() * l), 2.0 * l, None, true);
     out.pitch_rad[0] = step.psi.rad;
     out.yaw_rad[0] = step.phi.rad;
     out.wheel_link[0] = turn_pitch(&g, step.psi.cos, step.psi.sin);
