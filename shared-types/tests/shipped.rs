@@ -76,6 +76,7 @@ fn every_shipped_scenario_completes_on_the_control_core() {
             "case1",
             "case2",
             "case3",
+            "case3-wall",
             "case4",
             "case5",
             "case6",
