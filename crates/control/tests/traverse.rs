@@ -54,6 +54,12 @@ struct Traverse {
     worst_bend_wheel_error_rad_s: f64,
     /// Worst distance of a normal-mode module's wheel axle from the contact line, m.
     worst_off_line_m: f64,
+    /// Furthest a normal-mode module's wheel axle is off the contact line towards the pipe's
+    /// axis (+e_y of the line's frame: off the wall), m.
+    worst_inward_m: f64,
+    /// Furthest the fitted head's foot is behind the plan's head arc, m (the on-curve fit's
+    /// walk; 0 for the paper's, which puts the head at the plan's arc).
+    worst_head_short_m: f64,
     /// Largest change of any joint angle between consecutive ticks, rad.
     worst_joint_step_rad: f64,
     /// Deepest a braced module's end axle (where the fit puts it) reached into a curved region,
@@ -94,6 +100,8 @@ fn run(
         wheel_skipped: 0,
         worst_bend_wheel_error_rad_s: 0.0,
         worst_off_line_m: 0.0,
+        worst_inward_m: 0.0,
+        worst_head_short_m: 0.0,
         worst_joint_step_rad: 0.0,
         worst_braced_in_bend_m: 0.0,
     };
@@ -153,6 +161,10 @@ fn run(
             Fit::Paper => plan.arcs(robot.link_length_m).axle_s_m,
             Fit::OnCurve => last.body().expect("fitted above").axle_s_m,
         };
+        if fit == Fit::OnCurve {
+            let short = plan.head_s_m - last.body().expect("fitted above").head_s_m;
+            t.worst_head_short_m = t.worst_head_short_m.max(short);
+        }
         for j in 0..robot.modules {
             if plan.mode[j] != Mode::AntiSlip {
                 continue;
@@ -321,8 +333,11 @@ fn run(
                 let s = d
                     .contact_curve
                     .nearest_arc(&p, d.contact_curve.length_m().min(arcs.axle_s_m[a]));
-                let off = (p - d.contact_curve.pose_at(s).position_m).norm();
+                let pose = d.contact_curve.pose_at(s);
+                let off = (p - pose.position_m).norm();
                 t.worst_off_line_m = t.worst_off_line_m.max(off);
+                let inward = (pose.rotation.inverse() * (p - pose.position_m)).z;
+                t.worst_inward_m = t.worst_inward_m.max(inward);
             }
             let pts = [
                 (body.yaw_m[f + 1], arcs.yaw_s_m[f + 1]),
@@ -639,6 +654,51 @@ fn case3_rolled_quarter_pi_centre_axis() {
         "case 3 (roll -pi/4, centre)",
         route(-FRAC_PI_4, CurveMode::Centre, vec![elbow(0.0)]),
         1,
+    );
+}
+
+/// Why case 3 lags on the physics plant (README, "The cases on the plant"): its curve runs
+/// through the pipe's centre axis (the paper's choice). Eq. 3 then bends the links by the centre
+/// line's curvature, and placed on the wall that chain cuts inside it in the elbow: module 1's
+/// axles are sent tens of mm off the wall towards the axis. The on-curve fit keeps them on the
+/// wall, but its walk of chords along the contact line (the outside of this bend) spans less of
+/// the centre line than the plan gives the modules, so the head it commands is tens of mm short
+/// of the plan's. With the same case's curve along the wall both are several times smaller.
+#[test]
+fn case3s_centre_axis_curve_sends_module_1_off_the_wall_or_short_of_its_plan() {
+    let centre = route(-FRAC_PI_4, CurveMode::Centre, vec![elbow(0.0)]);
+    let wall = route(-FRAC_PI_4, CurveMode::Wall, vec![elbow(0.0)]);
+    let (_, paper_centre) = forward_traverse(Fit::Paper, &centre);
+    let (_, paper_wall) = forward_traverse(Fit::Paper, &wall);
+    let (_, on_centre) = forward_traverse(Fit::OnCurve, &centre);
+    let (_, on_wall) = forward_traverse(Fit::OnCurve, &wall);
+    println!(
+        "case 3, paper fit: a normal-mode axle at most {:.1} mm off the wall (centre-axis curve) / {:.1} mm (curve along the wall); on-curve fit: the head at most {:.1} / {:.1} mm short of the plan's",
+        paper_centre.worst_inward_m * 1e3,
+        paper_wall.worst_inward_m * 1e3,
+        on_centre.worst_head_short_m * 1e3,
+        on_wall.worst_head_short_m * 1e3
+    );
+    // Measured 2026-12-24: 44.9 against 6.0 mm; 85.3 against 16.8 mm.
+    assert!(
+        paper_centre.worst_inward_m > 0.03,
+        "{}",
+        paper_centre.worst_inward_m
+    );
+    assert!(
+        paper_wall.worst_inward_m < 0.01,
+        "{}",
+        paper_wall.worst_inward_m
+    );
+    assert!(
+        on_centre.worst_head_short_m > 0.06,
+        "{}",
+        on_centre.worst_head_short_m
+    );
+    assert!(
+        on_wall.worst_head_short_m < 0.025,
+        "{}",
+        on_wall.worst_head_short_m
     );
 }
 
