@@ -55,7 +55,8 @@ fn rolled_a_quarter_turn_a_module_that_follows_the_curve_sinks_below_the_axis_an
     let mut normal_ticks = 0;
     for tick in 1..=1500u64 {
         plan = scheduler::step(&plan, &op, &d.regions, &p);
-        let g = common::track(&mut sim, &d, &plan, &robot, tick, DT_S);
+        let braced = pipesnake_control::joints::braced_yaw_joints(&plan);
+        let g = common::track(&mut sim, &d, &plan, &robot, (tick, DT_S), braced);
         let z = |a: usize| g.axle_m[a][2];
         if plan.mode[..5].iter().all(|m| *m == Mode::AntiSlip) {
             // All braced, still in the first straight.

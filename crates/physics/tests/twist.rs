@@ -63,7 +63,7 @@ fn climb(physics: PhysicsConfig, name_braced: bool) -> Climb {
         } else {
             0
         };
-        let g = common::track_naming(&mut sim, &d, &plan, &robot, tick, DT_S, bits);
+        let g = common::track(&mut sim, &d, &plan, &robot, (tick, DT_S), bits);
         let axle = |a: usize| Vector3::new(g.axle_m[a][0], g.axle_m[a][1], g.axle_m[a][2]);
         for a in 0..11 {
             let c = &d.centre_curve;

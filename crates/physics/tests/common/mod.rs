@@ -9,31 +9,15 @@ use pipesnake_physics::plant::Physics;
 use pipesnake_servo::{Command, ServoBackend};
 use pipesnake_types::messages::{GroundTruth, JointTargets};
 
-/// Tick `tick` (of `dt_s`): `plan`'s targets by eq. 3 (the yaw joints of its braced modules
-/// named, as the kinematics names them) to `sim`, which must not fail; the plant's ground truth
-/// after it.
-#[allow(dead_code)] // (twist.rs names the bits itself)
+/// Tick `tick` (of `dt_s`): `plan`'s targets by eq. 3 to `sim`, naming the yaw joints in
+/// `braced_yaw` braced (the kinematics names `joints::braced_yaw_joints(plan)`), which must not
+/// fail; the plant's ground truth after it.
 pub fn track(
     sim: &mut Physics,
     d: &DesignedRoute,
     plan: &Plan,
     robot: &RobotParams,
-    tick: u64,
-    dt_s: f64,
-) -> GroundTruth {
-    let braced = joints::braced_yaw_joints(plan);
-    track_naming(sim, d, plan, robot, tick, dt_s, braced)
-}
-
-/// [`track`] with the targets' `braced_yaw` bits given.
-#[allow(dead_code)] // (not every test binary that shares this module calls it)
-pub fn track_naming(
-    sim: &mut Physics,
-    d: &DesignedRoute,
-    plan: &Plan,
-    robot: &RobotParams,
-    tick: u64,
-    dt_s: f64,
+    (tick, dt_s): (u64, f64),
     braced_yaw: u32,
 ) -> GroundTruth {
     let mut t = JointTargets::default();
