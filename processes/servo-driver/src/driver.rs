@@ -122,6 +122,12 @@ const WATCHDOG_REARM_AFTER_NS: u64 = 80_000_000;
 /// request by the round-robin check.
 const V2_CHECK_BYTES: u16 = table::v2::BUS_WATCHDOG - table::v2::TORQUE_ENABLE + 1;
 
+/// Cycles after which the braced yaw servos' I gains are written again whether or not the set
+/// changed: a sync write has no replies, so a packet lost on the bus would otherwise leave a
+/// servo with the wrong gain until the next change (at 100 Hz, once a second: one packet of a
+/// few bytes per eleven servos).
+pub const I_GAIN_REFRESH_CYCLES: u32 = 100;
+
 /// The value a 2.0 servo's bus watchdog reads once it has fired (−1).
 const WATCHDOG_FIRED: u8 = 0xFF;
 
@@ -143,6 +149,8 @@ pub struct Driver<P: Port> {
     /// With `YawIntegralJoints::Braced`: the yaw servos (bit i: yaw joint i+1) the gain was
     /// last written into, the rest having 0 (None: not known, every one written next).
     yaw_i_written: Option<u32>,
+    /// Cycles since the set was last written whole ([`I_GAIN_REFRESH_CYCLES`]).
+    yaw_i_age: u32,
 }
 
 /// A start-up request (a ping, a configuration read or write), tried three times, each try
@@ -213,6 +221,7 @@ impl<P: Port> Driver<P> {
             yaw_i_gain: None,
             yaw_i_gain_joints: YawIntegralJoints::Braced,
             yaw_i_written: None,
+            yaw_i_age: 0,
         }
     }
 
@@ -237,7 +246,8 @@ impl<P: Port> Driver<P> {
 
     /// With the gain going to braced yaw servos only: writes it into the yaw servos `braced`
     /// names and 0 into the others where that differs from what was last written (one sync
-    /// write, no replies; a bus error leaves the set unknown, so the next cycle writes all).
+    /// write, no replies; a bus error leaves the set unknown, so the next cycle writes all), and
+    /// the whole set every [`I_GAIN_REFRESH_CYCLES`] cycles.
     fn write_braced_i_gains(&mut self, braced: u32) {
         let (Some(gain), YawIntegralJoints::Braced) = (self.yaw_i_gain, self.yaw_i_gain_joints)
         else {
@@ -252,6 +262,10 @@ impl<P: Port> Driver<P> {
             })
             .fold(0, |a, b| a | b);
         let want = braced & yaw_bits;
+        self.yaw_i_age += 1;
+        if self.yaw_i_age >= I_GAIN_REFRESH_CYCLES {
+            self.yaw_i_written = None;
+        }
         let changed = match self.yaw_i_written {
             Some(had) if had == want => return,
             Some(had) => had ^ want,
@@ -270,6 +284,9 @@ impl<P: Port> Driver<P> {
             .collect();
         let (addr, bytes) = self.i_gain_bytes(0);
         let refs: Vec<(u8, &[u8])> = items.iter().map(|(i, d)| (*i, d.as_slice())).collect();
+        if changed == yaw_bits {
+            self.yaw_i_age = 0;
+        }
         self.yaw_i_written = self
             .bus
             .sync_write(addr, bytes.len() as u16, &refs)

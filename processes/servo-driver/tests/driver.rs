@@ -493,7 +493,8 @@ fn start_up_gives_the_yaw_servos_the_configured_integral_term() {
 /// With the gain for braced yaw servos only (`yaw_i_gain_joints = "braced"`, the default),
 /// start-up writes 0 into every yaw servo, and each cycle's targets put the gain into the yaw
 /// servos their `braced_yaw` bits name and 0 into the others (one sync write when the set
-/// changes); the safe state changes nothing, and no other servo's register is touched. Both
+/// changes, and the whole set again every `I_GAIN_REFRESH_CYCLES`, since a sync write has no
+/// reply); the safe state changes nothing, and no other servo's register is touched. Both
 /// protocols, the registers read back from the emulated servos.
 #[test]
 fn the_yaw_i_gain_follows_the_braced_modules() {
@@ -543,6 +544,23 @@ fn the_yaw_i_gain_follows_the_braced_modules() {
                 assert_eq!(read(&emu, id), seven, "{protocol:?}: id {id} untouched");
             }
         }
+        // A write the bus lost (the register changed behind the driver's back): the set is
+        // written whole again within I_GAIN_REFRESH_CYCLES cycles.
+        let mut t = targets(0.0, 0.0);
+        t.braced_yaw = 0b111_1000;
+        d.cycle(Command::Track(&t), now(), 0.01);
+        emu.lock().unwrap().servos.get_mut(&5).unwrap().table[reg..reg + width].fill(7);
+        d.cycle(Command::Track(&t), now(), 0.01);
+        assert_eq!(
+            read(&emu, 5),
+            seven,
+            "{protocol:?}: not written while the set stands"
+        );
+        for _ in 0..pipesnake_servo_driver::driver::I_GAIN_REFRESH_CYCLES {
+            d.cycle(Command::Track(&t), now(), 0.01);
+        }
+        assert_eq!(read(&emu, 5), gain, "{protocol:?}: yaw 5 written again");
+        assert_eq!(read(&emu, 3), 0, "{protocol:?}: yaw 3 still 0");
         // The safe state keeps whatever the last targets set.
         let mut t = targets(0.0, 0.0);
         t.braced_yaw = 0b110;
