@@ -298,7 +298,7 @@ fn case1_with_the_on_curve_fit() {
         };
         let plan = plan.to_control().unwrap();
         let n = t.units as usize;
-        let arcs = fit_on_curve(&d.curve, d.curve_contact_offset_m, &plan, &robot).axle_s_m;
+        let arcs = fit_on_curve(&d.curve, d.contact(), &plan, &robot).axle_s_m;
         let body = place_on_curve_at(
             &t.yaw_rad[..n],
             &t.pitch_rad[..n - 1],

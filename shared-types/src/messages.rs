@@ -11,6 +11,7 @@ pub use crate::codes::{
 };
 use iceoryx2::prelude::ZeroCopySend;
 use pipesnake_control::curve::{Curve, Pose, Segment};
+use pipesnake_control::geometry::Contact;
 use pipesnake_control::joints;
 use pipesnake_control::route::{Fitting, TeeOutlet};
 use pipesnake_control::route::{Region, Regions};
@@ -361,7 +362,7 @@ impl Plan {
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize, JsonSchema,
 )]
 #[repr(C)]
-#[type_name("pipesnake/TargetCurve/v2")]
+#[type_name("pipesnake/TargetCurve/v3")]
 pub struct TargetCurve {
     /// Header.
     pub header: Header,
@@ -386,7 +387,16 @@ pub struct TargetCurve {
     /// The wheels' contact line lies this far from the curve along −e_y, m (0 when the curve is
     /// the contact line, wall mode).
     pub contact_offset_m: f64,
+    /// And this far from the pipe's centre axis, m (D_eff/2 − r: where an axle beside the line
+    /// meets the round wall, the on-curve fit's F7; new in v3, [`AXLE_RADIUS_NOT_LOGGED`] in a
+    /// log from before).
+    #[serde(default)]
+    pub axle_radius_m: f64,
 }
+
+/// What a `TargetCurve` read from a log written before `pipesnake/TargetCurve/v3` has for
+/// `axle_radius_m` (which it did not record; no pipe has an axle line on its axis).
+pub const AXLE_RADIUS_NOT_LOGGED: f64 = 0.0;
 
 impl TargetCurve {
     /// Encodes a curve and its regions.
@@ -395,12 +405,13 @@ impl TargetCurve {
         curve: &Curve,
         regions: &Regions,
         end_s_m: f64,
-        contact_offset_m: f64,
+        contact: Contact,
     ) -> Self {
         let mut m = TargetCurve {
             version,
             end_s_m,
-            contact_offset_m,
+            contact_offset_m: contact.offset_m,
+            axle_radius_m: contact.axle_radius_m,
             ..Default::default()
         };
         let o = curve.origin();
@@ -420,6 +431,14 @@ impl TargetCurve {
             m.regions[k] = [r.start_s_m, r.end_s_m];
         }
         m
+    }
+
+    /// Where the wheels meet the pipe, as logged (not checked: the kinematics checks it).
+    pub fn contact(&self) -> Contact {
+        Contact {
+            offset_m: self.contact_offset_m,
+            axle_radius_m: self.axle_radius_m,
+        }
     }
 
     /// Decodes the curve and its regions.
@@ -892,7 +911,7 @@ const _: () = assert!(core::mem::size_of::<Header>() == 32);
 const _: () = assert!(core::mem::size_of::<OperatorCommand>() == 64);
 const _: () = assert!(core::mem::size_of::<Plan>() == 432);
 const _: () = assert!(core::mem::size_of::<PositionReport>() == 80);
-const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1312);
+const _: () = assert!(core::mem::size_of::<TargetCurve>() == 1320);
 const _: () = assert!(core::mem::size_of::<JointTargets>() == 480);
 const _: () = assert!(core::mem::size_of::<ServoReading>() == 48);
 const _: () = assert!(core::mem::size_of::<ServoState>() == 2504);
@@ -953,8 +972,12 @@ mod tests {
             ],
         };
         let d = r.design(&RobotParams::default()).unwrap();
-        let msg = TargetCurve::from_control(3, &d.curve, &d.regions, d.end_s_m, 0.064);
-        assert_eq!(msg.contact_offset_m, 0.064);
+        let contact = Contact {
+            offset_m: 0.064,
+            axle_radius_m: 0.0645,
+        };
+        let msg = TargetCurve::from_control(3, &d.curve, &d.regions, d.end_s_m, contact);
+        assert_eq!(msg.contact(), contact);
         let (c, regs) = msg.to_control().unwrap();
         assert_eq!(c.segments(), d.curve.segments());
         assert_eq!(regs, d.regions);

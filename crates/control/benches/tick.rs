@@ -68,7 +68,7 @@ fn bench_tick(c: &mut Criterion) {
         b.iter(|| joint_targets(&d.curve, black_box(&plan), &robot))
     });
     c.bench_function("on_curve_targets m=5", |b| {
-        b.iter(|| on_curve_targets(&d.curve, 0.0, black_box(&plan), &robot))
+        b.iter(|| on_curve_targets(&d.curve, d.contact(), black_box(&plan), &robot))
     });
 
     // Percentiles of single calls over a whole traverse's worth of states, for each fit: the
@@ -96,8 +96,8 @@ fn bench_tick(c: &mut Criterion) {
             let next = step(&state, &op, &d.regions, p);
             let jt = match fit {
                 0 => joint_targets(&d.curve, &next, &robot),
-                1 => on_curve_targets_reusing(&d.curve, 0.0, &next, &robot, &mut last),
-                _ => on_curve_targets(&d.curve, 0.0, &next, &robot),
+                1 => on_curve_targets_reusing(&d.curve, d.contact(), &next, &robot, &mut last),
+                _ => on_curve_targets(&d.curve, d.contact(), &next, &robot),
             };
             let dt = t0.elapsed();
             black_box(jt);

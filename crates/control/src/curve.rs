@@ -117,6 +117,8 @@ pub struct CurvePoint {
     pub e_y: Vector3<f64>,
     /// κ_p of the piece at s (0 outside the curve), rad/m.
     pub kappa_p_per_m: f64,
+    /// κ_y of the piece at s (0 outside the curve), rad/m.
+    pub kappa_y_per_m: f64,
 }
 
 /// A target curve: an origin pose and up to [`MAX_SEGMENTS`] constant-curvature pieces.
@@ -302,6 +304,7 @@ impl Curve {
                 e_r,
                 e_y: r.column(2).into_owned(),
                 kappa_p_per_m: 0.0,
+                kappa_y_per_m: 0.0,
             };
         }
         let seg = &self.segments[k];
@@ -322,6 +325,7 @@ impl Curve {
             e_r: r * local_r,
             e_y: r * local_y,
             kappa_p_per_m: seg.kappa_p_per_m,
+            kappa_y_per_m: seg.kappa_y_per_m,
         }
     }
 

@@ -42,12 +42,23 @@
 //!   pitch-plane route) both yaw joints stay 0, as eq. 6 has them, and the end joint gets
 //!   ψ_c + Ψ_j, eq. 4's +Ψ on the chord's elevation. As Ψ → 0, F6 is "the middle axle on the
 //!   line": the fit is continuous across the switch between the two models.
+//! * **Off the pitch plane, a normal module's middle axle beside the line** (F7,
+//!   [`normal_module`]). In a bend about the yaw axes a step's one joint for its axle's two
+//!   conditions leaves the chain's heading unsteered: with every axle on the line the heading
+//!   error the chain brings in is turned over at every axle and kept (e_k+1 = −e_k, the
+//!   README's case 4: wheels turned up to 0.3 rad off the tangent, sliding sideways at 2.5× the
+//!   body's speed). The wall is round, so an axle moved x along e_p (and lifted Δ toward the
+//!   pipe's axis, so that its wheel's rim edge still touches: (R_e − Δ)² = R_e² − x² − 2b|x|,
+//!   R_e = D_eff/2, b the rim offset) still presses it; the module's ends stay on the line and
+//!   its middle axle takes the x for which the link leaving the front axle runs along the
+//!   tangent. On a pitch-plane route the heading error is 0 and F7 is not evaluated.
 //! * The head unit is walked like a normal step with the head tip as its "axle".
 //!
 //! Everything is explicit and bounded: no allocation, at most [`MAX_ITERATIONS`] evaluations per step,
 //! the same inputs give bit-identical outputs.
 
 use crate::curve::{Curve, Matrix3, Rotation, Vector3};
+use crate::geometry::Contact;
 use crate::robot::RobotParams;
 use crate::scheduler::{Mode, Plan};
 use crate::MAX_UNITS;
@@ -94,6 +105,12 @@ pub struct FittedBody {
     /// plane (one Newton step from the mean of its ends' arcs, as F6 takes it), and the mean of
     /// its ends' arcs on a pitch-plane route (there the fit keeps its bits as before).
     pub axle_s_m: [f64; MAX_UNITS],
+    /// Where each wheel axle sits beside its foot on the line, along the curve's e_p there, m
+    /// (F7: 0 except in the normal-mode steps of a route off the pitch plane).
+    pub axle_lateral_m: [f64; MAX_UNITS],
+    /// How far each axle is lifted off the wall's line toward the pipe's axis there, m (F7: the
+    /// round wall beside the line; 0 with the lateral offset).
+    pub axle_lift_m: [f64; MAX_UNITS],
     /// Frame of the link that carries each wheel (link 2a+1, the one ahead of axle a), world.
     pub wheel_link: [Rotation; MAX_UNITS],
     /// Arc of the head tip's foot on the contact line, m.
@@ -107,6 +124,8 @@ impl FittedBody {
         yaw_rad: [0.0; MAX_UNITS],
         pitch_rad: [0.0; MAX_UNITS],
         axle_s_m: [0.0; MAX_UNITS],
+        axle_lateral_m: [0.0; MAX_UNITS],
+        axle_lift_m: [0.0; MAX_UNITS],
         wheel_link: [Rotation::from_matrix_unchecked(Matrix3::new(
             1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0,
         )); MAX_UNITS],
@@ -123,11 +142,34 @@ impl FittedBody {
     }
 }
 
-/// The contact line P(s) = c(s) − d·e_y(s) and its derivative dP/ds = (1 − d·κ_p)·e_r.
+/// The contact line P(s) = c(s) − d·e_y(s) and its derivative dP/ds = (1 − d·κ_p)·e_r; moved
+/// sideways along the wall by x (F7), P(s) + x·e_p(s) and (1 − d·κ_p − x·κ_y)·e_r
+/// (de_p/ds = −κ_y e_r).
 #[derive(Clone, Copy)]
 struct ContactLine<'a> {
     curve: &'a Curve,
     offset_m: f64,
+    lateral_m: f64,
+    lift_m: f64,
+    /// The wall as an axle beside the line meets it: the line's distance from the pipe's axis
+    /// plus the wheel radius, R_e = D_eff/2, and the wheel's rim offset b, m.
+    wall_m: f64,
+    rim_offset_m: f64,
+}
+
+impl ContactLine<'_> {
+    /// The line moved x beside itself along e_p and lifted off the wall (toward the pipe's axis,
+    /// +e_y) so that the wheel's rim edge, at |x| + b from the line's plane, touches the round
+    /// wall again: (R_e − Δ)² = R_e² − x² − 2b|x| (at x = 0 the rim edge is where D_eff puts it).
+    fn beside(self, lateral_m: f64) -> Self {
+        let (re, b) = (self.wall_m, self.rim_offset_m);
+        let depth2 = (re * re - lateral_m * lateral_m - 2.0 * b * lateral_m.abs()).max(0.0);
+        ContactLine {
+            lateral_m,
+            lift_m: re - depth2.sqrt(),
+            ..self
+        }
+    }
 }
 
 /// A point of the contact line: P(s), dP/ds, and the curve's e_r and e_y there.
@@ -143,9 +185,16 @@ impl ContactLine<'_> {
     /// P(s) and dP/ds without the whole frame (the solver's evaluation).
     fn at(&self, s: f64) -> LinePoint {
         let c = self.curve.point_at(s);
+        let mut p = c.position_m - c.e_y * self.offset_m;
+        let mut dp = c.e_r * (1.0 - self.offset_m * c.kappa_p_per_m);
+        // (On the line itself the sideways terms are skipped: the bits as without them.)
+        if self.lateral_m != 0.0 {
+            p += c.e_y.cross(&c.e_r) * self.lateral_m + c.e_y * self.lift_m;
+            dp -= c.e_r * (self.lateral_m * c.kappa_y_per_m - self.lift_m * c.kappa_p_per_m);
+        }
         LinePoint {
-            p: c.position_m - c.e_y * self.offset_m,
-            dp: c.e_r * (1.0 - self.offset_m * c.kappa_p_per_m),
+            p,
+            dp,
             e_r: c.e_r,
             e_y: c.e_y,
         }
@@ -334,6 +383,121 @@ impl Step {
         self.phi.rad = angle(self.phi.sin, self.phi.cos);
         self
     }
+}
+
+/// Secant steps at most for a normal module's middle axle beside the line (F7; three or four
+/// bring the heading error under 1e-9 rad).
+pub const MAX_LATERAL_ITERATIONS: usize = 6;
+
+/// The farthest a middle axle moves beside the line (F7), m: a third of a link (the wheel
+/// then still presses the wall within (l/3)²/2R of its depth).
+fn max_lateral_m(l: f64) -> f64 {
+    l / 3.0
+}
+
+/// The heading error at a foot: the angle about e_y from the line's tangent e_r(s) to the
+/// direction `h` of the link that leaves the axle there (positive toward e_p = e_y × e_r).
+fn heading_error(line: ContactLine, h: &Vector3<f64>, s: f64) -> f64 {
+    let foot = line.at(s);
+    h.dot(&foot.e_y.cross(&foot.e_r)).atan2(h.dot(&foot.e_r))
+}
+
+/// Axle and link frame after a step from axle `a` with the link behind it `g` (the two links
+/// of the step, turned by its ψ and φ), and the frame of the link ahead of `a`.
+fn advance(
+    a: &Vector3<f64>,
+    g: &Rotation,
+    step: &Step,
+    l: f64,
+) -> (Vector3<f64>, Rotation, Rotation) {
+    let ahead = turn_pitch(g, step.psi.cos, step.psi.sin);
+    let next = turn_yaw(&ahead, step.phi.cos, step.phi.sin);
+    (
+        a + (ahead * Vector3::x() + next * Vector3::x()) * l,
+        next,
+        ahead,
+    )
+}
+
+/// The two steps of a module that follows the curve (F1–F3), and off the pitch plane its
+/// middle axle moved sideways along the wall so that the module hands the chain on along the
+/// tangent (F7). Returns the steps and the middle axle's offset x along e_p.
+///
+/// In a bend about the yaw axes a step has one joint for its axle's two conditions on the
+/// line, so the heading error the chain brings in is turned over at every axle and kept (the
+/// README's case 4: `in_a_yaw_bend_the_on_curve_fit_turns_its_heading_error_over_at_every_axle`
+/// on the paper-plane walk). The wall is round: an axle beside its foot, along e_p, still
+/// presses it (its wheel lifts by at most x²/2R, R the bore's radius). So the module's front
+/// axle stays on the line (the next module, braced or not, starts there) and its middle axle is
+/// put x beside it, x the root of e_front(x) = 0, the heading error of the link leaving the
+/// front axle ([`heading_error`]). Linearised (e the error entering at the rear axle, each step
+/// x′ = x + l·e + l·u, e′ = u for the heading u it gives the next pair) e_front = e − 2x/l, so
+/// Newton's method starts at x = l·e_front(0)/2 and takes [`MAX_LATERAL_ITERATIONS`] steps at
+/// most, each two reach solves started at the last ones' roots; |x| ≤ l/3. On a pitch-plane
+/// route the heading error is 0 and nothing of this is evaluated.
+fn normal_module(
+    line: ContactLine,
+    a: &Vector3<f64>,
+    g: &Rotation,
+    from_s: f64,
+    l: f64,
+    planar: bool,
+) -> ([Step; 2], f64) {
+    let w = Vector3::x() * l;
+    let pair = |line_mid: ContactLine, guess: Option<(f64, f64)>| {
+        let first = reach_step(
+            line_mid,
+            a,
+            g,
+            from_s,
+            l,
+            &w,
+            2.0 * l,
+            guess.map(|g| g.0),
+            true,
+        );
+        let (a1, g1, _) = advance(a, g, &first, l);
+        let second = reach_step(
+            line,
+            &a1,
+            &g1,
+            first.s,
+            l,
+            &w,
+            2.0 * l,
+            guess.map(|g| g.1),
+            true,
+        );
+        let (_, g2, _) = advance(&a1, &g1, &second, l);
+        let e = heading_error(line, &(g2 * Vector3::x()), second.s);
+        ([first, second], e)
+    };
+    let (mut steps, mut e) = pair(line, None);
+    if planar || e.abs() < 1e-12 {
+        return (steps, 0.0);
+    }
+    // The secant method from (0, e_front(0)), its first step the linearised one (slope −2/l);
+    // the best point kept.
+    let limit = max_lateral_m(l);
+    let (mut x_prev, mut e_prev) = (0.0, e);
+    let mut x = (0.5 * l * e).clamp(-limit, limit);
+    let mut lateral = 0.0;
+    for _ in 0..MAX_LATERAL_ITERATIONS {
+        let (next, e_next) = pair(line.beside(x), Some((steps[0].s, steps[1].s)));
+        if e_next.abs() < e.abs() {
+            (steps, e, lateral) = (next, e_next, x);
+        }
+        if e.abs() < 1e-9 || e_next == e_prev {
+            break;
+        }
+        let secant = x - e_next * (x - x_prev) / (e_next - e_prev);
+        (x_prev, e_prev) = (x, e_next);
+        x = secant.clamp(-limit, limit);
+        if x == x_prev {
+            break; // at the clamp
+        }
+    }
+    (steps, lateral)
 }
 
 /// The solve's guess for a reach of `chord` = c from `from_s` (the arc ahead, m), on pieces of
@@ -622,23 +786,23 @@ const FRONT_YAW_GRID: usize = 17;
 /// Regula falsi steps per bracket at most (to 1e-12 in 5–8).
 const FRONT_YAW_REFINE: usize = 12;
 
-/// The on-curve fit of `plan` on `curve`, whose contact line is `contact_offset_m` along −e_y
-/// (see the module docs).
+/// The on-curve fit of `plan` on `curve`, the wheels meeting the pipe as `contact` says (see the
+/// module docs).
 pub fn fit_on_curve(
     curve: &Curve,
-    contact_offset_m: f64,
+    contact: Contact,
     plan: &Plan,
     robot: &RobotParams,
 ) -> FittedBody {
     let mut out = FittedBody::EMPTY;
-    fit_on_curve_into(curve, contact_offset_m, plan, robot, &mut out);
+    fit_on_curve_into(curve, contact, plan, robot, &mut out);
     out
 }
 
 /// [`fit_on_curve`] into `out` (all of it is written: what it held before makes no difference).
 pub fn fit_on_curve_into(
     curve: &Curve,
-    contact_offset_m: f64,
+    contact: Contact,
     plan: &Plan,
     robot: &RobotParams,
     out: &mut FittedBody,
@@ -648,7 +812,11 @@ pub fn fit_on_curve_into(
     let n = 2 * m + 1;
     let line = ContactLine {
         curve,
-        offset_m: contact_offset_m,
+        offset_m: contact.offset_m,
+        lateral_m: 0.0,
+        lift_m: 0.0,
+        wall_m: contact.axle_radius_m + robot.wheel_radius_m,
+        rim_offset_m: robot.wheel_rim_offset_m,
     };
     // The walk writes every entry below n; those beyond keep EMPTY's values (not a whole
     // EMPTY written first: a copy of 1.6 kB a fit).
@@ -656,6 +824,8 @@ pub fn fit_on_curve_into(
     out.yaw_rad[n..].fill(0.0);
     out.pitch_rad[n - 1..].fill(0.0);
     out.axle_s_m[n..].fill(0.0);
+    out.axle_lateral_m.fill(0.0);
+    out.axle_lift_m.fill(0.0);
     out.wheel_link[n..].fill(FittedBody::EMPTY.wheel_link[0]);
     // On a curve in one plane the walk stays in it (every turn is about the one e_p): the middle
     // axles of folded modules are across the diameter with φ_f = 0, F6 needs no evaluating.
@@ -669,8 +839,10 @@ pub fn fit_on_curve_into(
         let rear = 2 * j + 2;
         let has_joint = rear < n - 1; // the tail end axle has no pitch joint
         if plan.mode[j] == Mode::Normal {
-            for u in [rear, rear - 1] {
-                let step = reach_step(line, &a, &g, s, l, &(Vector3::x() * l), 2.0 * l, None, true);
+            let (steps, lateral) = normal_module(line, &a, &g, s, l, planar);
+            out.axle_lateral_m[rear - 1] = lateral;
+            out.axle_lift_m[rear - 1] = line.beside(lateral).lift_m;
+            for (u, step) in [rear, rear - 1].into_iter().zip(steps) {
                 if u < n - 1 {
                     out.pitch_rad[u] = step.psi.rad;
                 }
@@ -725,15 +897,16 @@ pub fn fit_on_curve_into(
     out.head_s_m = step.s;
 }
 
-/// What the scheduler needs to know of the fit: the curve it walks and the contact offset.
+/// What the scheduler needs to know of the fit: the curve it walks and where the wheels meet the
+/// pipe.
 #[derive(Debug, Clone, Copy)]
 pub struct FitOn<'a> {
     /// The fit.
     pub fit: Fit,
     /// The target curve.
     pub curve: &'a Curve,
-    /// The contact line's offset from it along −e_y, m.
-    pub contact_offset_m: f64,
+    /// Where the wheels meet the pipe.
+    pub contact: Contact,
 }
 
 /// One scheduler tick ([`crate::scheduler::step_with`]) for a stack that computes by `on.fit`:
@@ -749,7 +922,7 @@ pub fn scheduler_step(
     let ends = match on.fit {
         Fit::Paper => None,
         Fit::OnCurve => {
-            Some(fit_on_curve(on.curve, on.contact_offset_m, plan, robot).module_ends(plan.modules))
+            Some(fit_on_curve(on.curve, on.contact, plan, robot).module_ends(plan.modules))
         }
     };
     crate::scheduler::step_with(plan, op, regions, params, ends.as_ref())

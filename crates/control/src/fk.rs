@@ -123,8 +123,8 @@ pub fn fit_pose(body_points: &[Vector3<f64>], targets: &[Vector3<f64>]) -> Pose 
 /// curve frame), paired with their targets.
 ///
 /// The body is held by its braced modules, so those are what place it: both end axles of every
-/// module in anti-slip mode (they sit on the contact line), plus a point l along the pitch axis
-/// at each, which pins the roll about the body's line. The head unit is a cantilever and is not
+/// module in anti-slip mode (they sit on the contact line), plus a point [`ROLL_LEVER`]·l along
+/// the pitch axis at each, which pins the roll about the body's line. The head unit is a cantilever and is not
 /// used. With no module braced, every module end is used instead. `only` restricts the set to
 /// one module (placement as seen from that module's bracing).
 pub fn simplified_targets(
@@ -173,8 +173,8 @@ pub fn simplified_targets_at(
             let (q, e_p) = at(axle_s_m[a]);
             body_pts.push(body.axle_m[a]);
             targets.push(q);
-            body_pts.push(body.axle_m[a] + body.axle_direction(a) * l);
-            targets.push(q + e_p * l);
+            body_pts.push(body.axle_m[a] + body.axle_direction(a) * (ROLL_LEVER * l));
+            targets.push(q + e_p * (ROLL_LEVER * l));
         }
     }
     (body_pts, targets)
@@ -226,6 +226,15 @@ pub fn place_on_curve_at(
     }
     placed
 }
+
+/// How far along each braced axle its direction's point lies, in links. The points pin the roll
+/// about the body's line (the one motion the axles' positions leave free when they are in a
+/// line); short, so that a braced wheel turned about the wall's normal (its end yaw joint's
+/// share of a heading the chain brings in: the on-curve fit off the pitch plane) does not turn
+/// the whole body against its axles' positions. Until 2026-12-24 a whole link (1.0), which with
+/// the braced wheels turned 0.27 rad in case 4 swung the tail 4 mm off the wall where the
+/// fitted chain had it on the line.
+pub const ROLL_LEVER: f64 = 0.05;
 
 /// Refinements of [`place_on_curve`] after the placement at the plan's arcs.
 pub const PLACEMENT_PASSES: usize = 3;

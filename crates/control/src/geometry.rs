@@ -18,6 +18,20 @@
 use crate::error::{non_negative, positive, Error};
 use crate::robot::RobotParams;
 
+/// Where the wheels meet the pipe, relative to the target curve (what the on-curve fit walks):
+/// the wheels' contact line — their axles' line at bare contact with the wall on the −e_y side —
+/// lies `offset_m` from the curve along −e_y (0 in wall mode, where the curve is that line;
+/// D_eff/2 − r in centre mode) and `axle_radius_m` from the pipe's centre axis whichever line the
+/// curve is (D_eff/2 − r, [`AntiSlip::contact_offset_m`]). The second is what an axle moved
+/// beside the line, round the wall, needs (the fit's F7).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    /// The contact line's offset from the curve along −e_y, m.
+    pub offset_m: f64,
+    /// The contact line's distance from the pipe's centre axis, m.
+    pub axle_radius_m: f64,
+}
+
 /// The anti-slip shape for one pipe.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AntiSlip {

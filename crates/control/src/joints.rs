@@ -42,6 +42,7 @@
 
 use crate::curve::{Curve, Pose, Segment, Vector3};
 use crate::fit::{fit_on_curve, fit_on_curve_into, Fit, FittedBody};
+use crate::geometry::Contact;
 use crate::robot::RobotParams;
 use crate::scheduler::{Mode, Plan};
 use crate::{MAX_MODULES, MAX_SEGMENTS, MAX_UNITS};
@@ -226,19 +227,18 @@ pub(crate) fn clamp_to_limits(out: &mut JointTargets, robot: &RobotParams) {
     }
 }
 
-/// The joint targets of `plan` by the chosen `fit`; `contact_offset_m` places the wheels'
-/// contact line from `curve` (0 when `curve` is the contact line, wall mode; the paper's fit does
-/// not use it).
+/// The joint targets of `plan` by the chosen `fit`; `contact` places the wheels' contact line
+/// from `curve` and the pipe's axis (the paper's fit does not use it).
 pub fn targets(
     fit: Fit,
     curve: &Curve,
-    contact_offset_m: f64,
+    contact: Contact,
     plan: &Plan,
     robot: &RobotParams,
 ) -> JointTargets {
     match fit {
         Fit::Paper => joint_targets(curve, plan, robot),
-        Fit::OnCurve => on_curve_targets(curve, contact_offset_m, plan, robot),
+        Fit::OnCurve => on_curve_targets(curve, contact, plan, robot),
     }
 }
 
@@ -247,14 +247,14 @@ pub fn targets(
 pub fn targets_reusing(
     fit: Fit,
     curve: &Curve,
-    contact_offset_m: f64,
+    contact: Contact,
     plan: &Plan,
     robot: &RobotParams,
     last: &mut LastFit,
 ) -> JointTargets {
     match fit {
         Fit::Paper => joint_targets(curve, plan, robot),
-        Fit::OnCurve => on_curve_targets_reusing(curve, contact_offset_m, plan, robot, last),
+        Fit::OnCurve => on_curve_targets_reusing(curve, contact, plan, robot, last),
     }
 }
 
@@ -265,18 +265,13 @@ pub fn targets_reusing(
 /// of the link that carries the wheel.
 pub fn on_curve_targets(
     curve: &Curve,
-    contact_offset_m: f64,
+    contact: Contact,
     plan: &Plan,
     robot: &RobotParams,
 ) -> JointTargets {
-    let now = fit_on_curve(curve, contact_offset_m, plan, robot);
-    let before = fit_on_curve(
-        curve,
-        contact_offset_m,
-        &plan.before(robot.link_length_m),
-        robot,
-    );
-    rolling_targets(curve, contact_offset_m, plan, robot, &now, &before)
+    let now = fit_on_curve(curve, contact, plan, robot);
+    let before = fit_on_curve(curve, contact, &plan.before(robot.link_length_m), robot);
+    rolling_targets(curve, contact, plan, robot, &now, &before)
 }
 
 /// [`on_curve_targets`], taking the last tick's body from `last` when `last` fitted exactly that
@@ -286,13 +281,13 @@ pub fn on_curve_targets(
 /// what [`LastFit`] compares, bit for bit).
 pub fn on_curve_targets_reusing(
     curve: &Curve,
-    contact_offset_m: f64,
+    contact: Contact,
     plan: &Plan,
     robot: &RobotParams,
     last: &mut LastFit,
 ) -> JointTargets {
     let prev = plan.before(robot.link_length_m);
-    let (same_curve, same_body) = last.compare(curve, contact_offset_m, &prev, robot);
+    let (same_curve, same_body) = last.compare(curve, contact, &prev, robot);
     // The two bodies: the last one (taken, or fitted here for `prev`) and this tick's, written
     // into the other slot.
     let k = last.newest;
@@ -301,12 +296,12 @@ pub fn on_curve_targets_reusing(
     if same_curve && same_body {
         last.reused += 1;
     } else {
-        fit_on_curve_into(curve, contact_offset_m, &prev, robot, before);
+        fit_on_curve_into(curve, contact, &prev, robot, before);
     }
-    fit_on_curve_into(curve, contact_offset_m, plan, robot, now);
-    let out = rolling_targets(curve, contact_offset_m, plan, robot, now, before);
+    fit_on_curve_into(curve, contact, plan, robot, now);
+    let out = rolling_targets(curve, contact, plan, robot, now, before);
     last.newest = 1 - k;
-    last.keep(curve, contact_offset_m, plan, robot, same_curve);
+    last.keep(curve, contact, plan, robot, same_curve);
     out
 }
 
@@ -339,8 +334,10 @@ struct FitInput {
     origin: Pose,
     count: usize,
     segments: [Segment; MAX_SEGMENTS],
-    offset_m: f64,
+    contact: Contact,
     link_length_m: f64,
+    wheel_radius_m: f64,
+    wheel_rim_offset_m: f64,
     modules: usize,
     head_s_m: f64,
     length_m: [f64; MAX_MODULES],
@@ -363,7 +360,7 @@ impl LastFit {
     fn compare(
         &self,
         curve: &Curve,
-        offset_m: f64,
+        contact: Contact,
         plan: &Plan,
         robot: &RobotParams,
     ) -> (bool, bool) {
@@ -372,8 +369,11 @@ impl LastFit {
         };
         let origin = curve.origin();
         let segs = curve.segments();
-        let same_curve = same(i.offset_m, offset_m)
+        let same_curve = same(i.contact.offset_m, contact.offset_m)
+            && same(i.contact.axle_radius_m, contact.axle_radius_m)
             && same(i.link_length_m, robot.link_length_m)
+            && same(i.wheel_radius_m, robot.wheel_radius_m)
+            && same(i.wheel_rim_offset_m, robot.wheel_rim_offset_m)
             && i.count == segs.len()
             && i.segments[..i.count].iter().zip(segs).all(|(a, b)| {
                 same(a.length_m, b.length_m)
@@ -407,7 +407,7 @@ impl LastFit {
     fn keep(
         &mut self,
         curve: &Curve,
-        offset_m: f64,
+        contact: Contact,
         plan: &Plan,
         robot: &RobotParams,
         same_curve: bool,
@@ -422,8 +422,10 @@ impl LastFit {
                     origin: curve.origin(),
                     count: segs.len(),
                     segments,
-                    offset_m,
+                    contact,
                     link_length_m: robot.link_length_m,
+                    wheel_radius_m: robot.wheel_radius_m,
+                    wheel_rim_offset_m: robot.wheel_rim_offset_m,
                     modules: 0,
                     head_s_m: 0.0,
                     length_m: [0.0; MAX_MODULES],
@@ -442,7 +444,7 @@ impl LastFit {
 /// `now`'s (see [`on_curve_targets`]).
 fn rolling_targets(
     curve: &Curve,
-    contact_offset_m: f64,
+    contact: Contact,
     plan: &Plan,
     robot: &RobotParams,
     now: &FittedBody,
@@ -464,10 +466,33 @@ fn rolling_targets(
         let folded_middle = a % 2 == 1 && plan.mode[j] != Mode::Normal;
         let (s0, s1) = (before.axle_s_m[a], now.axle_s_m[a]);
         // (With no offset the term is 0: the look-ups are skipped, the bits the same.)
-        let along_line = if contact_offset_m == 0.0 {
+        let offset = contact.offset_m;
+        let along_line = if offset == 0.0 {
             s1 - s0
         } else {
-            (s1 - s0) - contact_offset_m * curve.integral(s0, s1).0
+            (s1 - s0) - offset * curve.integral(s0, s1).0
+        };
+        // An axle beside its foot (F7) at either tick moves along neither line alone, and its
+        // wheel, turned off the tangent by the heading the fit takes out over the module, rolls
+        // what of that motion lies in its plane: the axle's displacement, from where the fit put
+        // it at each tick (P(s) + x·e_p + Δ·e_y), along the line's tangent made perpendicular to
+        // the axle. (The rest, along the axle, is a slide no wheel speed makes up.)
+        let beside = before.axle_lateral_m[a] != 0.0 || now.axle_lateral_m[a] != 0.0;
+        let along_line = if beside {
+            let at = |body: &FittedBody, s: f64| {
+                let c = curve.point_at(s);
+                let lift = body.axle_lift_m[a] - contact.offset_m;
+                (
+                    c.position_m + c.e_y.cross(&c.e_r) * body.axle_lateral_m[a] + c.e_y * lift,
+                    c.e_r,
+                )
+            };
+            let ((q0, _), (q1, tangent)) = (at(before, s0), at(now, s1));
+            let axle = now.wheel_link[a] * Vector3::y();
+            let rolls = (tangent - axle * axle.dot(&tangent)).normalize();
+            (q1 - q0).dot(&rolls)
+        } else {
+            along_line
         };
         let v = along_line / dt;
         // The link's turn about the axle: the signed angle between its directions at the two

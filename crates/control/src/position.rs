@@ -59,6 +59,7 @@
 
 use crate::curve::Curve;
 use crate::fit::Fit;
+use crate::geometry::Contact;
 use crate::joints::targets;
 use crate::robot::RobotParams;
 use crate::scheduler::{Mode, Plan};
@@ -224,7 +225,7 @@ pub fn signature_joints(plan: &Plan, units: usize) -> (u32, u32) {
 fn cost(
     fit: Fit,
     curve: &Curve,
-    offset_m: f64,
+    contact: Contact,
     plan: &Plan,
     robot: &RobotParams,
     yaw_rad: &[f64],
@@ -232,7 +233,7 @@ fn cost(
     mask: (u32, u32),
     lag_m: f64,
 ) -> f64 {
-    let q = model(fit, curve, offset_m, plan, robot, lag_m);
+    let q = model(fit, curve, contact, plan, robot, lag_m);
     let n = robot.units();
     let mut sum = 0.0;
     for u in 0..n {
@@ -250,14 +251,14 @@ fn cost(
 fn model(
     fit: Fit,
     curve: &Curve,
-    offset_m: f64,
+    contact: Contact,
     plan: &Plan,
     robot: &RobotParams,
     lag_m: f64,
 ) -> ([f64; MAX_UNITS], [f64; MAX_UNITS]) {
     let mut at = *plan;
     at.head_s_m = plan.head_s_m - lag_m;
-    let t = targets(fit, curve, offset_m, &at, robot);
+    let t = targets(fit, curve, contact, &at, robot);
     (t.yaw_rad, t.pitch_rad)
 }
 
@@ -269,7 +270,7 @@ fn model(
 pub fn posture_lag(
     fit: Fit,
     curve: &Curve,
-    contact_offset_m: f64,
+    contact: Contact,
     plan: &Plan,
     robot: &RobotParams,
     yaw_rad: &[f64],
@@ -281,15 +282,7 @@ pub fn posture_lag(
     let used = (mask.0.count_ones() + mask.1.count_ones()) as usize;
     let j = |lag_m: f64| {
         cost(
-            fit,
-            curve,
-            contact_offset_m,
-            plan,
-            robot,
-            yaw_rad,
-            pitch_rad,
-            mask,
-            lag_m,
+            fit, curve, contact, plan, robot, yaw_rad, pitch_rad, mask, lag_m,
         )
     };
     let step = 2.0 * LAG_RANGE_M / (GRID_POINTS - 1) as f64;
@@ -344,8 +337,8 @@ pub fn posture_lag(
     // Sensitivity Σ (∂q/∂Δ)² by a central difference of 1 mm.
     let h = 1e-3;
     let (up, down) = (
-        model(fit, curve, contact_offset_m, plan, robot, lag_m + h),
-        model(fit, curve, contact_offset_m, plan, robot, lag_m - h),
+        model(fit, curve, contact, plan, robot, lag_m + h),
+        model(fit, curve, contact, plan, robot, lag_m - h),
     );
     let mut s = 0.0;
     for u in 0..n {
@@ -456,14 +449,14 @@ impl Estimator {
         &mut self,
         fit: Fit,
         curve: &Curve,
-        contact_offset_m: f64,
+        contact: Contact,
         robot: &RobotParams,
         m: &Measured<'_>,
     ) -> Estimate {
         let fix = posture_lag(
             fit,
             curve,
-            contact_offset_m,
+            contact,
             m.plan,
             robot,
             m.yaw_rad,

@@ -358,6 +358,16 @@ pub struct DesignedRoute {
     pub bore: Bore,
 }
 
+impl DesignedRoute {
+    /// Where the wheels meet the pipe relative to `curve` (the on-curve fit's input).
+    pub fn contact(&self) -> crate::geometry::Contact {
+        crate::geometry::Contact {
+            offset_m: self.curve_contact_offset_m,
+            axle_radius_m: self.anti_slip.contact_offset_m,
+        }
+    }
+}
+
 impl Route {
     /// The paper's case 1: a 2 m horizontal VU 200 pipe (D = 203 mm), a VUDL200 90° elbow up
     /// (centreline radius not published: 150 mm), a 2 m vertical pipe; robot not rolled, curve

@@ -61,9 +61,13 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
     for _ in 0..12_000 {
         plan = step(&plan, &op, &d.regions, &p);
         let jt = joint_targets(&d.curve, &plan, &robot);
-        let on = pipesnake_control::joints::on_curve_targets(&d.curve, 0.0, &plan, &robot);
+        let on = pipesnake_control::joints::on_curve_targets(&d.curve, d.contact(), &plan, &robot);
         let kept = pipesnake_control::joints::on_curve_targets_reusing(
-            &d.curve, 0.0, &plan, &robot, &mut last,
+            &d.curve,
+            d.contact(),
+            &plan,
+            &robot,
+            &mut last,
         );
         checksum += jt.pitch_rad[3] + jt.wheel_rad_s[4] + on.pitch_rad[3] + on.wheel_rad_s[4];
         checksum += kept.wheel_rad_s[4];
@@ -91,4 +95,58 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
         "the kinematics' path was the one measured"
     );
     assert_eq!(plan.mode[..5], [Mode::AntiSlip; 5]);
+}
+
+#[test]
+fn a_rolled_route_allocates_nothing_per_tick() {
+    // Case 4: a yaw bend for the body, where the on-curve fit runs F6's root scan and F7's
+    // secant steps (neither is evaluated on case 1's pitch-plane route).
+    use pipesnake_control::fit::{scheduler_step, Fit, FitOn};
+    use pipesnake_control::route::{CurveMode, Fitting};
+    let robot = RobotParams::default();
+    let route = Route {
+        roll_rad: -std::f64::consts::FRAC_PI_2,
+        curve_mode: CurveMode::Wall,
+        ..Route::paper_case1()
+    };
+    assert!(route
+        .fittings
+        .iter()
+        .any(|f| matches!(f, Fitting::Elbow { .. })));
+    let d = route.design(&robot).unwrap();
+    assert!(!d.curve.is_pitch_planar());
+    let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
+    let mut plan = Plan::initial(&p, &d.regions, d.regions.as_slice()[0].start_s_m - 0.05).unwrap();
+    let op = Operator {
+        head_speed_m_s: 0.05,
+        omega_add_rad_s: 0.0,
+    };
+    let on = FitOn {
+        fit: Fit::OnCurve,
+        curve: &d.curve,
+        contact: d.contact(),
+    };
+    let mut last = pipesnake_control::joints::LastFit::default();
+    let (mut checksum, mut beside) = (0.0, 0.0f64);
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTED.with(|c| c.set(true));
+    for _ in 0..9_000 {
+        plan = scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
+        let kept = pipesnake_control::joints::on_curve_targets_reusing(
+            &d.curve,
+            d.contact(),
+            &plan,
+            &robot,
+            &mut last,
+        );
+        checksum += kept.yaw_rad[3] + kept.wheel_rad_s[4];
+        if let Some(b) = last.body() {
+            beside = beside.max(b.axle_lateral_m.iter().fold(0.0, |m, x| m.max(x.abs())));
+        }
+    }
+    COUNTED.with(|c| c.set(false));
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert!(checksum.is_finite());
+    assert!(beside > 0.005, "F7 was evaluated: {beside} m");
+    assert_eq!(after - before, 0, "allocations on the per-tick path");
 }

@@ -38,7 +38,7 @@ fn plans(fit: Fit) -> Vec<Plan> {
     let on = FitOn {
         fit,
         curve: &d.curve,
-        contact_offset_m: d.curve_contact_offset_m,
+        contact: d.contact(),
     };
     let mut out = vec![];
     while plan.head_s_m < 3.3 {
@@ -53,7 +53,7 @@ fn readings(fit: Fit, plan: &Plan, lag_m: f64) -> ([f64; 17], [f64; 17]) {
     let (robot, d, _) = case1();
     let mut at = *plan;
     at.head_s_m -= lag_m;
-    let t = targets(fit, &d.curve, d.curve_contact_offset_m, &at, &robot);
+    let t = targets(fit, &d.curve, d.contact(), &at, &robot);
     (t.yaw_rad.map(quantise), t.pitch_rad.map(quantise))
 }
 
@@ -68,7 +68,7 @@ fn the_posture_finds_a_known_lag_in_the_bend_and_admits_none_on_the_straight() {
             let f = posture_lag(
                 fit,
                 &d.curve,
-                d.curve_contact_offset_m,
+                d.contact(),
                 plan,
                 &robot,
                 &yaw,
@@ -106,7 +106,7 @@ fn the_posture_finds_a_known_lag_in_the_bend_and_admits_none_on_the_straight() {
     let f = posture_lag(
         Fit::Paper,
         &d.curve,
-        d.curve_contact_offset_m,
+        d.contact(),
         &plan,
         &robot,
         &yaw,
@@ -125,7 +125,7 @@ fn the_posture_fit_is_bit_identical_for_identical_inputs() {
         posture_lag(
             Fit::OnCurve,
             &d.curve,
-            d.curve_contact_offset_m,
+            d.contact(),
             &plan,
             &robot,
             &yaw,
@@ -169,7 +169,7 @@ fn drive_with(
     let on = FitOn {
         fit,
         curve: &d.curve,
-        contact_offset_m: d.curve_contact_offset_m,
+        contact: d.contact(),
     };
     let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
     let mut body_head = plan.head_s_m;
@@ -210,7 +210,7 @@ fn drive_with(
         let e = est.update(
             fit,
             &d.curve,
-            d.curve_contact_offset_m,
+            d.contact(),
             &robot,
             &Measured {
                 plan: &plan,

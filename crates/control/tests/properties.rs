@@ -179,15 +179,15 @@ proptest! {
         let p = SchedulerParams::for_route(&robot, &d, 0.02, dt);
         let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
         let op = Operator { head_speed_m_s: 0.1, omega_add_rad_s: 0.0 };
-        let offset = d.curve_contact_offset_m;
+        let (contact, offset) = (d.contact(), d.curve_contact_offset_m);
         let step_limit = 78.0 * std::f64::consts::TAU / 60.0 * dt;
         let mut last: Option<pipesnake_control::joints::JointTargets> = None;
         let mut worst = f64::NEG_INFINITY;
         while !(plan.head_s_m >= d.end_s_m - 1e-12 && plan.mode[..5].iter().all(|m| *m == Mode::AntiSlip)) {
             prop_assert!(plan.tick < 60_000, "scheduler stuck");
-            let on = pipesnake_control::fit::FitOn { fit: pipesnake_control::fit::Fit::OnCurve, curve: &d.curve, contact_offset_m: offset };
+            let on = pipesnake_control::fit::FitOn { fit: pipesnake_control::fit::Fit::OnCurve, curve: &d.curve, contact };
             plan = pipesnake_control::fit::scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
-            let t = on_curve_targets(&d.curve, offset, &plan, &robot);
+            let t = on_curve_targets(&d.curve, contact, &plan, &robot);
             prop_assert!(t.yaw_rad.iter().chain(&t.pitch_rad).chain(&t.wheel_rad_s).all(|v| v.is_finite()));
             if let Some(prev) = &last {
                 for u in 0..11 {
@@ -201,7 +201,7 @@ proptest! {
             if plan.tick % 5 != 0 {
                 continue;
             }
-            let arcs = fit_on_curve(&d.curve, offset, &plan, &robot).axle_s_m;
+            let arcs = fit_on_curve(&d.curve, contact, &plan, &robot).axle_s_m;
             let body = place_on_curve_at(&t.yaw_rad[..11], &t.pitch_rad[..10], &plan, &arcs, &d.curve, offset, &robot);
             for a in 0..11 {
                 worst = worst.max(d.bore.wheel_penetration_m(&body.axle_m[a], &body.axle_direction(a),

@@ -5,6 +5,7 @@
 //! centre axis: every fit path, the contact offset, F6), across skipped plans and a changed curve;
 //! and `Plan::before` rebuilding the last tick's s_h, L_j and modes bit for bit.
 
+use pipesnake_control::geometry::Contact;
 use pipesnake_control::joints::{
     on_curve_targets, on_curve_targets_reusing, JointTargets, LastFit,
 };
@@ -93,7 +94,7 @@ fn the_tick_before_is_rebuilt_bit_for_bit() {
 
 fn check_reuse(roll_rad: f64, curve_mode: CurveMode) {
     let (robot, d) = designed(roll_rad, curve_mode);
-    let offset = d.curve_contact_offset_m;
+    let offset = d.contact();
     let plans = traverse(&robot, &d);
     let mut last = LastFit::default();
     let mut normal = false;
@@ -138,9 +139,24 @@ fn another_curve_or_offset_is_fitted_afresh() {
         .position(|p| p.mode[0] == Mode::Normal)
         .expect("module 1 follows the curve");
     let (was, now) = (&plans[k - 1], &plans[k]);
-    for (curve, offset) in [(&other.curve, 0.0), (&d.curve, 0.001)] {
+    let c = d.contact();
+    let (offset_moved, axis_moved) = (
+        Contact {
+            offset_m: c.offset_m + 0.001,
+            ..c
+        },
+        Contact {
+            axle_radius_m: c.axle_radius_m + 0.001,
+            ..c
+        },
+    );
+    for (curve, offset) in [
+        (&other.curve, c),
+        (&d.curve, offset_moved),
+        (&d.curve, axis_moved),
+    ] {
         let mut last = LastFit::default();
-        on_curve_targets_reusing(&d.curve, 0.0, was, &robot, &mut last);
+        on_curve_targets_reusing(&d.curve, c, was, &robot, &mut last);
         let got = on_curve_targets_reusing(curve, offset, now, &robot, &mut last);
         assert_eq!(last.reused, 0, "a body of another curve or offset taken");
         assert_eq!(

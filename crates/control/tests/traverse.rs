@@ -54,6 +54,15 @@ struct Traverse {
     worst_bend_wheel_error_rad_s: f64,
     /// Worst distance of a normal-mode module's wheel axle from the contact line, m.
     worst_off_line_m: f64,
+    /// Of that, the worst part beside the line along the wall (e_p of the line's frame), m: the
+    /// on-curve fit's F7 off the pitch plane.
+    worst_beside_m: f64,
+    /// Worst distance of a normal-mode module's wheel from the wall, into it or off it, m (its
+    /// rim against the bore; such a wheel is commanded to touch, not to press).
+    worst_off_wall_m: f64,
+    /// Worst speed of a checked wheel along its own axle, m/s: a slide sideways, which no wheel
+    /// speed makes up.
+    worst_side_slip_m_s: f64,
     /// Furthest a normal-mode module's wheel axle is off the contact line towards the pipe's
     /// axis (+e_y of the line's frame: off the wall), m.
     worst_inward_m: f64,
@@ -100,6 +109,9 @@ fn run(
         wheel_skipped: 0,
         worst_bend_wheel_error_rad_s: 0.0,
         worst_off_line_m: 0.0,
+        worst_beside_m: 0.0,
+        worst_off_wall_m: 0.0,
+        worst_side_slip_m_s: 0.0,
         worst_inward_m: 0.0,
         worst_head_short_m: 0.0,
         worst_joint_step_rad: 0.0,
@@ -120,7 +132,7 @@ fn run(
         let on = FitOn {
             fit,
             curve: &d.curve,
-            contact_offset_m: offset,
+            contact: d.contact(),
         };
         let next = scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
         for j in 0..robot.modules {
@@ -137,7 +149,7 @@ fn run(
             .filter(|&j| matches!(plan.mode[j], Mode::Extending | Mode::Contracting))
             .count();
         t.max_simultaneous_transitions = t.max_simultaneous_transitions.max(busy);
-        let jt = targets_reusing(fit, &d.curve, offset, &plan, &robot, &mut last);
+        let jt = targets_reusing(fit, &d.curve, d.contact(), &plan, &robot, &mut last);
         assert!(
             !jt.any_clamped(),
             "tick {}: clamped {jt:?} modes {:?} lengths {:?} head {} regions {:?}",
@@ -157,6 +169,24 @@ fn run(
             plan.tick
         );
         let n = robot.units();
+        if std::env::var("TRAVERSE_TICKS")
+            .is_ok_and(|v| v.split(',').any(|x| x.parse() == Ok(plan.tick)))
+        {
+            let b = last.body().unwrap();
+            eprintln!(
+                "tick {} modes {:?} lateral {:?} yaw {:?}",
+                plan.tick,
+                &plan.mode[..5],
+                b.axle_lateral_m[..n]
+                    .iter()
+                    .map(|v| (v * 1e4).round() / 10.0)
+                    .collect::<Vec<_>>(),
+                jt.yaw_rad[..n]
+                    .iter()
+                    .map(|v| (v * 1e3).round() / 1e3)
+                    .collect::<Vec<_>>()
+            );
+        }
         let fitted_arcs = match fit {
             Fit::Paper => plan.arcs(robot.link_length_m).axle_s_m,
             Fit::OnCurve => last.body().expect("fitted above").axle_s_m,
@@ -282,12 +312,29 @@ fn run(
                 let now = place_by(k, &plan, &jt, &fitted_arcs);
                 let prev = place_by(k, &prev_plan, &prev_jt, &prev_arcs);
                 let axle = now.axle_direction(a);
-                // The contact point's motion along the wall, as arc on the contact line: the
-                // foot points of the wheel centre at both ticks.
+                // The wheel centre's motion along the wall in the wheel's plane: its
+                // displacement between the ticks along the contact line's tangent made
+                // perpendicular to the axle (the line's direction as the wheel can roll it; on
+                // the line, the arc between the feet to O(δ³)), and along the axle a slide.
                 let s_now = d.contact_curve.nearest_arc(&now.axle_m[a], s_axle);
-                let s_prev = d.contact_curve.nearest_arc(&prev.axle_m[a], s_axle);
+                let moved = now.axle_m[a] - prev.axle_m[a];
+                let tangent = d.contact_curve.point_at(s_now).e_r;
+                let rolls = (tangent - axle * axle.dot(&tangent)).normalize();
+                let side = moved.dot(&axle).abs() / DT_S;
+                if side > t.worst_side_slip_m_s && std::env::var("TRAVERSE_DEBUG").is_ok() {
+                    eprintln!(
+                        "tick {} axle {} side slip {:.1} mm/s modes {:?} prev {:?} anchor {k} lateral {:?}",
+                        plan.tick,
+                        a,
+                        side * 1e3,
+                        &plan.mode[..5],
+                        &prev_plan.mode[..5],
+                        last.body().map(|b| b.axle_lateral_m[a] * 1e3)
+                    );
+                }
+                t.worst_side_slip_m_s = t.worst_side_slip_m_s.max(side);
                 let sigma = if folded_middle { -1.0 } else { 1.0 };
-                let rolling = sigma * (s_now - s_prev) / DT_S / robot.wheel_radius_m;
+                let rolling = sigma * moved.dot(&rolls) / DT_S / robot.wheel_radius_m;
                 let turn = (now.link[2 * a + 1] * prev.link[2 * a + 1].inverse()).scaled_axis();
                 let link_rate = turn.dot(&axle) / DT_S;
                 let expected = rolling - link_rate;
@@ -336,8 +383,16 @@ fn run(
                 let pose = d.contact_curve.pose_at(s);
                 let off = (p - pose.position_m).norm();
                 t.worst_off_line_m = t.worst_off_line_m.max(off);
-                let inward = (pose.rotation.inverse() * (p - pose.position_m)).z;
-                t.worst_inward_m = t.worst_inward_m.max(inward);
+                let local = pose.rotation.inverse() * (p - pose.position_m);
+                t.worst_inward_m = t.worst_inward_m.max(local.z);
+                t.worst_beside_m = t.worst_beside_m.max(local.y.abs());
+                let wall = d.bore.wheel_penetration_m(
+                    &p,
+                    &body.axle_direction(a),
+                    robot.wheel_radius_m,
+                    robot.wheel_rim_offset_m,
+                );
+                t.worst_off_wall_m = t.worst_off_wall_m.max(wall.abs());
             }
             let pts = [
                 (body.yaw_m[f + 1], arcs.yaw_s_m[f + 1]),
@@ -452,12 +507,15 @@ fn tolerances(fit: Fit) -> Tolerances {
 
 fn report(name: &str, fit: Fit, d: &DesignedRoute, t: &Traverse) {
     println!(
-        "| {name} | {} | {:.2} | {:.2} | {:.1e} | {:.3} | {:.4} | {} ticks | braced in a bend {:.2} mm |",
+        "| {name} | {} | {:.2} | {:.2} (beside {:.2}, off the wall {:.2}) | {:.1e} | {:.3} | side slip {:.1} mm/s | {:.4} | {} ticks | braced in a bend {:.2} mm |",
         fit.name(),
         (t.worst_penetration_m - d.anti_slip.press_margin_m) * 1e3,
         t.worst_off_line_m * 1e3,
+        t.worst_beside_m * 1e3,
+        t.worst_off_wall_m * 1e3,
         t.worst_wheel_error_rad_s,
         t.worst_bend_wheel_error_rad_s,
+        t.worst_side_slip_m_s * 1e3,
         t.worst_joint_step_rad,
         t.ticks,
         t.worst_braced_in_bend_m * 1e3
@@ -594,7 +652,19 @@ fn two_elbows_in_different_directions() {
             elbow(FRAC_PI_2),
         ],
     );
-    paper_only("two elbows", r, 2);
+    paper_only("two elbows", r.clone(), 2);
+    // The on-curve fit through the second, a yaw bend for the body as case 4's: measured
+    // 2026-12-24 the same figures as case 4 (its yaw elbow is the same).
+    check_rolled(
+        "two elbows",
+        &r,
+        2,
+        Rolled {
+            beside_m: 0.027,
+            straight_wheel_rad_s: 0.005,
+            side_slip_m_s: 0.052,
+        },
+    );
 }
 
 #[test]
@@ -702,68 +772,95 @@ fn case3s_centre_axis_curve_sends_module_1_off_the_wall_or_short_of_its_plan() {
     );
 }
 
-#[test]
-fn case3_on_curve_keeps_the_wheels_on_the_wall() {
-    // What the on-curve fit reaches in case 3 so far (measured: 1.15 mm beyond the margin,
-    // normal-mode axles 2.63 mm off the line, against the paper fit's 26.2 and 49.6 mm): the
-    // traverse completes, every mode cycle once, no joint or wheel clamped, no joint stepping
-    // further than a servo can. Its wheel speeds are not yet the rolling ones: 2.36 rad/s off
-    // at worst, on the middle wheel of the braced head module at the tick the module behind it
-    // starts contracting (tick 4830: eq. 5 folds it by Ψ = 0.034 rad in its first 0.2 mm and
-    // the braced module ahead re-seats in one tick), bounded here at what it measures; until the
-    // fit took a folded module's middle axle at its foot on the line (where F6 measures it)
-    // rather than at the mean of its ends' arcs, 2.9 rad/s.
-    let r = route(-FRAC_PI_4, CurveMode::Centre, vec![elbow(0.0)]);
-    let (d, t) = forward_traverse(Fit::OnCurve, &r);
-    report("case 3 (roll -pi/4, centre)", Fit::OnCurve, &d, &t);
+/// What the on-curve fit reaches on a rolled route, and must keep: the goals of issue 13 for
+/// penetration and for wheel speeds through a bend, the wheels of normal-mode modules on the
+/// wall (touching, within 0.5 mm), and bounds at what is measured for what is not yet the
+/// goal — how far F7 puts a middle axle beside the line, how fast a wheel slides sideways, and
+/// the wheel speeds on straights.
+struct Rolled {
+    beside_m: f64,
+    straight_wheel_rad_s: f64,
+    side_slip_m_s: f64,
+}
+
+fn check_rolled(name: &str, r: &Route, fittings: usize, bounds: Rolled) {
+    let (d, t) = forward_traverse(Fit::OnCurve, r);
+    report(name, Fit::OnCurve, &d, &t);
+    assert_cycles(&t, fittings);
+    let over = t.worst_penetration_m - d.anti_slip.press_margin_m;
+    assert!(over <= ON_CURVE.penetration_m, "penetration {over}");
     assert!(
-        t.worst_wheel_error_rad_s <= 2.4,
+        t.worst_off_wall_m <= 0.0005,
+        "off the wall {}",
+        t.worst_off_wall_m
+    );
+    assert!(
+        t.worst_bend_wheel_error_rad_s <= ON_CURVE.bend_wheel_rad_s,
+        "through the bend: {} rad/s",
+        t.worst_bend_wheel_error_rad_s
+    );
+    assert!(
+        t.worst_beside_m <= bounds.beside_m,
+        "beside {}",
+        t.worst_beside_m
+    );
+    assert!(
+        t.worst_wheel_error_rad_s <= bounds.straight_wheel_rad_s,
         "wheel speed {} rad/s off the rolling ({})",
         t.worst_wheel_error_rad_s,
         t.worst_wheel_at
     );
-    assert_cycles(&t, 1);
-    let over = t.worst_penetration_m - d.anti_slip.press_margin_m;
-    assert!(over <= 0.0012, "penetration {over}");
     assert!(
-        t.worst_off_line_m <= 0.0027,
-        "off the line {}",
-        t.worst_off_line_m
+        t.worst_side_slip_m_s <= bounds.side_slip_m_s,
+        "side slip {}",
+        t.worst_side_slip_m_s
     );
     assert!(t.worst_joint_step_rad <= JOINT_STEP_LIMIT_RAD);
     assert!(t.worst_braced_in_bend_m <= BRACED_IN_BEND_TOL_M);
 }
 
 #[test]
-fn case4_on_curve_traverses_without_a_clamp() {
-    // What the on-curve fit reaches in case 4 so far. Its folded modules' front yaw (F6) took
-    // the root nearest 0 until 2026-12-20, and at tick 3482 a pair of roots born there turned
-    // module 1's rear yaw joint from -0.44 to -2.6 rad (clamped); it now takes the root whose
-    // yaw joints turn least. The traverse completes, every mode cycling once, no joint or wheel
-    // clamped, no joint stepping further than a servo can; but the chain's heading still
-    // alternates through the yaw bend (module docs), and its figures are not the goals:
-    // measured 5.80 mm beyond the margin, normal-mode axles 8.83 mm off the line, wheel speeds
-    // up to 6.2 rad/s off the rolling ones (9.5 before the middle axles' arcs were their feet;
-    // the paper fit: 1.15 mm, 25.5 mm, 4e-6 rad/s).
+fn case3_on_curve_keeps_the_wheels_on_the_wall() {
+    // Measured 2026-12-24 with F7: 0.01 mm beyond the margin, normal-mode wheels within 0.13 mm
+    // of the wall and their axles up to 7.69 mm beside the line, 0.053 rad/s through the bend,
+    // 0.020 rad/s on the straights (the braced module ahead re-seating in the tick the module
+    // behind it starts contracting: eq. 5's √ onset, README), a sideways slide of 10.7 mm/s at
+    // worst. Before F7 (every axle on the line, the heading turned over at each): 1.15 mm,
+    // 2.22 mm off the wall, 7.5 rad/s through the bend, 2.36 rad/s on the straights, 112 mm/s.
+    let r = route(-FRAC_PI_4, CurveMode::Centre, vec![elbow(0.0)]);
+    check_rolled(
+        "case 3 (roll -pi/4, centre)",
+        &r,
+        1,
+        Rolled {
+            beside_m: 0.008,
+            straight_wheel_rad_s: 0.025,
+            side_slip_m_s: 0.012,
+        },
+    );
+}
+
+#[test]
+fn case4_on_curve_keeps_the_wheels_on_the_wall() {
+    // Measured 2026-12-24 with F7: 0.01 mm beyond the margin, normal-mode wheels within 0.18 mm
+    // of the wall and their axles up to 25.9 mm beside the line (a middle axle as its module
+    // enters the bend, whose 150 mm radius is 1.7 links), 0.007 rad/s through the bend, 0.003
+    // rad/s on the straights, a sideways slide of 51.4 mm/s at worst (such a middle wheel while
+    // its offset grows about as fast as the head moves). Before F7: 5.80 mm, 8.80 mm off the
+    // wall, 1.26 rad/s, 6.2 rad/s, 126 mm/s. (Its folded modules' front yaw (F6) takes the
+    // root whose yaw joints turn least since 2026-12-20: the one nearest 0 clamped module 1's
+    // rear yaw joint at tick 3482.)
     let r = route(-FRAC_PI_2, CurveMode::Wall, vec![elbow(0.0)]);
-    let (d, t) = forward_traverse(Fit::OnCurve, &r);
-    report("case 4 (roll -pi/2)", Fit::OnCurve, &d, &t);
-    assert!(
-        t.worst_wheel_error_rad_s <= 6.3,
-        "wheel speed {} rad/s off the rolling ({})",
-        t.worst_wheel_error_rad_s,
-        t.worst_wheel_at
+    check_rolled(
+        "case 4 (roll -pi/2)",
+        &r,
+        1,
+        Rolled {
+            beside_m: 0.027,
+            straight_wheel_rad_s: 0.005,
+            side_slip_m_s: 0.052,
+        },
     );
-    assert_cycles(&t, 1);
-    let over = t.worst_penetration_m - d.anti_slip.press_margin_m;
-    assert!(over <= 0.0059, "penetration {over}");
-    assert!(
-        t.worst_off_line_m <= 0.0089,
-        "off the line {}",
-        t.worst_off_line_m
-    );
-    assert!(t.worst_joint_step_rad <= JOINT_STEP_LIMIT_RAD);
-    assert!(t.worst_braced_in_bend_m <= BRACED_IN_BEND_TOL_M);
 }
 
 #[test]
@@ -839,27 +936,25 @@ fn backing_out_of_case1() {
 }
 
 #[test]
-fn in_a_yaw_bend_the_on_curve_fit_turns_its_heading_error_over_at_every_axle() {
-    // Why case 4's on-curve figures are what they are. In a bend about the yaw axes the pitch
-    // joints at the axles turn the chain out of the bend's plane, so each step of a module that
-    // follows the curve has one joint, the yaw joint between its axles: its two links leave
-    // axle A_k at heading h_k = t_k + e_k (t_k the line's tangent there) and meet at φ_k. With
-    // both axles on the circle of radius R' the chord A_k A_k+1 (direction h_k + φ_k/2, length
-    // 2l cos(φ_k/2)) subtends α_k with h_k + φ_k/2 = t_k + α_k/2, so the heading leaving A_k+1,
-    // h_k + φ_k, is off the tangent t_k + α_k by e_k+1 = e_k + φ_k − α_k = −e_k: whatever
-    // heading error the chain brings into the bend it keeps, turned over at every axle, and
-    // the yaw joints alternate about the bend's turn (φ_k = α_k − 2e_k). Checked on every pair
-    // of normal-mode steps inside case 4's bend over its whole traverse.
+fn in_a_yaw_bend_the_on_curve_fit_hands_the_chain_on_along_the_tangent() {
+    // Why the fit has F7, and what it does. In a bend about the yaw axes the pitch joints at the
+    // axles turn the chain out of the bend's plane, so each step of a module that follows the
+    // curve has one joint, the yaw joint between its axles: its two links leave axle A_k at
+    // heading h_k = t_k + e_k (t_k the line's tangent there) and meet at φ_k. With both axles
+    // on the circle of radius R' the chord A_k A_k+1 (direction h_k + φ_k/2, length
+    // 2l cos(φ_k/2)) subtends α_k with h_k + φ_k/2 = t_k + α_k/2, so the heading leaving A_k+1
+    // is off the tangent by e_k+1 = e_k + φ_k − α_k = −e_k: with every axle on the line the
+    // chain keeps whatever heading error it brings in, turned over at every axle (until
+    // 2026-12-24 the fit did that: measured to 1.7e-11 rad over 1 952 steps inside case 4's
+    // bend, errors up to 0.298 rad, wheels 5.8 mm beyond the margin and 6.2 rad/s off).
+    // F7 moves each normal module's middle axle beside the line, round the wall, so that the
+    // module hands the chain on along the tangent: checked at every normal module with an axle
+    // in case 4's bend (its 90° of 150 mm are shorter than a module), over the whole traverse,
+    // with the middle axle's offset and the two headings the module starts and ends with.
     let robot = RobotParams::default();
     let r = route(-FRAC_PI_2, CurveMode::Wall, vec![elbow(0.0)]);
     let d = r.design(&robot).unwrap();
-    let offset = if d.curve == d.contact_curve {
-        0.0
-    } else {
-        d.anti_slip.contact_offset_m
-    };
     let p = params(&robot, &d);
-    // The bend: the piece with yaw curvature (the robot rolled against an elbow up).
     let segs = d.curve.segments();
     let k = (0..segs.len())
         .find(|&k| segs[k].kappa_y_per_m != 0.0)
@@ -876,7 +971,7 @@ fn in_a_yaw_bend_the_on_curve_fit_turns_its_heading_error_over_at_every_axle() {
     let on = FitOn {
         fit: Fit::OnCurve,
         curve: &d.curve,
-        contact_offset_m: offset,
+        contact: d.contact(),
     };
     let op = Operator {
         head_speed_m_s: 0.05,
@@ -888,42 +983,61 @@ fn in_a_yaw_bend_the_on_curve_fit_turns_its_heading_error_over_at_every_axle() {
         let h = fit.wheel_link[a] * nalgebra::Vector3::x();
         c.e_r.cross(&h).dot(&c.e_y).atan2(c.e_r.dot(&h))
     };
-    let (mut pairs, mut worst_law, mut worst_error) = (0, 0.0f64, 0.0f64);
+    let (mut modules, mut worst_front, mut worst_rear, mut worst_beside) =
+        (0, 0.0f64, 0.0f64, 0.0f64);
+    let mut worst_wheel = 0.0f64;
     while plan.head_s_m < d.end_s_m - 1e-9 {
         plan = scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
-        let fit = pipesnake_control::fit::fit_on_curve(&d.curve, offset, &plan, &robot);
+        let fit = pipesnake_control::fit::fit_on_curve(&d.curve, d.contact(), &plan, &robot);
         let inside = |a: usize| fit.axle_s_m[a] > s0 + 1e-9 && fit.axle_s_m[a] < s1 - 1e-9;
         for j in 0..plan.modules {
-            if plan.mode[j] != Mode::Normal {
+            // Module j: rear axle 2j+2, middle 2j+1, front 2j; the link leaving the front axle
+            // is the wheel link of axle 2j (the pitch joint there turns about e_p alone).
+            if plan.mode[j] != Mode::Normal || !(2 * j..=2 * j + 2).any(inside) {
                 continue;
             }
-            // Module j's steps: rear axle 2j+2 → middle 2j+1 → front 2j.
-            for a in [2 * j + 2, 2 * j + 1] {
-                if !(inside(a) && inside(a - 1)) {
-                    continue;
-                }
-                let (e, e_next) = (heading_error(&fit, a), heading_error(&fit, a - 1));
-                worst_law = worst_law.max((e + e_next).abs());
-                worst_error = worst_error.max(e.abs());
-                pairs += 1;
-            }
+            modules += 1;
+            // The link arriving at the front axle (the wheel link there turned back by the
+            // pitch joint at that axle, which belongs to the next step) and the wheel link.
+            let arriving = fit.wheel_link[2 * j]
+                * nalgebra::Rotation3::from_axis_angle(
+                    &nalgebra::Vector3::y_axis(),
+                    fit.pitch_rad[2 * j],
+                );
+            let c = d.curve.point_at(fit.axle_s_m[2 * j]);
+            let h = arriving * nalgebra::Vector3::x();
+            worst_front = worst_front.max(c.e_r.cross(&h).dot(&c.e_y).atan2(c.e_r.dot(&h)).abs());
+            worst_wheel = worst_wheel.max(heading_error(&fit, 2 * j).abs());
+            worst_rear = worst_rear.max(heading_error(&fit, 2 * j + 2).abs());
+            worst_beside = worst_beside.max(fit.axle_lateral_m[2 * j + 1].abs());
+            assert_eq!(
+                fit.axle_lateral_m[2 * j],
+                0.0,
+                "a module's front axle is on the line"
+            );
         }
     }
     println!(
-        "{pairs} steps inside the yaw bend: heading errors up to {worst_error:.3} rad, e_k+1 + e_k at most {worst_law:.1e} rad"
+        "{modules} normal modules in the yaw bend: heading errors up to {worst_rear:.1e} rad \
+         coming in, {worst_front:.1e} rad going out ({worst_wheel:.1e} rad at the wheel link \
+         ahead, after the next step's pitch joint); middle axles up to {:.1} mm beside the line",
+        worst_beside * 1e3
     );
-    assert!(pairs > 500, "{pairs} steps");
-    assert!(worst_law < 1e-6, "e_k+1 = −e_k broken by {worst_law} rad");
-    // The error comes in where the chain enters: from an axle on the straight, heading along
-    // it, the V reaches the circle (radius R', centre R' to the side of the bend's start) at
-    // φ − θ off its tangent. Worst with the yaw joint at the bend's start (the axle l before
-    // it): then |T − C| = R' gives sin φ = l/2R' and θ = atan2(l cos φ, R' − l sin φ).
-    let (r_line, l) = (1.0 / segs[k].kappa_y_per_m.abs(), robot.link_length_m);
-    let phi = (l / (2.0 * r_line)).asin();
-    let entry = phi - (l * phi.cos()).atan2(r_line - l * phi.sin());
-    println!("entering with the yaw joint at the bend's start: {entry:.4} rad (R' {r_line:.3} m)");
+    // The wheel link ahead of the front axle turns by the next step's pitch joint (a braced
+    // zigzag's end: 0.85 rad) about the arriving link's e_p, which F7's lift (the axle raised
+    // Δ off the wall beside the line) leaves rolled by about 0.01 rad: measured 8.6e-3 rad.
     assert!(
-        (worst_error - entry.abs()).abs() < 0.005,
-        "{worst_error} rad measured, {entry} rad at the entry"
+        worst_wheel < 0.01,
+        "wheel link {worst_wheel} rad off the tangent"
+    );
+    assert!(modules > 300, "{modules} modules");
+    assert!(
+        worst_front < 1e-6,
+        "handed on {worst_front} rad off the tangent"
+    );
+    assert!(worst_beside > 0.001, "F7 did not act: {worst_beside} m");
+    assert!(
+        worst_beside < robot.link_length_m / 3.0,
+        "clamped: {worst_beside} m"
     );
 }

@@ -892,10 +892,10 @@ pub fn start_model(
     let n = robot.units();
     let (curve, offset) = (&designed.curve, designed.curve_contact_offset_m);
     let start = &inserted_at_bare_contact(designed, start);
-    let jt = targets(fit, curve, offset, start, robot);
+    let jt = targets(fit, curve, designed.contact(), start, robot);
     let braced = match fit {
         Fit::Paper => start.arcs(robot.link_length_m).axle_s_m,
-        Fit::OnCurve => fit_on_curve(curve, offset, start, robot).axle_s_m,
+        Fit::OnCurve => fit_on_curve(curve, designed.contact(), start, robot).axle_s_m,
     };
     let body = place_on_curve_at(
         &jt.yaw_rad[..n],

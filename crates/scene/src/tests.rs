@@ -28,7 +28,7 @@ fn in_the_bend() -> (Plan, JointTargets, TargetCurve, DesignedRoute) {
     targets.set_from_control(&joint_targets(&d.curve, &plan, &robot));
     targets.header.tick = msg.header.tick;
     targets.header.stamp_ns = 5_000_000_000;
-    let curve = TargetCurve::from_control(1, &d.curve, &d.regions, d.end_s_m, 0.0);
+    let curve = TargetCurve::from_control(1, &d.curve, &d.regions, d.end_s_m, d.contact());
     (msg, targets, curve, d)
 }
 

@@ -11,6 +11,7 @@ pub mod process;
 
 use pipesnake_control::curve::Curve;
 use pipesnake_control::fit::Fit;
+use pipesnake_control::geometry::Contact;
 use pipesnake_control::joints::{braced_yaw_joints, targets_reusing, LastFit};
 use pipesnake_control::robot::RobotParams;
 use pipesnake_control::shift::{link_shift_targets, Backbone, ShiftMethod};
@@ -36,10 +37,10 @@ pub enum Skip {
 pub struct Kinematics {
     robot: RobotParams,
     fit: Fit,
-    /// Version, curve, and its contact offset, m.
-    curve: Option<(u32, Curve, f64)>,
+    /// Version, curve, and where the wheels meet the pipe.
+    curve: Option<(u32, Curve, Contact)>,
     /// The curve before it.
-    previous: Option<(u32, Curve, f64)>,
+    previous: Option<(u32, Curve, Contact)>,
     /// The on-curve fit's body of the last plan, the next plan's body before
     /// ([`pipesnake_control::joints::on_curve_targets_reusing`]: it halves the tick's work and
     /// changes no bit of its output).
@@ -61,16 +62,25 @@ impl Kinematics {
     /// Takes a new curve message (decoded once).
     pub fn set_curve(&mut self, msg: &TargetCurve) -> Result<(), pipesnake_control::Error> {
         let (curve, _) = msg.to_control()?;
-        let offset = msg.contact_offset_m;
-        if !(offset.is_finite() && (0.0..1.0).contains(&offset)) {
+        let contact = msg.contact();
+        if !(contact.offset_m.is_finite() && (0.0..1.0).contains(&contact.offset_m)) {
             return Err(pipesnake_control::Error::param(
                 "curve.contact_offset_m",
-                offset,
+                contact.offset_m,
                 "a finite offset in [0, 1) m",
             ));
         }
+        let radius = contact.axle_radius_m;
+        if !(radius.is_finite() && radius > 0.0 && radius < 1.0) {
+            return Err(pipesnake_control::Error::param(
+                "curve.axle_radius_m",
+                radius,
+                "a finite distance in (0, 1) m from the pipe's axis to the wheels' contact line \
+                 (0 in a curve logged before pipesnake/TargetCurve/v3)",
+            ));
+        }
         self.previous = self.curve.take();
-        self.curve = Some((msg.version, curve, offset));
+        self.curve = Some((msg.version, curve, contact));
         Ok(())
     }
 
@@ -154,6 +164,7 @@ mod tests {
     use pipesnake_control::joints::{joint_targets, on_curve_targets};
     use pipesnake_control::route::Route;
     use pipesnake_control::scheduler::{step, Mode, Operator, SchedulerParams};
+    use pipesnake_types::messages::AXLE_RADIUS_NOT_LOGGED;
 
     /// A case-1 plan with module 1 in the bend, its curve message and the route.
     fn in_the_bend() -> (Plan, TargetCurve, pipesnake_control::route::DesignedRoute) {
@@ -171,7 +182,7 @@ mod tests {
         let mut msg = Plan::default();
         msg.set_from_control(&plan);
         msg.curve_version = 1;
-        let curve = TargetCurve::from_control(1, &d.curve, &d.regions, d.end_s_m, 0.0);
+        let curve = TargetCurve::from_control(1, &d.curve, &d.regions, d.end_s_m, d.contact());
         (msg, curve, d)
     }
 
@@ -198,7 +209,10 @@ mod tests {
         let p = plan.to_control().unwrap();
         for (fit, expected) in [
             (Fit::Paper, joint_targets(&d.curve, &p, &robot)),
-            (Fit::OnCurve, on_curve_targets(&d.curve, 0.0, &p, &robot)),
+            (
+                Fit::OnCurve,
+                on_curve_targets(&d.curve, d.contact(), &p, &robot),
+            ),
         ] {
             let mut kin = Kinematics::new(robot, fit);
             kin.set_curve(&curve).unwrap();
@@ -212,7 +226,7 @@ mod tests {
         // In the bend the two fits differ: they are not the same computation under two names.
         let (a, b) = (
             joint_targets(&d.curve, &p, &robot),
-            on_curve_targets(&d.curve, 0.0, &p, &robot),
+            on_curve_targets(&d.curve, d.contact(), &p, &robot),
         );
         assert!((0..10).any(|u| (a.pitch_rad[u] - b.pitch_rad[u]).abs() > 1e-3));
     }
@@ -241,7 +255,7 @@ mod tests {
             "the body of the plan before was fitted again"
         );
         let mut want = JointTargets::default();
-        want.set_from_control(&on_curve_targets(&d.curve, 0.0, &p1, &robot));
+        want.set_from_control(&on_curve_targets(&d.curve, d.contact(), &p1, &robot));
         assert_eq!(
             got.wheel_rad_s.map(f64::to_bits),
             want.wheel_rad_s.map(f64::to_bits)
@@ -316,5 +330,18 @@ mod tests {
         let e = kin.set_curve(&curve).unwrap_err();
         assert!(e.to_string().contains("curve.contact_offset_m"), "{e}");
         assert_eq!(kin.curve_version(), None);
+    }
+
+    #[test]
+    fn a_curve_without_its_axle_radius_is_refused_by_name() {
+        // A curve logged before pipesnake/TargetCurve/v3 reads 0 (serde's default).
+        for radius in [AXLE_RADIUS_NOT_LOGGED, f64::NAN, -0.06, 1.5] {
+            let (_, mut curve, _) = in_the_bend();
+            curve.axle_radius_m = radius;
+            let mut kin = Kinematics::new(RobotParams::default(), Fit::OnCurve);
+            let e = kin.set_curve(&curve).unwrap_err();
+            assert!(e.to_string().contains("curve.axle_radius_m"), "{e}");
+            assert_eq!(kin.curve_version(), None);
+        }
     }
 }

@@ -21,7 +21,7 @@ use pipesnake_types::codes::HoldReason;
 use pipesnake_types::config::StackConfig;
 use pipesnake_types::messages::{
     JointTargets, LoopLost, OperatorCommand, Plan, RouteChoice, RouteStatus, ServoState,
-    TargetCurve, BRACED_YAW_NOT_LOGGED,
+    TargetCurve, AXLE_RADIUS_NOT_LOGGED, BRACED_YAW_NOT_LOGGED,
 };
 use pipesnake_types::scenario::Scenario;
 use std::collections::HashMap;
@@ -151,7 +151,22 @@ pub fn verify(path: &Path) -> Result<Verified> {
         Err(_) => cfg.robot,
     };
     let bad = |e: String| anyhow!("{}: {e}", path.display());
-    let curves: Vec<TargetCurve> = decode(&records, "curve").map_err(bad)?;
+    let mut curves: Vec<TargetCurve> = decode(&records, "curve").map_err(bad)?;
+    // A curve logged before pipesnake/TargetCurve/v3 lacks the axle line's distance from the
+    // pipe's axis; it is the logged scenario's (its pipe and robot), designed again.
+    if curves
+        .iter()
+        .any(|c| c.axle_radius_m == AXLE_RADIUS_NOT_LOGGED)
+    {
+        let loaded = Scenario::parse(scenario, Path::new("scenario.toml (logged)"), &cfg.robot)
+            .map_err(|e| anyhow!("the logged scenario: {e}"))?;
+        for c in curves
+            .iter_mut()
+            .filter(|c| c.axle_radius_m == AXLE_RADIUS_NOT_LOGGED)
+        {
+            c.axle_radius_m = loaded.designed.contact().axle_radius_m;
+        }
+    }
     let plans: Vec<Plan> = decode(&records, "plan").map_err(bad)?;
     let targets: Vec<JointTargets> = decode(&records, "joint_targets").map_err(bad)?;
     if targets.is_empty() {

@@ -201,7 +201,7 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
     let on = FitOn {
         fit,
         curve: &d.curve,
-        contact_offset_m: d.curve_contact_offset_m,
+        contact: d.contact(),
     };
     let (mut targets_msg, mut plan_msg) = (JointTargets::default(), PlanMsg::default());
     let mut report = BenchReport {
@@ -274,13 +274,7 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
         plan_msg.set_from_control(&plan);
         plan_msg.header.tick = tick;
         physics.observe_plan(&plan_msg);
-        targets_msg.set_from_control(&targets(
-            fit,
-            &d.curve,
-            d.curve_contact_offset_m,
-            &plan,
-            &robot,
-        ));
+        targets_msg.set_from_control(&targets(fit, &d.curve, d.contact(), &plan, &robot));
         targets_msg.header.tick = tick;
         targets_msg.braced_yaw = pipesnake_control::joints::braced_yaw_joints(&plan);
         // (Beyond the wheels' speed limit the plant clamps and counts it, as a servo does.)

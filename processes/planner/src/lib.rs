@@ -351,7 +351,7 @@ impl Planner {
             let e = pos.estimator.update(
                 self.fit,
                 &self.designed.curve,
-                self.designed.curve_contact_offset_m,
+                self.designed.contact(),
                 &self.robot,
                 &Measured {
                     plan: &plan,
@@ -415,7 +415,7 @@ impl Planner {
             &self.designed.curve,
             &self.designed.regions,
             self.designed.end_s_m,
-            self.designed.curve_contact_offset_m,
+            self.designed.contact(),
         )
     }
 
@@ -497,7 +497,7 @@ impl Planner {
         let on = FitOn {
             fit: self.fit,
             curve: &self.designed.curve,
-            contact_offset_m: self.designed.curve_contact_offset_m,
+            contact: self.designed.contact(),
         };
         self.plan = match self.shift {
             ShiftMethod::ModuleWise => scheduler_step(
@@ -780,7 +780,7 @@ mod position_loop_tests {
         let t = targets(
             Fit::Paper,
             &d.curve,
-            d.curve_contact_offset_m,
+            d.contact(),
             &at,
             &RobotParams::default(),
         );

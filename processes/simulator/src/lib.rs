@@ -106,13 +106,7 @@ impl Sim {
         start: &scheduler::Plan,
         stale_after_ns: u64,
     ) -> Self {
-        let jt = targets(
-            fit,
-            &designed.curve,
-            designed.curve_contact_offset_m,
-            start,
-            &robot,
-        );
+        let jt = targets(fit, &designed.curve, designed.contact(), start, &robot);
         Sim {
             fit,
             robot,
@@ -333,13 +327,14 @@ impl Sim {
         // The braced modules sit on the wall where the fit puts them (the on-curve fit's walk
         // puts those ahead of a bend further along than the plan's arcs).
         let (curve, offset) = (&self.designed.curve, self.designed.curve_contact_offset_m);
+        let contact = self.designed.contact();
         let braced_arcs = match self.fit {
             Fit::Paper => at.arcs(self.robot.link_length_m).axle_s_m,
-            Fit::OnCurve => fit_on_curve(curve, offset, &at, &self.robot).axle_s_m,
+            Fit::OnCurve => fit_on_curve(curve, contact, &at, &self.robot).axle_s_m,
         };
         // Off its plan, the pipe bends the joints to the posture of where the body is.
         if (at.head_s_m - plan.head_s_m).abs() > OFF_PLAN_M {
-            let conformed = targets(self.fit, curve, offset, &at, &self.robot);
+            let conformed = targets(self.fit, curve, contact, &at, &self.robot);
             self.present_yaw_rad = conformed.yaw_rad;
             self.present_pitch_rad = conformed.pitch_rad;
         }
@@ -355,7 +350,7 @@ impl Sim {
         truth.head_m = body.head_m.into();
         let mut no_slip_plan = at;
         no_slip_plan.omega_add_rad_s = 0.0;
-        let no_slip = targets(self.fit, curve, offset, &no_slip_plan, &self.robot);
+        let no_slip = targets(self.fit, curve, contact, &no_slip_plan, &self.robot);
         for a in 0..n {
             truth.axle_m[a] = body.axle_m[a].into();
             let pen = self.designed.bore.wheel_penetration_m(
