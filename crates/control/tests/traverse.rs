@@ -507,7 +507,7 @@ fn tolerances(fit: Fit) -> Tolerances {
 
 fn report(name: &str, fit: Fit, d: &DesignedRoute, t: &Traverse) {
     println!(
-        "| {name} | {} | {:.2} | {:.2} (beside {:.2}, off the wall {:.2}) | {:.1e} | {:.3} | side slip {:.1} mm/s | {:.4} | {} ticks | braced in a bend {:.2} mm |",
+        "| {name} | {} | {:.2} | {:.2} (beside {:.2}, off the wall {:.2}) | {:.1e} | {:.3} | side slip {:.1} mm/s | head short {:.1} mm | {:.4} | {} ticks | braced in a bend {:.2} mm |",
         fit.name(),
         (t.worst_penetration_m - d.anti_slip.press_margin_m) * 1e3,
         t.worst_off_line_m * 1e3,
@@ -516,6 +516,7 @@ fn report(name: &str, fit: Fit, d: &DesignedRoute, t: &Traverse) {
         t.worst_wheel_error_rad_s,
         t.worst_bend_wheel_error_rad_s,
         t.worst_side_slip_m_s * 1e3,
+        t.worst_head_short_m * 1e3,
         t.worst_joint_step_rad,
         t.ticks,
         t.worst_braced_in_bend_m * 1e3
@@ -749,7 +750,8 @@ fn case3s_centre_axis_curve_sends_module_1_off_the_wall_or_short_of_its_plan() {
         on_centre.worst_head_short_m * 1e3,
         on_wall.worst_head_short_m * 1e3
     );
-    // Measured 2026-12-24: 44.9 against 6.0 mm; 85.3 against 16.8 mm.
+    // Measured 2026-12-24: 44.9 against 6.0 mm; 77.2 against 6.2 mm with F7 (85.3 against
+    // 16.8 mm before it).
     assert!(
         paper_centre.worst_inward_m > 0.03,
         "{}",
