@@ -163,51 +163,142 @@ fn pitch_plane_route() -> impl Strategy<Value = Route> {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 8, ..ProptestConfig::default() })]
 
-    /// The on-curve fit on random pitch-plane routes: on every tick nothing NaN and no joint
-    /// moving further than an MX-64 can in a tick (78 rpm); on every fifth tick (placing the body
-    /// costs four least-squares fits) no wheel beyond the press margin by more than 0.5 mm, the
-    /// body placed by its braced modules where the fit puts them.
+    /// The on-curve fit on random pitch-plane routes ([`keeps_the_wheels_on_the_wall`]).
     #[test]
     fn the_on_curve_fit_keeps_the_wheels_on_the_wall(r in pitch_plane_route()) {
-        use pipesnake_control::fit::fit_on_curve;
-        use pipesnake_control::fk::place_on_curve_at;
-        use pipesnake_control::joints::on_curve_targets;
-        let robot = RobotParams { pitch_limit_rad: std::f64::consts::PI, yaw_limit_rad: std::f64::consts::PI,
-            wheel_speed_limit_rad_s: 1e9, ..RobotParams::default() };
-        let d = r.design(&robot).unwrap();
-        let dt = 0.01;
-        let p = SchedulerParams::for_route(&robot, &d, 0.02, dt);
-        let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
-        let op = Operator { head_speed_m_s: 0.1, omega_add_rad_s: 0.0 };
-        let (contact, offset) = (d.contact(), d.curve_contact_offset_m);
-        let step_limit = 78.0 * std::f64::consts::TAU / 60.0 * dt;
-        let mut last: Option<pipesnake_control::joints::JointTargets> = None;
-        let mut worst = f64::NEG_INFINITY;
-        while !(plan.head_s_m >= d.end_s_m - 1e-12 && plan.mode[..5].iter().all(|m| *m == Mode::AntiSlip)) {
-            prop_assert!(plan.tick < 60_000, "scheduler stuck");
-            let on = pipesnake_control::fit::FitOn { fit: pipesnake_control::fit::Fit::OnCurve, curve: &d.curve, contact };
-            plan = pipesnake_control::fit::scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
-            let t = on_curve_targets(&d.curve, contact, &plan, &robot);
-            prop_assert!(t.yaw_rad.iter().chain(&t.pitch_rad).chain(&t.wheel_rad_s).all(|v| v.is_finite()));
-            if let Some(prev) = &last {
-                for u in 0..11 {
-                    prop_assert!((t.yaw_rad[u] - prev.yaw_rad[u]).abs() <= step_limit, "tick {} yaw {}", plan.tick, u + 1);
-                }
-                for u in 0..10 {
-                    prop_assert!((t.pitch_rad[u] - prev.pitch_rad[u]).abs() <= step_limit, "tick {} pitch {}", plan.tick, u + 1);
-                }
+        keeps_the_wheels_on_the_wall(&r)?;
+    }
+
+    /// And on random routes whose bends turn any way for the robot's roll (yaw bends and mixed
+    /// ones for the body: F6 and F7 at work).
+    #[test]
+    fn the_on_curve_fit_keeps_the_wheels_on_the_wall_in_any_bend(r in rolled_route()) {
+        keeps_the_wheels_on_the_wall(&r)?;
+    }
+}
+
+/// The on-curve fit over a whole traverse of `r`: on every tick nothing NaN and no joint moving
+/// further than an MX-64 can in a tick (78 rpm); on every fifth tick (placing the body costs four
+/// least-squares fits) no wheel beyond the press margin by more than 0.5 mm, the body placed by
+/// its braced modules where the fit puts them.
+fn keeps_the_wheels_on_the_wall(r: &Route) -> Result<(), TestCaseError> {
+    use pipesnake_control::fit::fit_on_curve;
+    use pipesnake_control::fk::place_on_curve_at;
+    use pipesnake_control::joints::on_curve_targets;
+    let robot = RobotParams {
+        pitch_limit_rad: std::f64::consts::PI,
+        yaw_limit_rad: std::f64::consts::PI,
+        wheel_speed_limit_rad_s: 1e9,
+        ..RobotParams::default()
+    };
+    let d = r.design(&robot).unwrap();
+    let dt = 0.01;
+    let p = SchedulerParams::for_route(&robot, &d, 0.02, dt);
+    let mut plan = Plan::initial(&p, &d.regions, 1.95).unwrap();
+    let op = Operator {
+        head_speed_m_s: 0.1,
+        omega_add_rad_s: 0.0,
+    };
+    let (contact, offset) = (d.contact(), d.curve_contact_offset_m);
+    let step_limit = 78.0 * std::f64::consts::TAU / 60.0 * dt;
+    let mut last: Option<pipesnake_control::joints::JointTargets> = None;
+    let mut worst = f64::NEG_INFINITY;
+    while !(plan.head_s_m >= d.end_s_m - 1e-12
+        && plan.mode[..5].iter().all(|m| *m == Mode::AntiSlip))
+    {
+        prop_assert!(plan.tick < 60_000, "scheduler stuck");
+        let on = pipesnake_control::fit::FitOn {
+            fit: pipesnake_control::fit::Fit::OnCurve,
+            curve: &d.curve,
+            contact,
+        };
+        plan = pipesnake_control::fit::scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
+        let t = on_curve_targets(&d.curve, contact, &plan, &robot);
+        prop_assert!(t
+            .yaw_rad
+            .iter()
+            .chain(&t.pitch_rad)
+            .chain(&t.wheel_rad_s)
+            .all(|v| v.is_finite()));
+        if let Some(prev) = &last {
+            for u in 0..11 {
+                prop_assert!(
+                    (t.yaw_rad[u] - prev.yaw_rad[u]).abs() <= step_limit,
+                    "tick {} yaw {}",
+                    plan.tick,
+                    u + 1
+                );
             }
-            last = Some(t);
-            if plan.tick % 5 != 0 {
-                continue;
-            }
-            let arcs = fit_on_curve(&d.curve, contact, &plan, &robot).axle_s_m;
-            let body = place_on_curve_at(&t.yaw_rad[..11], &t.pitch_rad[..10], &plan, &arcs, &d.curve, offset, &robot);
-            for a in 0..11 {
-                worst = worst.max(d.bore.wheel_penetration_m(&body.axle_m[a], &body.axle_direction(a),
-                    robot.wheel_radius_m, robot.wheel_rim_offset_m));
+            for u in 0..10 {
+                prop_assert!(
+                    (t.pitch_rad[u] - prev.pitch_rad[u]).abs() <= step_limit,
+                    "tick {} pitch {}",
+                    plan.tick,
+                    u + 1
+                );
             }
         }
-        prop_assert!(worst - d.anti_slip.press_margin_m <= 0.0005, "worst penetration {} beyond the margin", worst - d.anti_slip.press_margin_m);
+        last = Some(t);
+        if plan.tick % 5 != 0 {
+            continue;
+        }
+        let arcs = fit_on_curve(&d.curve, contact, &plan, &robot).axle_s_m;
+        let body = place_on_curve_at(
+            &t.yaw_rad[..11],
+            &t.pitch_rad[..10],
+            &plan,
+            &arcs,
+            &d.curve,
+            offset,
+            &robot,
+        );
+        for a in 0..11 {
+            worst = worst.max(d.bore.wheel_penetration_m(
+                &body.axle_m[a],
+                &body.axle_direction(a),
+                robot.wheel_radius_m,
+                robot.wheel_rim_offset_m,
+            ));
+        }
     }
+    prop_assert!(
+        worst - d.anti_slip.press_margin_m <= 0.0005,
+        "worst penetration {} beyond the margin",
+        worst - d.anti_slip.press_margin_m
+    );
+    Ok(())
+}
+
+/// Random routes of elbows turning any way (direction and roll each over a whole turn).
+fn rolled_route() -> impl Strategy<Value = Route> {
+    (
+        prop::collection::vec(
+            (
+                0.3f64..std::f64::consts::FRAC_PI_2,
+                0.15f64..0.5,
+                -3.2f64..3.2,
+                1.2f64..2.5,
+            ),
+            1..3,
+        ),
+        -3.2f64..3.2,
+        prop_oneof![Just(CurveMode::Wall), Just(CurveMode::Centre)],
+        0.0f64..0.006,
+    )
+        .prop_map(|(bends, roll_rad, curve_mode, press_margin_m)| {
+            let bends = bends
+                .into_iter()
+                .map(|(angle_rad, radius_m, direction_rad, gap)| {
+                    (
+                        Fitting::Elbow {
+                            angle_rad,
+                            radius_m,
+                            direction_rad,
+                        },
+                        gap,
+                    )
+                })
+                .collect();
+            route_of(bends, roll_rad, curve_mode, press_margin_m)
+        })
 }
