@@ -214,6 +214,30 @@ fn case1_runs_to_completion() {
         err.contains(&format!("tick {tick}:")) && err.contains("pitch_rad[3]"),
         "{err}"
     );
+    // A log from before pipesnake/TargetCurve/v3, its curves without `axle_radius_m`, verifies
+    // (the kinematics refuses a curve without it; the replay takes it from the logged scenario).
+    let (mut records, _) = pipesnake_log::read(&log_path).unwrap();
+    let mut stripped = 0;
+    for r in &mut records {
+        if let pipesnake_log::Record::Message { topic, msg, .. } = r {
+            if topic == "curve" {
+                let mut v: serde_json::Value = serde_json::from_str(msg.get()).unwrap();
+                let radius = v.as_object_mut().unwrap().remove("axle_radius_m");
+                assert!(radius.is_some_and(|r| r.as_f64() > Some(0.05)), "{v}");
+                *msg = serde_json::value::RawValue::from_string(v.to_string()).unwrap();
+                stripped += 1;
+            }
+        }
+    }
+    assert!(stripped > 0);
+    let old = dir.join("before-curve-v3.mcap");
+    pipesnake_log::write(&old, &records).unwrap();
+    let out = pipesnake(&["replay", "--verify", old.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     // A well-formed log with a field out of range: every reader names it and none panics.
     let (mut records, _) = pipesnake_log::read(&log_path).unwrap();
     let mut bad_tick = None;
@@ -270,35 +294,50 @@ fn case2_runs_to_completion() {
 /// recomputes the run with the fit its config names.
 #[test]
 fn case1_with_the_on_curve_fit() {
+    on_curve_run("case1", 0.0);
+}
+
+/// Case 4 the same way: a yaw bend for the body, where the kinematics process runs F7 with the
+/// axle line's distance from the pipe's axis that the curve message carries
+/// (`pipesnake/TargetCurve/v3`): the commanded wheels on the wall within 0.5 mm of the margin,
+/// some middle axle beside the line, the run replayed bit for bit.
+#[test]
+fn case4_with_the_on_curve_fit() {
+    on_curve_run("case4", 0.005);
+}
+
+/// `case` through the stack with the on-curve fit; `beside_m`: how far beside the line some
+/// logged body's middle axle must be (F7 at work; 0: not asked).
+fn on_curve_run(case: &str, beside_m: f64) {
     use pipesnake_control::fit::fit_on_curve;
     use pipesnake_control::fk::place_on_curve_at;
-    let dir = temp_dir("case1-on-curve");
+    let dir = temp_dir(&format!("{case}-on-curve"));
     std::fs::create_dir_all(&dir).unwrap();
     let config = dir.join("base.toml");
     std::fs::write(&config, "[kinematics]\nfit = \"on-curve\"\n").unwrap();
-    let out = finish(start_run_with(
-        &scenario("case1"),
-        &dir,
-        SCALE,
-        Some(&config),
-    ));
+    let out = finish(start_run_with(&scenario(case), &dir, SCALE, Some(&config)));
     let s = assert_finished(&out, &dir);
     let robot = pipesnake_control::robot::RobotParams::default();
-    let loaded = pipesnake_types::scenario::Scenario::load(&scenario("case1"), &robot).unwrap();
+    let loaded = pipesnake_types::scenario::Scenario::load(&scenario(case), &robot).unwrap();
     let d = &loaded.designed;
     let records = log(&dir);
     let plans: std::collections::HashMap<u64, Plan> = messages::<Plan>(&records, "plan")
         .into_iter()
         .map(|p| (p.header.tick, p))
         .collect();
-    let (mut worst, mut checked) = (f64::NEG_INFINITY, 0);
+    let (mut worst, mut checked, mut beside) = (f64::NEG_INFINITY, 0, 0.0f64);
     for t in messages::<JointTargets>(&records, "joint_targets") {
         let Some(plan) = plans.get(&t.header.tick) else {
             continue;
         };
         let plan = plan.to_control().unwrap();
         let n = t.units as usize;
-        let arcs = fit_on_curve(&d.curve, d.contact(), &plan, &robot).axle_s_m;
+        let fitted = fit_on_curve(&d.curve, d.contact(), &plan, &robot);
+        let arcs = fitted.axle_s_m;
+        beside = fitted
+            .axle_lateral_m
+            .iter()
+            .fold(beside, |b, x| b.max(x.abs()));
         let body = place_on_curve_at(
             &t.yaw_rad[..n],
             &t.pitch_rad[..n - 1],
@@ -319,6 +358,10 @@ fn case1_with_the_on_curve_fit() {
         checked += 1;
     }
     assert!(checked > 10_000, "{checked} targets checked");
+    assert!(
+        beside >= beside_m,
+        "middle axles at most {beside} m beside the line"
+    );
     let margin = d.anti_slip.press_margin_m;
     assert!(
         worst - margin <= 0.0005,
