@@ -390,6 +390,12 @@ impl GamepadConfig {
 pub struct PlannerConfig {
     /// |k| of eq. (2), m/s.
     pub transition_rate_m_s: f64,
+    /// How fast a changing module's fold Ψ may turn, rad/s; none: eq. (2)'s rate alone, under
+    /// which Ψ = acos(L/4l) (eq. 5) jumps 0.034 rad in the first 0.2 mm of a contraction (and the
+    /// last of an extension) and the middle pitch joint, −2Ψ, is commanded 6.7 rad/s for a tick
+    /// (82 % of an MX-64's no-load speed). With a limit the length changes by at most
+    /// 4l·(cos Ψ − cos(Ψ ± ω_f·dt)) a tick there.
+    pub fold_rate_limit_rad_s: Option<f64>,
     /// The head speed is limited to this, m/s.
     pub max_head_speed_m_s: f64,
     /// An operator command (or servo state) older than this counts as absent, s of simulated time.
@@ -411,6 +417,7 @@ impl Default for PlannerConfig {
     fn default() -> Self {
         PlannerConfig {
             transition_rate_m_s: 0.02,
+            fold_rate_limit_rad_s: None,
             max_head_speed_m_s: 0.1,
             operator_deadline_s: 0.25,
             state_file: None,
@@ -495,6 +502,26 @@ impl PositionLoopConfig {
 }
 
 impl PlannerConfig {
+    /// The scheduler's parameters for `robot` on `designed` with these settings, ticking every
+    /// `dt_s`.
+    pub fn scheduler(
+        &self,
+        robot: &RobotParams,
+        designed: &pipesnake_control::route::DesignedRoute,
+        dt_s: f64,
+    ) -> pipesnake_control::scheduler::SchedulerParams {
+        let mut p = pipesnake_control::scheduler::SchedulerParams::for_route(
+            robot,
+            designed,
+            self.transition_rate_m_s,
+            dt_s,
+        );
+        if let Some(rate) = self.fold_rate_limit_rad_s {
+            p.fold_rate_limit_rad_s = rate;
+        }
+        p
+    }
+
     /// Checks the section `at`.
     pub fn validate(&self, at: &str) -> Result<(), FieldError> {
         in_range(
@@ -505,6 +532,9 @@ impl PlannerConfig {
             true,
             1.0,
         )?;
+        if let Some(rate) = self.fold_rate_limit_rad_s {
+            in_range(at, "fold_rate_limit_rad_s", rate, 0.0, true, 100.0)?;
+        }
         in_range(
             at,
             "max_head_speed_m_s",
@@ -1868,6 +1898,14 @@ mod tests {
                 .unwrap_err();
         assert_eq!(e.field, "planner.shift", "{e}");
         assert!(e.problem.contains("position_loop"), "{e}");
+        // The fold rate limit: none by default; a rate that is not positive and finite named.
+        assert_eq!(parse("").unwrap().planner.fold_rate_limit_rad_s, None);
+        let c = parse("[planner]\nfold_rate_limit_rad_s = 1.0\n").unwrap();
+        assert_eq!(c.planner.fold_rate_limit_rad_s, Some(1.0));
+        for bad in ["0.0", "-1.0", "nan", "inf"] {
+            let e = parse(&format!("[planner]\nfold_rate_limit_rad_s = {bad}\n")).unwrap_err();
+            assert_eq!(e.field, "planner.fold_rate_limit_rad_s", "{e}");
+        }
         // The kinematic simulator's section no longer holds the contract's settings.
         let e = parse("[simulator]\ntargets_deadline_s = 0.2\n").unwrap_err();
         assert_eq!(e.field, "simulator.targets_deadline_s", "{e}");

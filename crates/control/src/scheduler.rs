@@ -120,6 +120,8 @@ pub struct SchedulerParams {
     pub head_min_s_m: f64,
     /// The head never goes beyond this arc (the route's end), m.
     pub head_max_s_m: f64,
+    /// How fast a changing module's fold Ψ may turn, rad/s (∞: eq. 2's rate alone).
+    pub fold_rate_limit_rad_s: f64,
 }
 
 impl SchedulerParams {
@@ -140,6 +142,7 @@ impl SchedulerParams {
             head_min_s_m: 2.0 * robot.link_length_m
                 + robot.modules as f64 * route.anti_slip.l_min_m,
             head_max_s_m: route.end_s_m,
+            fold_rate_limit_rad_s: f64::INFINITY,
         }
     }
 
@@ -596,15 +599,22 @@ fn start_transition(
 
 fn advance_transition(next: &mut Plan, j: usize, p: &SchedulerParams) {
     let len = next.length_m[j];
+    let mut step = p.transition_rate_m_s * p.dt_s;
+    if p.fold_rate_limit_rad_s.is_finite() {
+        // The fold Ψ = acos(L/4l) (eq. 5) turns at most ω_f·dt this tick: near L = 4l, where
+        // dΨ/dL is unbounded, the length changes by 4l·(cos Ψ − cos(Ψ ± ω_f·dt)) at most.
+        let four_l = 4.0 * p.link_length_m;
+        let psi = (len / four_l).clamp(-1.0, 1.0).acos();
+        let turn = p.fold_rate_limit_rad_s * p.dt_s;
+        let limit = match next.mode[j] {
+            Mode::Extending => four_l * ((psi - turn).max(0.0).cos() - psi.cos()),
+            _ => four_l * (psi.cos() - (psi + turn).cos()),
+        };
+        step = step.min(limit);
+    }
     let (new_len, done_mode) = match next.mode[j] {
-        Mode::Extending => (
-            (len + p.transition_rate_m_s * p.dt_s).min(p.l_normal_m()),
-            Mode::Normal,
-        ),
-        _ => (
-            (len - p.transition_rate_m_s * p.dt_s).max(p.l_min_m),
-            Mode::AntiSlip,
-        ),
+        Mode::Extending => ((len + step).min(p.l_normal_m()), Mode::Normal),
+        _ => ((len - step).max(p.l_min_m), Mode::AntiSlip),
     };
     let delta = new_len - len;
     next.length_m[j] = new_len;

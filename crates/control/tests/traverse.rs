@@ -87,8 +87,21 @@ fn run(
     speed_m_s: f64,
     done: impl Fn(&Plan) -> bool,
 ) -> Traverse {
+    let p = params(&RobotParams::default(), d);
+    run_with(fit, d, start, speed_m_s, &p, done)
+}
+
+/// [`run`] with the scheduler's parameters given.
+fn run_with(
+    fit: Fit,
+    d: &DesignedRoute,
+    start: Plan,
+    speed_m_s: f64,
+    p: &SchedulerParams,
+    done: impl Fn(&Plan) -> bool,
+) -> Traverse {
     let robot = RobotParams::default();
-    let p = params(&robot, d);
+    let p = *p;
     let offset = if std::ptr::eq(&d.curve, &d.curve) && d.curve == d.contact_curve {
         0.0
     } else {
@@ -1042,4 +1055,59 @@ fn in_a_yaw_bend_the_on_curve_fit_hands_the_chain_on_along_the_tangent() {
         worst_beside < robot.link_length_m / 3.0,
         "clamped: {worst_beside} m"
     );
+}
+
+#[test]
+fn a_fold_rate_limit_bounds_the_joints_steps_where_a_fold_starts_or_ends() {
+    // Eq. 5's Ψ = acos(L/4l) is √-steep at L = 4l: under eq. 2's rate alone the first tick of a
+    // contraction (and the last of an extension) turns the middle pitch joint, −2Ψ, by 0.0674
+    // rad — 6.7 rad/s, 82 % of an MX-64's no-load speed — on every route (the traverses' joint
+    // step column). With the fold limited to ω_f the worst joint step is 2·ω_f·dt; the
+    // traverse is otherwise as without (every mode cycling once, the wheels on the wall), a
+    // few ticks longer. Measured 2026-12-24 with 1 rad/s: 0.0200 rad, 30 ticks longer (0.3 s),
+    // case 3 on-curve on straights 0.014 rad/s off the rolling (0.020 without: the re-seat
+    // where a contraction starts is smaller, not gone).
+    let robot = RobotParams::default();
+    for (name, r) in [
+        ("case 1", route(0.0, CurveMode::Wall, vec![elbow(0.0)])),
+        (
+            "case 3",
+            route(-FRAC_PI_4, CurveMode::Centre, vec![elbow(0.0)]),
+        ),
+    ] {
+        let d = r.design(&robot).unwrap();
+        let mut p = params(&robot, &d);
+        let head0 = d.regions.as_slice()[0].start_s_m - 0.05;
+        let start = Plan::initial(&p, &d.regions, head0).unwrap();
+        let done = |plan: &Plan| {
+            plan.head_s_m >= d.end_s_m - 1e-12
+                && plan.mode[..plan.modules]
+                    .iter()
+                    .all(|m| *m == Mode::AntiSlip)
+        };
+        let free = run(Fit::OnCurve, &d, start, 0.05, done);
+        p.fold_rate_limit_rad_s = 1.0;
+        let limited = run_with(Fit::OnCurve, &d, start, 0.05, &p, done);
+        report(
+            &format!("{name}, fold ≤ 1 rad/s"),
+            Fit::OnCurve,
+            &d,
+            &limited,
+        );
+        assert_cycles(&limited, 1);
+        assert!(
+            free.worst_joint_step_rad > 0.06,
+            "{}",
+            free.worst_joint_step_rad
+        );
+        assert!(
+            limited.worst_joint_step_rad <= 2.0 * 1.0 * DT_S + 1e-9,
+            "{name}: {} rad in a tick",
+            limited.worst_joint_step_rad
+        );
+        assert!(limited.ticks > free.ticks && limited.ticks < free.ticks + 100);
+        let over = limited.worst_penetration_m - d.anti_slip.press_margin_m;
+        assert!(over <= ON_CURVE.penetration_m, "{name}: {over}");
+        assert!(limited.worst_wheel_error_rad_s <= free.worst_wheel_error_rad_s.max(1e-5));
+    }
 }

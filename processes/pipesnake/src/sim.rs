@@ -4,7 +4,7 @@
 //! (the benchmark of the plant's real-time factor; `run` paces it to the wall clock instead).
 
 use crate::failure::{Failure, Result};
-use pipesnake_control::scheduler::{Plan, SchedulerParams};
+use pipesnake_control::scheduler::Plan;
 use pipesnake_physics::plant::{start_model, Plant};
 use pipesnake_physics::Model;
 use pipesnake_types::config::StackConfig;
@@ -20,12 +20,7 @@ pub fn export(scenario: &Path, config: Option<&Path>, out: &Path) -> Result<Mode
     };
     let loaded = Scenario::load(scenario, &config.robot).map_err(Failure::input)?;
     let d = &loaded.designed;
-    let params = SchedulerParams::for_route(
-        &loaded.robot,
-        d,
-        config.planner.transition_rate_m_s,
-        config.dt_s(),
-    );
+    let params = config.planner.scheduler(&loaded.robot, d, config.dt_s());
     let start = Plan::initial(&params, &d.regions, loaded.scenario.start.head_s_m)
         .map_err(|e| Failure::input(format!("{}: {e}", scenario.display())))?;
     let model = start_model(
@@ -184,7 +179,7 @@ pub fn drive(scenario: &Path, config: &StackConfig, opts: DriveOptions) -> Resul
     let robot = loaded.robot;
     let d = loaded.designed.clone();
     let dt = config.dt_s();
-    let params = SchedulerParams::for_route(&robot, &d, config.planner.transition_rate_m_s, dt);
+    let params = config.planner.scheduler(&robot, &d, dt);
     let mut plan = Plan::initial(&params, &d.regions, loaded.scenario.start.head_s_m)
         .map_err(|e| Failure::input(format!("{}: {e}", scenario.display())))?;
     let fit = config.kinematics.fit;

@@ -179,12 +179,7 @@ impl Planner {
             ShiftMethod::ModuleWise => 0.0,
         };
         let resume = resume.map(|r| r.plan);
-        let params = SchedulerParams::for_route(
-            &robot,
-            &designed,
-            config.planner.transition_rate_m_s,
-            config.dt_s(),
-        );
+        let params = config.planner.scheduler(&robot, &designed, config.dt_s());
         let plan = match resume {
             Some(p) => {
                 if p.modules != robot.modules {

@@ -12,7 +12,7 @@
 
 use crate::Sim;
 use iceoryx2::service::Service;
-use pipesnake_control::scheduler::{Plan as SchedPlan, SchedulerParams};
+use pipesnake_control::scheduler::Plan as SchedPlan;
 use pipesnake_physics::Physics;
 use pipesnake_runtime::slot::StateSlot;
 use pipesnake_runtime::{Context, Error, Process, Vitals};
@@ -214,7 +214,7 @@ impl<S: Service> Process<S> for Simulator<S> {
         let scenario = scenario_of(ctx, "the simulator needs a pipe")?;
         let robot = scenario.robot;
         let d = &scenario.designed;
-        let params = SchedulerParams::for_route(&robot, d, c.planner.transition_rate_m_s, c.dt_s());
+        let params = c.planner.scheduler(&robot, d, c.dt_s());
         let initial = SchedPlan::initial(&params, &d.regions, scenario.scenario.start.head_s_m)
             .map_err(Error::config)?;
         // The kinematic simulator places the body by the module-wise plan: a link-wise one
@@ -403,7 +403,7 @@ mod tests {
         let d = pipesnake_control::route::Route::paper_case1()
             .design(&robot)
             .unwrap();
-        let p = SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
+        let p = pipesnake_control::scheduler::SchedulerParams::for_route(&robot, &d, 0.02, 0.01);
         let mut plan = Plan::default();
         plan.set_from_control(&SchedPlan::initial(&p, &d.regions, 1.95).unwrap());
         plan
