@@ -127,12 +127,29 @@ proptest! {
 /// Random routes whose bends all lie in the robot's pitch plane (each elbow turns toward the
 /// robot's +e_y or −e_y for its roll), where the on-curve fit holds its goals.
 fn pitch_plane_route() -> impl Strategy<Value = Route> {
+    elbow_route(0.11..0.5, |roll, u| {
+        roll + if u < 0.0 { std::f64::consts::PI } else { 0.0 }
+    })
+}
+
+/// Random routes of elbows turning any way (direction and roll each over a whole turn).
+fn rolled_route() -> impl Strategy<Value = Route> {
+    elbow_route(0.15..0.5, |_, u| u)
+}
+
+/// One or two elbows of `radius_m` (0.3 rad to π/2, 1.2–2.5 m apart) at a random roll, both
+/// curve modes and press margins of 0–6 mm, each elbow turning `direction(roll, u)` for a
+/// uniform u in [−3.2, 3.2).
+fn elbow_route(
+    radius_m: std::ops::Range<f64>,
+    direction: fn(f64, f64) -> f64,
+) -> impl Strategy<Value = Route> {
     (
         prop::collection::vec(
             (
                 0.3f64..std::f64::consts::FRAC_PI_2,
-                0.11f64..0.5,
-                any::<bool>(),
+                radius_m,
+                -3.2f64..3.2,
                 1.2f64..2.5,
             ),
             1..3,
@@ -141,16 +158,15 @@ fn pitch_plane_route() -> impl Strategy<Value = Route> {
         prop_oneof![Just(CurveMode::Wall), Just(CurveMode::Centre)],
         0.0f64..0.006,
     )
-        .prop_map(|(bends, roll_rad, curve_mode, press_margin_m)| {
+        .prop_map(move |(bends, roll_rad, curve_mode, press_margin_m)| {
             let bends = bends
                 .into_iter()
-                .map(|(angle_rad, radius_m, down, gap)| {
-                    let direction_rad = roll_rad + if down { std::f64::consts::PI } else { 0.0 };
+                .map(|(angle_rad, radius_m, u, gap)| {
                     (
                         Fitting::Elbow {
                             angle_rad,
                             radius_m,
-                            direction_rad,
+                            direction_rad: direction(roll_rad, u),
                         },
                         gap,
                     )
@@ -267,38 +283,4 @@ fn keeps_the_wheels_on_the_wall(r: &Route) -> Result<(), TestCaseError> {
         worst - d.anti_slip.press_margin_m
     );
     Ok(())
-}
-
-/// Random routes of elbows turning any way (direction and roll each over a whole turn).
-fn rolled_route() -> impl Strategy<Value = Route> {
-    (
-        prop::collection::vec(
-            (
-                0.3f64..std::f64::consts::FRAC_PI_2,
-                0.15f64..0.5,
-                -3.2f64..3.2,
-                1.2f64..2.5,
-            ),
-            1..3,
-        ),
-        -3.2f64..3.2,
-        prop_oneof![Just(CurveMode::Wall), Just(CurveMode::Centre)],
-        0.0f64..0.006,
-    )
-        .prop_map(|(bends, roll_rad, curve_mode, press_margin_m)| {
-            let bends = bends
-                .into_iter()
-                .map(|(angle_rad, radius_m, direction_rad, gap)| {
-                    (
-                        Fitting::Elbow {
-                            angle_rad,
-                            radius_m,
-                            direction_rad,
-                        },
-                        gap,
-                    )
-                })
-                .collect();
-            route_of(bends, roll_rad, curve_mode, press_margin_m)
-        })
 }
