@@ -69,7 +69,10 @@ use crate::MAX_UNITS;
 pub const MAX_ITERATIONS: usize = 40;
 
 /// Which fit turns the plan into joint angles. The default is the paper's until the on-curve fit
-/// meets its goals on every route (bends about the yaw axes, the tick budget: see the README).
+/// meets its goals on every route (with F7 its wheels stay on the wall in any bend; off the
+/// pitch plane its tick budget, and its wheel speeds on straights where a module starts to
+/// contract, are not met yet, and on the physics plant it is no better than the paper's in the
+/// rolled cases: see the README).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Fit {
