@@ -389,8 +389,13 @@ impl Step {
 }
 
 /// Secant steps at most for a normal module's middle axle beside the line (F7; three or four
-/// bring the heading error under 1e-9 rad).
+/// bring the heading error under [`LATERAL_TOLERANCE_RAD`]).
 pub const MAX_LATERAL_ITERATIONS: usize = 6;
+
+/// How far off the tangent F7 may hand the chain on, rad: the next axle then lands l·1e-6 = 88
+/// nm from where the exact root puts it (1e-9 took a tenth to a sixth more reach solves over
+/// cases 3 and 4, and no traverse figure moved).
+pub const LATERAL_TOLERANCE_RAD: f64 = 1e-6;
 
 /// The farthest a middle axle moves beside the line (F7), m: a third of a link (the wheel
 /// then still presses the wall within (l/3)²/2R of its depth).
@@ -490,7 +495,7 @@ fn normal_module(
         if e_next.abs() < e.abs() {
             (steps, e, lateral) = (next, e_next, x);
         }
-        if e.abs() < 1e-9 || e_next == e_prev {
+        if e.abs() < LATERAL_TOLERANCE_RAD || e_next == e_prev {
             break;
         }
         let secant = x - e_next * (x - x_prev) / (e_next - e_prev);

@@ -1047,7 +1047,7 @@ fn in_a_yaw_bend_the_on_curve_fit_hands_the_chain_on_along_the_tangent() {
     );
     assert!(modules > 300, "{modules} modules");
     assert!(
-        worst_front < 1e-6,
+        worst_front <= pipesnake_control::fit::LATERAL_TOLERANCE_RAD,
         "handed on {worst_front} rad off the tangent"
     );
     assert!(worst_beside > 0.001, "F7 did not act: {worst_beside} m");
