@@ -42,6 +42,25 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Allocations this thread makes while `f` runs.
+fn allocations_in(f: impl FnOnce()) -> usize {
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTED.with(|c| c.set(true));
+    f();
+    COUNTED.with(|c| c.set(false));
+    ALLOCATIONS.load(Ordering::SeqCst) - before
+}
+
+/// The kinematics' tick of the on-curve fit: this plan's targets, the last body kept.
+fn kept_targets(
+    d: &pipesnake_control::route::DesignedRoute,
+    plan: &Plan,
+    robot: &RobotParams,
+    last: &mut pipesnake_control::joints::LastFit,
+) -> pipesnake_control::joints::JointTargets {
+    pipesnake_control::joints::on_curve_targets_reusing(&d.curve, d.contact(), plan, robot, last)
+}
+
 #[test]
 fn a_whole_traverse_allocates_nothing_per_tick() {
     let robot = RobotParams::default();
@@ -56,39 +75,32 @@ fn a_whole_traverse_allocates_nothing_per_tick() {
     let mut checksum = 0.0;
     let mut seen = [false; 4];
     let mut last = pipesnake_control::joints::LastFit::default();
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    COUNTED.with(|c| c.set(true));
-    for _ in 0..12_000 {
-        plan = step(&plan, &op, &d.regions, &p);
-        let jt = joint_targets(&d.curve, &plan, &robot);
-        let on = pipesnake_control::joints::on_curve_targets(&d.curve, d.contact(), &plan, &robot);
-        let kept = pipesnake_control::joints::on_curve_targets_reusing(
-            &d.curve,
-            d.contact(),
-            &plan,
-            &robot,
-            &mut last,
-        );
-        checksum += jt.pitch_rad[3] + jt.wheel_rad_s[4] + on.pitch_rad[3] + on.wheel_rad_s[4];
-        checksum += kept.wheel_rad_s[4];
-        // The link-wise shift's targets, as the kinematics computes them for a link-wise plan.
-        let backbone = pipesnake_control::shift::Backbone {
-            start: jt,
-            start_head_s_m: plan.head_s_m,
-        };
-        let shifted = pipesnake_control::shift::link_shift_targets(
-            &backbone, &d.curve, 0.1, 0.05, 0.2, &robot,
-        );
-        checksum += shifted.pitch_rad[3] + shifted.wheel_rad_s[4];
-        for m in &plan.mode[..5] {
-            seen[*m as usize] = true;
+    let allocations = allocations_in(|| {
+        for _ in 0..12_000 {
+            plan = step(&plan, &op, &d.regions, &p);
+            let jt = joint_targets(&d.curve, &plan, &robot);
+            let on =
+                pipesnake_control::joints::on_curve_targets(&d.curve, d.contact(), &plan, &robot);
+            let kept = kept_targets(&d, &plan, &robot, &mut last);
+            checksum += jt.pitch_rad[3] + jt.wheel_rad_s[4] + on.pitch_rad[3] + on.wheel_rad_s[4];
+            checksum += kept.wheel_rad_s[4];
+            // The link-wise shift's targets, as the kinematics computes them for a link-wise plan.
+            let backbone = pipesnake_control::shift::Backbone {
+                start: jt,
+                start_head_s_m: plan.head_s_m,
+            };
+            let shifted = pipesnake_control::shift::link_shift_targets(
+                &backbone, &d.curve, 0.1, 0.05, 0.2, &robot,
+            );
+            checksum += shifted.pitch_rad[3] + shifted.wheel_rad_s[4];
+            for m in &plan.mode[..5] {
+                seen[*m as usize] = true;
+            }
         }
-    }
-    COUNTED.with(|c| c.set(false));
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    });
     assert!(checksum.is_finite());
     assert_eq!(seen, [true; 4], "the loop must pass through every mode");
-    assert_eq!(after - before, 0, "allocations on the per-tick path");
+    assert_eq!(allocations, 0, "allocations on the per-tick path");
     assert_eq!(
         last.reused,
         12_000 - 1,
@@ -128,25 +140,17 @@ fn a_rolled_route_allocates_nothing_per_tick() {
     };
     let mut last = pipesnake_control::joints::LastFit::default();
     let (mut checksum, mut beside) = (0.0, 0.0f64);
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    COUNTED.with(|c| c.set(true));
-    for _ in 0..9_000 {
-        plan = scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
-        let kept = pipesnake_control::joints::on_curve_targets_reusing(
-            &d.curve,
-            d.contact(),
-            &plan,
-            &robot,
-            &mut last,
-        );
-        checksum += kept.yaw_rad[3] + kept.wheel_rad_s[4];
-        if let Some(b) = last.body() {
-            beside = beside.max(b.axle_lateral_m.iter().fold(0.0, |m, x| m.max(x.abs())));
+    let allocations = allocations_in(|| {
+        for _ in 0..9_000 {
+            plan = scheduler_step(on, &robot, &plan, &op, &d.regions, &p);
+            let kept = kept_targets(&d, &plan, &robot, &mut last);
+            checksum += kept.yaw_rad[3] + kept.wheel_rad_s[4];
+            if let Some(b) = last.body() {
+                beside = beside.max(b.axle_lateral_m.iter().fold(0.0, |m, x| m.max(x.abs())));
+            }
         }
-    }
-    COUNTED.with(|c| c.set(false));
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    });
     assert!(checksum.is_finite());
     assert!(beside > 0.005, "F7 was evaluated: {beside} m");
-    assert_eq!(after - before, 0, "allocations on the per-tick path");
+    assert_eq!(allocations, 0, "allocations on the per-tick path");
 }

@@ -237,21 +237,19 @@ fn keeps_the_wheels_on_the_wall(r: &Route) -> Result<(), TestCaseError> {
             .chain(&t.wheel_rad_s)
             .all(|v| v.is_finite()));
         if let Some(prev) = &last {
-            for u in 0..11 {
-                prop_assert!(
-                    (t.yaw_rad[u] - prev.yaw_rad[u]).abs() <= step_limit,
-                    "tick {} yaw {}",
-                    plan.tick,
-                    u + 1
-                );
-            }
-            for u in 0..10 {
-                prop_assert!(
-                    (t.pitch_rad[u] - prev.pitch_rad[u]).abs() <= step_limit,
-                    "tick {} pitch {}",
-                    plan.tick,
-                    u + 1
-                );
+            let joints = [
+                ("yaw", &t.yaw_rad[..11], &prev.yaw_rad[..11]),
+                ("pitch", &t.pitch_rad[..10], &prev.pitch_rad[..10]),
+            ];
+            for (kind, now, before) in joints {
+                for (u, (a, b)) in now.iter().zip(before).enumerate() {
+                    prop_assert!(
+                        (a - b).abs() <= step_limit,
+                        "tick {} {kind} {}",
+                        plan.tick,
+                        u + 1
+                    );
+                }
             }
         }
         last = Some(t);
